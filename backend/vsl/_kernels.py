@@ -1,0 +1,64 @@
+"""Scalar kernels of the PRBM dynamics, compiled by numba for the simulator.
+
+Each kernel is plain arithmetic over floats, so its ``py_func`` also broadcasts over numpy
+arrays: ``vsl.model`` calls the ``py_func`` for its public array API and the simulator calls the
+compiled version, and every equation is written once, here.
+
+``coeffs`` is the float64 vector built by :func:`vsl.model.model_coefficients`:
+``[alpha, beta, delta, spring_per_k_link, damping, gamma_l]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+ALPHA, BETA, DELTA, SPRING, DAMPING, GAMMA_L = range(6)
+
+
+@njit(cache=True)
+def link_stiffness(pressure_pa):
+    """Lateral link stiffness K_L [N/m] at pressure difference p [Pa], eq. (18)."""
+    return 264.3 + 2982.4 * np.exp(2.87e-6 * pressure_pa) - 3081.2 * np.exp(-2.85e-4 * pressure_pa)
+
+
+@njit(cache=True)
+def mass_entries(coeffs, q2):
+    """M11, M12 (= M21), M22 of eq. (8): M11 = α + 2β cos q2, M12 = δ + β cos q2, M22 = δ."""
+    c2 = np.cos(q2)
+    m11 = coeffs[ALPHA] + 2.0 * coeffs[BETA] * c2
+    m12 = coeffs[DELTA] + coeffs[BETA] * c2
+    m22 = coeffs[DELTA] + 0.0 * c2
+    return m11, m12, m22
+
+
+@njit(cache=True)
+def coriolis_entries(coeffs, q2, qd1, qd2):
+    """C11, C12, C21 of eqs. (12), (15) with h = −β sin q2 (C22 = 0, eq. 16)."""
+    h = -coeffs[BETA] * np.sin(q2)
+    return h * qd2, h * (qd1 + qd2), -h * qd1
+
+
+@njit(cache=True)
+def spring_coefficient(coeffs, k_link):
+    """4K [N·m/rad], the combined stiffness of the four PRB springs, K = ¼ K_L γ² L² (eq. 2)."""
+    return 4.0 * coeffs[SPRING] * k_link
+
+
+@njit(cache=True)
+def accelerations(coeffs, q2, qd1, qd2, tau, k_link):
+    """q̈ from eq. (16), M q̈ = [τ, 0] − C q̇ − [0, 4K q2] − [0, d q̇2], by a closed-form 2×2 solve."""
+    m11, m12, m22 = mass_entries(coeffs, q2)
+    c11, c12, c21 = coriolis_entries(coeffs, q2, qd1, qd2)
+    r1 = tau - c11 * qd1 - c12 * qd2
+    r2 = -c21 * qd1 - spring_coefficient(coeffs, k_link) * q2 - coeffs[DAMPING] * qd2
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+@njit(cache=True)
+def energy(coeffs, q2, qd1, qd2, k_link):
+    """Total energy T + U [J]: ½ q̇ᵀ M q̇ (eq. 7) + 2K q2² (eq. 9)."""
+    m11, m12, m22 = mass_entries(coeffs, q2)
+    kinetic = 0.5 * (m11 * qd1 * qd1 + 2.0 * m12 * qd1 * qd2 + m22 * qd2 * qd2)
+    return kinetic + 0.5 * spring_coefficient(coeffs, k_link) * q2 * q2

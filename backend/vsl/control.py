@@ -1,0 +1,253 @@
+"""The three discrete-time controllers of §3: FL-PD, + ESO, + deflection feedback (eqs. 24–56).
+
+All three compute the motor torque by nominal input–output feedback linearisation (eq. 32),
+
+    τ = M̄ v + C̄1 q̇1 + C̄2 q̇2 + K̄,   M̄ = M11 − M12²/M22,  C̄1 = C11 − M12 C21/M22,
+    C̄2 = C12,  K̄ = −4 M12 K q2 / M22,
+
+from *nominal* parameters, once per cycle with zero-order hold, and differ in v:
+
+- ``PD``:      v = q̈d − K_P (q1 − qd) − K_D (q̇1 − q̇d)                           (eq. 26)
+- ``PDESO``:   the same minus the disturbance estimate x̂3 of a linear ESO              (eq. 42)
+- ``PDESODF``: plus the deflection feedback u_s = (M22/M21)(α1 y1 + α2 y2),
+               y1 = q2/ε − h_s, y2 = q̇2, ε = M22/(4K), h_s = −(M21 v̄ + C21 q̇1)/M22  (eqs. 49–55)
+
+Choices the paper leaves open, made here: the ESO is discretised by pole mapping on the exact
+zero-order-hold model of the extended plant (``eso_discretization="pole_mapped"``; forward Euler
+and a held-input integration are available for comparison, see :func:`eso_matrices`);
+the controller uses the ESO's x̂2 as q̇1 when it has an ESO, else a first-order low-passed
+backward difference of the encoder; q̇2 is the low-passed difference of q2 from the strain gauges
+(eq. 17); K is the nominal PRB stiffness from the measured pressure (eqs. 18, 2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import scipy.linalg
+from numba import njit
+from numpy.typing import NDArray
+
+from vsl import _kernels as k
+from vsl._validate import check_finite, check_positive
+from vsl.model import model_coefficients
+from vsl.params import RigParams
+
+ControllerKind = Literal["PD", "PDESO", "PDESODF"]
+CONTROLLER_KINDS: tuple[str, ...] = ("PD", "PDESO", "PDESODF")
+
+# configuration vector layout
+C_KIND, C_KP, C_KD, C_A1, C_A2, C_TAU_MAX, C_FILT = range(7)
+C_PHI = 7  # 9 entries, row-major Φ
+C_GAM = 16  # 6 entries, row-major Γ (3 × [v, y])
+C_COEF = 22  # 6 model coefficients
+C_DT = 28
+CFG_SIZE = 29
+# state vector layout
+S_X1, S_X2, S_X3, S_Q1_PREV, S_Q1D, S_Q2_PREV, S_Q2D, S_INIT = range(8)
+STATE_SIZE = 8
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains of the motion controllers; defaults are the paper's motion test (§4.2)."""
+
+    kp: float = 25.0
+    """K_P [1/s²]."""
+    kd: float = 10.0
+    """K_D [1/s]."""
+    eso_gains: tuple[float, float, float] = (3000.0, 3.0e6, 2.0e9)
+    """L = [β1, β2, β3] of the ESO [1/s, 1/s², 1/s³] (poles −2000, −500 ± 866j rad/s)."""
+    alpha1: float = 0.5
+    """α1 of the deflection feedback [-] (needs α1 + 1 > 0)."""
+    alpha2: float = 8.0
+    """α2 of the deflection feedback [1/s] (needs α2 > 0)."""
+    derivative_cutoff_hz: float = 100.0
+    """Cut-off of the low-pass on differentiated encoder and strain-gauge signals [Hz].
+    Assumption; the paper does not say how it obtains q̇1 and q̇2."""
+    eso_discretization: Literal["pole_mapped", "euler", "zoh_input"] = "pole_mapped"
+    """How the continuous ESO (41) is discretised at the control rate (see :func:`eso_matrices`)."""
+
+    def __post_init__(self) -> None:
+        check_positive("kp", self.kp)
+        check_positive("kd", self.kd)
+        if len(self.eso_gains) != 3:
+            raise ValueError(f"eso_gains must have 3 entries, got {len(self.eso_gains)}")
+        for i, g in enumerate(self.eso_gains):
+            check_positive(f"eso_gains[{i}]", g)
+        if check_finite("alpha1", self.alpha1) <= -1.0:
+            raise ValueError(f"alpha1 must be > -1 (α1 + 1 > 0), got {self.alpha1}")
+        check_positive("alpha2", self.alpha2)
+        check_positive("derivative_cutoff_hz", self.derivative_cutoff_hz)
+        if self.eso_discretization not in ("pole_mapped", "euler", "zoh_input"):
+            raise ValueError("eso_discretization must be 'pole_mapped', 'euler' or 'zoh_input', "
+                             f"got {self.eso_discretization!r}")
+
+
+def eso_matrices(
+    eso_gains: tuple[float, float, float], dt_s: float, method: str = "pole_mapped"
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Discrete ESO x̂[k+1] = Φ x̂[k] + Γ [v[k], y[k]] for the observer (41) at step ``dt_s``.
+
+    Methods
+    -------
+    ``"pole_mapped"`` (default)
+        An observer of the exact zero-order-hold discretisation of the extended plant (39),
+        x[k+1] = A_d x[k] + B_d v[k], with its gain placed (Ackermann) so that the observer's
+        poles are e^{λ_i dt} for the continuous poles λ_i of A − LC. The separation principle then
+        holds exactly in discrete time.
+    ``"euler"``
+        Forward Euler of (41): Φ = I + dt (A − LC), Γ = dt [B, L].
+    ``"zoh_input"``
+        (41) integrated exactly with v and y held over the step. Shown for the record: with the
+        paper's gains at 2 kHz it destabilises the PD+ESO loop (spectral radius ≈ 1.015),
+        because holding y delays the measurement by half a step.
+    """
+    check_positive("dt_s", dt_s)
+    lg = np.asarray(eso_gains, dtype=np.float64).reshape(3, 1)
+    a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    c = np.array([[1.0, 0.0, 0.0]])
+    b = np.array([[0.0], [1.0], [0.0]])
+    a_cl = a - lg @ c  # A − LC, eq. (41)
+    if method == "euler":
+        return np.eye(3) + dt_s * a_cl, dt_s * np.hstack([b, lg])
+    if method == "zoh_input":
+        aug = np.zeros((5, 5))
+        aug[:3, :3], aug[:3, 3:] = a_cl, np.hstack([b, lg])
+        e = scipy.linalg.expm(aug * dt_s)
+        return e[:3, :3], e[:3, 3:]
+    if method != "pole_mapped":
+        raise ValueError(f"method must be 'pole_mapped', 'euler' or 'zoh_input', got {method!r}")
+    h = dt_s
+    a_d = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])  # e^{A h}
+    b_d = np.array([[h * h / 2], [h], [0.0]])
+    z = np.exp(np.linalg.eigvals(a_cl) * h)
+    coeffs = np.real(np.poly(z))
+    phi_a = sum(ci * np.linalg.matrix_power(a_d, 3 - i) for i, ci in enumerate(coeffs))
+    obs = np.vstack([c, c @ a_d, c @ a_d @ a_d])
+    l_d = phi_a @ np.linalg.solve(obs, np.array([[0.0], [0.0], [1.0]]))  # Ackermann
+    return a_d - l_d @ c, np.hstack([b_d, l_d])
+
+
+def controller_config(
+    kind: str, gains: ControllerGains, nominal: RigParams, rate_hz: float
+) -> NDArray[np.float64]:
+    """Pack a controller's constants into the float vector the compiled step reads."""
+    if kind not in CONTROLLER_KINDS:
+        raise ValueError(f"controller must be one of {CONTROLLER_KINDS}, got {kind!r}")
+    dt = 1.0 / check_positive("rate_hz", rate_hz)
+    phi, gam = eso_matrices(gains.eso_gains, dt, gains.eso_discretization)
+    cfg = np.zeros(CFG_SIZE)
+    cfg[C_KIND] = CONTROLLER_KINDS.index(kind)
+    cfg[C_KP], cfg[C_KD], cfg[C_A1], cfg[C_A2] = gains.kp, gains.kd, gains.alpha1, gains.alpha2
+    cfg[C_TAU_MAX] = nominal.motor_torque_limit_nm
+    cfg[C_FILT] = 1.0 - math.exp(-2.0 * math.pi * gains.derivative_cutoff_hz * dt)
+    cfg[C_PHI:C_PHI + 9] = phi.ravel()
+    cfg[C_GAM:C_GAM + 6] = gam.ravel()
+    cfg[C_COEF:C_COEF + 6] = model_coefficients(nominal)
+    cfg[C_DT] = dt
+    return cfg
+
+
+@njit(cache=True)
+def controller_step(cfg, st, q1_m, q2_m, k_link_m, qd, qd_dot, qd_ddot):
+    """One control cycle: update the estimates in ``st`` and return the torque command [N·m]."""
+    dt = cfg[C_DT]
+    coeffs = cfg[C_COEF:C_COEF + 6]
+    kind = int(cfg[C_KIND])
+    if st[S_INIT] == 0.0:
+        st[S_X1], st[S_X2], st[S_X3] = q1_m, 0.0, 0.0
+        st[S_Q1_PREV], st[S_Q2_PREV] = q1_m, q2_m
+        st[S_Q1D], st[S_Q2D] = 0.0, 0.0
+        st[S_INIT] = 1.0
+    f = cfg[C_FILT]
+    st[S_Q1D] += f * ((q1_m - st[S_Q1_PREV]) / dt - st[S_Q1D])
+    st[S_Q2D] += f * ((q2_m - st[S_Q2_PREV]) / dt - st[S_Q2D])
+    st[S_Q1_PREV], st[S_Q2_PREV] = q1_m, q2_m
+    q1d = st[S_Q1D] if kind == 0 else st[S_X2]
+    q2d = st[S_Q2D]
+
+    v = qd_ddot - cfg[C_KP] * (q1_m - qd) - cfg[C_KD] * (q1d - qd_dot)  # eq. (26)
+    if kind >= 1:
+        v -= st[S_X3]  # eq. (42)
+    m11, m12, m22 = k.mass_entries(coeffs, q2_m)
+    c11, c12, c21 = k.coriolis_entries(coeffs, q2_m, q1d, q2d)
+    four_k = k.spring_coefficient(coeffs, k_link_m)
+    if kind == 2:
+        eps = m22 / four_k  # eq. (46)
+        h_s = -(m12 * v + c21 * q1d) / m22  # eq. (52)
+        y1 = q2_m / eps - h_s
+        y2 = q2d
+        v += m22 / m12 * (cfg[C_A1] * y1 + cfg[C_A2] * y2)  # eqs. (49), (55)
+    m_bar = m11 - m12 * m12 / m22  # eq. (23)
+    c1_bar = c11 - m12 * c21 / m22
+    k_bar = -m12 * four_k * q2_m / m22
+    tau = m_bar * v + c1_bar * q1d + c12 * q2d + k_bar  # eq. (32)
+    tau_max = cfg[C_TAU_MAX]
+    tau = min(max(tau, -tau_max), tau_max)
+
+    if kind >= 1:  # ESO update with v actually applied (eq. 41)
+        v_applied = (tau - c1_bar * q1d - c12 * q2d - k_bar) / m_bar
+        x1, x2, x3 = st[S_X1], st[S_X2], st[S_X3]
+        st[S_X1] = cfg[C_PHI] * x1 + cfg[C_PHI + 1] * x2 + cfg[C_PHI + 2] * x3 \
+            + cfg[C_GAM] * v_applied + cfg[C_GAM + 1] * q1_m
+        st[S_X2] = cfg[C_PHI + 3] * x1 + cfg[C_PHI + 4] * x2 + cfg[C_PHI + 5] * x3 \
+            + cfg[C_GAM + 2] * v_applied + cfg[C_GAM + 3] * q1_m
+        st[S_X3] = cfg[C_PHI + 6] * x1 + cfg[C_PHI + 7] * x2 + cfg[C_PHI + 8] * x3 \
+            + cfg[C_GAM + 4] * v_applied + cfg[C_GAM + 5] * q1_m
+    return tau
+
+
+@dataclass
+class Controller:
+    """A motion controller stepping at ``rate_hz`` with nominal parameters ``nominal``.
+
+    Examples
+    --------
+    >>> ctl = Controller("PDESODF")
+    >>> tau = ctl.step(q1_rad=0.0, q2_rad=0.0, k_link_n_per_m=3900.0,
+    ...                qd_rad=0.0, qd_dot_rad_s=0.0, qd_ddot_rad_s2=0.0)
+    """
+
+    kind: ControllerKind = "PDESODF"
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    nominal: RigParams = field(default_factory=RigParams)
+    rate_hz: float = 2000.0
+
+    def __post_init__(self) -> None:
+        self.config = controller_config(self.kind, self.gains, self.nominal, self.rate_hz)
+        self.state = np.zeros(STATE_SIZE)
+
+    def reset(self) -> None:
+        """Forget all estimates; the next step re-initialises from its measurement."""
+        self.state[:] = 0.0
+
+    def step(
+        self,
+        q1_rad: float,
+        q2_rad: float,
+        k_link_n_per_m: float,
+        qd_rad: float,
+        qd_dot_rad_s: float,
+        qd_ddot_rad_s2: float,
+    ) -> float:
+        """Torque command [N·m] for measured q1, q2, link stiffness and the reference."""
+        for name, value in (("q1_rad", q1_rad), ("q2_rad", q2_rad), ("qd_rad", qd_rad),
+                            ("qd_dot_rad_s", qd_dot_rad_s), ("qd_ddot_rad_s2", qd_ddot_rad_s2)):
+            check_finite(name, value)
+        check_positive("k_link_n_per_m", k_link_n_per_m)
+        return float(controller_step(self.config, self.state, q1_rad, q2_rad, k_link_n_per_m,
+                                     qd_rad, qd_dot_rad_s, qd_ddot_rad_s2))
+
+    @property
+    def disturbance_estimate(self) -> float:
+        """The ESO's x̂3, the generalised disturbance d of eq. (38) [rad/s²] (0 for PD)."""
+        return float(self.state[S_X3])
+
+    @property
+    def velocity_estimate(self) -> float:
+        """The q̇1 the controller uses [rad/s]."""
+        return float(self.state[S_Q1D] if self.kind == "PD" else self.state[S_X2])

@@ -1,0 +1,321 @@
+"""Closed-loop simulation of the paper's motion test (§4.2) with a realistic, imperfect plant.
+
+The reference comes from :mod:`vsl.planning`; the stiffness is scheduled from the planned speed
+(eq. 88), turned into a pressure command by inverting eq. (18), and reached through a first-order
+regulator lag. The controller (:mod:`vsl.control`) runs at the control rate with zero-order hold
+on nominal parameters; the plant (:mod:`vsl.model` plus motor friction) is integrated by RK4 with
+``plant_substeps`` steps per control cycle. Sensors: a quantised encoder on q1, strain gauges
+giving the tip deflection with Gaussian noise, and the pressure transducer.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vsl import _sim_kernel as sk
+from vsl._validate import check_finite, check_in_range, check_positive
+from vsl.control import (
+    CONTROLLER_KINDS,
+    STATE_SIZE,
+    ControllerGains,
+    ControllerKind,
+    controller_config,
+)
+from vsl.model import model_coefficients
+from vsl.params import RigParams
+from vsl.planning import Trajectory, plan_rest_to_rest
+from vsl.stiffness import (
+    link_stiffness_from_pressure,
+    pressure_from_link_stiffness,
+    scheduled_link_stiffness,
+)
+
+CHANNELS: tuple[str, ...] = (
+    "q1_rad", "q1_ref_rad", "q1_dot_rad_s", "q1_dot_ref_rad_s", "q2_rad", "tip_deflection_m",
+    "torque_nm", "k_link_n_per_m", "pressure_pa", "disturbance_estimate_rad_s2",
+)
+"""Names (with units) of the recorded channels, in the order of ``MotionResult.data`` columns."""
+
+
+@dataclass(frozen=True)
+class Imperfections:
+    """How the simulated plant differs from the ideal model the controller assumes.
+
+    Defaults are assumptions for a small geared servo rig (the paper gives none of these).
+    """
+
+    coulomb_friction_nm: float = 0.02
+    """Motor Coulomb friction [N·m], about the peak torque the motion test needs; against the
+    feedback-linearised PD's stiffness M̄·K_P ≈ 0.09 N·m/rad it leaves ≈ 0.2 rad of error, the
+    "large tracking error" of the paper's PD."""
+    viscous_friction_nms_per_rad: float = 0.01
+    """Motor viscous friction [N·m·s/rad]."""
+    friction_smoothing_rad_s: float = 0.005
+    """Coulomb friction is Fc·tanh(q̇1/v_s); v_s [rad/s] keeps the plant non-stiff for RK4."""
+    nominal_payload_scale: float = 0.8
+    """Payload mass the controller assumes ÷ the true one [-] (a 20 % under-estimate)."""
+    nominal_inertia_scale: float = 0.9
+    """Hub inertia the controller assumes ÷ the true one [-]."""
+    encoder_counts_per_rev: int = 2**17
+    """Encoder resolution [counts/rev] (0 disables quantisation); a 17-bit encoder."""
+    strain_gauge_noise_m: float = 5e-6
+    """Standard deviation of the tip deflection measured by the strain gauges [m]."""
+    pressure_lag_s: float = 0.05
+    """Time constant of the pressure regulator's first-order response [s] (0: ideal)."""
+    disturbance_torque_nm: float = 0.0
+    """A constant external torque on the motor shaft [N·m] (e.g. a load; 0 by default)."""
+
+    def __post_init__(self) -> None:
+        check_finite("disturbance_torque_nm", self.disturbance_torque_nm)
+        for name in ("coulomb_friction_nm", "viscous_friction_nms_per_rad",
+                     "strain_gauge_noise_m", "pressure_lag_s"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+        for name in ("friction_smoothing_rad_s", "nominal_payload_scale",
+                     "nominal_inertia_scale"):
+            check_positive(name, getattr(self, name))
+        if not isinstance(self.encoder_counts_per_rev, int) or self.encoder_counts_per_rev < 0:
+            raise ValueError(
+                "encoder_counts_per_rev must be an integer ≥ 0, "
+                f"got {self.encoder_counts_per_rev!r}"
+            )
+
+    @classmethod
+    def none(cls) -> Imperfections:
+        """An ideal plant: exact nominal model, no friction, perfect sensors, instant pressure."""
+        return cls(coulomb_friction_nm=0.0, viscous_friction_nms_per_rad=0.0,
+                   nominal_payload_scale=1.0, nominal_inertia_scale=1.0,
+                   encoder_counts_per_rev=0, strain_gauge_noise_m=0.0, pressure_lag_s=0.0)
+
+
+@dataclass(frozen=True)
+class MotionExperiment:
+    """A rest-to-rest motion test; ``MotionExperiment()`` is the paper's (eq. 87, §4.2)."""
+
+    controller: ControllerKind = "PDESODF"
+    """Which controller of §3 runs: "PD", "PDESO" or "PDESODF"."""
+    target_angle_rad: float = math.pi
+    """q_d [rad] (180°)."""
+    v_max_rad_s: float = 1.0
+    """VC [rad/s]."""
+    a_max_rad_s2: float = 1.0
+    """AC [rad/s²]."""
+    j_max_rad_s3: float = 1.0
+    """JC [rad/s³]."""
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    stiffness_mode: Literal["scheduled", "constant"] = "scheduled"
+    """"scheduled": eq. (88) on the planned speed; "constant": ``k_constant_n_per_m``."""
+    k_min_n_per_m: float = 140.0
+    """K_min of the schedule [N/m] (Table 1)."""
+    k_max_n_per_m: float = 3900.0
+    """K_max of the schedule [N/m] (Table 1)."""
+    k_constant_n_per_m: float = 3900.0
+    """Link stiffness in "constant" mode [N/m]."""
+    control_rate_hz: float = 2000.0
+    """Controller rate [Hz] (the paper's CompactRIO: 0.5 ms)."""
+    plant_substeps: int = 2
+    """RK4 steps of the plant per control cycle."""
+    settle_s: float = 1.0
+    """Time simulated after the planned motion ends [s]."""
+    imperfections: Imperfections = field(default_factory=Imperfections)
+    seed: int = 0
+    """Seed of the sensor noise."""
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLER_KINDS:
+            raise ValueError(
+                f"controller must be one of {CONTROLLER_KINDS}, got {self.controller!r}"
+            )
+        if self.stiffness_mode not in ("scheduled", "constant"):
+            raise ValueError(
+                f"stiffness_mode must be 'scheduled' or 'constant', got {self.stiffness_mode!r}"
+            )
+        check_finite("target_angle_rad", self.target_angle_rad)
+        for name in ("v_max_rad_s", "a_max_rad_s2", "j_max_rad_s3", "k_min_n_per_m",
+                     "k_max_n_per_m", "k_constant_n_per_m"):
+            check_positive(name, getattr(self, name))
+        if self.k_max_n_per_m < self.k_min_n_per_m:
+            raise ValueError(f"k_max_n_per_m must be ≥ k_min_n_per_m, got "
+                             f"{self.k_max_n_per_m} < {self.k_min_n_per_m}")
+        check_in_range("control_rate_hz", self.control_rate_hz, 10.0, 1e6)
+        if not isinstance(self.plant_substeps, int) or not 1 <= self.plant_substeps <= 64:
+            raise ValueError(f"plant_substeps must be an integer in [1, 64], "
+                             f"got {self.plant_substeps!r}")
+        check_in_range("settle_s", self.settle_s, 0.0, 3600.0)
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed must be an integer ≥ 0, got {self.seed!r}")
+
+
+@dataclass(frozen=True)
+class MotionMetrics:
+    """Summary figures of a motion run."""
+
+    tracking_error_max_rad: float
+    """max |q1 − q_d| over the run [rad]."""
+    tracking_error_rms_rad: float
+    """RMS of q1 − q_d over the run [rad]."""
+    final_error_rad: float
+    """|q1 − q_d| at the end of the run [rad]."""
+    tip_deflection_rms_mm: float
+    """ψ of eq. (89) over the whole run [mm]."""
+    tip_deflection_max_mm: float
+    """max |δ_t| [mm]."""
+    peak_speed_rad_s: float
+    """max |q̇1| [rad/s], to compare with VC."""
+    peak_torque_nm: float
+    """max |τ| [N·m]."""
+    planned_duration_s: float
+    """Duration of the planned trajectory [s]."""
+
+
+@dataclass(frozen=True)
+class MotionResult:
+    """A simulated motion run: the samples at the control rate and the summary metrics.
+
+    ``data`` has one row per control cycle and the columns of :data:`CHANNELS`, stored as
+    float32 (metrics are computed in float64 before the cast).
+    """
+
+    experiment: MotionExperiment
+    trajectory: Trajectory
+    sample_rate_hz: float
+    data: NDArray[np.float32]
+    metrics: MotionMetrics
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Sample times [s]."""
+        return np.arange(self.data.shape[0]) / self.sample_rate_hz
+
+    def __getattr__(self, name: str) -> NDArray[np.float32]:
+        if name in CHANNELS:
+            return self.data[:, CHANNELS.index(name)]
+        raise AttributeError(name)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the samples [bytes]."""
+        return int(self.data.nbytes)
+
+
+def _plant_config(exp: MotionExperiment, params: RigParams) -> NDArray[np.float64]:
+    imp = exp.imperfections
+    cfg = np.zeros(sk.PLANT_CFG_SIZE)
+    cfg[sk.P_FC], cfg[sk.P_FV] = imp.coulomb_friction_nm, imp.viscous_friction_nms_per_rad
+    cfg[sk.P_VEPS] = imp.friction_smoothing_rad_s
+    cfg[sk.P_TAU_MAX] = params.motor_torque_limit_nm
+    cfg[sk.P_LAG] = imp.pressure_lag_s
+    enc = imp.encoder_counts_per_rev
+    cfg[sk.P_ENC] = 2 * math.pi / enc if enc > 0 else 0.0
+    cfg[sk.P_NSUB] = exp.plant_substeps
+    cfg[sk.P_DT] = 1.0 / exp.control_rate_hz
+    cfg[sk.P_DIST] = imp.disturbance_torque_nm
+    cfg[sk.P_COEF:sk.P_COEF + 6] = model_coefficients(params)
+    return cfg
+
+
+def pressure_schedule(
+    speed_rad_s: NDArray[np.float64], exp: MotionExperiment, params: RigParams
+) -> NDArray[np.float64]:
+    """Pressure command [Pa] for the planned speeds: eq. (88), then eq. (18) inverted.
+
+    Targets outside eq. (18)'s reachable range (below K_L(0 Pa) ≈ 165.5 N/m, e.g. Table 1's
+    K_min = 140 N/m) are clipped to it: the regulator cannot go below 0 Pa.
+    """
+    if exp.stiffness_mode == "constant":
+        k_target = np.full_like(speed_rad_s, exp.k_constant_n_per_m)
+    else:
+        k_target = np.asarray(scheduled_link_stiffness(
+            speed_rad_s, exp.v_max_rad_s, exp.k_min_n_per_m, exp.k_max_n_per_m))
+    k_lo = float(link_stiffness_from_pressure(0.0))
+    k_hi = float(link_stiffness_from_pressure(params.pressure_max_pa))
+    clipped = np.clip(k_target, k_lo, k_hi)
+    return np.asarray(pressure_from_link_stiffness(clipped, params.pressure_max_pa))
+
+
+def simulate_motion(experiment: MotionExperiment | None = None,
+                    params: RigParams | None = None) -> MotionResult:
+    """Simulate one motion test on the plant ``params`` (default: the paper's rig).
+
+    The controller believes ``params`` scaled by the experiment's nominal-error factors.
+    """
+    exp = MotionExperiment() if experiment is None else experiment
+    params = RigParams() if params is None else params
+    imp = exp.imperfections
+    traj = plan_rest_to_rest(exp.target_angle_rad, exp.v_max_rad_s, exp.a_max_rad_s2,
+                             exp.j_max_rad_s3)
+    rate = exp.control_rate_hz
+    n = math.ceil((traj.duration_s + exp.settle_s) * rate) + 1
+    t = np.arange(n) / rate
+    pos, vel, acc, _ = traj.sample(t)
+    ref = np.ascontiguousarray(np.stack([pos, vel, acc], axis=1))
+    p_cmd = pressure_schedule(vel, exp, params)
+    rng = np.random.default_rng(exp.seed)
+    noise = rng.normal(0.0, imp.strain_gauge_noise_m, n) if imp.strain_gauge_noise_m > 0 \
+        else np.zeros(n)
+    nominal = params.with_nominal_errors(imp.nominal_payload_scale, imp.nominal_inertia_scale)
+    ctl_cfg = controller_config(exp.controller, exp.gains, nominal, rate)
+    x = np.array([0.0, 0.0, 0.0, 0.0, p_cmd[0]])
+    out = np.empty((n, sk.N_CHANNELS))
+    sk.run_motion(_plant_config(exp, params), ctl_cfg, np.zeros(STATE_SIZE), x, ref, p_cmd,
+                  noise, out)
+    return MotionResult(exp, traj, rate, out.astype(np.float32), _metrics(out, traj))
+
+
+def _metrics(out: NDArray[np.float64], traj: Trajectory) -> MotionMetrics:
+    if not np.all(np.isfinite(out)):
+        raise FloatingPointError("the simulation diverged (non-finite state); "
+                                 "lower the gains or raise plant_substeps")
+    err = out[:, sk.CH_Q1] - out[:, sk.CH_Q1_REF]
+    tip = out[:, sk.CH_TIP]
+    return MotionMetrics(
+        tracking_error_max_rad=float(np.max(np.abs(err))),
+        tracking_error_rms_rad=float(np.sqrt(np.mean(err**2))),
+        final_error_rad=float(abs(err[-1])),
+        tip_deflection_rms_mm=float(np.sqrt(np.mean(tip**2))) * 1e3,  # eq. (89)
+        tip_deflection_max_mm=float(np.max(np.abs(tip))) * 1e3,
+        peak_speed_rad_s=float(np.max(np.abs(out[:, sk.CH_Q1_DOT]))),
+        peak_torque_nm=float(np.max(np.abs(out[:, sk.CH_TAU]))),
+        planned_duration_s=traj.duration_s,
+    )
+
+
+def _simulate_pair(args: tuple[MotionExperiment, RigParams]) -> MotionResult:
+    return simulate_motion(*args)
+
+
+def simulate_many(
+    experiments: Sequence[MotionExperiment],
+    params: RigParams | None = None,
+    workers: int | None = None,
+) -> list[MotionResult]:
+    """Simulate a sweep of motion experiments in parallel; results keep the input order.
+
+    Parameters
+    ----------
+    experiments : sequence of MotionExperiment
+    params : RigParams, optional
+        The plant for every run (default: the paper's rig).
+    workers : int, optional
+        Worker processes; default ``os.cpu_count()``. ``1`` runs in this process.
+    """
+    params = RigParams() if params is None else params
+    exps = list(experiments)
+    for i, e in enumerate(exps):
+        if not isinstance(e, MotionExperiment):
+            raise ValueError(f"experiments[{i}] must be a MotionExperiment, got {type(e).__name__}")
+    n_workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if n_workers < 1:
+        raise ValueError(f"workers must be ≥ 1, got {workers}")
+    if n_workers == 1 or len(exps) <= 1:
+        return [simulate_motion(e, params) for e in exps]
+    with ProcessPoolExecutor(max_workers=min(n_workers, len(exps))) as pool:
+        chunk = max(1, len(exps) // (4 * n_workers))
+        return list(pool.map(_simulate_pair, [(e, params) for e in exps], chunksize=chunk))

@@ -1,0 +1,1 @@
+"""VSL Lab application (server, queue, rig drivers); built in later issues."""

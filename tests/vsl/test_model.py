@@ -1,0 +1,176 @@
+"""The PRBM model against an independent symbolic Lagrangian, its structural properties and energy."""
+
+import functools
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from vsl import _sim_kernel as sk
+from vsl.model import (
+    coriolis_matrix,
+    forward_dynamics,
+    mass_matrix,
+    model_coefficients,
+    spring_torque,
+    tip_deflection,
+    torsion_from_tip_deflection,
+    total_energy,
+)
+from vsl.params import RigParams
+
+P = RigParams()
+RNG = np.random.default_rng(20261212)
+
+
+@functools.cache
+def _symbolic_accelerations():
+    """q̈(q, q̇, τ, K_L) from positions → velocities → Lagrangian → Euler–Lagrange, in sympy."""
+    t = sp.symbols("t")
+    q1, q2 = sp.Function("q1")(t), sp.Function("q2")(t)
+    tau, k_l = sp.symbols("tau k_l")
+    g, length = P.prb_gamma, P.flexible_length_m
+    rb, rp = P.hub_radius_m, P.payload_radius_m
+
+    def point(r_root, r_seg):
+        return sp.Matrix([r_root * sp.cos(q1) + r_seg * sp.cos(q1 + q2),
+                          r_root * sp.sin(q1) + r_seg * sp.sin(q1 + q2)])
+
+    mid = point(rb + (1 - g) * length / 2, g * length / 2)  # centroid of a PRB middle segment
+    tip = point(rp + (1 - g) * length, g * length)  # the payload
+    v_mid, v_tip = mid.diff(t), tip.diff(t)
+    kinetic = (2 * sp.Rational(1, 2) * P.link_mass_kg * v_mid.dot(v_mid)
+               + sp.Rational(1, 2) * P.payload_mass_kg * v_tip.dot(v_tip)
+               + sp.Rational(1, 2) * (P.motor_inertia_kg_m2 + P.payload_inertia_kg_m2)
+               * q1.diff(t) ** 2
+               + 2 * sp.Rational(1, 2) * P.link_inertia * (q1.diff(t) + q2.diff(t)) ** 2)
+    k_spring = k_l * (g * length) ** 2 / 4
+    potential = 4 * sp.Rational(1, 2) * k_spring * q2**2
+    lag = kinetic - potential
+    forces = [tau, -P.link_damping_nms_per_rad * q2.diff(t)]
+    eqs = [sp.diff(lag.diff(qi.diff(t)), t) - lag.diff(qi) - f
+           for qi, f in zip((q1, q2), forces, strict=True)]
+    s = sp.symbols("x1 x2 w1 w2 a1 a2")
+    subs = {q1.diff(t, 2): s[4], q2.diff(t, 2): s[5], q1.diff(t): s[2], q2.diff(t): s[3],
+            q1: s[0], q2: s[1]}
+    eqs = [e.subs(subs) for e in eqs]
+    sol = sp.solve(eqs, [s[4], s[5]], dict=True)[0]
+    return sp.lambdify((s[0], s[1], s[2], s[3], tau, k_l), [sol[s[4]], sol[s[5]]], "numpy")
+
+
+def _random_states(n):
+    q = np.column_stack([RNG.uniform(-np.pi, np.pi, n), RNG.uniform(-0.3, 0.3, n)])
+    qd = RNG.normal(0, 2, (n, 2))
+    tau = RNG.normal(0, 0.5, n)
+    k_l = RNG.uniform(140, 3900, n)
+    return q, qd, tau, k_l
+
+
+def test_forward_dynamics_matches_symbolic_lagrangian():
+    f = _symbolic_accelerations()
+    q, qd, tau, k_l = _random_states(200)
+    ours = forward_dynamics(P, q, qd, tau, k_l)
+    ref = np.column_stack(f(q[:, 0], q[:, 1], qd[:, 0], qd[:, 1], tau, k_l))
+    np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-9)
+
+
+def test_mass_matrix_symmetric_positive_definite():
+    q, _, _, _ = _random_states(500)
+    m = mass_matrix(P, q)
+    np.testing.assert_array_equal(m, np.swapaxes(m, -1, -2))
+    assert np.all(np.linalg.eigvalsh(m) > 0)
+
+
+def test_mdot_minus_2c_is_skew_symmetric():
+    q, qd, _, _ = _random_states(200)
+    h = 1e-6
+    m_dot = (mass_matrix(P, q + h * qd) - mass_matrix(P, q - h * qd)) / (2 * h)
+    n = m_dot - 2 * coriolis_matrix(P, q, qd)
+    np.testing.assert_allclose(n + np.swapaxes(n, -1, -2), 0.0, atol=1e-8)
+
+
+def test_c22_is_zero_and_spring_torque_is_eq_14():
+    q, qd, _, k_l = _random_states(50)
+    assert np.all(coriolis_matrix(P, q, qd)[:, 1, 1] == 0)
+    phi = spring_torque(P, q, k_l)
+    gl = P.prb_gamma * P.flexible_length_m
+    np.testing.assert_allclose(phi[:, 1], k_l * gl**2 * q[:, 1])
+    assert np.all(phi[:, 0] == 0)
+
+
+def test_single_state_shapes():
+    assert mass_matrix(P, [0.0, 0.1]).shape == (2, 2)
+    assert forward_dynamics(P, [0.0, 0.1], [0.0, 0.0], 0.1, 500.0).shape == (2,)
+
+
+def _free_run(params, x0, k_link, h, n, tau=0.0):
+    out = np.empty((n + 1, 4))
+    sk.integrate_free(model_coefficients(params), np.asarray(x0, float), tau, k_link, h, n, out)
+    return out
+
+
+def test_energy_is_conserved_without_torque_friction_or_damping():
+    params = replace(P, link_damping_nms_per_rad=0.0)
+    drift = []
+    for h in (2.5e-4, 1.25e-4):  # 2 s on the softest link, at the simulator's step and half
+        out = _free_run(params, [0.0, 0.05, 1.0, -2.0], 140.0, h, round(2.0 / h))
+        e = total_energy(params, out[:, :2], out[:, 2:], 140.0)
+        drift.append(np.max(np.abs(e - e[0])) / e[0])
+    assert drift[0] < 1e-8
+    assert drift[0] / drift[1] > 12  # RK4: energy error O(h⁴), ideally 16
+
+
+def test_energy_balance_with_constant_torque():
+    # dE/dt = τ q̇1 without damping: E(t) − E(0) = τ (q1(t) − q1(0))
+    params = replace(P, link_damping_nms_per_rad=0.0)
+    out = _free_run(params, [0.0, 0.0, 0.0, 0.0], 3900.0, 1e-4, 10000, tau=0.05)
+    e = total_energy(params, out[:, :2], out[:, 2:], 3900.0)
+    np.testing.assert_allclose(e - e[0], 0.05 * (out[:, 0] - out[0, 0]), atol=1e-10)
+
+
+def test_damping_dissipates():
+    out = _free_run(P, [0.0, 0.05, 0.0, 0.0], 1000.0, 2.5e-4, 8000)
+    e = total_energy(P, out[:, :2], out[:, 2:], 1000.0)
+    assert np.all(np.diff(e) <= 1e-15)
+    assert e[-1] < 0.9 * e[0]
+
+
+def test_softest_link_oscillates_at_the_papers_6_65_hz():
+    # the paper's estimate removes the link's mass and holds the hub: a huge hub inertia
+    params = replace(P, link_mass_kg=0.0, link_inertia_kg_m2=0.0, motor_inertia_kg_m2=1e9,
+                     link_damping_nms_per_rad=0.0)
+    h, n = 1e-4, 20000
+    out = _free_run(params, [0.0, 1e-4, 0.0, 0.0], 140.0, h, n)
+    q2 = out[:, 1]
+    ups = np.flatnonzero((q2[:-1] < 0) & (q2[1:] >= 0))
+    # interpolate the zero crossings
+    tc = (ups + (-q2[ups]) / (q2[ups + 1] - q2[ups])) * h
+    freq = 1.0 / np.mean(np.diff(tc))
+    assert freq == pytest.approx(math.sqrt(140.0 / 0.08) / (2 * math.pi), rel=1e-4)
+    assert freq == pytest.approx(6.65, abs=0.01)
+
+
+def test_tip_deflection_inverts_eq_17():
+    q2 = np.linspace(-0.2, 0.2, 11)
+    d = tip_deflection(P, q2)
+    np.testing.assert_allclose(torsion_from_tip_deflection(P, d), q2, atol=1e-15)
+    assert tip_deflection(P, 0.001) == pytest.approx(P.prb_gamma * P.flexible_length_m * 0.001,
+                                                     rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("call", "needle"),
+    [
+        (lambda: mass_matrix(P, [0.0, math.nan]), "q must be finite"),
+        (lambda: mass_matrix(P, [0.0, 0.0, 0.0]), "q must have a last axis of length 2"),
+        (lambda: forward_dynamics(P, [0, 0], [0, 0], 0.0, -5.0), "k_link_n_per_m must be > 0"),
+        (lambda: forward_dynamics(P, [0, 0], [0, math.inf], 0.0, 5.0), "qdot must be finite"),
+        (lambda: forward_dynamics(P, [0, 0], [0, 0], math.nan, 5.0), "tau must be finite"),
+        (lambda: tip_deflection(P, 2.0), "q2 must satisfy"),
+    ],
+)
+def test_bad_input_names_the_argument(call, needle):
+    with pytest.raises(ValueError, match=needle):
+        call()

@@ -1,0 +1,82 @@
+"""Eq. (18), its inverse, eq. (2) and the eq. (88) schedule."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from vsl.params import RigParams
+from vsl.stiffness import (
+    link_stiffness_from_pressure,
+    pressure_from_link_stiffness,
+    scheduled_link_stiffness,
+    torsional_stiffness,
+)
+
+
+def test_end_points_of_eq_18():
+    # NOTES.md: K_L(0 Pa) ≈ 165.5 N/m, K_L(80 kPa) ≈ 4016 N/m; by hand from the coefficients
+    assert link_stiffness_from_pressure(0.0) == pytest.approx(264.3 + 2982.4 - 3081.2)
+    expected_80k = 264.3 + 2982.4 * math.exp(2.87e-6 * 8e4) - 3081.2 * math.exp(-2.85e-4 * 8e4)
+    assert link_stiffness_from_pressure(8e4) == pytest.approx(expected_80k)
+    assert link_stiffness_from_pressure(8e4) == pytest.approx(4016, abs=1)
+
+
+def test_monotonic_over_the_range():
+    p = np.linspace(0, 8e4, 10001)
+    assert np.all(np.diff(link_stiffness_from_pressure(p)) > 0)
+
+
+@given(st.floats(min_value=0.0, max_value=8e4))
+def test_inverse_round_trips(p):
+    k = link_stiffness_from_pressure(p)
+    assert pressure_from_link_stiffness(k) == pytest.approx(p, abs=1e-6 * 8e4)
+
+
+def test_inverse_is_vectorised_and_matches_brentq():
+    from scipy.optimize import brentq
+
+    k = np.array([200.0, 1000.0, 2500.0, 3900.0])
+    p = pressure_from_link_stiffness(k)
+    for ki, pi in zip(k, p, strict=True):
+        ref = brentq(lambda x, ki=ki: link_stiffness_from_pressure(x) - ki, 0, 8e4, xtol=1e-9)
+        assert pi == pytest.approx(ref, abs=1e-5)
+
+
+@pytest.mark.parametrize("k", [140.0, 100.0, 5000.0])
+def test_inverse_rejects_targets_outside_the_model(k):
+    with pytest.raises(ValueError, match=r"k_link_n_per_m must be within eq. \(18\)'s range"):
+        pressure_from_link_stiffness(k)
+
+
+def test_negative_or_nan_pressure_rejected():
+    with pytest.raises(ValueError, match="pressure_pa must be ≥ 0"):
+        link_stiffness_from_pressure(-1.0)
+    with pytest.raises(ValueError, match="pressure_pa must be finite"):
+        link_stiffness_from_pressure([0.0, math.nan])
+
+
+def test_torsional_stiffness_is_eq_2_and_energy_consistent():
+    p = RigParams()
+    k_l = 1000.0
+    k = torsional_stiffness(k_l, p)
+    gl = p.prb_gamma * p.flexible_length_m
+    # eq. (1): four springs store the energy of the lateral spring at tip deflection γL q2
+    q2 = 1e-4
+    assert 4 * 0.5 * k * q2**2 == pytest.approx(0.5 * k_l * (gl * math.sin(q2)) ** 2, rel=1e-6)
+    with pytest.raises(ValueError, match="k_link_n_per_m must be > 0"):
+        torsional_stiffness(-1.0, p)
+
+
+def test_schedule_eq_88():
+    v = np.array([0.0, 0.5, 1.0, -1.0, 2.0])
+    k = scheduled_link_stiffness(v, 1.0, 140.0, 3900.0)
+    np.testing.assert_allclose(k, [3900.0, 2020.0, 140.0, 140.0, 140.0])
+    with pytest.raises(ValueError, match="v_limit_rad_s must be > 0"):
+        scheduled_link_stiffness(0.1, 0.0, 140.0, 3900.0)
+    with pytest.raises(ValueError, match="k_max must be ≥ k_min"):
+        scheduled_link_stiffness(0.1, 1.0, 3900.0, 140.0)
+    with pytest.raises(ValueError, match="speed_rad_s must be finite"):
+        scheduled_link_stiffness(math.nan, 1.0, 140.0, 3900.0)
