@@ -12,8 +12,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# Until the lab server exists (issue 4), the main job is the paper's motion test in simulation.
 serve: $(STAMP)
-	$(BIN)/vsl-lab serve
+	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py
 
 test: $(STAMP)
 	$(BIN)/ruff check backend tests experiments benchmarks

@@ -57,6 +57,22 @@ def accelerations(coeffs, q2, qd1, qd2, tau, k_link):
 
 
 @njit(cache=True)
+def linearizing_terms(coeffs, q2, qd1, qd2, k_link):
+    """M̄ and the bias b of eqs. (23)–(24): τ = M̄ v + b makes q̈1 = v.
+
+    M̄ = M11 − M12²/M22 and b = C̄1 q̇1 + C̄2 q̇2 + K̄ with C̄1 = C11 − M12 C21/M22, C̄2 = C12,
+    K̄ = −4 M12 K q2/M22, extended by the link damping term −M12 d_l q̇2/M22 when d_l > 0.
+    """
+    m11, m12, m22 = mass_entries(coeffs, q2)
+    c11, c12, c21 = coriolis_entries(coeffs, q2, qd1, qd2)
+    four_k = spring_coefficient(coeffs, k_link)
+    m_bar = m11 - m12 * m12 / m22
+    bias = (c11 - m12 * c21 / m22) * qd1 + c12 * qd2 \
+        - m12 * (four_k * q2 + coeffs[DAMPING] * qd2) / m22
+    return m_bar, bias
+
+
+@njit(cache=True)
 def energy(coeffs, q2, qd1, qd2, k_link):
     """Total energy T + U [J]: ½ q̇ᵀ M q̇ (eq. 7) + 2K q2² (eq. 9)."""
     m11, m12, m22 = mass_entries(coeffs, q2)

@@ -1,9 +1,9 @@
 """Compiled closed-loop loop of the motion test: controller at the control rate, RK4 plant below it.
 
 The plant state is [q1, q2, q̇1, q̇2, p] with p the regulator's pressure [Pa]; within one control
-cycle the torque command is held (zero-order hold) and the plant takes ``n_sub`` RK4 steps.
-The pressure follows its command through an exact first-order lag per sub-step, and the link
-stiffness over a sub-step is eq. (18) at the sub-step's starting pressure.
+cycle the torque and pressure commands are held (zero-order hold) and the plant takes ``n_sub``
+RK4 steps. The pressure follows its command with a first-order lag integrated with the rest of
+the state, and sets the link stiffness by eq. (18) at every RK4 stage.
 """
 
 from __future__ import annotations
@@ -25,36 +25,44 @@ N_CHANNELS = 10
 
 
 @njit(cache=True)
-def _derivs(coeffs, q2, qd1, qd2, tau_motor, k_link, fc, fv, veps):
+def _derivs(coeffs, q2, qd1, qd2, p, tau_motor, fc, fv, veps, p_cmd, lag, k_fixed):
     friction = fv * qd1 + fc * np.tanh(qd1 / veps)
+    k_link = k_fixed if k_fixed > 0.0 else k.link_stiffness(p)
     a1, a2 = k.accelerations(coeffs, q2, qd1, qd2, tau_motor - friction, k_link)
-    return qd1, qd2, a1, a2
+    dp = (p_cmd - p) / lag if lag > 0.0 else 0.0
+    return qd1, qd2, a1, a2, dp
 
 
 @njit(cache=True)
-def rk4_step(coeffs, x, tau, k_link, fc, fv, veps, h):
-    """Advance x = [q1, q2, q̇1, q̇2] (in place) by one RK4 step of length h [s]."""
-    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
-    k1 = _derivs(coeffs, q2, w1, w2, tau, k_link, fc, fv, veps)
+def rk4_step(coeffs, x, tau, fc, fv, veps, p_cmd, lag, k_fixed, h):
+    """Advance x = [q1, q2, q̇1, q̇2, p] (in place) by one RK4 step of length h [s].
+
+    The pressure p [Pa] obeys ṗ = (p_cmd − p)/lag and sets K_L by eq. (18) at every stage;
+    with ``lag == 0`` it is held at its value. ``k_fixed > 0`` overrides K_L [N/m], for checks
+    of the model at stiffnesses eq. (18) cannot reach.
+    """
+    q1, q2, w1, w2, p = x[0], x[1], x[2], x[3], x[4]
+    k1 = _derivs(coeffs, q2, w1, w2, p, tau, fc, fv, veps, p_cmd, lag, k_fixed)
     k2 = _derivs(coeffs, q2 + 0.5 * h * k1[1], w1 + 0.5 * h * k1[2], w2 + 0.5 * h * k1[3],
-                 tau, k_link, fc, fv, veps)
+                 p + 0.5 * h * k1[4], tau, fc, fv, veps, p_cmd, lag, k_fixed)
     k3 = _derivs(coeffs, q2 + 0.5 * h * k2[1], w1 + 0.5 * h * k2[2], w2 + 0.5 * h * k2[3],
-                 tau, k_link, fc, fv, veps)
+                 p + 0.5 * h * k2[4], tau, fc, fv, veps, p_cmd, lag, k_fixed)
     k4 = _derivs(coeffs, q2 + h * k3[1], w1 + h * k3[2], w2 + h * k3[3],
-                 tau, k_link, fc, fv, veps)
+                 p + h * k3[4], tau, fc, fv, veps, p_cmd, lag, k_fixed)
     x[0] = q1 + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
     x[1] = q2 + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
     x[2] = w1 + h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
     x[3] = w2 + h / 6.0 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    x[4] = p + h / 6.0 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
 
 
 @njit(cache=True)
 def integrate_free(coeffs, x0, tau, k_link, h, n_steps, out):
-    """Open-loop plant, constant torque and stiffness, no friction: out[i] = state after i steps."""
+    """Open-loop plant, constant torque and K_L, no friction: out[i] = state after i steps."""
     x = x0.copy()
     out[0] = x
     for i in range(n_steps):
-        rk4_step(coeffs, x, tau, k_link, 0.0, 0.0, 1.0, h)
+        rk4_step(coeffs, x, tau, 0.0, 0.0, 1.0, 0.0, 0.0, k_link, h)
         out[i + 1] = x
 
 
@@ -66,7 +74,7 @@ def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out):
     fc, fv, veps = plant[P_FC], plant[P_FV], plant[P_VEPS]
     n_sub = int(plant[P_NSUB])
     h = plant[P_DT] / n_sub
-    decay = 1.0 - np.exp(-h / plant[P_LAG]) if plant[P_LAG] > 0.0 else 1.0
+    lag = plant[P_LAG]
     enc = plant[P_ENC]
     tau_max = plant[P_TAU_MAX]
     tau_dist = plant[P_DIST]
@@ -82,7 +90,7 @@ def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out):
         out[i, CH_Q1_DOT_REF], out[i, CH_Q2], out[i, CH_TIP] = ref[i, 1], x[1], tip
         out[i, CH_TAU], out[i, CH_K_LINK], out[i, CH_PRESSURE] = tau, k_meas, x[4]
         out[i, CH_DIST] = ctl_state[S_X3]
+        if lag <= 0.0:
+            x[4] = p_cmd[i]
         for _ in range(n_sub):
-            k_link = k.link_stiffness(x[4])
-            rk4_step(coeffs, x, tau + tau_dist, k_link, fc, fv, veps, h)
-            x[4] += (p_cmd[i] - x[4]) * decay
+            rk4_step(coeffs, x, tau + tau_dist, fc, fv, veps, p_cmd[i], lag, 0.0, h)

@@ -3,7 +3,7 @@
 All three compute the motor torque by nominal input–output feedback linearisation (eq. 32),
 
     τ = M̄ v + C̄1 q̇1 + C̄2 q̇2 + K̄,   M̄ = M11 − M12²/M22,  C̄1 = C11 − M12 C21/M22,
-    C̄2 = C12,  K̄ = −4 M12 K q2 / M22,
+    C̄2 = C12,  K̄ = −4 M12 K q2 / M22  (− M12 d_l q̇2 / M22 for the link damping d_l we model),
 
 from *nominal* parameters, once per cycle with zero-order hold, and differ in v:
 
@@ -29,10 +29,10 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 from numba import njit
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from vsl import _kernels as k
-from vsl._validate import check_finite, check_positive
+from vsl._validate import check_finite, check_positive, finite_array, state_vector
 from vsl.model import model_coefficients
 from vsl.params import RigParams
 
@@ -173,24 +173,21 @@ def controller_step(cfg, st, q1_m, q2_m, k_link_m, qd, qd_dot, qd_ddot):
     v = qd_ddot - cfg[C_KP] * (q1_m - qd) - cfg[C_KD] * (q1d - qd_dot)  # eq. (26)
     if kind >= 1:
         v -= st[S_X3]  # eq. (42)
-    m11, m12, m22 = k.mass_entries(coeffs, q2_m)
-    c11, c12, c21 = k.coriolis_entries(coeffs, q2_m, q1d, q2d)
-    four_k = k.spring_coefficient(coeffs, k_link_m)
     if kind == 2:
-        eps = m22 / four_k  # eq. (46)
+        _, m12, m22 = k.mass_entries(coeffs, q2_m)
+        _, _, c21 = k.coriolis_entries(coeffs, q2_m, q1d, q2d)
+        eps = m22 / k.spring_coefficient(coeffs, k_link_m)  # eq. (46)
         h_s = -(m12 * v + c21 * q1d) / m22  # eq. (52)
         y1 = q2_m / eps - h_s
         y2 = q2d
         v += m22 / m12 * (cfg[C_A1] * y1 + cfg[C_A2] * y2)  # eqs. (49), (55)
-    m_bar = m11 - m12 * m12 / m22  # eq. (23)
-    c1_bar = c11 - m12 * c21 / m22
-    k_bar = -m12 * four_k * q2_m / m22
-    tau = m_bar * v + c1_bar * q1d + c12 * q2d + k_bar  # eq. (32)
+    m_bar, bias = k.linearizing_terms(coeffs, q2_m, q1d, q2d, k_link_m)
+    tau = m_bar * v + bias  # eq. (32)
     tau_max = cfg[C_TAU_MAX]
     tau = min(max(tau, -tau_max), tau_max)
 
     if kind >= 1:  # ESO update with v actually applied (eq. 41)
-        v_applied = (tau - c1_bar * q1d - c12 * q2d - k_bar) / m_bar
+        v_applied = (tau - bias) / m_bar
         x1, x2, x3 = st[S_X1], st[S_X2], st[S_X3]
         st[S_X1] = cfg[C_PHI] * x1 + cfg[C_PHI + 1] * x2 + cfg[C_PHI + 2] * x3 \
             + cfg[C_GAM] * v_applied + cfg[C_GAM + 1] * q1_m
@@ -199,6 +196,23 @@ def controller_step(cfg, st, q1_m, q2_m, k_link_m, qd, qd_dot, qd_ddot):
         st[S_X3] = cfg[C_PHI + 6] * x1 + cfg[C_PHI + 7] * x2 + cfg[C_PHI + 8] * x3 \
             + cfg[C_GAM + 4] * v_applied + cfg[C_GAM + 5] * q1_m
     return tau
+
+
+def feedback_linearizing_torque(
+    params: RigParams, q: ArrayLike, qdot: ArrayLike, k_link_n_per_m: ArrayLike, v: ArrayLike
+) -> NDArray[np.float64]:
+    """Motor torque [N·m] of eq. (24) that gives the hub the acceleration ``v`` [rad/s²].
+
+    With the true parameters, ``forward_dynamics(params, q, qdot, tau, k)[..., 0] == v``.
+    """
+    qv, qd = state_vector("q", q), state_vector("qdot", qdot)
+    kl = finite_array("k_link_n_per_m", k_link_n_per_m)
+    if np.any(kl <= 0):
+        raise ValueError(f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(kl))}")
+    m_bar, bias = k.linearizing_terms.py_func(
+        model_coefficients(params), qv[..., 1], qd[..., 0], qd[..., 1], kl
+    )
+    return np.asarray(m_bar * finite_array("v", v) + bias)
 
 
 @dataclass

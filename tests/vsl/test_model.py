@@ -106,9 +106,10 @@ def test_single_state_shapes():
 
 
 def _free_run(params, x0, k_link, h, n, tau=0.0):
-    out = np.empty((n + 1, 4))
-    sk.integrate_free(model_coefficients(params), np.asarray(x0, float), tau, k_link, h, n, out)
-    return out
+    out = np.empty((n + 1, 5))
+    x = np.append(np.asarray(x0, float), 0.0)  # the pressure entry is unused at fixed K_L
+    sk.integrate_free(model_coefficients(params), x, tau, k_link, h, n, out)
+    return out[:, :4]
 
 
 def test_energy_is_conserved_without_torque_friction_or_damping():

@@ -184,8 +184,11 @@ def test_replanning_from_part_way_keeps_the_remaining_time():
         t0 = rng.uniform(0, tr.duration_s)
         p, vel, acc, _ = tr.sample(np.array(t0))
         online = plan_to_rest(float(p), float(vel), float(acc), case[0], *case[1:])
-        assert online.duration_s == pytest.approx(tr.duration_s - t0, rel=1e-6,
-                                                  abs=1e-6 * tr.duration_s)
+        # near rest the remaining time goes as the cube root of the remaining distance, so a
+        # rounding error δp of the sampled position moves it by up to ~(δp/JC)^(1/3)
+        dp = 1e-15 * max(abs(case[0]), 1.0)
+        tol = 4 * (dp / case[3]) ** (1 / 3) + 1e-9
+        assert online.duration_s == pytest.approx(tr.duration_s - t0, rel=1e-6, abs=tol)
 
 
 def test_replanning_from_a_fast_state_brakes_and_stops_at_the_target():
