@@ -11,18 +11,18 @@ compiled version, and every equation is written once, here.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from vsl._jit import njit
 
 ALPHA, BETA, DELTA, SPRING, DAMPING, GAMMA_L = range(6)
 
 
-@njit(cache=True)
+@njit
 def link_stiffness(pressure_pa):
     """Lateral link stiffness K_L [N/m] at pressure difference p [Pa], eq. (18)."""
     return 264.3 + 2982.4 * np.exp(2.87e-6 * pressure_pa) - 3081.2 * np.exp(-2.85e-4 * pressure_pa)
 
 
-@njit(cache=True)
+@njit
 def mass_entries(coeffs, q2):
     """M11, M12 (= M21), M22 of eq. (8): M11 = α + 2β cos q2, M12 = δ + β cos q2, M22 = δ."""
     c2 = np.cos(q2)
@@ -32,20 +32,20 @@ def mass_entries(coeffs, q2):
     return m11, m12, m22
 
 
-@njit(cache=True)
+@njit
 def coriolis_entries(coeffs, q2, qd1, qd2):
     """C11, C12, C21 of eqs. (12), (15) with h = −β sin q2 (C22 = 0, eq. 16)."""
     h = -coeffs[BETA] * np.sin(q2)
     return h * qd2, h * (qd1 + qd2), -h * qd1
 
 
-@njit(cache=True)
+@njit
 def spring_coefficient(coeffs, k_link):
     """4K [N·m/rad], the combined stiffness of the four PRB springs, K = ¼ K_L γ² L² (eq. 2)."""
     return 4.0 * coeffs[SPRING] * k_link
 
 
-@njit(cache=True)
+@njit
 def accelerations(coeffs, q2, qd1, qd2, tau, k_link):
     """q̈ from eq. (16), M q̈ = [τ, 0] − C q̇ − [0, 4K q2] − [0, d q̇2], by a closed-form 2×2 solve."""
     m11, m12, m22 = mass_entries(coeffs, q2)
@@ -56,7 +56,7 @@ def accelerations(coeffs, q2, qd1, qd2, tau, k_link):
     return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
-@njit(cache=True)
+@njit
 def linearizing_terms(coeffs, q2, qd1, qd2, k_link):
     """M̄ and the bias b of eqs. (23)–(24): τ = M̄ v + b makes q̈1 = v.
 
@@ -72,7 +72,7 @@ def linearizing_terms(coeffs, q2, qd1, qd2, k_link):
     return m_bar, bias
 
 
-@njit(cache=True)
+@njit
 def energy(coeffs, q2, qd1, qd2, k_link):
     """Total energy T + U [J]: ½ q̇ᵀ M q̇ (eq. 7) + 2K q2² (eq. 9)."""
     m11, m12, m22 = mass_entries(coeffs, q2)

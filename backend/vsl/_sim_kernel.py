@@ -9,7 +9,7 @@ the state, and sets the link stiffness by eq. (18) at every RK4 stage.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from vsl._jit import njit
 
 from vsl import _kernels as k
 from vsl.control import S_X3, controller_step
@@ -24,7 +24,7 @@ PLANT_CFG_SIZE = 15
 N_CHANNELS = 10
 
 
-@njit(cache=True)
+@njit
 def _derivs(coeffs, q2, qd1, qd2, p, tau_motor, fc, fv, veps, p_cmd, lag, k_fixed):
     friction = fv * qd1 + fc * np.tanh(qd1 / veps)
     k_link = k_fixed if k_fixed > 0.0 else k.link_stiffness(p)
@@ -33,7 +33,7 @@ def _derivs(coeffs, q2, qd1, qd2, p, tau_motor, fc, fv, veps, p_cmd, lag, k_fixe
     return qd1, qd2, a1, a2, dp
 
 
-@njit(cache=True)
+@njit
 def rk4_step(coeffs, x, tau, fc, fv, veps, p_cmd, lag, k_fixed, h):
     """Advance x = [q1, q2, q̇1, q̇2, p] (in place) by one RK4 step of length h [s].
 
@@ -56,7 +56,7 @@ def rk4_step(coeffs, x, tau, fc, fv, veps, p_cmd, lag, k_fixed, h):
     x[4] = p + h / 6.0 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
 
 
-@njit(cache=True)
+@njit
 def integrate_free(coeffs, x0, tau, k_link, h, n_steps, out):
     """Open-loop plant, constant torque and K_L, no friction: out[i] = state after i steps."""
     x = x0.copy()
@@ -66,7 +66,7 @@ def integrate_free(coeffs, x0, tau, k_link, h, n_steps, out):
         out[i + 1] = x
 
 
-@njit(cache=True)
+@njit
 def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out):
     """Run len(p_cmd) control cycles from plant state x (5 entries); fill out[:, :N_CHANNELS]."""
     coeffs = plant[P_COEF:P_COEF + 6]

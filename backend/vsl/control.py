@@ -10,7 +10,9 @@ from *nominal* parameters, once per cycle with zero-order hold, and differ in v:
 - ``PD``:      v = q̈d − K_P (q1 − qd) − K_D (q̇1 − q̇d)                           (eq. 26)
 - ``PDESO``:   the same minus the disturbance estimate x̂3 of a linear ESO              (eq. 42)
 - ``PDESODF``: plus the deflection feedback u_s = (M22/M21)(α1 y1 + α2 y2),
-               y1 = q2/ε − h_s, y2 = q̇2, ε = M22/(4K), h_s = −(M21 v̄ + C21 q̇1)/M22  (eqs. 49–55)
+               y1 = q2/ε − h_s, y2 = q̇2, ε = M22/(4K), h_s = −(M21 q̈1 + C21 q̇1)/M22  (eqs. 49–55)
+               with q̈1 = v̄ + x̂3 on the slow manifold (eq. 50; the paper's eq. 52 has v̄ alone,
+               kept as ``slow_manifold="paper"``)
 
 Choices the paper leaves open, made here: the ESO is discretised by pole mapping on the exact
 zero-order-hold model of the extended plant (``eso_discretization="pole_mapped"``; forward Euler
@@ -28,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 import scipy.linalg
-from numba import njit
+from vsl._jit import njit
 from numpy.typing import ArrayLike, NDArray
 
 from vsl import _kernels as k
@@ -45,7 +47,8 @@ C_PHI = 7  # 9 entries, row-major Φ
 C_GAM = 16  # 6 entries, row-major Γ (3 × [v, y])
 C_COEF = 22  # 6 model coefficients
 C_DT = 28
-CFG_SIZE = 29
+C_MANIFOLD = 29
+CFG_SIZE = 30
 # state vector layout
 S_X1, S_X2, S_X3, S_Q1_PREV, S_Q1D, S_Q2_PREV, S_Q2D, S_INIT = range(8)
 STATE_SIZE = 8
@@ -68,6 +71,14 @@ class ControllerGains:
     derivative_cutoff_hz: float = 100.0
     """Cut-off of the low-pass on differentiated encoder and strain-gauge signals [Hz].
     Assumption; the paper does not say how it obtains q̇1 and q̇2."""
+    slow_manifold: Literal["paper", "with_disturbance"] = "with_disturbance"
+    """How the slow manifold h_s of eq. (52) is computed.
+
+    ``"with_disturbance"`` (default): from v̄ + x̂3, the hub acceleration of the slow system
+    (50), q̈1 = v̄ + d. ``"paper"``: from v̄ alone, as eqs. (48)–(52) are written, which took
+    q̈1 = v in the internal dynamics (45) and so dropped d. Then u_s = α1 v̄ at rest, the
+    ESO's compensation is scaled by 1 + α1, a disturbance d leaves an error α1 d / ((1+α1) K_P),
+    and at 2 kHz the loop is unstable for K_L ≳ 3000 N/m (experiments/README.md)."""
     eso_discretization: Literal["pole_mapped", "euler", "zoh_input"] = "pole_mapped"
     """How the continuous ESO (41) is discretised at the control rate (see :func:`eso_matrices`)."""
 
@@ -82,6 +93,9 @@ class ControllerGains:
             raise ValueError(f"alpha1 must be > -1 (α1 + 1 > 0), got {self.alpha1}")
         check_positive("alpha2", self.alpha2)
         check_positive("derivative_cutoff_hz", self.derivative_cutoff_hz)
+        if self.slow_manifold not in ("paper", "with_disturbance"):
+            raise ValueError("slow_manifold must be 'paper' or 'with_disturbance', "
+                             f"got {self.slow_manifold!r}")
         if self.eso_discretization not in ("pole_mapped", "euler", "zoh_input"):
             raise ValueError("eso_discretization must be 'pole_mapped', 'euler' or 'zoh_input', "
                              f"got {self.eso_discretization!r}")
@@ -149,10 +163,11 @@ def controller_config(
     cfg[C_GAM:C_GAM + 6] = gam.ravel()
     cfg[C_COEF:C_COEF + 6] = model_coefficients(nominal)
     cfg[C_DT] = dt
+    cfg[C_MANIFOLD] = 1.0 if gains.slow_manifold == "with_disturbance" else 0.0
     return cfg
 
 
-@njit(cache=True)
+@njit
 def controller_step(cfg, st, q1_m, q2_m, k_link_m, qd, qd_dot, qd_ddot):
     """One control cycle: update the estimates in ``st`` and return the torque command [N·m]."""
     dt = cfg[C_DT]
@@ -177,7 +192,8 @@ def controller_step(cfg, st, q1_m, q2_m, k_link_m, qd, qd_dot, qd_ddot):
         _, m12, m22 = k.mass_entries(coeffs, q2_m)
         _, _, c21 = k.coriolis_entries(coeffs, q2_m, q1d, q2d)
         eps = m22 / k.spring_coefficient(coeffs, k_link_m)  # eq. (46)
-        h_s = -(m12 * v + c21 * q1d) / m22  # eq. (52)
+        q1dd_slow = v + st[S_X3] * cfg[C_MANIFOLD]  # v̄ + d̂ (eq. 50) or v̄ (eq. 52 as printed)
+        h_s = -(m12 * q1dd_slow + c21 * q1d) / m22  # eq. (52)
         y1 = q2_m / eps - h_s
         y2 = q2d
         v += m22 / m12 * (cfg[C_A1] * y1 + cfg[C_A2] * y2)  # eqs. (49), (55)

@@ -142,3 +142,21 @@ def test_controller_validates_kind_rate_and_inputs():
         Controller("PD").step(math.nan, 0.0, 1000.0, 0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="k_link_n_per_m must be > 0"):
         Controller("PD").step(0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
+
+
+def _rest_error(slow_manifold, tau_d=0.01):
+    imp = replace(Imperfections.none(), disturbance_torque_nm=tau_d)
+    exp = MotionExperiment(controller="PDESODF", target_angle_rad=0.0, settle_s=3.0,
+                           stiffness_mode="constant", k_constant_n_per_m=1000.0,
+                           imperfections=imp, gains=ControllerGains(slow_manifold=slow_manifold))
+    return abs(float(simulate_motion(exp, replace(P, link_damping_nms_per_rad=0.2)).q1_rad[-1]))
+
+
+def test_deflection_feedback_as_printed_leaves_a_disturbance_error():
+    # eq. (52) with v̄ alone makes u_s = α1 v̄ at rest, so v = (1+α1) v̄ and with q̈1 = v + d = 0,
+    # x̂3 = d: K_P e = −α1 d / (1 + α1), d = τ_d / M̄
+    m = mass_matrix(P, [0.0, 0.0])
+    m_bar = m[0, 0] - m[0, 1] ** 2 / m[1, 1]
+    expected = 0.5 / 1.5 * 0.01 / (m_bar * 25.0)
+    assert _rest_error("paper") == pytest.approx(expected, rel=1e-3)
+    assert _rest_error("with_disturbance") < 1e-6

@@ -1,0 +1,34 @@
+"""numba's ``njit`` with an on-disk cache keyed by the source of every compiled module.
+
+numba's own cache is keyed per file and does not notice when a function it inlined from
+another file changed (``run_motion`` calls ``controller_step`` from ``control.py``), so a stale
+loop could run after an edit. Putting the cache in a directory named by a hash of all the
+compiled sources makes any edit start a fresh cache.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+_COMPILED_SOURCES = ("_kernels.py", "control.py", "_sim_kernel.py")
+
+
+def _cache_dir() -> str:
+    digest = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in _COMPILED_SOURCES:
+        digest.update((here / name).read_bytes())
+    digest.update(numba.__version__.encode())
+    base = os.environ.get("VSL_NUMBA_CACHE_DIR") or os.path.join(
+        os.path.expanduser("~"), ".cache", "vsl-lab", "numba"
+    )
+    return os.path.join(base, digest.hexdigest()[:16])
+
+
+numba.config.CACHE_DIR = _cache_dir()  # type: ignore[attr-defined]
+njit = functools.partial(numba.njit, cache=True)
