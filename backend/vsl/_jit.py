@@ -8,10 +8,11 @@ compiled sources makes any edit start a fresh cache.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numba
 
@@ -31,4 +32,8 @@ def _cache_dir() -> str:
 
 
 numba.config.CACHE_DIR = _cache_dir()  # type: ignore[attr-defined]
-njit = functools.partial(numba.njit, cache=True)
+
+
+def njit(func: Callable[..., Any]) -> Any:
+    """Compile ``func`` in nopython mode with the on-disk cache; ``.py_func`` is the original."""
+    return numba.njit(cache=True)(func)

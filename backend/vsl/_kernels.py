@@ -11,6 +11,7 @@ compiled version, and every equation is written once, here.
 from __future__ import annotations
 
 import numpy as np
+
 from vsl._jit import njit
 
 ALPHA, BETA, DELTA, SPRING, DAMPING, GAMMA_L = range(6)

@@ -9,9 +9,9 @@ the state, and sets the link stiffness by eq. (18) at every RK4 stage.
 from __future__ import annotations
 
 import numpy as np
-from vsl._jit import njit
 
 from vsl import _kernels as k
+from vsl._jit import njit
 from vsl.control import S_X3, controller_step
 
 # plant configuration vector layout

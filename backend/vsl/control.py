@@ -30,10 +30,10 @@ from typing import Literal
 
 import numpy as np
 import scipy.linalg
-from vsl._jit import njit
 from numpy.typing import ArrayLike, NDArray
 
 from vsl import _kernels as k
+from vsl._jit import njit
 from vsl._validate import check_finite, check_positive, finite_array, state_vector
 from vsl.model import model_coefficients
 from vsl.params import RigParams

@@ -65,8 +65,9 @@ def closed_loop_spectral_radius(
         h = 1e-7
         e = np.zeros(n)
         e[i] = h
-        jac[:, i] = (_one_cycle(base + e, coeffs, cfg, k_link_n_per_m, plant_substeps, dt)
-                     - _one_cycle(base - e, coeffs, cfg, k_link_n_per_m, plant_substeps, dt)) / (2 * h)
+        up = _one_cycle(base + e, coeffs, cfg, k_link_n_per_m, plant_substeps, dt)
+        down = _one_cycle(base - e, coeffs, cfg, k_link_n_per_m, plant_substeps, dt)
+        jac[:, i] = (up - down) / (2 * h)
     if controller == "PD":  # the ESO's memory is unused by PD: leave out its frozen states
         keep = [i for i in range(n) if i not in (4, 5, 6)]
         jac = jac[np.ix_(keep, keep)]

@@ -1,4 +1,4 @@
-"""The PRBM model against an independent symbolic Lagrangian, its structural properties and energy."""
+"""The PRBM model against an independent symbolic Lagrangian, its structure and its energy."""
 
 import functools
 import math
