@@ -2,8 +2,8 @@
 
 The plant state is [q1, q2, q̇1, q̇2, p] with p the regulator's pressure [Pa]; within one control
 cycle the torque and pressure commands are held (zero-order hold) and the plant takes ``n_sub``
-RK4 steps. The pressure follows its command with a first-order lag integrated with the rest of
-the state, and sets the link stiffness by eq. (18) at every RK4 stage.
+RK4 steps. The pressure follows its command through a first-order lag, solved exactly, and sets
+the link stiffness by eq. (18) at the RK4 stages' times.
 """
 
 from __future__ import annotations
@@ -25,35 +25,31 @@ N_CHANNELS = 10
 
 
 @njit
-def _derivs(coeffs, q2, qd1, qd2, p, tau_motor, fc, fv, veps, p_cmd, lag, k_fixed):
+def _derivs(coeffs, q2, qd1, qd2, tau_motor, fc, fv, veps, k_link):
     friction = fv * qd1 + fc * np.tanh(qd1 / veps)
-    k_link = k_fixed if k_fixed > 0.0 else k.link_stiffness(p)
     a1, a2 = k.accelerations(coeffs, q2, qd1, qd2, tau_motor - friction, k_link)
-    dp = (p_cmd - p) / lag if lag > 0.0 else 0.0
-    return qd1, qd2, a1, a2, dp
+    return qd1, qd2, a1, a2
 
 
 @njit
-def rk4_step(coeffs, x, tau, fc, fv, veps, p_cmd, lag, k_fixed, h):
-    """Advance x = [q1, q2, q̇1, q̇2, p] (in place) by one RK4 step of length h [s].
+def rk4_step(coeffs, x, tau, fc, fv, veps, k_start, k_mid, k_end, h):
+    """Advance x = [q1, q2, q̇1, q̇2, ...] (in place) by one RK4 step of length h [s].
 
-    The pressure p [Pa] obeys ṗ = (p_cmd − p)/lag and sets K_L by eq. (18) at every stage;
-    with ``lag == 0`` it is held at its value. ``k_fixed > 0`` overrides K_L [N/m], for checks
-    of the model at stiffnesses eq. (18) cannot reach.
+    ``k_start``, ``k_mid``, ``k_end`` are the link stiffness K_L [N/m] at the start, middle and
+    end of the step (known in closed form from the pressure's first-order response).
     """
-    q1, q2, w1, w2, p = x[0], x[1], x[2], x[3], x[4]
-    k1 = _derivs(coeffs, q2, w1, w2, p, tau, fc, fv, veps, p_cmd, lag, k_fixed)
+    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
+    k1 = _derivs(coeffs, q2, w1, w2, tau, fc, fv, veps, k_start)
     k2 = _derivs(coeffs, q2 + 0.5 * h * k1[1], w1 + 0.5 * h * k1[2], w2 + 0.5 * h * k1[3],
-                 p + 0.5 * h * k1[4], tau, fc, fv, veps, p_cmd, lag, k_fixed)
+                 tau, fc, fv, veps, k_mid)
     k3 = _derivs(coeffs, q2 + 0.5 * h * k2[1], w1 + 0.5 * h * k2[2], w2 + 0.5 * h * k2[3],
-                 p + 0.5 * h * k2[4], tau, fc, fv, veps, p_cmd, lag, k_fixed)
+                 tau, fc, fv, veps, k_mid)
     k4 = _derivs(coeffs, q2 + h * k3[1], w1 + h * k3[2], w2 + h * k3[3],
-                 p + h * k3[4], tau, fc, fv, veps, p_cmd, lag, k_fixed)
+                 tau, fc, fv, veps, k_end)
     x[0] = q1 + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
     x[1] = q2 + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
     x[2] = w1 + h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
     x[3] = w2 + h / 6.0 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-    x[4] = p + h / 6.0 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
 
 
 @njit
@@ -62,7 +58,7 @@ def integrate_free(coeffs, x0, tau, k_link, h, n_steps, out):
     x = x0.copy()
     out[0] = x
     for i in range(n_steps):
-        rk4_step(coeffs, x, tau, 0.0, 0.0, 1.0, 0.0, 0.0, k_link, h)
+        rk4_step(coeffs, x, tau, 0.0, 0.0, 1.0, k_link, k_link, k_link, h)
         out[i + 1] = x
 
 
@@ -75,22 +71,37 @@ def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out):
     n_sub = int(plant[P_NSUB])
     h = plant[P_DT] / n_sub
     lag = plant[P_LAG]
+    decay_mid = np.exp(-0.5 * h / lag) if lag > 0.0 else 0.0
+    decay_end = decay_mid * decay_mid
     enc = plant[P_ENC]
     tau_max = plant[P_TAU_MAX]
     tau_dist = plant[P_DIST]
+    if lag <= 0.0:
+        x[4] = p_cmd[0]
+    k_now = k.link_stiffness(x[4])
     for i in range(p_cmd.shape[0]):
         q1_m = np.round(x[0] / enc) * enc if enc > 0.0 else x[0]
         tip = gl * np.tan(x[1])
         q2_m = np.arctan((tip + gauge_noise[i]) / gl)  # eq. (17)
-        k_meas = k.link_stiffness(x[4])
-        tau = controller_step(ctl_cfg, ctl_state, q1_m, q2_m, k_meas,
+        tau = controller_step(ctl_cfg, ctl_state, q1_m, q2_m, k_now,
                               ref[i, 0], ref[i, 1], ref[i, 2])
         tau = min(max(tau, -tau_max), tau_max)
         out[i, CH_Q1], out[i, CH_Q1_REF], out[i, CH_Q1_DOT] = x[0], ref[i, 0], x[2]
         out[i, CH_Q1_DOT_REF], out[i, CH_Q2], out[i, CH_TIP] = ref[i, 1], x[1], tip
-        out[i, CH_TAU], out[i, CH_K_LINK], out[i, CH_PRESSURE] = tau, k_meas, x[4]
+        out[i, CH_TAU], out[i, CH_K_LINK], out[i, CH_PRESSURE] = tau, k_now, x[4]
         out[i, CH_DIST] = ctl_state[S_X3]
-        if lag <= 0.0:
-            x[4] = p_cmd[i]
+        target = p_cmd[i]
         for _ in range(n_sub):
-            rk4_step(coeffs, x, tau + tau_dist, fc, fv, veps, p_cmd[i], lag, 0.0, h)
+            # first-order regulator, solved exactly: p(s) = p_cmd + (p0 − p_cmd) e^(−s/lag)
+            gap = x[4] - target
+            if gap == 0.0:
+                k_mid = k_end = k_now
+            elif lag <= 0.0:
+                x[4] = target
+                k_mid = k_end = k_now = k.link_stiffness(target)
+            else:
+                k_mid = k.link_stiffness(target + gap * decay_mid)
+                x[4] = target + gap * decay_end
+                k_end = k.link_stiffness(x[4])
+            rk4_step(coeffs, x, tau + tau_dist, fc, fv, veps, k_now, k_mid, k_end, h)
+            k_now = k_end

@@ -120,8 +120,10 @@ class MotionExperiment:
     """Link stiffness in "constant" mode [N/m]."""
     control_rate_hz: float = 2000.0
     """Controller rate [Hz] (the paper's CompactRIO: 0.5 ms)."""
-    plant_substeps: int = 2
-    """RK4 steps of the plant per control cycle."""
+    plant_substeps: int = 1
+    """RK4 steps of the plant per control cycle. One is enough at 2 kHz: against 32 sub-steps
+    the motion test differs by < 2e-9 rad in q1 and < 2 nm in tip deflection (fourth-order
+    convergence, tests/vsl/test_sim.py)."""
     settle_s: float = 1.0
     """Time simulated after the planned motion ends [s]."""
     imperfections: Imperfections = field(default_factory=Imperfections)
@@ -248,6 +250,15 @@ def simulate_motion(experiment: MotionExperiment | None = None,
     """
     exp = MotionExperiment() if experiment is None else experiment
     params = RigParams() if params is None else params
+    traj, out = simulate_motion_samples(exp, params)
+    return MotionResult(exp, traj, exp.control_rate_hz, out.astype(np.float32),
+                        _metrics(out, traj))
+
+
+def simulate_motion_samples(
+    exp: MotionExperiment, params: RigParams
+) -> tuple[Trajectory, NDArray[np.float64]]:
+    """The planned trajectory and the float64 samples (columns :data:`CHANNELS`) of a run."""
     imp = exp.imperfections
     traj = plan_rest_to_rest(exp.target_angle_rad, exp.v_max_rad_s, exp.a_max_rad_s2,
                              exp.j_max_rad_s3)
@@ -266,7 +277,7 @@ def simulate_motion(experiment: MotionExperiment | None = None,
     out = np.empty((n, sk.N_CHANNELS))
     sk.run_motion(_plant_config(exp, params), ctl_cfg, np.zeros(STATE_SIZE), x, ref, p_cmd,
                   noise, out)
-    return MotionResult(exp, traj, rate, out.astype(np.float32), _metrics(out, traj))
+    return traj, out
 
 
 def _metrics(out: NDArray[np.float64], traj: Trajectory) -> MotionMetrics:

@@ -28,7 +28,7 @@ def _one_cycle(z: np.ndarray, coeffs: np.ndarray, cfg: np.ndarray, k_link: float
     st[-1] = 1.0  # initialised
     tau = sk.controller_step(cfg, st, x[0], x[1], k_link, 0.0, 0.0, 0.0)
     for _ in range(n_sub):
-        sk.rk4_step(coeffs, x, tau, 0.0, 0.0, 1.0, 0.0, 0.0, k_link, dt / n_sub)
+        sk.rk4_step(coeffs, x, tau, 0.0, 0.0, 1.0, k_link, k_link, k_link, dt / n_sub)
     return np.concatenate([x[:4], st[list(_CTL_MEMORY)]])
 
 

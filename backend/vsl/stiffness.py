@@ -61,15 +61,18 @@ def pressure_from_link_stiffness(
             f"k_link_n_per_m must be within eq. (18)'s range [{k_lo:.1f}, {k_hi:.1f}] N/m "
             f"for 0..{p_max:.0f} Pa, got {float(np.min(k)):.6g}..{float(np.max(k)):.6g}"
         )
-    lo = np.zeros_like(k)
-    hi = np.full_like(k, p_max)
-    p = np.full_like(k, 0.5 * p_max)
+    # start from a table of eq. (18), then safeguarded Newton: 2-4 iterations to 1e-9 Pa
+    p_grid = np.linspace(0.0, p_max, 257)
+    k_grid = _kernels.link_stiffness.py_func(p_grid)
+    idx = np.clip(np.searchsorted(k_grid, k), 1, p_grid.size - 1)
+    lo, hi = p_grid[idx - 1], p_grid[idx]
+    p = np.interp(k, k_grid, p_grid)
     for _ in range(60):
         f = _kernels.link_stiffness.py_func(p) - k
         lo = np.where(f < 0, p, lo)
         hi = np.where(f >= 0, p, hi)
         step = p - f / _dk_dp(p)
-        inside = (step > lo) & (step < hi)
+        inside = (step >= lo) & (step <= hi)
         p_new = np.where(inside, step, 0.5 * (lo + hi))
         if np.all(np.abs(p_new - p) <= 1e-9 * (1.0 + p_max)):
             p = p_new

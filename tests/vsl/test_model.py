@@ -107,7 +107,7 @@ def test_single_state_shapes():
 
 def _free_run(params, x0, k_link, h, n, tau=0.0):
     out = np.empty((n + 1, 5))
-    x = np.append(np.asarray(x0, float), 0.0)  # the pressure entry is unused at fixed K_L
+    x = np.append(np.asarray(x0, float), 0.0)  # the pressure entry is unused here
     sk.integrate_free(model_coefficients(params), x, tau, k_link, h, n, out)
     return out[:, :4]
 

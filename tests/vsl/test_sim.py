@@ -6,31 +6,30 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from vsl.params import RigParams
 from vsl.sim import (
     CHANNELS,
     Imperfections,
     MotionExperiment,
     simulate_many,
     simulate_motion,
+    simulate_motion_samples,
 )
 from vsl.stiffness import link_stiffness_from_pressure
 
 
-def test_plant_integration_converges_at_fourth_order():
+@pytest.mark.parametrize("controller", ["PD", "PDESO", "PDESODF"])
+def test_plant_integration_converges_at_fourth_order(controller):
     # no sensor noise or quantisation, so that runs differ only by the plant's step
     imp = replace(Imperfections(), strain_gauge_noise_m=0.0, encoder_counts_per_rev=0)
-    runs = [simulate_motion(MotionExperiment(controller="PDESO", imperfections=imp,
-                                             plant_substeps=n)) for n in (1, 2, 4, 8)]
-    q1 = [np.asarray(r.q1_rad, float) for r in runs]
-    tip = [np.asarray(r.tip_deflection_m, float) for r in runs]
-    # float64 inside; compare the float64 metrics and the float32 records
-    d_q = [np.max(np.abs(q1[i] - q1[-1])) for i in range(3)]
-    d_tip = [np.max(np.abs(tip[i] - tip[-1])) for i in range(3)]
-    assert d_tip[0] / d_tip[1] > 8  # RK4: 16 ideally
-    assert d_tip[1] < 1e-8  # the default (2 sub-steps) is within 10 nm of the finest
-    assert d_q[1] < 1e-6
-    psi = [r.metrics.tip_deflection_rms_mm for r in runs]
-    assert psi[1] == pytest.approx(psi[-1], rel=1e-5)
+    runs = [simulate_motion_samples(MotionExperiment(controller=controller, imperfections=imp,
+                                                     plant_substeps=n), RigParams())[1]
+            for n in (1, 2, 4, 32)]
+    d_q = [np.max(np.abs(r[:, 0] - runs[-1][:, 0])) for r in runs[:-1]]
+    d_tip = [np.max(np.abs(r[:, 5] - runs[-1][:, 5])) for r in runs[:-1]]
+    assert d_q[0] / d_q[1] > 10 and d_q[1] / d_q[2] > 10  # RK4: 16 per halving
+    assert d_q[0] < 1e-8  # the default, one RK4 step per control cycle
+    assert d_tip[0] < 1e-8  # 10 nm, against a deflection of tens of µm
 
 
 def test_the_seed_makes_runs_reproducible():
