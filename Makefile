@@ -19,7 +19,7 @@ serve: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not slow"
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
