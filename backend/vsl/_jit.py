@@ -2,8 +2,8 @@
 
 numba's own cache is keyed per file and does not notice when a function it inlined from
 another file changed (``run_motion`` calls ``controller_step`` from ``control.py``), so a stale
-loop could run after an edit. Putting the cache in a directory named by a hash of all the
-compiled sources makes any edit start a fresh cache.
+loop could run after an edit. Putting the cache in a directory named by a hash of the package's
+sources makes any edit start a fresh cache.
 """
 
 from __future__ import annotations
@@ -16,14 +16,12 @@ from typing import Any
 
 import numba
 
-_COMPILED_SOURCES = ("_kernels.py", "control.py", "_sim_kernel.py")
-
 
 def _cache_dir() -> str:
     digest = hashlib.sha256()
     here = Path(__file__).resolve().parent
-    for name in _COMPILED_SOURCES:
-        digest.update((here / name).read_bytes())
+    for path in sorted(here.glob("*.py")):  # any module may hold or call compiled code
+        digest.update(path.read_bytes())
     digest.update(numba.__version__.encode())
     base = os.environ.get("VSL_NUMBA_CACHE_DIR") or os.path.join(
         os.path.expanduser("~"), ".cache", "vsl-lab", "numba"

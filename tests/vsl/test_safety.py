@@ -1,0 +1,197 @@
+"""HIC against closed forms and brute force; eqs. (59)–(62); the CFC filter; ISO/TS 15066."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from vsl.iso15066 import BODY_REGIONS, transient_speed_limit
+from vsl.safety import (
+    cfc_filter,
+    effective_mass,
+    hic,
+    hic15_mass_spring_mass,
+    hic_of_half_sine,
+    joint_velocity_limit,
+    mass_spring_mass_constant,
+    max_safe_speed,
+)
+
+FS = 20_000.0
+
+
+def padded(pulse, before=0.01, after=0.03):
+    return np.concatenate([np.zeros(int(before * FS)), pulse, np.zeros(int(after * FS))])
+
+
+def brute_force_hic(a, fs, window):
+    """All pairs (i, j) with j − i ≤ window·fs, trapezoidal areas, in plain numpy."""
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) / fs)])
+    w = int(math.floor(window * fs * (1 + 1e-12)))
+    best = (0.0, 0, 0)
+    for k in range(1, min(w, a.size - 1) + 1):
+        area = cum[k:] - cum[:-k]
+        val = np.where(area > 0, np.maximum(area, 0) ** 2.5 / (k / fs) ** 1.5, 0.0)
+        i = int(np.argmax(val))
+        if val[i] > best[0]:
+            best = (float(val[i]), i, i + k)
+    return best
+
+
+@pytest.mark.parametrize(("amp", "dur"), [(50.0, 0.004), (80.0, 0.010), (30.0, 0.050)])
+def test_rectangular_pulse(amp, dur):
+    a = padded(np.full(int(round(dur * FS)) + 1, amp))
+    r = hic(a, FS)
+    # the trapezoid smears each edge over one sample; compare with the closed form A^2.5·min(T, W)
+    assert r.value == pytest.approx(amp**2.5 * min(dur, 0.015), rel=2e-3)
+    assert r.window_s <= 0.015 + 1e-12
+
+
+@pytest.mark.parametrize(("amp", "dur"), [(100.0, 0.004), (60.0, 0.020), (40.0, 0.060)])
+def test_half_sine_pulse_against_its_closed_form(amp, dur):
+    t = np.arange(int(round(dur * FS)) + 1) / FS
+    a = padded(amp * np.sin(np.pi * t / dur))
+    r = hic(a, FS)
+    assert r.value == pytest.approx(hic_of_half_sine(amp, dur), rel=1e-3)
+    if 0.67023 * dur <= 0.015:  # the optimal centred window fits: HIC = 0.414646 A^2.5 T
+        assert r.value == pytest.approx(0.414646 * amp**2.5 * dur, rel=1e-3)
+        assert r.window_s == pytest.approx(0.67023 * dur, abs=2 / FS)
+    else:
+        assert r.window_s == pytest.approx(0.015, abs=1 / FS)
+
+
+def test_random_signals_against_brute_force():
+    rng = np.random.default_rng(15)
+    for _ in range(40):
+        n = int(rng.integers(400, 1500))
+        fs = float(rng.choice([5e3, 1e4, 2e4]))
+        a = np.abs(rng.normal(0, 20, n)) * (rng.random(n) < rng.uniform(0.05, 1))
+        if rng.random() < 0.3:
+            a = a - rng.uniform(0, 10)  # windows with negative means must count as 0
+        window = min(0.015, (n - 1) / fs)
+        ref, i, j = brute_force_hic(a, fs, window)
+        r = hic(a, fs, window)
+        assert r.value == pytest.approx(ref, rel=1e-12, abs=1e-12)
+        if ref > 0:
+            assert (r.t1_s, r.t2_s) == (i / fs, j / fs)
+
+
+@pytest.mark.slow
+def test_many_random_signals_against_brute_force():
+    rng = np.random.default_rng(16)
+    for _ in range(2000):
+        n = int(rng.integers(50, 800))
+        a = rng.gamma(rng.uniform(0.2, 3), 10, n)
+        ref, _, _ = brute_force_hic(a, FS, min(0.015, (n - 1) / FS))
+        assert hic(a, FS, min(0.015, (n - 1) / FS)).value == pytest.approx(ref, rel=1e-12)
+
+
+def test_eq_59_constant_is_the_half_sine_result_with_g_9_8():
+    assert mass_spring_mass_constant(9.8) == pytest.approx(0.00433, abs=5e-6)
+
+
+def _simulate_mass_spring_mass(k_c, m_h, m_r, v, fs=1e6):
+    """Undamped contact spring between two free masses, integrated finely (exact in closed
+    form too, but integrate it to be an independent check); head acceleration in g."""
+    mu = m_h * m_r / (m_h + m_r)
+    t_contact = math.pi * math.sqrt(mu / k_c)
+    t = np.arange(int(1.6 * t_contact * fs) + 1) / fs
+    xr, vr, xh, vh = 0.0, v, 0.0, 0.0
+    acc = np.zeros(t.size)
+    dt = 1 / fs
+    for n in range(t.size):
+        f = k_c * max(xr - xh, 0.0)
+        acc[n] = f / m_h
+        # velocity Verlet
+        vr -= 0.5 * dt * f / m_r
+        vh += 0.5 * dt * f / m_h
+        xr += dt * vr
+        xh += dt * vh
+        f = k_c * max(xr - xh, 0.0)
+        vr -= 0.5 * dt * f / m_r
+        vh += 0.5 * dt * f / m_h
+    return acc / 9.8, fs
+
+
+@pytest.mark.parametrize(("k_c", "m_r", "v"), [(1e5, 0.3, 0.3), (5e4, 1.0, 0.5)])
+def test_eq_59_against_a_simulated_mass_spring_mass_impact(k_c, m_r, v):
+    acc, fs = _simulate_mass_spring_mass(k_c, 2.5, m_r, v)
+    pad = np.concatenate([acc, np.zeros(int(0.02 * fs))])
+    numeric = hic(pad[::10], fs / 10).value
+    assert hic15_mass_spring_mass(k_c, 2.5, m_r, v) == pytest.approx(numeric, rel=2e-3)
+
+
+def test_eq_60_limits_and_eq_62_inverts_eq_59():
+    m = effective_mass(np.array([1e-9, 1e12]), 0.2, 0.1, 1000.0)
+    np.testing.assert_allclose(m, [0.2, 0.3], rtol=1e-9)
+    kw = {"contact_stiffness_n_per_m": 1e5, "head_mass_kg": 2.5, "m_end_kg": 0.2,
+          "m_rot_kg": 0.1, "eta_n_per_m": 1000.0}
+    v = max_safe_speed(hic_max=10.0, k_min_n_per_m=140.0, **kw)
+    m_r = effective_mass(140.0, 0.2, 0.1, 1000.0)
+    assert hic15_mass_spring_mass(1e5, 2.5, m_r, v) == pytest.approx(10.0, rel=1e-12)
+    # softer links allow faster motion
+    assert max_safe_speed(10.0, 140.0, **kw) > max_safe_speed(10.0, 3900.0, **kw)
+
+
+def test_joint_velocity_limit_is_the_papers_conversion():
+    assert joint_velocity_limit(0.31, 0.31) == pytest.approx(1.0)
+
+
+def test_cfc_1000_frequency_response_meets_j211():
+    fs = 20_000.0
+    n = 20_000
+    t = np.arange(n) / fs
+    gains = {}
+    for f in (10.0, 100.0, 1000.0, 1650.0, 3000.0):
+        x = np.sin(2 * np.pi * f * t)
+        y = cfc_filter(x, fs)
+        mid = slice(n // 4, 3 * n // 4)
+        gains[f] = 20 * np.log10(np.std(y[mid]) / np.std(x[mid]))
+    assert abs(gains[10.0]) < 0.05 and abs(gains[100.0]) < 0.1
+    assert -1.0 < gains[1000.0] < 0.5  # J211 corridor at CFC: +0.5 / −1 dB
+    assert gains[1650.0] == pytest.approx(-3.0, abs=1.0)  # F_H = 1650 Hz
+    assert gains[3000.0] < -10
+    # phaseless: a filtered pulse stays centred
+    pulse = signal.windows.gaussian(2001, 40)
+    y = cfc_filter(pulse, fs)
+    assert int(np.argmax(y)) == 1000
+
+
+def test_iso15066_speed_limit_and_head_refusal():
+    hand = BODY_REGIONS["back_of_hand"]
+    m_r = 1.0
+    mu = 1 / (1 / hand.effective_mass_kg + 1 / m_r)
+    expected = 2 * hand.max_force_quasi_static_n / math.sqrt(mu * hand.spring_constant_n_per_m)
+    assert transient_speed_limit("back_of_hand", m_r) == pytest.approx(expected)
+    with pytest.raises(ValueError, match="permits no transient contact with the skull"):
+        transient_speed_limit("skull_forehead", m_r)
+    head = transient_speed_limit("skull_forehead", m_r, allow_head=True)
+    assert head == pytest.approx(130 / math.sqrt(1 / (1 / 4.4 + 1) * 150e3))
+    with pytest.raises(ValueError, match="region must be one of"):
+        transient_speed_limit("elbow", 1.0)
+
+
+@pytest.mark.parametrize(
+    ("call", "needle"),
+    [
+        (lambda: hic([], FS), "at least 2 samples"),
+        (lambda: hic([1.0, math.nan, 2.0], FS), "accel_g must be finite"),
+        (lambda: hic(np.ones(100), 0.0), "sample_rate_hz must be > 0"),
+        (lambda: hic(np.ones(100), FS), r"max_window_s \(0.015 s\) is longer than the record"),
+        (lambda: hic(np.ones(1000), FS, -1.0), "max_window_s must be > 0"),
+        (lambda: hic(np.ones((10, 10)), FS, 1e-4), "1-D signal"),
+        (lambda: hic15_mass_spring_mass(-1.0, 2.5, 0.3, 0.3), "contact_stiffness_n_per_m"),
+        (lambda: hic15_mass_spring_mass(1e5, 0.0, 0.3, 0.3), "head_mass_kg must be > 0"),
+        (lambda: hic15_mass_spring_mass(1e5, 2.5, 0.3, math.inf), "speed_m_s must be finite"),
+        (lambda: effective_mass(100.0, 0.2, 0.1, -5.0), "eta_n_per_m must be > 0"),
+        (lambda: effective_mass(-100.0, 0.2, 0.1, 5.0), "k_link_n_per_m must be > 0"),
+        (lambda: max_safe_speed(0.0, 140, 1e5, 2.5, 0.2, 0.1, 1e3), "hic_max must be > 0"),
+        (lambda: joint_velocity_limit(0.3, 0.0), "radius_m must be > 0"),
+        (lambda: cfc_filter(np.ones(100), 2000.0), "sample_rate_hz must exceed"),
+        (lambda: cfc_filter(np.ones(5), FS), "at least 16 samples"),
+    ],
+)
+def test_bad_input_names_the_argument(call, needle):
+    with pytest.raises(ValueError, match=needle):
+        call()
