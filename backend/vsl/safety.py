@@ -69,7 +69,7 @@ def hic(accel_g: ArrayLike, sample_rate_hz: float, max_window_s: float = 0.015) 
     if window > duration * (1 + 1e-12):
         raise ValueError(f"max_window_s ({window} s) is longer than the record ({duration} s); "
                          "pad the record or shorten the window")
-    w = int(math.floor(window * fs * (1 + 1e-12)))
+    w = math.floor(window * fs * (1 + 1e-12))
     value, i, j = hic_search(np.ascontiguousarray(a), 1.0 / fs, w)
     return HICResult(float(value), i / fs, j / fs)
 

@@ -28,7 +28,7 @@ def padded(pulse, before=0.01, after=0.03):
 def brute_force_hic(a, fs, window):
     """All pairs (i, j) with j − i ≤ window·fs, trapezoidal areas, in plain numpy."""
     cum = np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) / fs)])
-    w = int(math.floor(window * fs * (1 + 1e-12)))
+    w = math.floor(window * fs * (1 + 1e-12))
     best = (0.0, 0, 0)
     for k in range(1, min(w, a.size - 1) + 1):
         area = cum[k:] - cum[:-k]
@@ -41,7 +41,7 @@ def brute_force_hic(a, fs, window):
 
 @pytest.mark.parametrize(("amp", "dur"), [(50.0, 0.004), (80.0, 0.010), (30.0, 0.050)])
 def test_rectangular_pulse(amp, dur):
-    a = padded(np.full(int(round(dur * FS)) + 1, amp))
+    a = padded(np.full(round(dur * FS) + 1, amp))
     r = hic(a, FS)
     # the trapezoid smears each edge over one sample; compare with the closed form A^2.5·min(T, W)
     assert r.value == pytest.approx(amp**2.5 * min(dur, 0.015), rel=2e-3)
@@ -50,7 +50,7 @@ def test_rectangular_pulse(amp, dur):
 
 @pytest.mark.parametrize(("amp", "dur"), [(100.0, 0.004), (60.0, 0.020), (40.0, 0.060)])
 def test_half_sine_pulse_against_its_closed_form(amp, dur):
-    t = np.arange(int(round(dur * FS)) + 1) / FS
+    t = np.arange(round(dur * FS) + 1) / FS
     a = padded(amp * np.sin(np.pi * t / dur))
     r = hic(a, FS)
     assert r.value == pytest.approx(hic_of_half_sine(amp, dur), rel=1e-3)
