@@ -49,10 +49,16 @@ def spring_coefficient(coeffs, k_link):
 @njit
 def accelerations(coeffs, q2, qd1, qd2, tau, k_link):
     """q̈ from eq. (16), M q̈ = [τ, 0] − C q̇ − [0, 4K q2] − [0, d q̇2], by a closed-form 2×2 solve."""
+    return accelerations_forced(coeffs, q2, qd1, qd2, tau, 0.0, k_link)
+
+
+@njit
+def accelerations_forced(coeffs, q2, qd1, qd2, tau1, tau2, k_link):
+    """q̈ of eq. (16) with generalised forces [τ1, τ2] (motor torque plus contact forces)."""
     m11, m12, m22 = mass_entries(coeffs, q2)
     c11, c12, c21 = coriolis_entries(coeffs, q2, qd1, qd2)
-    r1 = tau - c11 * qd1 - c12 * qd2
-    r2 = -c21 * qd1 - spring_coefficient(coeffs, k_link) * q2 - coeffs[DAMPING] * qd2
+    r1 = tau1 - c11 * qd1 - c12 * qd2
+    r2 = tau2 - c21 * qd1 - spring_coefficient(coeffs, k_link) * q2 - coeffs[DAMPING] * qd2
     det = m11 * m22 - m12 * m12
     return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 

@@ -11,9 +11,7 @@ giving the tip deflection with Gaussian noise, and the pressure transducer.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -21,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsl import _sim_kernel as sk
+from vsl._parallel import parallel_map
 from vsl._validate import check_finite, check_in_range, check_positive
 from vsl.control import (
     CONTROLLER_KINDS,
@@ -255,10 +254,23 @@ def simulate_motion(experiment: MotionExperiment | None = None,
                         _metrics(out, traj))
 
 
-def simulate_motion_samples(
-    exp: MotionExperiment, params: RigParams
-) -> tuple[Trajectory, NDArray[np.float64]]:
-    """The planned trajectory and the float64 samples (columns :data:`CHANNELS`) of a run."""
+@dataclass(frozen=True)
+class MotionSetup:
+    """Everything the compiled loop needs for a run (see :func:`prepare_motion`)."""
+
+    trajectory: Trajectory
+    reference: NDArray[np.float64]
+    """(n, 3): planned position [rad], velocity [rad/s], acceleration [rad/s²] per cycle."""
+    pressure_command_pa: NDArray[np.float64]
+    gauge_noise_m: NDArray[np.float64]
+    controller_config: NDArray[np.float64]
+    plant_config: NDArray[np.float64]
+    initial_state: NDArray[np.float64]
+    """[q1, q2, q̇1, q̇2, p] at t = 0."""
+
+
+def prepare_motion(exp: MotionExperiment, params: RigParams) -> MotionSetup:
+    """Plan the move and build the reference, pressure command, noise and configurations."""
     imp = exp.imperfections
     traj = plan_rest_to_rest(exp.target_angle_rad, exp.v_max_rad_s, exp.a_max_rad_s2,
                              exp.j_max_rad_s3)
@@ -266,18 +278,32 @@ def simulate_motion_samples(
     n = math.ceil((traj.duration_s + exp.settle_s) * rate) + 1
     t = np.arange(n) / rate
     pos, vel, acc, _ = traj.sample(t)
-    ref = np.ascontiguousarray(np.stack([pos, vel, acc], axis=1))
     p_cmd = pressure_schedule(vel, exp, params)
     rng = np.random.default_rng(exp.seed)
     noise = rng.normal(0.0, imp.strain_gauge_noise_m, n) if imp.strain_gauge_noise_m > 0 \
         else np.zeros(n)
     nominal = params.with_nominal_errors(imp.nominal_payload_scale, imp.nominal_inertia_scale)
-    ctl_cfg = controller_config(exp.controller, exp.gains, nominal, rate)
-    x = np.array([0.0, 0.0, 0.0, 0.0, p_cmd[0]])
-    out = np.empty((n, sk.N_CHANNELS))
-    sk.run_motion(_plant_config(exp, params), ctl_cfg, np.zeros(STATE_SIZE), x, ref, p_cmd,
-                  noise, out)
-    return traj, out
+    return MotionSetup(
+        trajectory=traj,
+        reference=np.ascontiguousarray(np.stack([pos, vel, acc], axis=1)),
+        pressure_command_pa=p_cmd,
+        gauge_noise_m=noise,
+        controller_config=controller_config(exp.controller, exp.gains, nominal, rate),
+        plant_config=_plant_config(exp, params),
+        initial_state=np.array([0.0, 0.0, 0.0, 0.0, p_cmd[0]]),
+    )
+
+
+def simulate_motion_samples(
+    exp: MotionExperiment, params: RigParams
+) -> tuple[Trajectory, NDArray[np.float64]]:
+    """The planned trajectory and the float64 samples (columns :data:`CHANNELS`) of a run."""
+    setup = prepare_motion(exp, params)
+    out = np.empty((setup.reference.shape[0], sk.N_CHANNELS))
+    sk.run_motion(setup.plant_config, setup.controller_config, np.zeros(STATE_SIZE),
+                  setup.initial_state.copy(), setup.reference, setup.pressure_command_pa,
+                  setup.gauge_noise_m, out)
+    return setup.trajectory, out
 
 
 def _metrics(out: NDArray[np.float64], traj: Trajectory) -> MotionMetrics:
@@ -322,11 +348,4 @@ def simulate_many(
     for i, e in enumerate(exps):
         if not isinstance(e, MotionExperiment):
             raise ValueError(f"experiments[{i}] must be a MotionExperiment, got {type(e).__name__}")
-    n_workers = (os.cpu_count() or 1) if workers is None else int(workers)
-    if n_workers < 1:
-        raise ValueError(f"workers must be ≥ 1, got {workers}")
-    if n_workers == 1 or len(exps) <= 1:
-        return [simulate_motion(e, params) for e in exps]
-    with ProcessPoolExecutor(max_workers=min(n_workers, len(exps))) as pool:
-        chunk = max(1, len(exps) // (4 * n_workers))
-        return list(pool.map(_simulate_pair, [(e, params) for e in exps], chunksize=chunk))
+    return parallel_map(_simulate_pair, [(e, params) for e in exps], workers)

@@ -1,0 +1,112 @@
+"""Contact laws, the dummy head, and the segmentation of a contact force into phases (§4.3).
+
+The paper gives the head (2.5 kg aluminium with a silicone skin, on a 10 N·m/rad neck spring,
+Table 1) but no contact parameters; the values here are assumptions, with their reasons, and
+``experiments/02_impact_test.py --sensitivity`` shows how the conclusions move with them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from vsl._validate import check_in_range, check_positive, finite_array
+
+
+@dataclass(frozen=True)
+class ContactLaw:
+    """Hunt–Crossley contact: F = k δ^n (1 + λ δ̇), λ = 3(1 − e) / (2 v_impact), F ≥ 0.
+
+    The damping factor uses the planned impact speed for v_impact (the law's usual
+    approximation of the speed at first touch), so that restitution is e at that speed.
+    """
+
+    stiffness: float
+    """k [N/m^n]."""
+    exponent: float
+    """n [-]: 1.5 for Hertzian contact of curved solids, 1 for a compressed foam layer."""
+    restitution: float
+    """Coefficient of restitution e [-] at the impact speed."""
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        check_positive("stiffness", self.stiffness)
+        check_in_range("exponent", self.exponent, 1.0, 3.0)
+        check_in_range("restitution", self.restitution, 0.0, 1.0, low_open=True)
+
+    def damping_factor(self, impact_speed_m_s: float) -> float:
+        """λ [s/m] of the Hunt–Crossley law for this impact speed."""
+        v = check_positive("impact_speed_m_s", impact_speed_m_s)
+        return 1.5 * (1.0 - self.restitution) / v
+
+
+CONTACTS: dict[str, ContactLaw] = {
+    "rigid": ContactLaw(
+        stiffness=8.0e6, exponent=1.5, restitution=0.6,
+        description="bare arm on the head's silicone skin: Hertzian (a rounded aluminium "
+        "payload on a few mm of silicone over aluminium). k is chosen so that the first contact "
+        "at 0.31 m/s lasts about 4 ms, the paper's measured first phase; e = 0.6 for silicone.",
+    ),
+    "foam": ContactLaw(
+        stiffness=3000.0, exponent=1.0, restitution=0.2,
+        description="foam pad on the arm: a linear spring of 3000 N/m (≈ 20 mm of soft "
+        "polyurethane foam under a 30 mm contact patch) with heavy loss, e = 0.2. Chosen so "
+        "that impacts below about 0.3 m/s barely reach the 5 N threshold, as the paper says.",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class HeadParams:
+    """The dummy head of §4.1 on its neck spring, moving along the arm's path at contact."""
+
+    mass_kg: float = 2.5
+    """Head mass [kg] (Table 1)."""
+    neck_stiffness_nm_per_rad: float = 10.0
+    """Torsional neck stiffness [N·m/rad] (Table 1)."""
+    neck_lever_m: float = 0.1
+    """From the neck pivot to the contact point [m]. Assumption: the paper gives none; 0.1 m
+    is a typical head's centre height above the neck. The neck acts as 10/0.1² = 1000 N/m."""
+    neck_damping_ratio: float = 0.1
+    """Damping ratio of the head on its neck [-]. Assumption (a rubber-mounted spring)."""
+
+    def __post_init__(self) -> None:
+        check_positive("mass_kg", self.mass_kg)
+        check_positive("neck_stiffness_nm_per_rad", self.neck_stiffness_nm_per_rad)
+        check_positive("neck_lever_m", self.neck_lever_m)
+        check_in_range("neck_damping_ratio", self.neck_damping_ratio, 0.0, 2.0)
+
+    @property
+    def translational_stiffness_n_per_m(self) -> float:
+        """Neck stiffness seen at the contact point [N/m]: κ / r²."""
+        return self.neck_stiffness_nm_per_rad / self.neck_lever_m**2
+
+    @property
+    def damping_n_s_per_m(self) -> float:
+        """Neck damping at the contact point [N·s/m]."""
+        return 2 * self.neck_damping_ratio * math.sqrt(
+            self.translational_stiffness_n_per_m * self.mass_kg)
+
+
+def contact_phases(
+    force_n: ArrayLike, sample_rate_hz: float, threshold_n: float = 0.05,
+    merge_gap_s: float = 2e-4,
+) -> list[tuple[int, int]]:
+    """Sample index ranges [start, end] where the force exceeds ``threshold_n``.
+
+    Gaps shorter than ``merge_gap_s`` (contact chatter) do not split a phase.
+    """
+    f = finite_array("force_n", force_n)
+    fs = check_positive("sample_rate_hz", sample_rate_hz)
+    check_positive("threshold_n", threshold_n)
+    gap = round(check_positive("merge_gap_s", merge_gap_s, allow_zero=True) * fs)
+    on = np.flatnonzero(f > threshold_n)
+    if on.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(on) > gap + 1)
+    starts = np.concatenate([[on[0]], on[breaks + 1]])
+    ends = np.concatenate([on[breaks], [on[-1]]])
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]

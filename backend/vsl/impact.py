@@ -1,0 +1,259 @@
+"""The impact test of §4.3: the arm, at its planned speed, strikes a dummy head on a neck spring.
+
+The arm runs the motion test's machinery (planner, stiffness schedule, controller, imperfect
+plant) on a move whose constant-speed cruise passes the head; the head stands where the planned
+trajectory is half-way through the cruise. Until shortly before contact the compiled motion loop
+runs; from there the impact loop (:mod:`vsl._impact_kernel`) integrates arm, contact and head at
+``plant_rate_hz`` and records at the DAQ rate (20 kS/s, the paper's NI 9222). When the measured
+contact force first exceeds ``force_threshold_n`` the motor torque is cut after
+``detection_delay_s`` (at the next control cycle).
+
+Link modes: ``"CSL"`` holds K_max; ``"VSL"`` follows eq. (88), which at the cruise speed VC gives
+K_min (clipped by eq. 18 to 165.5 N/m). Coverings: ``"rigid"`` (the bare arm on the head's
+silicone skin) and ``"foam"`` (a foam pad on the arm); their contact laws are in
+:data:`CONTACTS`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vsl import _impact_kernel as ik
+from vsl import _sim_kernel as sk
+from vsl._parallel import parallel_map
+from vsl._validate import check_in_range, check_positive
+from vsl.contact import CONTACTS, ContactLaw, HeadParams, contact_phases
+from vsl.control import STATE_SIZE, ControllerGains, ControllerKind
+from vsl.model import model_coefficients
+from vsl.params import RigParams
+from vsl.safety import G_PAPER, hic
+from vsl.sim import Imperfections, MotionExperiment, prepare_motion
+
+IMPACT_CHANNELS: tuple[str, ...] = (
+    "contact_force_n", "head_accel_m_s2", "head_position_m", "head_velocity_m_s",
+    "penetration_m", "q1_rad", "q2_rad", "q1_dot_rad_s", "q2_dot_rad_s", "tip_deflection_m",
+    "torque_nm", "tip_speed_m_s", "disturbance_estimate_rad_s2",
+)
+"""Recorded channels of :class:`ImpactResult` (columns of ``data``)."""
+DAQ_RATE_HZ = 20_000.0
+
+
+@dataclass(frozen=True)
+class ImpactExperiment:
+    """An impact test; ``ImpactExperiment()`` is the paper's VSL, rigid, VC = 1 rad/s case."""
+
+    link_mode: Literal["VSL", "CSL"] = "VSL"
+    covering: Literal["rigid", "foam"] = "rigid"
+    impact_speed_m_s: float = 0.31
+    """Planned tip speed at contact [m/s]; VC = speed / tip radius (0.31 m/s ↔ 1 rad/s)."""
+    controller: ControllerKind = "PDESODF"
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    a_max_rad_s2: float = 1.0
+    j_max_rad_s3: float = 1.0
+    k_min_n_per_m: float = 140.0
+    k_max_n_per_m: float = 3900.0
+    force_threshold_n: float = 5.0
+    """Contact force above which the motor torque is cut [N] (§4.3)."""
+    detection_delay_s: float = 0.001
+    """From the force crossing the threshold to the torque cut [s]. Assumption: force channel
+    and control loop read every 0.5 ms plus the drive's response; the paper gives none."""
+    head: HeadParams = field(default_factory=HeadParams)
+    contact: ContactLaw | None = None
+    """The contact law; ``None`` takes ``CONTACTS[covering]``."""
+    record_s: float = 0.25
+    """Time recorded after the planned contact [s]."""
+    pre_contact_s: float = 0.01
+    """Time recorded before the planned contact [s]."""
+    plant_rate_hz: float = 80_000.0
+    """RK4 rate of arm, contact and head during the impact [Hz] (a multiple of 20 kHz)."""
+    imperfections: Imperfections = field(default_factory=Imperfections)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.link_mode not in ("VSL", "CSL"):
+            raise ValueError(f"link_mode must be 'VSL' or 'CSL', got {self.link_mode!r}")
+        if self.covering not in CONTACTS:
+            raise ValueError(f"covering must be one of {sorted(CONTACTS)}, got {self.covering!r}")
+        check_in_range("impact_speed_m_s", self.impact_speed_m_s, 0.0, 5.0, low_open=True)
+        for name in ("force_threshold_n", "record_s", "pre_contact_s"):
+            check_positive(name, getattr(self, name))
+        check_positive("detection_delay_s", self.detection_delay_s, allow_zero=True)
+        check_in_range("plant_rate_hz", self.plant_rate_hz, 20_000.0, 2_000_000.0)
+        if round(self.plant_rate_hz / DAQ_RATE_HZ) * DAQ_RATE_HZ != self.plant_rate_hz:
+            raise ValueError(f"plant_rate_hz must be a multiple of {DAQ_RATE_HZ:.0f} Hz, "
+                             f"got {self.plant_rate_hz}")
+        if self.record_s < 0.015:
+            raise ValueError(f"record_s must be ≥ 0.015 s (the HIC15 window), got {self.record_s}")
+        # the motion part validates the rest (controller, limits, stiffness range, seed)
+        self.motion_experiment(RigParams())
+
+    @property
+    def contact_law(self) -> ContactLaw:
+        return CONTACTS[self.covering] if self.contact is None else self.contact
+
+    def motion_experiment(self, params: RigParams) -> MotionExperiment:
+        """The approach move: a cruise at VC of at least 1 s, centred on the head."""
+        vc = self.impact_speed_m_s / params.total_length_m
+        exp = MotionExperiment(
+            controller=self.controller, target_angle_rad=1.0, v_max_rad_s=vc,
+            a_max_rad_s2=self.a_max_rad_s2, j_max_rad_s3=self.j_max_rad_s3, gains=self.gains,
+            stiffness_mode="scheduled" if self.link_mode == "VSL" else "constant",
+            k_min_n_per_m=self.k_min_n_per_m, k_max_n_per_m=self.k_max_n_per_m,
+            k_constant_n_per_m=self.k_max_n_per_m, settle_s=0.0,
+            imperfections=self.imperfections, seed=self.seed,
+        )
+        ramp = vc / self.a_max_rad_s2 + self.a_max_rad_s2 / self.j_max_rad_s3
+        ramp = max(ramp, 2 * math.sqrt(vc / self.j_max_rad_s3))
+        return replace(exp, target_angle_rad=vc * (ramp + 1.0))
+
+
+@dataclass(frozen=True)
+class ImpactMetrics:
+    """Summary of an impact run (times relative to the first contact)."""
+
+    hic15: float
+    """HIC15 of the head acceleration over the record [-]."""
+    hic15_first_phase: float
+    """HIC15 of the head acceleration within the first contact phase only [-]."""
+    peak_force_n: float
+    peak_head_accel_g: float
+    impact_speed_m_s: float
+    """Measured tip speed at the first contact [m/s]."""
+    k_link_n_per_m: float
+    """Link stiffness at contact [N/m]."""
+    phases_s: tuple[tuple[float, float], ...]
+    """Contact phases (start, end) [s] after the first contact."""
+    torque_cut_s: float | None
+    """When the motor torque was cut [s], or None if the threshold was never crossed."""
+
+    @property
+    def first_phase_duration_s(self) -> float:
+        return self.phases_s[0][1] - self.phases_s[0][0] if self.phases_s else 0.0
+
+
+@dataclass(frozen=True)
+class ImpactResult:
+    """Samples at the DAQ rate around the impact, and the metrics."""
+
+    experiment: ImpactExperiment
+    sample_rate_hz: float
+    t0_s: float
+    """Time of the first sample on the move's clock [s]."""
+    contact_time_s: float
+    """Time of the first contact on the move's clock [s] (NaN if none)."""
+    data: NDArray[np.float32]
+    metrics: ImpactMetrics
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Sample times relative to the first contact [s]."""
+        base = self.contact_time_s if math.isfinite(self.contact_time_s) else self.t0_s
+        return self.t0_s - base + np.arange(self.data.shape[0]) / self.sample_rate_hz
+
+    @property
+    def head_accel_g(self) -> NDArray[np.float64]:
+        """Resultant head acceleration in g (g = 9.8 m/s², as the paper)."""
+        return np.abs(np.asarray(self.head_accel_m_s2, dtype=np.float64)) / G_PAPER
+
+    def __getattr__(self, name: str) -> NDArray[np.float32]:
+        if name in IMPACT_CHANNELS:
+            return self.data[:, IMPACT_CHANNELS.index(name)]
+        raise AttributeError(name)
+
+
+def _head_config(exp: ImpactExperiment, params: RigParams, theta_h: float) -> NDArray[np.float64]:
+    law, head = exp.contact_law, exp.head
+    hc = np.zeros(ik.HEAD_CFG_SIZE)
+    hc[ik.H_THETA] = theta_h
+    hc[ik.H_C] = params.payload_radius_m + (1 - params.prb_gamma) * params.flexible_length_m
+    hc[ik.H_D] = params.prb_gamma * params.flexible_length_m
+    hc[ik.H_K], hc[ik.H_N] = law.stiffness, law.exponent
+    hc[ik.H_LAMBDA] = law.damping_factor(exp.impact_speed_m_s)
+    hc[ik.H_MASS] = head.mass_kg
+    hc[ik.H_KNECK], hc[ik.H_CNECK] = head.translational_stiffness_n_per_m, head.damping_n_s_per_m
+    hc[ik.H_THRESHOLD], hc[ik.H_DELAY] = exp.force_threshold_n, exp.detection_delay_s
+    hc[ik.H_REC_EVERY] = exp.plant_rate_hz / DAQ_RATE_HZ
+    return hc
+
+
+def simulate_impact(experiment: ImpactExperiment | None = None,
+                    params: RigParams | None = None) -> ImpactResult:
+    """Simulate one impact test on the rig ``params`` (default: the paper's)."""
+    exp = ImpactExperiment() if experiment is None else experiment
+    params = RigParams() if params is None else params
+    motion = exp.motion_experiment(params)
+    setup = prepare_motion(motion, params)
+    rate = motion.control_rate_hz
+    dt = 1.0 / rate
+    t_head = 0.5 * setup.trajectory.duration_s
+    i_pre = math.floor((t_head - exp.pre_contact_s) * rate)
+    n_impact = min(math.ceil((exp.pre_contact_s + exp.record_s) * rate),
+                   setup.reference.shape[0] - i_pre)
+    x = setup.initial_state.copy()
+    ctl_state = np.zeros(STATE_SIZE)
+    scratch = np.empty((i_pre, sk.N_CHANNELS))
+    sk.run_motion(setup.plant_config, setup.controller_config, ctl_state, x,
+                  setup.reference[:i_pre], setup.pressure_command_pa[:i_pre],
+                  setup.gauge_noise_m[:i_pre], scratch)
+    x_full = np.concatenate([x, [0.0, 0.0]])
+    theta_h = float(setup.trajectory.sample(np.array(t_head))[0])
+    hc = _head_config(exp, params, theta_h)
+    n_sub = round(exp.plant_rate_hz / rate)
+    out = np.zeros((n_impact * round(DAQ_RATE_HZ / rate), ik.N_IMPACT_CHANNELS))
+    t0 = i_pre * dt
+    t_cut = ik.run_impact(setup.plant_config, model_coefficients(params), hc,
+                          setup.controller_config, ctl_state, x_full,
+                          setup.reference[i_pre:i_pre + n_impact],
+                          setup.gauge_noise_m[i_pre:i_pre + n_impact], dt, n_sub, t0, out)
+    k_link = float(scratch[-1, sk.CH_K_LINK]) if i_pre > 0 else float("nan")
+    return _result(exp, out, t0, t_cut, k_link)
+
+
+def _result(exp: ImpactExperiment, out: NDArray[np.float64], t0: float, t_cut: float,
+            k_link: float) -> ImpactResult:
+    if not np.all(np.isfinite(out)):
+        raise FloatingPointError("the impact simulation diverged; raise plant_rate_hz")
+    fs = DAQ_RATE_HZ
+    force = out[:, ik.I_FORCE]
+    accel_g = np.abs(out[:, ik.I_HEAD_ACC]) / G_PAPER
+    phases = contact_phases(force, fs)
+    touched = np.flatnonzero(force > 0)
+    i0 = int(touched[0]) if touched.size else 0
+    contact_t = t0 + i0 / fs if touched.size else float("nan")
+    first = np.zeros_like(accel_g)
+    if phases:
+        a, b = phases[0]
+        first[a:b + 1] = accel_g[a:b + 1]
+    metrics = ImpactMetrics(
+        hic15=hic(accel_g, fs).value,
+        hic15_first_phase=hic(first, fs).value,
+        peak_force_n=float(np.max(force)),
+        peak_head_accel_g=float(np.max(accel_g)),
+        impact_speed_m_s=float(out[i0, ik.I_TIP_SPEED]) if touched.size else 0.0,
+        k_link_n_per_m=k_link,
+        phases_s=tuple(((a - i0) / fs, (b - i0) / fs) for a, b in phases),
+        torque_cut_s=(t_cut - contact_t) if t_cut >= 0 and touched.size else None,
+    )
+    return ImpactResult(exp, fs, t0, contact_t, out.astype(np.float32), metrics)
+
+
+def _simulate_pair(args: tuple[ImpactExperiment, RigParams]) -> ImpactResult:
+    return simulate_impact(*args)
+
+
+def simulate_impacts(experiments: Sequence[ImpactExperiment], params: RigParams | None = None,
+                     workers: int | None = None) -> list[ImpactResult]:
+    """Simulate many impact tests in parallel (default: every core); results keep the order."""
+    params = RigParams() if params is None else params
+    exps = list(experiments)
+    for i, e in enumerate(exps):
+        if not isinstance(e, ImpactExperiment):
+            raise ValueError(f"experiments[{i}] must be an ImpactExperiment, "
+                             f"got {type(e).__name__}")
+    return parallel_map(_simulate_pair, [(e, params) for e in exps], workers)

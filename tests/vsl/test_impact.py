@@ -1,0 +1,152 @@
+"""The impact simulation: energy, convergence, the paper's qualitative findings, bad input."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from vsl.contact import CONTACTS, ContactLaw, HeadParams, contact_phases
+from vsl.impact import ImpactExperiment, simulate_impact, simulate_impacts
+from vsl.model import total_energy
+from vsl.params import RigParams
+from vsl.sim import Imperfections
+
+
+def _energy(result, params, law, head):
+    q = np.column_stack([result.q1_rad, result.q2_rad]).astype(float)
+    qd = np.column_stack([result.q1_dot_rad_s, result.q2_dot_rad_s]).astype(float)
+    k_link = result.metrics.k_link_n_per_m
+    arm = total_energy(params, q, qd, k_link)
+    xh = np.asarray(result.head_position_m, float)
+    vh = np.asarray(result.head_velocity_m_s, float)
+    head_e = 0.5 * head.mass_kg * vh**2 + 0.5 * head.translational_stiffness_n_per_m * xh**2
+    pen = np.maximum(np.asarray(result.penetration_m, float), 0.0)
+    contact = law.stiffness * pen ** (law.exponent + 1) / (law.exponent + 1)
+    return arm + head_e + contact
+
+
+@pytest.mark.parametrize("covering", ["rigid", "foam"])
+def test_energy_is_conserved_through_an_elastic_impact(covering):
+    params = replace(RigParams(), link_damping_nms_per_rad=0.0)
+    law = replace(CONTACTS[covering], restitution=1.0)
+    head = HeadParams(neck_damping_ratio=0.0)
+    exp = ImpactExperiment(covering=covering, contact=law, head=head,
+                           imperfections=Imperfections.none(), force_threshold_n=1e-3,
+                           detection_delay_s=0.0, record_s=0.05)
+    r = simulate_impact(exp, params)
+    after_cut = np.flatnonzero((np.asarray(r.torque_nm) == 0) & (r.t > 0))[0]
+    e = _energy(r, params, law, head)[after_cut:]
+    assert np.max(np.abs(e - e[0])) / e[0] < 1e-5
+
+
+def test_impact_converges_with_the_plant_rate():
+    a = simulate_impact(ImpactExperiment(plant_rate_hz=80_000.0)).metrics
+    b = simulate_impact(ImpactExperiment(plant_rate_hz=320_000.0)).metrics
+    assert a.peak_force_n == pytest.approx(b.peak_force_n, rel=1e-3)
+    assert a.hic15 == pytest.approx(b.hic15, rel=5e-3)
+    assert a.first_phase_duration_s == pytest.approx(b.first_phase_duration_s, abs=1e-4)
+
+
+def test_rigid_impact_has_a_short_first_phase_where_vsl_equals_csl():
+    csl = simulate_impact(ImpactExperiment(link_mode="CSL", covering="rigid")).metrics
+    vsl = simulate_impact(ImpactExperiment(link_mode="VSL", covering="rigid")).metrics
+    assert 0.003 < csl.first_phase_duration_s < 0.005  # the paper measured about 4 ms
+    assert vsl.k_link_n_per_m < 200 < 3800 < csl.k_link_n_per_m
+    # the contact is far shorter than the link's period: the soft link changes little
+    assert vsl.hic15_first_phase == pytest.approx(csl.hic15_first_phase, rel=0.1)
+    assert vsl.hic15_first_phase <= csl.hic15_first_phase
+
+
+def test_foam_lengthens_the_contact_and_vsl_lowers_hic_much_more():
+    csl = simulate_impact(ImpactExperiment(link_mode="CSL", covering="foam")).metrics
+    vsl = simulate_impact(ImpactExperiment(link_mode="VSL", covering="foam")).metrics
+    rigid = simulate_impact(ImpactExperiment(link_mode="CSL", covering="rigid")).metrics
+    assert len(csl.phases_s) == len(vsl.phases_s) == 1  # a single phase
+    assert csl.first_phase_duration_s > 5 * rigid.first_phase_duration_s
+    assert vsl.hic15 < 0.75 * csl.hic15
+    assert vsl.peak_force_n < csl.peak_force_n
+
+
+def test_the_torque_is_cut_after_the_threshold_and_delay():
+    r = simulate_impact(ImpactExperiment(detection_delay_s=0.002))
+    m = r.metrics
+    force = np.asarray(r.contact_force_n)
+    crossing = r.t[np.argmax(force > 5.0)]
+    assert m.torque_cut_s == pytest.approx(crossing + 0.002, abs=1e-9)
+    tau = np.asarray(r.torque_nm)
+    assert np.all(tau[r.t >= m.torque_cut_s + 0.0005] == 0.0)  # from the next control cycle
+
+
+def test_weak_foam_impacts_do_not_reach_the_threshold():
+    m = simulate_impact(ImpactExperiment(covering="foam", impact_speed_m_s=0.1)).metrics
+    assert m.peak_force_n < 5.0 and m.torque_cut_s is None
+
+
+def test_record_layout_and_measured_speed():
+    r = simulate_impact(ImpactExperiment(impact_speed_m_s=0.4))
+    assert r.sample_rate_hz == 20_000.0
+    assert r.t[0] == pytest.approx(-0.01, abs=1e-3)
+    assert r.metrics.impact_speed_m_s == pytest.approx(0.4, rel=0.02)
+    np.testing.assert_allclose(np.diff(r.t), 1 / 20_000.0, rtol=1e-9)
+    assert r.head_accel_g.max() == pytest.approx(r.metrics.peak_head_accel_g, rel=1e-6)
+
+
+def test_faster_impacts_are_more_severe():
+    ms = [simulate_impact(ImpactExperiment(impact_speed_m_s=v)).metrics for v in (0.2, 0.3, 0.4)]
+    assert ms[0].hic15 < ms[1].hic15 < ms[2].hic15
+    assert ms[0].peak_force_n < ms[1].peak_force_n < ms[2].peak_force_n
+
+
+def test_simulate_impacts_keeps_order_in_parallel():
+    exps = [ImpactExperiment(link_mode=m, impact_speed_m_s=v) for m in ("VSL", "CSL")
+            for v in (0.25, 0.35)]
+    par = simulate_impacts(exps, workers=2)
+    ser = simulate_impacts(exps, workers=1)
+    for p, s in zip(par, ser, strict=True):
+        np.testing.assert_array_equal(p.data, s.data)
+    with pytest.raises(ValueError, match=r"experiments\[0\] must be an ImpactExperiment"):
+        simulate_impacts(["x"])  # type: ignore[list-item]
+
+
+def test_contact_phases_merge_short_gaps():
+    f = np.zeros(100)
+    f[10:20] = 1.0
+    f[22:30] = 1.0  # 2-sample gap: chatter at 20 kS/s with a 0.2 ms merge window
+    f[60:70] = 1.0
+    assert contact_phases(f, 20_000.0) == [(10, 29), (60, 69)]
+    assert contact_phases(np.zeros(10), 20_000.0) == []
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"link_mode": "stiff"}, "link_mode must be"),
+        ({"covering": "rubber"}, "covering must be one of"),
+        ({"impact_speed_m_s": 0.0}, "impact_speed_m_s must be in"),
+        ({"impact_speed_m_s": float("nan")}, "impact_speed_m_s must be finite"),
+        ({"force_threshold_n": -5.0}, "force_threshold_n must be > 0"),
+        ({"detection_delay_s": -1.0}, "detection_delay_s must be ≥ 0"),
+        ({"plant_rate_hz": 50_000.0}, "plant_rate_hz must be a multiple of 20000"),
+        ({"record_s": 0.01}, "record_s must be ≥ 0.015"),
+        ({"controller": "PID"}, "controller must be one of"),
+        ({"k_max_n_per_m": 100.0}, "k_max_n_per_m must be ≥ k_min_n_per_m"),
+    ],
+)
+def test_experiment_validation_names_the_field(kwargs, needle):
+    with pytest.raises(ValueError, match=needle):
+        ImpactExperiment(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("make", "needle"),
+    [
+        (lambda: ContactLaw(-1.0, 1.5, 0.5), "stiffness must be > 0"),
+        (lambda: ContactLaw(1e6, 0.5, 0.5), "exponent must be in"),
+        (lambda: ContactLaw(1e6, 1.5, 0.0), "restitution must be in"),
+        (lambda: HeadParams(mass_kg=0.0), "mass_kg must be > 0"),
+        (lambda: HeadParams(neck_lever_m=float("inf")), "neck_lever_m must be finite"),
+    ],
+)
+def test_contact_and_head_validate(make, needle):
+    with pytest.raises(ValueError, match=needle):
+        make()
