@@ -30,9 +30,11 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_sim.py
+	$(BIN)/python benchmarks/bench_safety.py
 
 experiments: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py
+	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py --sensitivity
+	MPLBACKEND=Agg $(BIN)/python experiments/02_impact_test.py --fit --sensitivity
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -26,3 +26,14 @@ def test_01_motion_test_prints_the_table_and_saves_the_figure(tmp_path):
     png = tmp_path / "fig14_motion_test.png"
     assert png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_02_impact_test_prints_the_sweep_and_saves_the_figures(tmp_path):
+    out = _run("02_impact_test.py", tmp_path)
+    rows = [line.split() for line in out.splitlines()
+            if line.startswith(("rigid ", "foam ")) and " at " not in line]
+    assert {(r[0], r[1]) for r in rows} == {("rigid", "CSL"), ("rigid", "VSL"),
+                                            ("foam", "CSL"), ("foam", "VSL")}
+    assert "VSL/CSL" in out
+    for name in ("fig15_17_impact_time_series.png", "fig16_18_hic_and_force_vs_speed.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

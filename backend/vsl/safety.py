@@ -5,7 +5,8 @@
 - :func:`cfc_filter`: SAE J211/1 channel-frequency-class filter (CFC 1000 for head acceleration).
 - :func:`hic15_mass_spring_mass`: the closed form (59) for an undamped mass-spring-mass impact.
 - :func:`effective_mass` (60), :func:`max_safe_speed` (62) and :func:`joint_velocity_limit`,
-  which turns the tip speed limit into the planner's VC.
+  which turns the tip speed limit into the planner's VC; :class:`SafetyModel` bundles them
+  with parameters fitted to the impact simulation.
 
 The ISO/TS 15066 alternative (power and force limiting) is in :mod:`vsl.iso15066`.
 """
@@ -22,6 +23,8 @@ from scipy import optimize, signal
 
 from vsl._hic_kernel import hic_search
 from vsl._validate import check_finite, check_positive, finite_array
+from vsl.model import mass_matrix
+from vsl.params import RigParams
 
 G_PAPER = 9.8
 """Gravity used by the paper to express head acceleration in g [m/s²] (§3.4.1)."""
@@ -196,3 +199,65 @@ def hic_of_half_sine(peak_g: float, duration_s: float, max_window_s: float = 0.0
     y = math.pi * half / t  # integral of the centred window: 2AT/π sin(y)
     area = 2 * a * t / math.pi * math.sin(y)
     return area**2.5 / (2 * half) ** 1.5
+
+
+def tip_masses(params: RigParams) -> tuple[float, float]:
+    """M_end and M_rot of eq. (60) at the tip [kg], from the PRBM.
+
+    M_end moves with the PRB torsion q2 when the hub is held: M22 / (γL)². M_rot is the rest of
+    the rigid arm's inertia reflected to the tip: M11(q2 = 0) / r_tip² − M_end.
+    """
+    m = mass_matrix(params, [0.0, 0.0])
+    d = params.prb_gamma * params.flexible_length_m
+    m_end = float(m[1, 1] / d**2)
+    return m_end, float(m[0, 0] / params.total_length_m**2 - m_end)
+
+
+@dataclass(frozen=True)
+class SafetyModel:
+    """The mass-spring-mass impact model of eqs. (59)–(62) for the rig and the dummy head.
+
+    Defaults: the paper's rig (Table 1) against the head, bare (rigid) contact — the severe
+    case. K_C and η are fitted to the impact simulation's first-phase HIC over 165–3900 N/m at
+    0.5 m/s (``python experiments/02_impact_test.py --fit``: K_C = 1.24e5 N/m, η = 1.8e5 N/m,
+    misfit 0.2 %; with the foam cover K_C = 1.5e3 N/m, η = 1.2e3 N/m). η comes out close to
+    K_C: the link decouples M_rot only when it is soft compared with the contact. The contact
+    is Hertzian, so its HIC grows as v^2.8 rather than eq. (59)'s v^2.5: fitted at the top of
+    the tested speeds, the model over-predicts HIC (errs on the safe side) below 0.5 m/s.
+    """
+
+    head_mass_kg: float = 2.5
+    """M_H [kg] (Table 1)."""
+    contact_stiffness_n_per_m: float = 1.24e5
+    """K_C of eq. (59) [N/m], fitted (see above)."""
+    eta_n_per_m: float = 1.8e5
+    """η of eq. (60) [N/m], fitted (see above)."""
+    m_end_kg: float = 0.2133
+    """M_end [kg]: :func:`tip_masses` of ``RigParams()``."""
+    m_rot_kg: float = 0.0691
+    """M_rot [kg]: :func:`tip_masses` of ``RigParams()``."""
+    contact_radius_m: float = 0.31
+    """Joint axis to the contact point [m] (the tip, Table 1's total length)."""
+
+    def __post_init__(self) -> None:
+        for name in ("head_mass_kg", "contact_stiffness_n_per_m", "eta_n_per_m", "m_end_kg",
+                     "contact_radius_m"):
+            check_positive(name, getattr(self, name))
+        check_positive("m_rot_kg", self.m_rot_kg, allow_zero=True)
+
+    def hic15(self, k_link_n_per_m: float, speed_m_s: float) -> float:
+        """Predicted HIC15 of an impact at ``speed_m_s`` with link stiffness K_L, eq. (61)."""
+        m_r = float(effective_mass(k_link_n_per_m, self.m_end_kg, self.m_rot_kg,
+                                   self.eta_n_per_m))
+        return hic15_mass_spring_mass(self.contact_stiffness_n_per_m, self.head_mass_kg, m_r,
+                                      speed_m_s)
+
+    def max_safe_speed_m_s(self, hic_max: float, k_min_n_per_m: float) -> float:
+        """v_max(HIC_max, K_min) of eq. (62) [m/s]."""
+        return max_safe_speed(hic_max, k_min_n_per_m, self.contact_stiffness_n_per_m,
+                              self.head_mass_kg, self.m_end_kg, self.m_rot_kg, self.eta_n_per_m)
+
+    def velocity_limit_rad_s(self, hic_max: float, k_min_n_per_m: float) -> float:
+        """The planner's VC [rad/s] that keeps HIC15 ≤ ``hic_max`` (eq. 62 at the tip)."""
+        return joint_velocity_limit(self.max_safe_speed_m_s(hic_max, k_min_n_per_m),
+                                    self.contact_radius_m)

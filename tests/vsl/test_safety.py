@@ -195,3 +195,40 @@ def test_iso15066_speed_limit_and_head_refusal():
 def test_bad_input_names_the_argument(call, needle):
     with pytest.raises(ValueError, match=needle):
         call()
+
+
+def test_safety_model_defaults_are_the_rigs_tip_masses():
+    from vsl.params import RigParams
+    from vsl.safety import SafetyModel, tip_masses
+
+    m_end, m_rot = tip_masses(RigParams())
+    model = SafetyModel()
+    assert model.m_end_kg == pytest.approx(m_end, abs=1e-4)
+    assert model.m_rot_kg == pytest.approx(m_rot, abs=1e-4)
+    # a rigid arm (q2 locked) seen at the tip has the mass M11(0) / r²
+    assert m_end + m_rot == pytest.approx(
+        float(np.asarray(__import__("vsl.model", fromlist=["mass_matrix"]).mass_matrix(
+            RigParams(), [0.0, 0.0]))[0, 0]) / 0.31**2)
+
+
+def test_safety_model_speed_limit_round_trips_and_softer_is_faster():
+    from vsl.safety import SafetyModel
+
+    model = SafetyModel()
+    vc = model.velocity_limit_rad_s(hic_max=0.01, k_min_n_per_m=165.5)
+    v = vc * model.contact_radius_m
+    assert model.hic15(165.5, v) == pytest.approx(0.01, rel=1e-12)
+    assert model.velocity_limit_rad_s(0.01, 165.5) > model.velocity_limit_rad_s(0.01, 3900.0)
+
+
+def test_safety_model_errs_on_the_safe_side_of_the_simulated_impacts():
+    from vsl.impact import ImpactExperiment, simulate_impact
+    from vsl.safety import SafetyModel
+
+    model = SafetyModel()
+    for mode in ("CSL", "VSL"):
+        for v in (0.15, 0.31, 0.5):
+            sim = simulate_impact(ImpactExperiment(link_mode=mode, impact_speed_m_s=v)).metrics
+            predicted = model.hic15(sim.k_link_n_per_m, v)
+            assert sim.hic15_first_phase <= predicted * 1.01  # conservative up to 0.5 m/s
+            assert predicted < 1.6 * sim.hic15_first_phase  # and not uselessly so
