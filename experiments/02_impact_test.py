@@ -22,7 +22,7 @@ from scipy.optimize import least_squares
 from vsl.contact import CONTACTS
 from vsl.impact import ImpactExperiment, ImpactResult, simulate_impacts
 from vsl.params import RigParams
-from vsl.safety import hic15_mass_spring_mass, tip_masses
+from vsl.safety import SafetyModel, hic15_mass_spring_mass, tip_masses
 
 SPEEDS_M_S = (0.1, 0.15, 0.2, 0.25, 0.31, 0.35, 0.4, 0.45, 0.5)
 CASES = [(c, m) for c in ("rigid", "foam") for m in ("CSL", "VSL")]
@@ -185,6 +185,13 @@ def main() -> None:
         for cov in ("rigid", "foam"):
             k_c, eta, err = fit_eq_60(params, cov)
             print(f"  {cov:<6} K_C = {k_c:.4g} N/m, η = {eta:.4g} N/m (max misfit {err:.1%})")
+        print("VC from eq. (62) for HIC_max = 0.01 with the rigid K_C, by η "
+              "(K_min = 165.5 vs K_max = 3900 N/m):")
+        base = SafetyModel()
+        for eta in (1e2, 1e3, 1e4, base.eta_n_per_m, 1e6):
+            model = replace(base, eta_n_per_m=eta)
+            print(f"  η = {eta:8.3g} N/m: VC = {model.velocity_limit_rad_s(0.01, 165.5):.3f} "
+                  f"vs {model.velocity_limit_rad_s(0.01, 3900.0):.3f} rad/s")
     if args.sensitivity:
         print("\nSensitivity at 0.31 m/s:")
         print(sensitivity(params))
