@@ -12,9 +12,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# Until the lab server exists (issue 4), the main job is the paper's motion test in simulation.
+# The lab server on 127.0.0.1:8000 (API docs at /docs), the 3D viewer on 127.0.0.1:8080.
 serve: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py
+	$(BIN)/vsl-lab db upgrade
+	$(BIN)/vsl-lab serve
 
 test: $(STAMP)
 	$(BIN)/ruff check backend tests experiments benchmarks

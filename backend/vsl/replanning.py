@@ -89,14 +89,47 @@ def plan_to_rest(
     result = ruckig.Ruckig(1).calculate(inp, traj)
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise ValueError(f"no trajectory from this state with these limits (Ruckig: {result})")
+    durations, jerks = _phases(traj)
+    return OnlineTrajectory(float(target_rad), float(traj.duration), durations, jerks, traj)
+
+
+def _phases(traj: Any) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Constant-jerk phases of a 1-DoF Ruckig trajectory, the braking pre-phase included."""
     prof = traj.profiles[0][0]
     brake = [(t, j) for t, j in zip(prof.brake.t, prof.brake.j, strict=False) if t > 0]
-    brake_t = [t for t, _ in brake] if prof.brake.duration > 0 else []
-    brake_j = [j for _, j in brake] if prof.brake.duration > 0 else []
-    return OnlineTrajectory(
-        target_rad=float(target_rad),
-        duration_s=float(traj.duration),
-        phase_durations_s=tuple(float(x) for x in [*brake_t, *prof.t]),
-        phase_jerks=tuple(float(x) for x in [*brake_j, *prof.j]),
-        _trajectory=traj,
-    )
+    if prof.brake.duration <= 0:
+        brake = []
+    return (tuple(float(t) for t in [*(t for t, _ in brake), *prof.t]),
+            tuple(float(j) for j in [*(j for _, j in brake), *prof.j]))
+
+
+def plan_stop(
+    position_rad: float,
+    velocity_rad_s: float,
+    acceleration_rad_s2: float,
+    v_max: float,
+    a_max: float,
+    j_max: float,
+) -> OnlineTrajectory:
+    """Time-optimal jerk-limited stop from (q, q̇, q̈) to rest, wherever that is (Ruckig's
+    velocity interface); ``target_rad`` of the result is where the arm comes to rest."""
+    for name, value in (("position_rad", position_rad), ("velocity_rad_s", velocity_rad_s),
+                        ("acceleration_rad_s2", acceleration_rad_s2)):
+        check_finite(name, value)
+    limits = [check_positive(n, x) for n, x in (("v_max", v_max), ("a_max", a_max),
+                                                ("j_max", j_max))]
+    inp = ruckig.InputParameter(1)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.current_position = [float(position_rad)]
+    inp.current_velocity = [float(velocity_rad_s)]
+    inp.current_acceleration = [float(acceleration_rad_s2)]
+    inp.target_velocity = [0.0]
+    inp.target_acceleration = [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = ([x] for x in limits)
+    traj = ruckig.Trajectory(1)
+    result = ruckig.Ruckig(1).calculate(inp, traj)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise ValueError(f"no stopping trajectory from this state (Ruckig: {result})")
+    end = float(traj.at_time(traj.duration)[0][0])
+    durations, jerks = _phases(traj)
+    return OnlineTrajectory(end, float(traj.duration), durations, jerks, traj)

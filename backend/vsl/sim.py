@@ -251,7 +251,7 @@ def simulate_motion(experiment: MotionExperiment | None = None,
     params = RigParams() if params is None else params
     traj, out = simulate_motion_samples(exp, params)
     return MotionResult(exp, traj, exp.control_rate_hz, out.astype(np.float32),
-                        _metrics(out, traj))
+                        motion_metrics(out, traj))
 
 
 @dataclass(frozen=True)
@@ -306,7 +306,8 @@ def simulate_motion_samples(
     return setup.trajectory, out
 
 
-def _metrics(out: NDArray[np.float64], traj: Trajectory) -> MotionMetrics:
+def motion_metrics(out: NDArray[np.float64], traj: Trajectory) -> MotionMetrics:
+    """Metrics of recorded samples (columns :data:`CHANNELS`) of a run planned as ``traj``."""
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the simulation diverged (non-finite state); "
                                  "lower the gains or raise plant_substeps")

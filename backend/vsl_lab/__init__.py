@@ -1,1 +1,3 @@
-"""VSL Lab application (server, queue, rig drivers); built in later issues."""
+"""VSL Lab: the lab server (FastAPI, SQLite, experiment queue, rig drivers), CLI and client."""
+
+__version__ = "0.1.0"

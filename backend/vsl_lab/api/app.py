@@ -1,0 +1,109 @@
+"""The FastAPI application: routers under /api/v1, error bodies a person can act on."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+import vsl_lab
+from vsl_lab.api.routes import events, queue, rig, runs, tokens
+from vsl_lab.errors import LabError
+from vsl_lab.lab import Lab
+from vsl_lab.schemas import Health
+from vsl_lab.settings import Settings, get_settings
+
+log = logging.getLogger("vsl_lab")
+API = "/api/v1"
+STATIC = Path(__file__).resolve().parents[3] / "frontend_static"
+
+
+def _validation_errors(exc: RequestValidationError) -> list[dict[str, str]]:
+    out = []
+    for err in exc.errors():
+        loc = [str(p) for p in err.get("loc", ()) if p not in ("body", "query", "path")]
+        # drop the discriminator's tag ('motion'/'impact') from the path
+        loc = [p for p in loc if p not in ("motion", "impact")]
+        allowed = err.get("ctx") or {}
+        msg = err.get("msg", "invalid")
+        if allowed:
+            msg = f"{msg} ({', '.join(f'{k}={v}' for k, v in allowed.items())})"
+        out.append({"path": ".".join(loc) or "body", "message": msg})
+    return out
+
+
+def create_app(settings: Settings | None = None, lab: Lab | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        the_lab = lab or Lab(settings)
+        if the_lab.bootstrap_secret and not settings.bootstrap_token:
+            print("\n  VSL Lab: no tokens yet, so an admin token was created. It is shown once:\n"
+                  f"\n      {the_lab.bootstrap_secret}\n\n  Use it as 'Authorization: Bearer "
+                  "<token>'; make more with 'vsl-lab token create --role operator'.\n",
+                  flush=True)
+        app.state.lab = the_lab
+        the_lab.start()
+        try:
+            yield
+        finally:
+            the_lab.stop()
+
+    app = FastAPI(title="VSL Lab", version=vsl_lab.__version__, lifespan=lifespan,
+                  docs_url="/docs", openapi_url=f"{API}/openapi.json",
+                  description="Experiments on a variable-stiffness-link arm: queue, runs, rig.")
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
+                           allow_methods=["*"], allow_headers=["Authorization", "Content-Type"])
+
+    @app.middleware("http")
+    async def limit_body(request: Request,
+                         call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        length = request.headers.get("content-length")
+        if length and length.isdigit() and int(length) > settings.max_request_bytes:
+            return JSONResponse(status_code=413, content={
+                "message": f"request body larger than {settings.max_request_bytes} bytes"})
+        return await call_next(request)
+
+    @app.exception_handler(LabError)
+    async def lab_error(_: Request, exc: LabError) -> JSONResponse:
+        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        return JSONResponse(status_code=exc.status, headers=headers,
+                            content={"message": exc.message, "errors": exc.errors})
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = _validation_errors(exc)
+        first = errors[0] if errors else {"path": "body", "message": "invalid"}
+        return JSONResponse(status_code=422, content={
+            "message": f"{first['path']}: {first['message']}", "errors": errors})
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        return JSONResponse(status_code=exc.status_code, content={"message": str(exc.detail),
+                                                                  "errors": []})
+
+    @app.exception_handler(Exception)
+    async def unexpected(_: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error")
+        return JSONResponse(status_code=500, content={
+            "message": "internal error; the server log has the details", "errors": []})
+
+    @app.get(f"{API}/health", response_model=Health, tags=["health"])
+    def health() -> Health:
+        return Health(status="ok", version=vsl_lab.__version__)
+
+    for module in (queue, runs, rig, events, tokens):
+        app.include_router(module.router, prefix=API)
+    if (STATIC / "index.html").exists():
+        app.mount("/", StaticFiles(directory=STATIC, html=True), name="dashboard")
+    return app

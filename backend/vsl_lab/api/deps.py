@@ -1,0 +1,44 @@
+"""Dependencies shared by the routers: the lab, the database session, the caller's role."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Annotated
+
+from fastapi import Depends, Header, Request
+from sqlalchemy.orm import Session
+
+from vsl_lab.lab import Lab
+from vsl_lab.services.auth import Principal, authenticate
+
+
+def get_lab(request: Request) -> Lab:
+    lab: Lab = request.app.state.lab
+    return lab
+
+
+LabDep = Annotated[Lab, Depends(get_lab)]
+
+
+def get_session(lab: LabDep) -> Iterator[Session]:
+    with lab.factory() as session:
+        yield session
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+
+
+def caller(role: str) -> Callable[..., Principal]:
+    """A dependency that authenticates the bearer token and requires at least ``role``."""
+
+    def dependency(lab: LabDep, authorization: Annotated[str | None, Header()] = None) -> Principal:
+        principal = authenticate(lab.factory, authorization)
+        principal.require(role)
+        return principal
+
+    return dependency
+
+
+Viewer = Annotated[Principal, Depends(caller("viewer"))]
+Operator = Annotated[Principal, Depends(caller("operator"))]
+Admin = Annotated[Principal, Depends(caller("admin"))]

@@ -1,0 +1,101 @@
+"""Queue: submit (one or a batch), list, get, cancel, move, pause, resume, abort, clear, history."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Query, status
+
+from vsl_lab.api.deps import LabDep, Operator, SessionDep, Viewer
+from vsl_lab.errors import Conflict
+from vsl_lab.schemas import Message, MovePosition, QueueItemList, QueueItemPublic, QueueState
+from vsl_lab.services import audit, queue
+from vsl_lab.specs import BatchSpec, ExperimentSpec
+
+router = APIRouter(prefix="/queue", tags=["queue"])
+
+
+def _submit(lab: LabDep, who: Operator, specs: list, batch: bool) -> list[QueueItemPublic]:
+    items = queue.submit(lab.factory, lab.bus, specs, who.name, lab.rig.limits,
+                         lab.settings.hic_max, batch=batch)
+    lab.worker.notify()
+    return [QueueItemPublic.model_validate(it) for it in items]
+
+
+@router.post("/items", response_model=QueueItemPublic, status_code=status.HTTP_201_CREATED)
+def submit_item(spec: ExperimentSpec, lab: LabDep, who: Operator) -> QueueItemPublic:
+    return _submit(lab, who, [spec], batch=False)[0]
+
+
+@router.post("/batch", response_model=QueueItemList, status_code=status.HTTP_201_CREATED)
+def submit_batch(batch: BatchSpec, lab: LabDep, who: Operator) -> QueueItemList:
+    if len(batch.items) > lab.settings.max_batch:
+        from vsl_lab.errors import Invalid
+
+        raise Invalid(f"a batch may hold at most {lab.settings.max_batch} items, "
+                      f"got {len(batch.items)}", [{"path": "items", "message": "fewer items"}])
+    items = _submit(lab, who, list(batch.items), batch=True)
+    return QueueItemList(items=items, count=len(items))
+
+
+@router.get("/items", response_model=QueueItemList)
+def list_items(session: SessionDep, _: Viewer) -> QueueItemList:
+    items = [QueueItemPublic.model_validate(it) for it in queue.active(session)]
+    return QueueItemList(items=items, count=len(items))
+
+
+@router.get("/items/{item_id}", response_model=QueueItemPublic)
+def get_item(item_id: int, session: SessionDep, _: Viewer) -> QueueItemPublic:
+    return QueueItemPublic.model_validate(queue.get(session, item_id))
+
+
+@router.post("/items/{item_id}/cancel", response_model=QueueItemPublic)
+def cancel_item(item_id: int, lab: LabDep, who: Operator) -> QueueItemPublic:
+    return QueueItemPublic.model_validate(queue.cancel(lab.factory, lab.bus, item_id, who.name))
+
+
+@router.post("/items/{item_id}/move", response_model=QueueItemPublic)
+def move_item(item_id: int, body: MovePosition, lab: LabDep, who: Operator) -> QueueItemPublic:
+    return QueueItemPublic.model_validate(
+        queue.move(lab.factory, lab.bus, item_id, body.position, who.name))
+
+
+@router.get("", response_model=QueueState)
+def queue_state(lab: LabDep, session: SessionDep, _: Viewer) -> QueueState:
+    queued = sum(1 for it in queue.active(session) if it.state == "queued")
+    return QueueState(paused=queue.is_paused(session), running_item_id=lab.worker.current_item_id,
+                      queued=queued)
+
+
+@router.post("/pause", response_model=Message)
+def pause(lab: LabDep, who: Operator) -> Message:
+    queue.set_paused(lab.factory, lab.bus, True, who.name)
+    return Message(message="paused: the running item finishes, nothing new starts")
+
+
+@router.post("/resume", response_model=Message)
+def resume(lab: LabDep, who: Operator) -> Message:
+    queue.set_paused(lab.factory, lab.bus, False, who.name)
+    lab.worker.notify()
+    return Message(message="resumed")
+
+
+@router.post("/abort", response_model=Message)
+def abort(lab: LabDep, who: Operator) -> Message:
+    item_id = lab.worker.current_item_id
+    if not lab.worker.abort(f"aborted by {who.name}"):
+        raise Conflict("nothing is running")
+    with lab.factory.begin() as session:
+        audit.record(session, who.name, "abort", str(item_id))
+    return Message(message=f"stopping item {item_id} with a jerk-limited stop")
+
+
+@router.post("/clear", response_model=Message)
+def clear(lab: LabDep, who: Operator) -> Message:
+    n = queue.clear(lab.factory, lab.bus, who.name)
+    return Message(message=f"cancelled {n} queued item(s)")
+
+
+@router.get("/history", response_model=QueueItemList)
+def history(session: SessionDep, _: Viewer, limit: int = Query(50, ge=1, le=1000),
+            before_id: int | None = Query(None, ge=1)) -> QueueItemList:
+    items = [QueueItemPublic.model_validate(it) for it in queue.history(session, limit, before_id)]
+    return QueueItemList(items=items, count=len(items))

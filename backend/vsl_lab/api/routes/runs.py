@@ -1,0 +1,72 @@
+"""Runs: query with the filter language, one run, its time series, compare, tags and notes."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, Query, Response
+
+from vsl_lab.api.deps import LabDep, Operator, SessionDep, Viewer
+from vsl_lab.errors import Invalid
+from vsl_lab.schemas import RunAnnotation, RunList, RunPublic, SeriesJson
+from vsl_lab.services import runs
+
+router = APIRouter(prefix="/runs", tags=["runs"])
+
+
+@router.get("", response_model=RunList)
+def list_runs(session: SessionDep, _: Viewer,
+              filter: str = Query("", max_length=2000,
+                                  description="e.g. kind = 'impact' and hic15 < 20"),
+              sort: str = Query("-id", description="a field, '-' for descending"),
+              limit: int = Query(50, ge=1, le=1000),
+              cursor: str | None = Query(None, max_length=500)) -> RunList:
+    rows, count, next_cursor = runs.list_runs(session, filter, sort, limit, cursor)
+    return RunList(items=[RunPublic.model_validate(r) for r in rows], count=count,
+                   next_cursor=next_cursor)
+
+
+@router.get("/compare", response_model=list[RunPublic])
+def compare(session: SessionDep, _: Viewer,
+            ids: str = Query(..., max_length=1000, description="comma-separated run ids")
+            ) -> list[RunPublic]:
+    try:
+        id_list = [int(x) for x in ids.split(",") if x.strip()]
+    except ValueError as exc:
+        raise Invalid("ids must be comma-separated integers, e.g. 1,2,3",
+                      [{"path": "ids", "message": "comma-separated integers"}]) from exc
+    return [RunPublic.model_validate(r) for r in runs.compare(session, id_list)]
+
+
+@router.get("/{run_id}", response_model=RunPublic)
+def get_run(run_id: int, session: SessionDep, _: Viewer) -> RunPublic:
+    return RunPublic.model_validate(runs.get_run(session, run_id))
+
+
+@router.patch("/{run_id}", response_model=RunPublic)
+def annotate(run_id: int, body: RunAnnotation, lab: LabDep, who: Operator) -> RunPublic:
+    return RunPublic.model_validate(runs.annotate(lab.factory, run_id, body.tags, body.note,
+                                                  who.name))
+
+
+@router.get("/{run_id}/series", response_model=SeriesJson,
+            responses={200: {"content": {"text/csv": {}, "application/octet-stream": {}}}})
+def series(run_id: int, session: SessionDep, _: Viewer,
+           channels: str | None = Query(None, max_length=2000,
+                                        description="comma-separated; all by default"),
+           format: Literal["json", "csv", "npz"] = "json",
+           t_start: float | None = Query(None, allow_inf_nan=False),
+           t_end: float | None = Query(None, allow_inf_nan=False),
+           decimate: int = Query(1, ge=1, le=1_000_000)) -> SeriesJson | Response:
+    chosen = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
+    t, data = runs.series(session, run_id, chosen, t_start, t_end, decimate)
+    if format == "csv":
+        return Response(runs.series_csv(t, data), media_type="text/csv", headers={
+            "Content-Disposition": f'attachment; filename="run-{run_id}.csv"'})
+    if format == "npz":
+        return Response(runs.series_npz(t, data), media_type="application/octet-stream",
+                        headers={"Content-Disposition": f'attachment; filename="run-{run_id}.npz"'})
+    run = runs.get_run(session, run_id)
+    return SeriesJson(run_id=run_id, sample_rate_hz=run.sample_rate_hz, decimate=decimate,
+                      t_s=t.tolist(), channels={k: v.astype(float).tolist()
+                                                for k, v in data.items()})

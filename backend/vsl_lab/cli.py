@@ -1,0 +1,181 @@
+"""The ``vsl-lab`` command: serve, db upgrade, submit, queue, runs, export, token create."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from vsl_lab.settings import Settings
+
+
+def _client(args: argparse.Namespace) -> Any:
+    from vsl_lab.client import LabClient
+
+    token = args.token or os.environ.get("VSL_LAB_TOKEN")
+    if not token:
+        sys.exit("give a token with --token or VSL_LAB_TOKEN (see 'vsl-lab token create')")
+    return LabClient(args.url, token)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from vsl_lab.api.app import create_app
+
+    settings = Settings()
+    logging.basicConfig(level=settings.log_level.upper(),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    app = create_app(settings)
+    print(f"VSL Lab on http://{settings.host}:{settings.port} (API docs at /docs)", flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
+                timeout_graceful_shutdown=30)
+    return 0
+
+
+def cmd_db_upgrade(_: argparse.Namespace) -> int:
+    from vsl_lab.db.migrate import upgrade
+
+    settings = Settings()
+    upgrade(settings.database_url)
+    print(f"database at {settings.database_url} is up to date")
+    return 0
+
+
+def cmd_token_create(args: argparse.Namespace) -> int:
+    from vsl_lab.db.engine import make_engine, make_sessionmaker
+    from vsl_lab.db.migrate import upgrade
+    from vsl_lab.services import audit
+    from vsl_lab.services.auth import create_token
+
+    settings = Settings()
+    upgrade(settings.database_url)
+    engine = make_engine(settings.database_url)
+    with make_sessionmaker(engine).begin() as session:
+        row, secret = create_token(session, args.name or args.role, args.role)
+        audit.record(session, "cli", "token_create", str(row.id), role=args.role)
+    engine.dispose()
+    print(secret)
+    return 0
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    spec = json.loads(Path(args.spec).read_text())
+    with _client(args) as lab:
+        specs = spec["items"] if isinstance(spec, dict) and "items" in spec else spec
+        items = lab.submit_batch(specs) if isinstance(specs, list) else [lab.submit(specs)]
+        for it in items:
+            print(f"queued item {it['id']} ({it['kind']}) at position {it['position']}")
+        if not args.wait:
+            return 0
+        from tqdm import tqdm
+
+        for it in items:
+            with tqdm(total=100, desc=f"item {it['id']}", unit="%") as bar:
+                def show(fraction: float, bar: Any = bar) -> None:
+                    bar.update(round(100 * fraction) - bar.n)
+
+                run = lab.wait(it["id"], progress=show)
+            print(f"run {run['id']}: {run['status']}  " + "  ".join(
+                f"{k}={run[k]:.4g}" for k in ("tracking_error_max_rad", "tip_deflection_rms_mm",
+                                              "hic15", "peak_force_n") if run.get(k) is not None))
+    return 0
+
+
+def cmd_queue(args: argparse.Namespace) -> int:
+    with _client(args) as lab:
+        items = lab.queue()
+    if not items:
+        print("the queue is empty")
+    for it in items:
+        print(f"{it['id']:>6}  {it['state']:<9} pos={it['position'] or '-':<4} {it['kind']:<7}"
+              f" {100 * it['progress']:5.1f}%  by {it['submitted_by']}")
+    return 0
+
+
+COLUMNS = ("id", "status", "kind", "controller", "covering", "link_mode", "impact_speed_m_s",
+           "hic15", "peak_force_n", "tip_deflection_rms_mm", "tracking_error_max_rad")
+
+
+def cmd_runs(args: argparse.Namespace) -> int:
+    with _client(args) as lab:
+        rows = list(lab.runs(args.filter, args.sort, limit=args.limit))
+    print("  ".join(f"{c:>14}" for c in COLUMNS))
+    for r in rows:
+        cells = []
+        for c in COLUMNS:
+            v = r.get(c)
+            text = "-" if v is None else str(v)
+            cells.append(f"{v:>14.4g}" if isinstance(v, float) else f"{text:>14}")
+        print("  ".join(cells))
+    print(f"{len(rows)} run(s)")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    with _client(args) as lab:
+        data = lab.export(args.run_id, args.format)
+    out = Path(args.out or f"run-{args.run_id}.{args.format}")
+    out.write_bytes(data)
+    print(f"wrote {out} ({len(data)} bytes)")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vsl-lab", description="VSL Lab: server, queue and runs.")
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("serve", help="run the server (settings from VSL_LAB_* variables)"
+                   ).set_defaults(func=cmd_serve)
+    db = sub.add_parser("db", help="database maintenance").add_subparsers(dest="db", required=True)
+    db.add_parser("upgrade", help="apply pending migrations").set_defaults(func=cmd_db_upgrade)
+    tok = sub.add_parser("token", help="tokens").add_subparsers(dest="token", required=True)
+    create = tok.add_parser("create", help="create a token and print it once")
+    create.add_argument("--role", choices=("viewer", "operator", "admin"), required=True)
+    create.add_argument("--name", help="a label for the token (default: the role)")
+    create.set_defaults(func=cmd_token_create)
+
+    def remote(name: str, help_: str) -> argparse.ArgumentParser:
+        sp = sub.add_parser(name, help=help_)
+        sp.add_argument("--url", default=os.environ.get("VSL_LAB_URL", "http://127.0.0.1:8000"))
+        sp.add_argument("--token", default=None, help="default: $VSL_LAB_TOKEN")
+        return sp
+
+    s = remote("submit", "queue an experiment spec (JSON: one spec, a list, or {items: [...]})")
+    s.add_argument("spec")
+    s.add_argument("--wait", action="store_true", help="wait for the run(s), with progress")
+    s.set_defaults(func=cmd_submit)
+    remote("queue", "show the running and queued items").set_defaults(func=cmd_queue)
+    r = remote("runs", "list runs with the filter language")
+    r.add_argument("--filter", default="", help="e.g. \"kind = 'impact' and hic15 < 0.01\"")
+    r.add_argument("--sort", default="-id")
+    r.add_argument("--limit", type=int, default=50)
+    r.set_defaults(func=cmd_runs)
+    e = remote("export", "download a run's time series")
+    e.add_argument("run_id", type=int)
+    e.add_argument("--format", choices=("csv", "npz"), default="csv")
+    e.add_argument("--out")
+    e.set_defaults(func=cmd_export)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except Exception as exc:  # show a user's error as one line, not a traceback
+        from vsl_lab.client import LabError
+
+        if isinstance(exc, LabError | FileNotFoundError | json.JSONDecodeError | ValueError):
+            print(f"vsl-lab: {exc}", file=sys.stderr)
+            for err in getattr(exc, "errors", []):
+                print(f"  {err.get('path')}: {err.get('message')}", file=sys.stderr)
+            return 2
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""A Python client of the lab server, for scripts that run sweeps overnight.
+
+>>> lab = LabClient("http://127.0.0.1:8000", token="vsl_...")      # doctest: +SKIP
+>>> item = lab.submit({"kind": "motion", "controller": "PDESO"})   # doctest: +SKIP
+>>> run = lab.wait(item["id"])                                     # doctest: +SKIP
+>>> t, data = lab.series(run["id"], ["q1_rad", "tip_deflection_m"])  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import httpx
+import numpy as np
+
+FINISHED = ("completed", "failed", "cancelled", "aborted", "interrupted")
+
+
+class LabError(RuntimeError):
+    """An error answer of the server: ``status`` and the server's ``message``."""
+
+    def __init__(self, status: int, message: str, errors: list[dict[str, Any]]) -> None:
+        super().__init__(f"{status}: {message}")
+        self.status, self.message, self.errors = status, message, errors
+
+
+class LabClient:
+    """Talks to a VSL Lab server at ``url`` with a bearer ``token``."""
+
+    def __init__(self, url: str = "http://127.0.0.1:8000", token: str | None = None,
+                 timeout_s: float = 30.0) -> None:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(base_url=url.rstrip("/") + "/api/v1", headers=headers,
+                                  timeout=timeout_s)
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> LabClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _call(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        response = self._http.request(method, path, **kwargs)
+        if response.status_code >= 400:
+            try:
+                body = response.json()
+            except ValueError:
+                body = {"message": response.text}
+            raise LabError(response.status_code, body.get("message", ""), body.get("errors", []))
+        return response
+
+    # queue ---------------------------------------------------------------------------
+    def submit(self, spec: dict[str, Any]) -> dict[str, Any]:
+        """Queue one experiment spec; returns the queue item."""
+        return self._call("POST", "/queue/items", json=spec).json()
+
+    def submit_batch(self, specs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """Queue several specs, all or none."""
+        return self._call("POST", "/queue/batch", json={"items": specs}).json()["items"]
+
+    def item(self, item_id: int) -> dict[str, Any]:
+        return self._call("GET", f"/queue/items/{item_id}").json()
+
+    def queue(self) -> list[dict[str, Any]]:
+        return self._call("GET", "/queue/items").json()["items"]
+
+    def wait(self, item_id: int, timeout_s: float = 3600.0, poll_s: float = 0.2,
+             progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+        """Wait until the item ends; returns its run (raises if it did not complete)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            item = self.item(item_id)
+            if progress is not None:
+                progress(float(item["progress"]))
+            if item["state"] in FINISHED:
+                if item["state"] != "completed":
+                    raise LabError(409, f"item {item_id} ended {item['state']}: {item['error']}",
+                                   [])
+                return self.run(item["run_id"])
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"item {item_id} still {item['state']} after {timeout_s} s")
+            time.sleep(poll_s)
+
+    # runs ----------------------------------------------------------------------------
+    def run(self, run_id: int) -> dict[str, Any]:
+        return self._call("GET", f"/runs/{run_id}").json()
+
+    def runs(self, filter: str = "", sort: str = "-id", limit: int | None = None,
+             page_size: int = 500) -> Iterator[dict[str, Any]]:
+        """Every run matching ``filter`` (the server's filter language), page by page."""
+        cursor, seen = None, 0
+        while True:
+            params: dict[str, Any] = {"filter": filter, "sort": sort, "limit": page_size}
+            if cursor:
+                params["cursor"] = cursor
+            page = self._call("GET", "/runs", params=params).json()
+            for run in page["items"]:
+                yield run
+                seen += 1
+                if limit is not None and seen >= limit:
+                    return
+            cursor = page["next_cursor"]
+            if not cursor:
+                return
+
+    def series(self, run_id: int, channels: list[str] | None = None,
+               t_start: float | None = None, t_end: float | None = None,
+               decimate: int = 1) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Time [s] and channels of a run as numpy arrays (fetched as NPZ)."""
+        params: dict[str, Any] = {"format": "npz", "decimate": decimate}
+        if channels:
+            params["channels"] = ",".join(channels)
+        if t_start is not None:
+            params["t_start"] = t_start
+        if t_end is not None:
+            params["t_end"] = t_end
+        raw = self._call("GET", f"/runs/{run_id}/series", params=params).content
+        with np.load(io.BytesIO(raw)) as npz:
+            data = {k: npz[k] for k in npz.files}
+        return data.pop("t_s"), data
+
+    def export(self, run_id: int, fmt: str = "csv") -> bytes:
+        return self._call("GET", f"/runs/{run_id}/series", params={"format": fmt}).content
+
+    # rig -----------------------------------------------------------------------------
+    def rig(self) -> dict[str, Any]:
+        return self._call("GET", "/rig").json()
+
+    def estop(self) -> dict[str, Any]:
+        return self._call("POST", "/rig/estop").json()
+
+    def reset(self) -> dict[str, Any]:
+        return self._call("POST", "/rig/reset").json()

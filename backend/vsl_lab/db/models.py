@@ -1,0 +1,173 @@
+"""ORM models. The schema changes only through the migrations in ``alembic/``."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.types import TypeDecorator
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """Stored as naive UTC (SQLite has no time zones), returned as aware UTC."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is not None and value.tzinfo is not None:
+            value = value.astimezone(UTC).replace(tzinfo=None)
+        return value
+
+    def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is not None and value.tzinfo is None:
+            value = value.replace(tzinfo=UTC)
+        return value
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+QUEUE_STATES = ("queued", "running", "completed", "failed", "cancelled", "aborted", "interrupted")
+FINISHED_STATES = ("completed", "failed", "cancelled", "aborted", "interrupted")
+
+
+class QueueItem(Base):
+    """One submitted experiment, from the queue to its exit status."""
+
+    __tablename__ = "queue_items"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    position: Mapped[int | None] = mapped_column(Integer, index=True)
+    """Place in the queue (1 = next) while queued; None once started or ended."""
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON)
+    batch_id: Mapped[str | None] = mapped_column(String(36), index=True)
+    submitted_by: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    error: Mapped[str | None] = mapped_column(Text)
+    run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"))
+
+
+class Run(Base):
+    """A run on the rig: its spec, status, and summary metrics as real columns."""
+
+    __tablename__ = "runs"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    kind: Mapped[str] = mapped_column(String(16), index=True)
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON)
+    rig_mode: Mapped[str] = mapped_column(String(64))
+    software_version: Mapped[str] = mapped_column(String(32))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow,
+                                                 index=True)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    error: Mapped[str | None] = mapped_column(Text)
+    channels: Mapped[list[str]] = mapped_column(JSON)
+    sample_rate_hz: Mapped[float] = mapped_column(Float)
+    n_samples: Mapped[int] = mapped_column(Integer, default=0)
+    gaps: Mapped[list[Any]] = mapped_column(JSON, default=list)
+    tags: Mapped[list[str]] = mapped_column(JSON, default=list)
+    note: Mapped[str | None] = mapped_column(Text)
+    # spec summary
+    controller: Mapped[str | None] = mapped_column(String(16), index=True)
+    stiffness_mode: Mapped[str | None] = mapped_column(String(16))
+    link_mode: Mapped[str | None] = mapped_column(String(8), index=True)
+    covering: Mapped[str | None] = mapped_column(String(8), index=True)
+    target_angle_rad: Mapped[float | None] = mapped_column(Float)
+    v_max_rad_s: Mapped[float | None] = mapped_column(Float)
+    a_max_rad_s2: Mapped[float | None] = mapped_column(Float)
+    j_max_rad_s3: Mapped[float | None] = mapped_column(Float)
+    impact_speed_m_s: Mapped[float | None] = mapped_column(Float, index=True)
+    seed: Mapped[int | None] = mapped_column(Integer)
+    # metrics
+    duration_s: Mapped[float | None] = mapped_column(Float)
+    hic15: Mapped[float | None] = mapped_column(Float, index=True)
+    hic15_first_phase: Mapped[float | None] = mapped_column(Float)
+    peak_force_n: Mapped[float | None] = mapped_column(Float, index=True)
+    peak_head_accel_g: Mapped[float | None] = mapped_column(Float)
+    tip_deflection_rms_mm: Mapped[float | None] = mapped_column(Float, index=True)
+    tracking_error_rms_rad: Mapped[float | None] = mapped_column(Float)
+    tracking_error_max_rad: Mapped[float | None] = mapped_column(Float)
+    peak_speed_rad_s: Mapped[float | None] = mapped_column(Float)
+    peak_torque_nm: Mapped[float | None] = mapped_column(Float)
+    metrics_extra: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    """Metrics that are not columns (contact phases, torque cut time, final error, ...)."""
+
+    __table_args__ = (Index("ix_runs_kind_covering_hic15", "kind", "covering", "hic15"),)
+
+
+class RunChunk(Base):
+    """A block of consecutive samples of a run: zlib-compressed float32, shape (n, channels)."""
+
+    __tablename__ = "run_chunks"
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"),
+                                        primary_key=True)
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True)
+    start_index: Mapped[int] = mapped_column(Integer)
+    n: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class ApiToken(Base):
+    """A bearer token, stored as its SHA-256 hash."""
+
+    __tablename__ = "api_tokens"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(64))
+    role: Mapped[str] = mapped_column(String(16))
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    prefix: Mapped[str] = mapped_column(String(12))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+
+class AuditEvent(Base):
+    """Who did what: submissions, cancellations, stops, token changes."""
+
+    __tablename__ = "audit_log"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    actor: Mapped[str] = mapped_column(String(64))
+    action: Mapped[str] = mapped_column(String(32), index=True)
+    target: Mapped[str | None] = mapped_column(String(64))
+    detail: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+
+
+class Event(Base):
+    """The events stream (SSE), persisted so that clients can resume with Last-Event-ID."""
+
+    __tablename__ = "events"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    type: Mapped[str] = mapped_column(String(32))
+    data: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class KeyValue(Base):
+    """Small persistent server state (e.g. whether the queue is paused)."""
+
+    __tablename__ = "key_values"
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    value: Mapped[Any] = mapped_column(JSON)

@@ -1,0 +1,55 @@
+"""The running lab: database, event bus, rig, worker and viewer, wired from the settings."""
+
+from __future__ import annotations
+
+import logging
+
+from sqlalchemy import Engine
+
+from vsl_lab.db.engine import make_engine, make_sessionmaker
+from vsl_lab.db.migrate import upgrade
+from vsl_lab.rig import Rig, SimulatedRig
+from vsl_lab.services.auth import ensure_bootstrap_token
+from vsl_lab.services.events import EventBus
+from vsl_lab.services.worker import Worker, recover_interrupted
+from vsl_lab.settings import Settings
+
+log = logging.getLogger("vsl_lab")
+
+
+def make_rig(settings: Settings) -> Rig:
+    if settings.rig == "sim":
+        return SimulatedRig(chunk_seconds=settings.chunk_seconds)
+    raise ValueError(f"rig {settings.rig!r} is not available yet (only 'sim')")
+
+
+class Lab:
+    """Everything a request or the worker needs; created once per server process."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        upgrade(settings.database_url)
+        self.engine: Engine = make_engine(settings.database_url)
+        self.factory = make_sessionmaker(self.engine)
+        interrupted = recover_interrupted(self.factory)
+        if interrupted:
+            log.warning("marked %d run(s) interrupted after an unclean stop", interrupted)
+        self.bus = EventBus(self.factory)
+        self.rig = make_rig(settings)
+        self.worker = Worker(self.factory, self.rig, self.bus)
+        self.viewer = None
+        self.bootstrap_secret = ensure_bootstrap_token(self.factory, settings.bootstrap_token)
+
+    def start(self) -> None:
+        self.worker.start()
+        if self.settings.viewer_enabled:
+            from vsl_lab.viewer import start_viewer
+
+            self.viewer = start_viewer(self)
+
+    def stop(self) -> None:
+        self.worker.stop()
+        if self.viewer is not None:
+            self.viewer.stop()
+        self.rig.close()
+        self.engine.dispose()

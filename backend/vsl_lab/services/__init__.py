@@ -1,0 +1,1 @@
+"""Services: the application's logic and transactions; routers only parse and respond."""

@@ -1,0 +1,177 @@
+"""Run queries: filter, sort and page with a stable cursor; time series; compare; tags and notes."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import re
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+from sqlalchemy import ColumnElement, and_, func, or_, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from vsl_lab import filters
+from vsl_lab.db.models import Run, RunChunk
+from vsl_lab.errors import Invalid, NotFound
+from vsl_lab.services import audit
+from vsl_lab.services.worker import decode_chunk
+
+MAX_SERIES_VALUES = 5_000_000
+TAG_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,32}$")
+
+
+def _encode_cursor(value: Any, run_id: int) -> str:
+    if isinstance(value, datetime):
+        value = {"t": value.isoformat()}
+    raw = json.dumps({"v": value, "id": run_id}).encode()
+    return base64.urlsafe_b64encode(raw).decode()
+
+
+def _decode_cursor(cursor: str) -> tuple[Any, int]:
+    try:
+        data = json.loads(base64.urlsafe_b64decode(cursor.encode()))
+        value, run_id = data["v"], int(data["id"])
+        if isinstance(value, dict):
+            value = datetime.fromisoformat(value["t"])
+        return value, run_id
+    except (ValueError, KeyError, TypeError) as exc:
+        raise Invalid("cursor is not one this server issued; start again without it",
+                      [{"path": "cursor", "message": "a next_cursor from a previous page"}]
+                      ) from exc
+
+
+def _after(column: Any, desc: bool, value: Any, run_id: int) -> ColumnElement[bool]:
+    """Rows after the cursor in the order (column IS NULL, column, id), nulls last."""
+    id_after = Run.id < run_id if desc else Run.id > run_id
+    if value is None:
+        return and_(column.is_(None), id_after)
+    beyond = column < value if desc else column > value
+    return or_(column.is_(None), beyond, and_(column == value, id_after))
+
+
+def list_runs(session: Session, filter_text: str, sort: str, limit: int,
+              cursor: str | None) -> tuple[list[Run], int, str | None]:
+    """A page of runs, the total count matching the filter, and the next page's cursor."""
+    if not 1 <= limit <= 1000:
+        raise Invalid(f"limit must be in [1, 1000], got {limit}",
+                      [{"path": "limit", "message": "1 to 1000"}])
+    cond = filters.parse(filter_text)
+    name, desc = filters.sort_key(sort)
+    column = filters.FIELDS[name]
+    base = select(Run)
+    if cond is not None:
+        base = base.where(cond)
+    total = session.scalar(select(func.count()).select_from(base.subquery())) or 0
+    query = base
+    if cursor:
+        value, run_id = _decode_cursor(cursor)
+        query = query.where(_after(column, desc, value, run_id))
+    order = [column.is_(None), column.desc() if desc else column.asc(),
+             Run.id.desc() if desc else Run.id.asc()]
+    if name == "id":
+        order = [Run.id.desc() if desc else Run.id.asc()]
+    rows = list(session.scalars(query.order_by(*order).limit(limit + 1)))
+    next_cursor = None
+    if len(rows) > limit:
+        rows = rows[:limit]
+        last = rows[-1]
+        next_cursor = _encode_cursor(getattr(last, name), last.id)
+    return rows, int(total), next_cursor
+
+
+def get_run(session: Session, run_id: int) -> Run:
+    run = session.get(Run, run_id)
+    if run is None:
+        raise NotFound(f"no run with id {run_id}")
+    return run
+
+
+def compare(session: Session, ids: list[int]) -> list[Run]:
+    if not 1 <= len(ids) <= 100:
+        raise Invalid("give 1 to 100 run ids to compare", [{"path": "ids",
+                                                            "message": "1 to 100 ids"}])
+    runs = {r.id: r for r in session.scalars(select(Run).where(Run.id.in_(ids)))}
+    missing = [i for i in ids if i not in runs]
+    if missing:
+        raise NotFound(f"no runs with ids {missing}")
+    return [runs[i] for i in ids]
+
+
+def annotate(factory: sessionmaker[Session], run_id: int, tags: list[str] | None,
+             note: str | None, actor: str) -> Run:
+    """Set a run's tags and/or note (the only parts of a run that change after it ends)."""
+    if tags is not None:
+        bad = [t for t in tags if not TAG_RE.match(t)]
+        if bad or len(tags) > 50:
+            raise Invalid(f"tags must be 1–32 characters of letters, digits, '_', '.', '-' "
+                          f"(at most 50); bad: {bad[:3]}", [{"path": "tags",
+                                                            "message": "e.g. 'paper-fig14'"}])
+    if note is not None and len(note) > 10_000:
+        raise Invalid("note must be at most 10 000 characters", [{"path": "note",
+                                                                  "message": "≤ 10 000 chars"}])
+    with factory.begin() as session:
+        run = get_run(session, run_id)
+        if tags is not None:
+            run.tags = sorted(set(tags))
+        if note is not None:
+            run.note = note
+        audit.record(session, actor, "annotate", str(run_id))
+    return run
+
+
+def series(session: Session, run_id: int, channels: list[str] | None, t_start: float | None,
+           t_end: float | None, decimate: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Time [s] and the chosen channels of a run, over [t_start, t_end], every decimate-th."""
+    run = get_run(session, run_id)
+    names = list(run.channels)
+    chosen = names if not channels else channels
+    unknown = [c for c in chosen if c not in names]
+    if unknown:
+        raise Invalid(f"unknown channels {unknown}; this run has {names}",
+                      [{"path": "channels", "message": f"any of {names}"}])
+    if decimate < 1:
+        raise Invalid("decimate must be ≥ 1", [{"path": "decimate", "message": "integer ≥ 1"}])
+    fs = run.sample_rate_hz or 1.0
+    t0 = float((run.metrics_extra or {}).get("t0_s", 0.0))
+    i0 = 0 if t_start is None else max(0, int(np.ceil((t_start - t0) * fs - 1e-9)))
+    i1 = run.n_samples if t_end is None else min(run.n_samples,
+                                                 int(np.floor((t_end - t0) * fs + 1e-9)) + 1)
+    if t_start is not None and t_end is not None and t_end < t_start:
+        raise Invalid("t_end must be ≥ t_start", [{"path": "t_end", "message": "≥ t_start"}])
+    n_out = max(0, -(-(i1 - i0) // decimate))
+    if n_out * (len(chosen) + 1) > MAX_SERIES_VALUES:
+        raise Invalid(f"that is {n_out} samples × {len(chosen)} channels; ask for fewer channels, "
+                      "a shorter range or a larger decimate",
+                      [{"path": "decimate", "message": "larger"}])
+    cols = [names.index(c) for c in chosen]
+    blocks = []
+    if i1 > i0:
+        chunks = session.scalars(select(RunChunk).where(
+            RunChunk.run_id == run_id, RunChunk.start_index < i1,
+            RunChunk.start_index + RunChunk.n > i0).order_by(RunChunk.seq))
+        for ch in chunks:
+            data = decode_chunk(ch.data, ch.n, len(names))
+            lo, hi = max(i0, ch.start_index), min(i1, ch.start_index + ch.n)
+            blocks.append(data[lo - ch.start_index:hi - ch.start_index, cols])
+    data = np.concatenate(blocks) if blocks else np.zeros((0, len(cols)), dtype=np.float32)
+    data = data[::decimate]
+    t = t0 + (i0 + decimate * np.arange(data.shape[0])) / fs
+    return t, {c: data[:, k] for k, c in enumerate(chosen)}
+
+
+def series_csv(t: np.ndarray, channels: dict[str, np.ndarray]) -> str:
+    buf = io.StringIO()
+    header = ",".join(["t_s", *channels])
+    np.savetxt(buf, np.column_stack([t, *channels.values()]) if len(t) else np.zeros((0, 1 + len(
+        channels))), delimiter=",", header=header, comments="", fmt="%.9g")
+    return buf.getvalue()
+
+
+def series_npz(t: np.ndarray, channels: dict[str, np.ndarray]) -> bytes:
+    buf = io.BytesIO()
+    arrays: dict[str, Any] = {"t_s": t, **channels}
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()

@@ -1,0 +1,197 @@
+"""The queue worker: one thread, one item at a time on the rig, samples stored as they arrive."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import zlib
+from typing import Any
+
+import numpy as np
+from pydantic import TypeAdapter
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+import vsl_lab
+from vsl_lab.db.models import QueueItem, Run, RunChunk, utcnow
+from vsl_lab.rig.base import Rig, RunOutcome, RunSink
+from vsl_lab.services import queue
+from vsl_lab.services.events import EventBus
+from vsl_lab.specs import ExperimentSpec, summary_columns
+
+log = logging.getLogger(__name__)
+SPEC = TypeAdapter(ExperimentSpec)
+METRIC_COLUMNS = ("hic15", "hic15_first_phase", "peak_force_n", "peak_head_accel_g",
+                  "tip_deflection_rms_mm", "tracking_error_rms_rad", "tracking_error_max_rad",
+                  "peak_speed_rad_s", "peak_torque_nm", "duration_s")
+
+
+def encode_chunk(samples: np.ndarray) -> bytes:
+    return zlib.compress(np.ascontiguousarray(samples, dtype="<f4").tobytes(), 1)
+
+
+def decode_chunk(data: bytes, n: int, n_channels: int) -> np.ndarray:
+    return np.frombuffer(zlib.decompress(data), dtype="<f4").reshape(n, n_channels)
+
+
+class DbRunSink(RunSink):
+    """Stores each block of samples as a chunk in its own transaction, and reports progress."""
+
+    def __init__(self, factory: sessionmaker[Session], bus: EventBus, item_id: int,
+                 run_id: int) -> None:
+        self.factory, self.bus, self.item_id, self.run_id = factory, bus, item_id, run_id
+        self.seq = 0
+        self.n = 0
+        self.n_channels = 0
+
+    def begin(self, channels: tuple[str, ...], sample_rate_hz: float,
+              expected_samples: int) -> None:
+        self.n_channels = len(channels)
+        with self.factory.begin() as session:
+            run = session.get(Run, self.run_id)
+            assert run is not None
+            run.channels, run.sample_rate_hz = list(channels), float(sample_rate_hz)
+
+    def write(self, samples: np.ndarray) -> None:
+        if samples.ndim != 2 or samples.shape[1] != self.n_channels:
+            raise ValueError(f"samples must have shape (n, {self.n_channels})")
+        with self.factory.begin() as session:
+            session.add(RunChunk(run_id=self.run_id, seq=self.seq, start_index=self.n,
+                                 n=samples.shape[0], data=encode_chunk(samples)))
+            self.n += samples.shape[0]
+            session.execute(update(Run).where(Run.id == self.run_id)
+                            .values(n_samples=self.n))
+        self.seq += 1
+
+    def progress(self, fraction: float, live: dict[str, float]) -> None:
+        self.bus.progress(self.item_id, {"run_id": self.run_id,
+                                         "percent": round(100 * fraction, 1), "live": live})
+
+
+class Worker:
+    """Runs queued items on the rig until stopped; ``abort()`` stops the running one safely."""
+
+    def __init__(self, factory: sessionmaker[Session], rig: Rig, bus: EventBus) -> None:
+        self.factory, self.rig, self.bus = factory, rig, bus
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._abort = threading.Event()
+        self._abort_reason: str | None = None
+        self._thread: threading.Thread | None = None
+        self.current_item_id: int | None = None
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._loop, name="vsl-lab-worker", daemon=True)
+        self._thread.start()
+
+    def notify(self) -> None:
+        self._wake.set()
+
+    def abort(self, reason: str = "aborted") -> bool:
+        """Ask the running item to stop safely; False if nothing is running."""
+        if self.current_item_id is None:
+            return False
+        self._abort_reason = reason
+        self._abort.set()
+        return True
+
+    def stop(self, timeout_s: float = 30.0) -> None:
+        """Stop the worker; a running item is stopped safely and marked aborted."""
+        self._stop.set()
+        self.abort("aborted: the server shut down")
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                item_id = self._claim()
+            except Exception:  # a locked database, say: log and retry
+                log.exception("could not claim the next queue item")
+                item_id = None
+            if item_id is None:
+                self._wake.wait(0.25)
+                self._wake.clear()
+                continue
+            self._execute(item_id)
+
+    def _claim(self) -> int | None:
+        if not self.rig.ready():
+            return None
+        with self.factory.begin() as session:
+            if queue.is_paused(session):
+                return None
+            item = session.scalar(select(QueueItem).where(QueueItem.state == "queued")
+                                  .order_by(QueueItem.position).limit(1))
+            if item is None:
+                return None
+            spec = SPEC.validate_python(item.spec)
+            run = Run(status="running", spec=item.spec, rig_mode=self.rig.status().mode,
+                      software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
+                      sample_rate_hz=0.0, **summary_columns(spec))
+            session.add(run)
+            session.flush()
+            item.state, item.position, item.started_at, item.run_id = (
+                "running", None, utcnow(), run.id)
+            session.flush()
+            queue._renumber(session)
+            self.current_item_id = item.id
+            event = queue.item_event(item)
+        self._abort.clear()
+        self._abort_reason = None
+        self.bus.publish("item", event)
+        return int(event["item_id"])
+
+    def _execute(self, item_id: int) -> None:
+        with self.factory() as session:
+            item = session.get(QueueItem, item_id)
+            assert item is not None and item.run_id is not None
+            spec, run_id = SPEC.validate_python(item.spec), item.run_id
+        sink = DbRunSink(self.factory, self.bus, item_id, run_id)
+        try:
+            outcome = self.rig.run(spec, sink, self._abort.is_set)
+        except Exception as exc:
+            log.exception("run %s failed", run_id)
+            outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
+        if outcome.status == "aborted" and self._abort_reason and outcome.error and \
+                outcome.error.startswith("aborted"):
+            outcome.error = self._abort_reason
+        self._finish(item_id, run_id, outcome)
+        self.current_item_id = None
+
+    def _finish(self, item_id: int, run_id: int, outcome: RunOutcome) -> None:
+        metrics = dict(outcome.metrics)
+        extra: dict[str, Any] = metrics.pop("extra", {})
+        with self.factory.begin() as session:
+            run = session.get(Run, run_id)
+            item = session.get(QueueItem, item_id)
+            assert run is not None and item is not None
+            run.status, run.error, run.finished_at = outcome.status, outcome.error, utcnow()
+            run.metrics_extra, run.gaps = extra, outcome.gaps
+            for name in METRIC_COLUMNS:
+                if name in metrics and metrics[name] is not None:
+                    setattr(run, name, float(metrics[name]))
+            item.state, item.error, item.finished_at = outcome.status, outcome.error, utcnow()
+            if outcome.status == "completed":
+                item.progress = 1.0
+            event = queue.item_event(item)
+        self.bus.progress(item_id, {"run_id": run_id, "percent": 100.0, "live": {}},
+                          final=True)
+        self.bus.publish("item", event)
+
+
+def recover_interrupted(factory: sessionmaker[Session]) -> int:
+    """After a crash: mark running items and runs ``interrupted``; their samples stay."""
+    with factory.begin() as session:
+        items = list(session.scalars(select(QueueItem).where(QueueItem.state == "running")))
+        for item in items:
+            item.state, item.finished_at = "interrupted", utcnow()
+            item.error = "the server stopped while this ran; samples up to then are kept"
+            if item.run_id is not None:
+                run = session.get(Run, item.run_id)
+                if run is not None:
+                    run.status, run.error, run.finished_at = "interrupted", item.error, utcnow()
+        session.execute(update(Run).where(Run.status == "running")
+                        .values(status="interrupted", finished_at=utcnow()))
+        return len(items)

@@ -1,0 +1,63 @@
+"""Settings of the lab server, read from environment variables prefixed ``VSL_LAB_``."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """One place for every setting; e.g. ``VSL_LAB_PORT=8001 vsl-lab serve``."""
+
+    model_config = SettingsConfigDict(env_prefix="VSL_LAB_", extra="ignore")
+
+    database_url: str = "sqlite:///./data/vsl_lab.sqlite3"
+    """SQLAlchemy URL of the run database (an SQLite file under ./data/ by default)."""
+    host: str = "127.0.0.1"
+    """Interface the API binds to; localhost unless configured."""
+    port: int = Field(8000, ge=0, le=65535)
+    viewer_enabled: bool = True
+    """Start the viser 3D viewer in the server process."""
+    viewer_host: str = "127.0.0.1"
+    viewer_port: int = Field(8080, ge=0, le=65535)
+    rig: str = "sim"
+    """``sim`` for the simulated rig (``bridge://host:port`` arrives with the bridged rig)."""
+    hic_max: float = Field(0.01, gt=0, allow_inf_nan=False)
+    """HIC_max for the safety interlock (eq. 62). 0.01 admits the paper's VC = 1 rad/s motion
+    test against the rigid dummy-head model with 4 % margin."""
+    bootstrap_token: str | None = None
+    """If set and the database has no tokens, this becomes the first admin token (for CI and
+    scripted deployments); otherwise one is generated and printed once."""
+    cors_origins: list[str] = []
+    """Allowed CORS origins; none by default (closed)."""
+    max_request_bytes: int = Field(1_000_000, ge=1024)
+    """Largest request body accepted [bytes]."""
+    max_batch: int = Field(1000, ge=1)
+    """Most experiments in one batch submission."""
+    chunk_seconds: float = Field(0.25, gt=0, le=10)
+    """Simulated seconds per stored time-series chunk."""
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    @field_validator("rig")
+    @classmethod
+    def _rig(cls, value: str) -> str:
+        if value != "sim" and not value.startswith("bridge://"):
+            raise ValueError("rig must be 'sim' or 'bridge://host:port'")
+        return value
+
+    @property
+    def sqlite_path(self) -> Path | None:
+        """The database file, for SQLite URLs."""
+        prefix = "sqlite:///"
+        if self.database_url.startswith(prefix):
+            return Path(self.database_url[len(prefix):])
+        return None
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

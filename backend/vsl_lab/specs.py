@@ -1,0 +1,136 @@
+"""Experiment specs as the API receives them, and their conversion to the core's experiments.
+
+Every field has its unit in its name, a default from the paper, and bounds; NaN and infinities
+are refused. The conversion runs the core's own validation too, so that nothing the simulator
+would reject is ever queued.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from vsl.contact import ContactLaw
+from vsl.control import ControllerGains
+from vsl.impact import ImpactExperiment
+from vsl.sim import Imperfections, MotionExperiment
+from vsl_lab.errors import Invalid
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class GainsSpec(_Spec):
+    """Controller gains (defaults: the paper's motion test)."""
+
+    kp: float = Field(25.0, gt=0, le=1e4)
+    kd: float = Field(10.0, gt=0, le=1e4)
+    eso_gains: tuple[float, float, float] = (3000.0, 3.0e6, 2.0e9)
+    alpha1: float = Field(0.5, gt=-1, le=100)
+    alpha2: float = Field(8.0, gt=0, le=1e4)
+    derivative_cutoff_hz: float = Field(100.0, gt=0, le=1e5)
+    slow_manifold: Literal["paper", "with_disturbance"] = "with_disturbance"
+    eso_discretization: Literal["pole_mapped", "euler", "zoh_input"] = "pole_mapped"
+
+
+class ImperfectionsSpec(_Spec):
+    """Plant imperfections of the simulated rig (see ``vsl.sim.Imperfections``)."""
+
+    coulomb_friction_nm: float = Field(0.02, ge=0, le=10)
+    viscous_friction_nms_per_rad: float = Field(0.01, ge=0, le=10)
+    nominal_payload_scale: float = Field(0.8, gt=0, le=10)
+    nominal_inertia_scale: float = Field(0.9, gt=0, le=10)
+    encoder_counts_per_rev: int = Field(2**17, ge=0, le=2**30)
+    strain_gauge_noise_m: float = Field(5e-6, ge=0, le=1e-2)
+    pressure_lag_s: float = Field(0.05, ge=0, le=10)
+
+
+class MotionSpec(_Spec):
+    """A rest-to-rest motion test (§4.2); the defaults are the paper's."""
+
+    kind: Literal["motion"] = "motion"
+    controller: Literal["PD", "PDESO", "PDESODF"] = "PDESODF"
+    target_angle_rad: float = Field(math.pi, ge=-4 * math.pi, le=4 * math.pi)
+    v_max_rad_s: float = Field(1.0, gt=0, le=20)
+    a_max_rad_s2: float = Field(1.0, gt=0, le=100)
+    j_max_rad_s3: float = Field(1.0, gt=0, le=1000)
+    stiffness_mode: Literal["scheduled", "constant"] = "scheduled"
+    k_min_n_per_m: float = Field(140.0, gt=0, le=1e5)
+    k_max_n_per_m: float = Field(3900.0, gt=0, le=1e5)
+    k_constant_n_per_m: float = Field(3900.0, gt=0, le=1e5)
+    settle_s: float = Field(1.0, ge=0, le=60)
+    gains: GainsSpec = GainsSpec()
+    imperfections: ImperfectionsSpec = ImperfectionsSpec()
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    realtime: bool = False
+    """Pace the run in real time (for watching); scripts default to as fast as possible."""
+
+
+class ContactSpec(_Spec):
+    stiffness: float = Field(gt=0, le=1e10)
+    exponent: float = Field(ge=1, le=3)
+    restitution: float = Field(gt=0, le=1)
+
+
+class ImpactSpec(_Spec):
+    """An impact test against the dummy head (§4.3)."""
+
+    kind: Literal["impact"] = "impact"
+    link_mode: Literal["VSL", "CSL"] = "VSL"
+    covering: Literal["rigid", "foam"] = "rigid"
+    impact_speed_m_s: float = Field(0.31, gt=0, le=1.0)
+    controller: Literal["PD", "PDESO", "PDESODF"] = "PDESODF"
+    force_threshold_n: float = Field(5.0, gt=0, le=1000)
+    detection_delay_s: float = Field(0.001, ge=0, le=0.1)
+    k_min_n_per_m: float = Field(140.0, gt=0, le=1e5)
+    k_max_n_per_m: float = Field(3900.0, gt=0, le=1e5)
+    contact: ContactSpec | None = None
+    record_s: float = Field(0.25, ge=0.015, le=2.0)
+    gains: GainsSpec = GainsSpec()
+    imperfections: ImperfectionsSpec = ImperfectionsSpec()
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    realtime: bool = False
+
+
+ExperimentSpec = Annotated[MotionSpec | ImpactSpec, Field(discriminator="kind")]
+
+
+class BatchSpec(_Spec):
+    items: list[ExperimentSpec] = Field(min_length=1)
+
+
+def _core_error(exc: ValueError, prefix: str = "") -> Invalid:
+    message = str(exc)
+    field = message.split(" ", 1)[0]
+    return Invalid(message, [{"path": f"{prefix}{field}", "message": message}])
+
+
+def to_core(spec: MotionSpec | ImpactSpec) -> MotionExperiment | ImpactExperiment:
+    """The core experiment for a spec; the core's ValueErrors become 422s naming the field."""
+    data: dict[str, Any] = spec.model_dump(exclude={"kind", "realtime", "gains",
+                                                    "imperfections", "contact"})
+    try:
+        gains = ControllerGains(**spec.gains.model_dump())
+        imperfections = Imperfections(**spec.imperfections.model_dump())
+        if isinstance(spec, MotionSpec):
+            return MotionExperiment(gains=gains, imperfections=imperfections, **data)
+        contact = ContactLaw(**spec.contact.model_dump()) if spec.contact else None
+        return ImpactExperiment(gains=gains, imperfections=imperfections, contact=contact,
+                                **data)
+    except ValueError as exc:
+        raise _core_error(exc) from exc
+
+
+def summary_columns(spec: MotionSpec | ImpactSpec) -> dict[str, Any]:
+    """The spec's fields that become indexed columns of the run."""
+    common = {"kind": spec.kind, "controller": spec.controller, "seed": spec.seed}
+    if isinstance(spec, MotionSpec):
+        return {**common, "stiffness_mode": spec.stiffness_mode,
+                "target_angle_rad": spec.target_angle_rad, "v_max_rad_s": spec.v_max_rad_s,
+                "a_max_rad_s2": spec.a_max_rad_s2, "j_max_rad_s3": spec.j_max_rad_s3}
+    return {**common, "link_mode": spec.link_mode, "covering": spec.covering,
+            "impact_speed_m_s": spec.impact_speed_m_s,
+            "stiffness_mode": "scheduled" if spec.link_mode == "VSL" else "constant"}

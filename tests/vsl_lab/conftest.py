@@ -1,0 +1,117 @@
+"""Fixtures: an in-process app on a temporary SQLite file, and a real server process."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+
+from vsl_lab.api.app import create_app
+from vsl_lab.settings import Settings
+
+ADMIN = "vsl_admin_token_for_tests_0123456789"
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def auth(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
+@pytest.fixture
+def settings(tmp_path: Path) -> Settings:
+    return Settings(database_url=f"sqlite:///{tmp_path / 'lab.sqlite3'}", viewer_enabled=False,
+                    bootstrap_token=ADMIN, chunk_seconds=0.25)
+
+
+@pytest.fixture
+def client(settings: Settings) -> Iterator[TestClient]:
+    with TestClient(create_app(settings)) as c:
+        c.headers.update(auth(ADMIN))
+        yield c
+
+
+def make_token(client: TestClient, role: str) -> str:
+    r = client.post("/api/v1/tokens", json={"name": f"{role}-user", "role": role})
+    assert r.status_code == 201, r.text
+    return str(r.json()["token"])
+
+
+def wait_item(client: TestClient | httpx.Client, item_id: int, timeout_s: float = 60.0,
+              states: tuple[str, ...] = ("completed", "failed", "aborted", "cancelled",
+                                         "interrupted")) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        item = client.get(f"/api/v1/queue/items/{item_id}").json()
+        if item["state"] in states:
+            return item
+        time.sleep(0.05)
+    raise AssertionError(f"item {item_id} did not reach {states}: {item}")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class ServerProcess:
+    """``vsl-lab serve`` in a subprocess on a free port with its own database file."""
+
+    def __init__(self, db_path: Path, log_path: Path) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.env = {**os.environ, "VSL_LAB_DATABASE_URL": f"sqlite:///{db_path}",
+                    "VSL_LAB_PORT": str(self.port), "VSL_LAB_VIEWER_ENABLED": "false",
+                    "VSL_LAB_BOOTSTRAP_TOKEN": ADMIN, "VSL_LAB_LOG_LEVEL": "warning"}
+        self.log_path = log_path
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self, timeout_s: float = 60.0) -> None:
+        log = self.log_path.open("ab")
+        self.proc = subprocess.Popen([sys.executable, "-m", "vsl_lab.cli", "serve"],
+                                     env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                     cwd=ROOT)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited: {self.log_path.read_text()[-2000:]}")
+            try:
+                if httpx.get(f"{self.url}/api/v1/health", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        raise RuntimeError("server did not start")
+
+    def client(self) -> httpx.Client:
+        return httpx.Client(base_url=self.url, headers=auth(ADMIN), timeout=30)
+
+    def kill(self) -> None:
+        """SIGKILL: no shutdown code runs."""
+        assert self.proc is not None
+        self.proc.kill()
+        self.proc.wait(10)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[ServerProcess]:
+    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
+    srv.start()
+    yield srv
+    srv.stop()

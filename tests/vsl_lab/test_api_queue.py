@@ -1,0 +1,178 @@
+"""Queue endpoints through the in-process app: submit, batch, interlock, ordering, states."""
+
+import math
+
+import pytest
+
+from tests.vsl_lab.conftest import auth, make_token, wait_item
+from vsl.safety import SafetyModel
+
+API = "/api/v1"
+
+
+def test_submit_runs_to_completion_and_stores_the_run(client):
+    r = client.post(f"{API}/queue/items", json={"kind": "motion", "controller": "PDESO"})
+    assert r.status_code == 201, r.text
+    item = wait_item(client, r.json()["id"])
+    assert item["state"] == "completed" and item["progress"] == 1.0
+    run = client.get(f"{API}/runs/{item['run_id']}").json()
+    assert run["status"] == "completed" and run["kind"] == "motion"
+    assert run["n_samples"] > 10_000 and run["sample_rate_hz"] == 2000.0
+    assert run["controller"] == "PDESO" and run["tracking_error_max_rad"] < 0.005
+
+
+def test_the_interlock_refuses_a_motion_above_the_hic_limit_with_both_numbers(client):
+    limit = SafetyModel().velocity_limit_rad_s(0.01, 140.0)
+    r = client.post(f"{API}/queue/items", json={"kind": "motion", "v_max_rad_s": 2.0})
+    assert r.status_code == 422
+    body = r.json()
+    assert body["errors"][0]["path"] == "v_max_rad_s"
+    assert "2 rad/s" in body["message"] and f"{limit:.4f}" in body["message"]
+    assert client.get(f"{API}/queue/items").json()["count"] == 0
+
+
+def test_a_batch_is_accepted_whole_or_not_at_all(client):
+    client.post(f"{API}/queue/pause")
+    bad = {"items": [{"kind": "motion"}, {"kind": "impact", "impact_speed_m_s": -1}]}
+    r = client.post(f"{API}/queue/batch", json=bad)
+    assert r.status_code == 422
+    assert r.json()["errors"][0]["path"] == "items.1.impact_speed_m_s"
+    assert client.get(f"{API}/queue/items").json()["count"] == 0
+    good = {"items": [{"kind": "motion"}, {"kind": "impact"}, {"kind": "motion", "seed": 2}]}
+    r = client.post(f"{API}/queue/batch", json=good)
+    assert r.status_code == 201
+    items = r.json()["items"]
+    assert [it["position"] for it in items] == [1, 2, 3]
+    assert len({it["batch_id"] for it in items}) == 1
+
+
+def test_move_cancel_clear_and_history(client):
+    client.post(f"{API}/queue/pause")
+    ids = [client.post(f"{API}/queue/items", json={"kind": "motion", "seed": s}).json()["id"]
+           for s in range(4)]
+    r = client.post(f"{API}/queue/items/{ids[3]}/move", json={"position": 1})
+    assert r.status_code == 200
+    order = [it["id"] for it in client.get(f"{API}/queue/items").json()["items"]]
+    assert order == [ids[3], ids[0], ids[1], ids[2]]
+    assert client.post(f"{API}/queue/items/{ids[0]}/cancel").json()["state"] == "cancelled"
+    queued = client.get(f"{API}/queue/items").json()["items"]
+    assert [(it["id"], it["position"]) for it in queued] == [(ids[3], 1), (ids[1], 2),
+                                                              (ids[2], 3)]
+    assert client.post(f"{API}/queue/items/{ids[0]}/cancel").status_code == 409
+    assert client.post(f"{API}/queue/clear").status_code == 200
+    assert client.get(f"{API}/queue/items").json()["count"] == 0
+    history = client.get(f"{API}/queue/history").json()["items"]
+    assert {it["state"] for it in history} == {"cancelled"} and len(history) == 4
+
+
+def test_pause_holds_the_queue_and_resume_releases_it(client):
+    client.post(f"{API}/queue/pause")
+    item_id = client.post(f"{API}/queue/items", json={"kind": "impact"}).json()["id"]
+    import time
+
+    time.sleep(0.6)
+    assert client.get(f"{API}/queue/items/{item_id}").json()["state"] == "queued"
+    assert client.get(f"{API}/queue").json()["paused"] is True
+    client.post(f"{API}/queue/resume")
+    assert wait_item(client, item_id)["state"] == "completed"
+
+
+def test_abort_stops_the_running_item_and_keeps_the_run(client):
+    item_id = client.post(f"{API}/queue/items", json={"kind": "motion", "realtime": True}
+                          ).json()["id"]
+    wait_item(client, item_id, states=("running",))
+    import time
+
+    time.sleep(0.8)
+    assert client.post(f"{API}/queue/abort").status_code == 200
+    item = wait_item(client, item_id)
+    assert item["state"] == "aborted"
+    run = client.get(f"{API}/runs/{item['run_id']}").json()
+    assert run["status"] == "aborted" and run["n_samples"] > 0
+    assert "aborted by admin" in run["error"]
+    series = client.get(f"{API}/runs/{run['id']}/series",
+                        params={"channels": "q1_dot_ref_rad_s"}).json()
+    v = series["channels"]["q1_dot_ref_rad_s"]
+    assert abs(v[-1]) < 1e-9  # the jerk-limited stop came to rest
+    assert max(abs(x) for x in v) <= 1.0 + 1e-9
+    assert client.post(f"{API}/queue/abort").status_code == 409  # nothing is running
+
+
+def test_estop_blocks_the_queue_until_reset(client):
+    client.post(f"{API}/rig/estop")
+    assert client.get(f"{API}/rig").json()["estopped"] is True
+    item_id = client.post(f"{API}/queue/items", json={"kind": "impact"}).json()["id"]
+    import time
+
+    time.sleep(0.6)
+    assert client.get(f"{API}/queue/items/{item_id}").json()["state"] == "queued"
+    client.post(f"{API}/rig/reset")
+    assert wait_item(client, item_id)["state"] == "completed"
+
+
+@pytest.mark.parametrize(
+    ("payload", "path"),
+    [
+        ({"kind": "motion", "v_max_rad_s": -1}, "v_max_rad_s"),
+        ({"kind": "motion", "a_max_rad_s2": "fast"}, "a_max_rad_s2"),
+        ({"kind": "motion", "controller": "PID"}, "controller"),
+        ({"kind": "motion", "k_min_n_per_m": 50.0}, "k_min_n_per_m"),
+        ({"kind": "motion", "gains": {"kp": 0}}, "gains.kp"),
+        ({"kind": "motion", "colour": "red"}, "colour"),
+        ({"kind": "teleport"}, "body"),
+        ({"kind": "impact", "covering": "rubber"}, "covering"),
+        ({"kind": "impact", "impact_speed_m_s": 3.0}, "impact_speed_m_s"),
+    ],
+)
+def test_bad_specs_get_a_422_naming_the_field(client, payload, path):
+    r = client.post(f"{API}/queue/items", json=payload)
+    assert r.status_code == 422, r.text
+    paths = [e["path"] for e in r.json()["errors"]]
+    assert path in paths or any(p.startswith(path) for p in paths), paths
+    assert r.json()["message"]
+
+
+def test_nan_is_refused(client):
+    r = client.post(f"{API}/queue/items", content='{"kind": "motion", "v_max_rad_s": NaN}',
+                    headers={"content-type": "application/json"})
+    assert r.status_code == 422
+    assert not math.isnan(0.0)
+
+
+def test_unknown_ids_are_404(client):
+    assert client.get(f"{API}/queue/items/999").status_code == 404
+    assert client.post(f"{API}/queue/items/999/cancel").status_code == 404
+    assert client.get(f"{API}/runs/999").status_code == 404
+    body = client.get(f"{API}/runs/999").json()
+    assert body["message"] == "no run with id 999"
+
+
+def test_roles(client):
+    viewer = make_token(client, "viewer")
+    operator = make_token(client, "operator")
+    spec = {"kind": "impact"}
+    assert client.post(f"{API}/queue/items", json=spec, headers={"Authorization": ""}
+                       ).status_code == 401
+    assert client.post(f"{API}/queue/items", json=spec,
+                       headers={"Authorization": "Bearer nope-nope-nope-nope"}).status_code == 401
+    r = client.post(f"{API}/queue/items", json=spec, headers=auth(viewer))
+    assert r.status_code == 403 and "operator" in r.json()["message"]
+    assert client.get(f"{API}/queue/items", headers=auth(viewer)).status_code == 200
+    assert client.post(f"{API}/queue/items", json=spec, headers=auth(operator)).status_code == 201
+    assert client.get(f"{API}/tokens", headers=auth(operator)).status_code == 403
+    tokens = client.get(f"{API}/tokens").json()["items"]
+    assert all("token" not in t and "token_hash" not in t for t in tokens)
+    # a revoked token stops working
+    vid = next(t["id"] for t in tokens if t["name"] == "viewer-user")
+    client.delete(f"{API}/tokens/{vid}")
+    assert client.get(f"{API}/queue/items", headers=auth(viewer)).status_code == 401
+
+
+def test_tokens_are_stored_hashed(client, settings):
+    import hashlib
+
+    secret = make_token(client, "operator")
+    files = [settings.sqlite_path, settings.sqlite_path.with_name("lab.sqlite3-wal")]
+    raw = b"".join(f.read_bytes() for f in files if f.exists())
+    assert hashlib.sha256(secret.encode()).hexdigest().encode() in raw  # the hash is there
+    assert secret.encode() not in raw  # the secret is not

@@ -1,0 +1,38 @@
+"""The schema comes from the migrations, and it matches the models."""
+
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from sqlalchemy import inspect, text
+
+from vsl_lab.db.engine import make_engine
+from vsl_lab.db.migrate import upgrade
+from vsl_lab.db.models import Base
+
+
+def test_models_and_migrations_agree(tmp_path):
+    url = f"sqlite:///{tmp_path / 'm.sqlite3'}"
+    upgrade(url)
+    engine = make_engine(url)
+    with engine.connect() as conn:
+        diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+    assert diff == []
+    assert set(inspect(engine).get_table_names()) >= {"queue_items", "runs", "run_chunks",
+                                                      "api_tokens", "audit_log", "events",
+                                                      "alembic_version"}
+
+
+def test_sqlite_pragmas(tmp_path):
+    url = f"sqlite:///{tmp_path / 'p.sqlite3'}"
+    upgrade(url)
+    with make_engine(url).connect() as conn:
+        assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+        assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
+        assert conn.execute(text("PRAGMA busy_timeout")).scalar() == 10_000
+
+
+def test_upgrade_is_idempotent(tmp_path):
+    url = f"sqlite:///{tmp_path / 'i.sqlite3'}"
+    upgrade(url)
+    upgrade(url)
+    with make_engine(url).connect() as conn:
+        assert conn.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0001"
