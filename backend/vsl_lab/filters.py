@@ -12,7 +12,7 @@ import re
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import ColumnElement, and_
+from sqlalchemy import ColumnElement, String, and_, cast
 from sqlalchemy.orm import InstrumentedAttribute
 
 from vsl_lab.db.models import Run
@@ -113,7 +113,7 @@ def _condition(fk: str, field: str, fpos: int, ok: str, op: str, opos: int, vk: 
         if op != "=" or not isinstance(value, str):
             raise _error("tag takes only = 'name'")
         escaped = value.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
-        return Run.tags.like(f'%"{escaped}"%', escape="\\")
+        return cast(Run.tags, String).like(f'%"{escaped}"%', escape="\\")
     column = FIELDS[field]
     if value is None:
         if op not in ("=", "!="):

@@ -135,10 +135,11 @@ def series(session: Session, run_id: int, channels: list[str] | None, t_start: f
     if decimate < 1:
         raise Invalid("decimate must be ≥ 1", [{"path": "decimate", "message": "integer ≥ 1"}])
     fs = run.sample_rate_hz or 1.0
-    t0 = float((run.metrics_extra or {}).get("t0_s", 0.0))
-    i0 = 0 if t_start is None else max(0, int(np.ceil((t_start - t0) * fs - 1e-9)))
+    # samples sit on a grid of 1/fs; impact records start before the contact (t0_s < 0)
+    offset = round(float((run.metrics_extra or {}).get("t0_s", 0.0)) * fs)
+    i0 = 0 if t_start is None else max(0, int(np.ceil(t_start * fs - offset - 1e-9)))
     i1 = run.n_samples if t_end is None else min(run.n_samples,
-                                                 int(np.floor((t_end - t0) * fs + 1e-9)) + 1)
+                                                 int(np.floor(t_end * fs - offset + 1e-9)) + 1)
     if t_start is not None and t_end is not None and t_end < t_start:
         raise Invalid("t_end must be ≥ t_start", [{"path": "t_end", "message": "≥ t_start"}])
     n_out = max(0, -(-(i1 - i0) // decimate))
@@ -158,7 +159,7 @@ def series(session: Session, run_id: int, channels: list[str] | None, t_start: f
             blocks.append(data[lo - ch.start_index:hi - ch.start_index, cols])
     data = np.concatenate(blocks) if blocks else np.zeros((0, len(cols)), dtype=np.float32)
     data = data[::decimate]
-    t = t0 + (i0 + decimate * np.arange(data.shape[0])) / fs
+    t = (offset + i0 + decimate * np.arange(data.shape[0])) / fs
     return t, {c: data[:, k] for k, c in enumerate(chosen)}
 
 
