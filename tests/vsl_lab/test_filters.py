@@ -82,8 +82,7 @@ def test_random_filters_match_python(db):
         if rng.random() < 0.5:
             text = text.replace(" and ", " AND ")
         expected = sorted(r["id"] for r in rows
-                          if all(_py(r, f, o, v if not isinstance(v, float) or f != "seed"
-                                     else v) for f, o, v in conds))
+                          if all(_py(r, f, o, v) for f, o, v in conds))
         with factory() as s:
             got, count, _ = list_runs(s, text, "id", 1000, None)
         assert sorted(r.id for r in got) == expected, text
