@@ -13,6 +13,15 @@ config = context.config
 target_metadata = Base.metadata
 
 
+def render_item(type_: str, obj: object, autogen_context: object) -> str | bool:
+    """Render the UTC TypeDecorator as the plain DateTime it stores (no app import needed)."""
+    from vsl_lab.db.models import UTCDateTime
+
+    if type_ == "type" and isinstance(obj, UTCDateTime):
+        return "sa.DateTime(timezone=True)"
+    return False
+
+
 def _url() -> str:
     return (config.attributes.get("url") or os.environ.get("VSL_LAB_DATABASE_URL")
             or config.get_main_option("sqlalchemy.url"))
@@ -29,14 +38,14 @@ def run_migrations_online() -> None:
     connection = config.attributes.get("connection")
     if connection is not None:
         context.configure(connection=connection, target_metadata=target_metadata,
-                          render_as_batch=True)
+                          render_as_batch=True, render_item=render_item)
         with context.begin_transaction():
             context.run_migrations()
         return
     engine = make_engine(_url())
     with engine.connect() as conn:
         context.configure(connection=conn, target_metadata=target_metadata,
-                          render_as_batch=True)
+                          render_as_batch=True, render_item=render_item)
         with context.begin_transaction():
             context.run_migrations()
     engine.dispose()

@@ -2,7 +2,7 @@
 
 Revision ID: 0001
 Revises: 
-Create Date: 2026-12-12 13:12:17.015662
+Create Date: 2026-12-12 13:26:24.376875
 """
 
 from collections.abc import Sequence
@@ -100,6 +100,7 @@ def upgrade() -> None:
         batch_op.create_index(batch_op.f('ix_runs_hic15'), ['hic15'], unique=False)
         batch_op.create_index(batch_op.f('ix_runs_impact_speed_m_s'), ['impact_speed_m_s'], unique=False)
         batch_op.create_index(batch_op.f('ix_runs_kind'), ['kind'], unique=False)
+        batch_op.create_index('ix_runs_kind_controller_psi', ['kind', 'controller', 'tip_deflection_rms_mm'], unique=False)
         batch_op.create_index('ix_runs_kind_covering_hic15', ['kind', 'covering', 'hic15'], unique=False)
         batch_op.create_index(batch_op.f('ix_runs_link_mode'), ['link_mode'], unique=False)
         batch_op.create_index(batch_op.f('ix_runs_peak_force_n'), ['peak_force_n'], unique=False)
@@ -153,6 +154,7 @@ def downgrade() -> None:
         batch_op.drop_index(batch_op.f('ix_runs_peak_force_n'))
         batch_op.drop_index(batch_op.f('ix_runs_link_mode'))
         batch_op.drop_index('ix_runs_kind_covering_hic15')
+        batch_op.drop_index('ix_runs_kind_controller_psi')
         batch_op.drop_index(batch_op.f('ix_runs_kind'))
         batch_op.drop_index(batch_op.f('ix_runs_impact_speed_m_s'))
         batch_op.drop_index(batch_op.f('ix_runs_hic15'))

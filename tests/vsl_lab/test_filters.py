@@ -94,10 +94,12 @@ def test_random_filters_match_python(db):
 def test_cursor_pages_cover_everything_once_in_a_stable_order(db, sort):
     factory, rows = db
     name, desc = sort.lstrip("-"), sort.startswith("-")
-    present = sorted((r for r in rows if r[name] is not None),
-                     key=lambda r: (r[name], r["id"]), reverse=desc)
-    expected = [r["id"] for r in present] + [r["id"] for r in sorted(
-        (r for r in rows if r[name] is None), key=lambda r: r["id"], reverse=desc)]
+    # SQLite's order: NULL is the smallest value (first ascending, last descending)
+    present = [r["id"] for r in sorted((r for r in rows if r[name] is not None),
+                                       key=lambda r: (r[name], r["id"]), reverse=desc)]
+    nulls = [r["id"] for r in sorted((r for r in rows if r[name] is None),
+                                     key=lambda r: r["id"], reverse=desc)]
+    expected = present + nulls if desc else nulls + present
     got, cursor = [], None
     with factory() as s:
         while True:

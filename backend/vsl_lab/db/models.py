@@ -115,7 +115,9 @@ class Run(Base):
     metrics_extra: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     """Metrics that are not columns (contact phases, torque cut time, final error, ...)."""
 
-    __table_args__ = (Index("ix_runs_kind_covering_hic15", "kind", "covering", "hic15"),)
+    __table_args__ = (Index("ix_runs_kind_covering_hic15", "kind", "covering", "hic15"),
+                      Index("ix_runs_kind_controller_psi", "kind", "controller",
+                            "tip_deflection_rms_mm"))
 
 
 class RunChunk(Base):

@@ -10,7 +10,7 @@ from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import ColumnElement, and_, func, or_, select
+from sqlalchemy import ColumnElement, and_, func, literal, select, tuple_
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab import filters
@@ -43,13 +43,28 @@ def _decode_cursor(cursor: str) -> tuple[Any, int]:
                       ) from exc
 
 
-def _after(column: Any, desc: bool, value: Any, run_id: int) -> ColumnElement[bool]:
-    """Rows after the cursor in the order (column IS NULL, column, id), nulls last."""
-    id_after = Run.id < run_id if desc else Run.id > run_id
-    if value is None:
-        return and_(column.is_(None), id_after)
-    beyond = column < value if desc else column > value
-    return or_(column.is_(None), beyond, and_(column == value, id_after))
+def _segments(column: Any, desc: bool, cursor: tuple[Any, int] | None
+              ) -> list[tuple[ColumnElement[bool], list[Any]]]:
+    """The WHERE and ORDER BY of each part of the page order after ``cursor``.
+
+    The order is SQLite's own, (column, id) with NULLs as the smallest values — nulls first
+    ascending, last descending — split into a non-null part (a row-value comparison that an
+    index on the column serves in order) and a null part (served by id).
+    """
+    by_value = [column.desc(), Run.id.desc()] if desc else [column.asc(), Run.id.asc()]
+    by_id = [Run.id.desc()] if desc else [Run.id.asc()]
+    nulls, present = column.is_(None), column.is_not(None)
+    if cursor is None:
+        parts = [(present, by_value), (nulls, by_id)]
+        return parts if desc else parts[::-1]
+    value, run_id = cursor
+    if value is None:  # inside the null part
+        after_id = Run.id < run_id if desc else Run.id > run_id
+        rest = [] if desc else [(present, by_value)]
+        return [(and_(nulls, after_id), by_id), *rest]
+    key, at = tuple_(column, Run.id), tuple_(literal(value), literal(run_id))
+    after = key < at if desc else key > at
+    return [(after, by_value), *([(nulls, by_id)] if desc else [])]
 
 
 def list_runs(session: Session, filter_text: str, sort: str, limit: int,
@@ -65,15 +80,19 @@ def list_runs(session: Session, filter_text: str, sort: str, limit: int,
     if cond is not None:
         base = base.where(cond)
     total = session.scalar(select(func.count()).select_from(base.subquery())) or 0
-    query = base
-    if cursor:
-        value, run_id = _decode_cursor(cursor)
-        query = query.where(_after(column, desc, value, run_id))
-    order = [column.is_(None), column.desc() if desc else column.asc(),
-             Run.id.desc() if desc else Run.id.asc()]
+    by_id = [Run.id.desc() if desc else Run.id.asc()]
     if name == "id":
-        order = [Run.id.desc() if desc else Run.id.asc()]
-    rows = list(session.scalars(query.order_by(*order).limit(limit + 1)))
+        run_id = _decode_cursor(cursor)[1] if cursor else None
+        where = Run.id.is_not(None) if run_id is None else (
+            Run.id < run_id if desc else Run.id > run_id)
+        parts: list[tuple[ColumnElement[bool], list[Any]]] = [(where, by_id)]
+    else:
+        parts = _segments(column, desc, _decode_cursor(cursor) if cursor else None)
+    rows: list[Run] = []
+    for where, order in parts:
+        if len(rows) > limit:
+            break
+        rows += session.scalars(base.where(where).order_by(*order).limit(limit + 1 - len(rows)))
     next_cursor = None
     if len(rows) > limit:
         rows = rows[:limit]
