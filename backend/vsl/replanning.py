@@ -72,16 +72,29 @@ def plan_to_rest(
         For non-finite states or non-positive limits (the message names the argument), or when
         Ruckig reports the input as infeasible.
     """
+    check_finite("target_rad", target_rad)
+    traj = _solve(position_rad, velocity_rad_s, acceleration_rad_s2, v_max, a_max, j_max,
+                  float(target_rad))
+    durations, jerks = _phases(traj)
+    return OnlineTrajectory(float(target_rad), float(traj.duration), durations, jerks, traj)
+
+
+def _solve(position_rad: float, velocity_rad_s: float, acceleration_rad_s2: float,
+           v_max: float, a_max: float, j_max: float, target_rad: float | None) -> Any:
+    """Ruckig's trajectory to rest, at ``target_rad`` or (None) wherever the stop ends."""
     for name, value in (("position_rad", position_rad), ("velocity_rad_s", velocity_rad_s),
-                        ("acceleration_rad_s2", acceleration_rad_s2), ("target_rad", target_rad)):
+                        ("acceleration_rad_s2", acceleration_rad_s2)):
         check_finite(name, value)
     limits = [check_positive(n, x) for n, x in (("v_max", v_max), ("a_max", a_max),
                                                 ("j_max", j_max))]
     inp = ruckig.InputParameter(1)
+    if target_rad is None:
+        inp.control_interface = ruckig.ControlInterface.Velocity
+    else:
+        inp.target_position = [target_rad]
     inp.current_position = [float(position_rad)]
     inp.current_velocity = [float(velocity_rad_s)]
     inp.current_acceleration = [float(acceleration_rad_s2)]
-    inp.target_position = [float(target_rad)]
     inp.target_velocity = [0.0]
     inp.target_acceleration = [0.0]
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = ([x] for x in limits)
@@ -89,8 +102,7 @@ def plan_to_rest(
     result = ruckig.Ruckig(1).calculate(inp, traj)
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise ValueError(f"no trajectory from this state with these limits (Ruckig: {result})")
-    durations, jerks = _phases(traj)
-    return OnlineTrajectory(float(target_rad), float(traj.duration), durations, jerks, traj)
+    return traj
 
 
 def _phases(traj: Any) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -113,23 +125,7 @@ def plan_stop(
 ) -> OnlineTrajectory:
     """Time-optimal jerk-limited stop from (q, q̇, q̈) to rest, wherever that is (Ruckig's
     velocity interface); ``target_rad`` of the result is where the arm comes to rest."""
-    for name, value in (("position_rad", position_rad), ("velocity_rad_s", velocity_rad_s),
-                        ("acceleration_rad_s2", acceleration_rad_s2)):
-        check_finite(name, value)
-    limits = [check_positive(n, x) for n, x in (("v_max", v_max), ("a_max", a_max),
-                                                ("j_max", j_max))]
-    inp = ruckig.InputParameter(1)
-    inp.control_interface = ruckig.ControlInterface.Velocity
-    inp.current_position = [float(position_rad)]
-    inp.current_velocity = [float(velocity_rad_s)]
-    inp.current_acceleration = [float(acceleration_rad_s2)]
-    inp.target_velocity = [0.0]
-    inp.target_acceleration = [0.0]
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = ([x] for x in limits)
-    traj = ruckig.Trajectory(1)
-    result = ruckig.Ruckig(1).calculate(inp, traj)
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise ValueError(f"no stopping trajectory from this state (Ruckig: {result})")
+    traj = _solve(position_rad, velocity_rad_s, acceleration_rad_s2, v_max, a_max, j_max, None)
     end = float(traj.at_time(traj.duration)[0][0])
     durations, jerks = _phases(traj)
     return OnlineTrajectory(end, float(traj.duration), durations, jerks, traj)

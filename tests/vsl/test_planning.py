@@ -209,3 +209,16 @@ def test_replanning_validates():
         plan_to_rest(0.0, math.nan, 0.0, 1.0, 1.0, 1.0, 1.0)
     with pytest.raises(ValueError, match="j_max must be > 0"):
         plan_to_rest(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0)
+
+
+def test_plan_stop_brakes_time_optimally_to_rest():
+    from vsl.replanning import plan_stop
+
+    stop = plan_stop(1.0, 1.0, 0.0, 1.0, 1.0, 1.0)
+    # from v = VC at a = 0 with AC = JC = 1: the mirror of a rest-to-VC ramp, 2 s over 1 rad
+    assert stop.duration_s == pytest.approx(2.0, rel=1e-9)
+    assert stop.target_rad == pytest.approx(2.0, rel=1e-9)
+    p, v, a, _ = stop.sample(np.linspace(0, stop.duration_s, 101))
+    assert np.all(np.diff(p) >= -1e-12) and v[-1] == 0.0 and a[-1] == 0.0
+    with pytest.raises(ValueError, match="velocity_rad_s must be finite"):
+        plan_stop(0.0, math.inf, 0.0, 1.0, 1.0, 1.0)
