@@ -130,6 +130,8 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("serve", help="run the server (settings from VSL_LAB_* variables)"
                    ).set_defaults(func=cmd_serve)
+    sub.add_parser("rig-emulator", add_help=False,
+                   help="the device side of the bridge: vsl-lab rig-emulator --help")
     db = sub.add_parser("db", help="database maintenance").add_subparsers(dest="db", required=True)
     db.add_parser("upgrade", help="apply pending migrations").set_defaults(func=cmd_db_upgrade)
     tok = sub.add_parser("token", help="tokens").add_subparsers(dest="token", required=True)
@@ -163,6 +165,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["rig-emulator"]:  # its own options, parsed by the emulator
+        from vsl_lab.rig.emulator import main as emulator_main
+
+        return emulator_main(argv[1:])
     args = parser().parse_args(argv)
     try:
         return int(args.func(args))

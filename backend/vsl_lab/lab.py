@@ -20,7 +20,10 @@ log = logging.getLogger("vsl_lab")
 def make_rig(settings: Settings) -> Rig:
     if settings.rig == "sim":
         return SimulatedRig(chunk_seconds=settings.chunk_seconds)
-    raise ValueError(f"rig {settings.rig!r} is not available yet (only 'sim')")
+    from vsl_lab.rig.bridge import BridgedRig, parse_bridge_url
+
+    host, port = parse_bridge_url(settings.rig)
+    return BridgedRig(host, port)
 
 
 class Lab:

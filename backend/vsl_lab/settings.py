@@ -25,7 +25,7 @@ class Settings(BaseSettings):
     viewer_host: str = "127.0.0.1"
     viewer_port: int = Field(8080, ge=0, le=65535)
     rig: str = "sim"
-    """``sim`` for the simulated rig (``bridge://host:port`` arrives with the bridged rig)."""
+    """``sim`` for the simulated rig, ``bridge://host:port`` for a rig over the network."""
     hic_max: float = Field(0.01, gt=0, allow_inf_nan=False)
     """HIC_max for the safety interlock (eq. 62). 0.01 admits the paper's VC = 1 rad/s motion
     test against the rigid dummy-head model with 4 % margin."""
@@ -45,8 +45,10 @@ class Settings(BaseSettings):
     @field_validator("rig")
     @classmethod
     def _rig(cls, value: str) -> str:
-        if value != "sim" and not value.startswith("bridge://"):
-            raise ValueError("rig must be 'sim' or 'bridge://host:port'")
+        if value != "sim":
+            from vsl_lab.rig.bridge import parse_bridge_url
+
+            parse_bridge_url(value)
         return value
 
     @property

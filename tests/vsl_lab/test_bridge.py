@@ -1,0 +1,330 @@
+"""The bridged rig: real emulator and server processes on 127.0.0.1, and protocol faults."""
+
+from __future__ import annotations
+
+import os
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from tests.vsl_lab.conftest import ROOT, ServerProcess, free_port, wait_item
+from vsl.impact import ImpactExperiment, simulate_impact
+from vsl.sim import MotionExperiment, simulate_motion
+from vsl_lab.rig.bridge import BridgedRig, parse_bridge_url
+from vsl_lab.rig.protocol import PROTOCOL_VERSION, encode, read_frame
+
+API = "/api/v1"
+
+
+class Emulator:
+    def __init__(self, log: Path, port: int | None = None, *extra: str) -> None:
+        self.port = port or free_port()
+        self.log = log
+        self.extra = extra
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "vsl_lab.cli", "rig-emulator", "--port", str(self.port),
+             "--speed", "20", "--watchdog-ms", "200", *self.extra],
+            stdout=self.log.open("ab"), stderr=subprocess.STDOUT, cwd=ROOT, env=os.environ)
+        for _ in range(200):
+            try:
+                socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
+                time.sleep(0.1)  # let the probe's session end
+                return
+            except OSError:
+                time.sleep(0.05)
+        raise RuntimeError(self.log.read_text())
+
+    def kill(self) -> None:
+        assert self.proc is not None
+        self.proc.kill()
+        self.proc.wait(10)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(10)
+
+
+@pytest.fixture
+def emulator(tmp_path):
+    emu = Emulator(tmp_path / "emulator.log")
+    emu.start()
+    yield emu
+    emu.stop()
+
+
+@pytest.fixture
+def bridged(tmp_path, emulator):
+    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
+    srv.env["VSL_LAB_RIG"] = f"bridge://127.0.0.1:{emulator.port}"
+    srv.start()
+    with srv.client() as c:
+        deadline = time.monotonic() + 20
+        while not c.get(f"{API}/rig").json()["connected"]:
+            assert time.monotonic() < deadline, "the server did not connect to the rig"
+            time.sleep(0.1)
+    yield srv
+    srv.stop()
+
+
+def wait_connected(c, timeout_s=20.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        status = c.get(f"{API}/rig").json()
+        if status["connected"] and not status["busy"]:
+            return status
+        time.sleep(0.1)
+    raise AssertionError(f"rig not back: {status}")
+
+
+def test_parity_with_the_simulated_rig(bridged):
+    with bridged.client() as c:
+        status = c.get(f"{API}/rig").json()
+        assert status["mode"].startswith("bridge://") and status["connected"]
+        m = c.post(f"{API}/queue/items", json={"kind": "motion", "controller": "PDESODF",
+                                               "seed": 5}).json()
+        i = c.post(f"{API}/queue/items", json={"kind": "impact", "covering": "foam",
+                                               "seed": 5}).json()
+        motion = c.get(f"{API}/runs/{wait_item(c, m['id'])['run_id']}").json()
+        impact = c.get(f"{API}/runs/{wait_item(c, i['id'])['run_id']}").json()
+    ref_run = simulate_motion(MotionExperiment(controller="PDESODF", seed=5))
+    ref_m = ref_run.metrics
+    ref_i = simulate_impact(ImpactExperiment(covering="foam", seed=5)).metrics
+    # same code and seed on both sides: the metrics agree to rounding (tolerance 1e-12)
+    assert motion["status"] == "completed" and motion["gaps"] == []
+    assert motion["tracking_error_max_rad"] == pytest.approx(ref_m.tracking_error_max_rad,
+                                                             rel=1e-12)
+    assert motion["tip_deflection_rms_mm"] == pytest.approx(ref_m.tip_deflection_rms_mm,
+                                                            rel=1e-12)
+    assert impact["hic15"] == pytest.approx(ref_i.hic15, rel=1e-12)
+    assert impact["peak_force_n"] == pytest.approx(ref_i.peak_force_n, rel=1e-12)
+    assert motion["n_samples"] == ref_run.data.shape[0]
+
+
+def test_the_rig_enforces_its_own_limits(tmp_path):
+    emu = Emulator(tmp_path / "e.log", None, "--v-max-rad-s", "0.5")
+    emu.start()
+    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
+    srv.env["VSL_LAB_RIG"] = f"bridge://127.0.0.1:{emu.port}"
+    try:
+        srv.start()
+        with srv.client() as c:
+            wait_connected(c)
+            item = c.post(f"{API}/queue/items", json={"kind": "motion"}).json()  # VC = 1 > 0.5
+            ended = wait_item(c, item["id"])
+            assert ended["state"] == "failed"
+            assert "refused" in ended["error"] and "exceeds this rig's limit" in ended["error"]
+    finally:
+        srv.stop()
+        emu.stop()
+
+
+def test_emulator_killed_mid_run_then_restarted(bridged, emulator):
+    with bridged.client() as c:
+        item = c.post(f"{API}/queue/items", json={"kind": "motion", "settle_s": 20.0}).json()
+        wait_item(c, item["id"], states=("running",))
+        time.sleep(0.5)
+        emulator.kill()
+        ended = wait_item(c, item["id"])
+        assert ended["state"] == "failed"
+        assert "connection to the rig lost" in ended["error"]
+        run = c.get(f"{API}/runs/{ended['run_id']}").json()
+        assert run["n_samples"] > 0  # what arrived is kept
+        assert c.get(f"{API}/rig").json()["connected"] is False
+        nxt = c.post(f"{API}/queue/items", json={"kind": "impact"}).json()
+        time.sleep(0.5)
+        assert c.get(f"{API}/queue/items/{nxt['id']}").json()["state"] == "queued"
+        emulator.start()
+        wait_connected(c)
+        assert wait_item(c, nxt["id"])["state"] == "completed"
+
+
+def test_server_killed_mid_run_trips_the_watchdog(bridged, emulator):
+    with bridged.client() as c:
+        item = c.post(f"{API}/queue/items", json={"kind": "motion", "settle_s": 20.0}).json()
+        wait_item(c, item["id"], states=("running",))
+        time.sleep(0.5)
+    bridged.kill()
+    time.sleep(1.0)
+    log = emulator.log.read_text()
+    assert "watchdog" in log and "stopping the arm" in log
+    bridged.start()
+    with bridged.client() as c:
+        assert c.get(f"{API}/queue/items/{item['id']}").json()["state"] == "interrupted"
+        status = wait_connected(c)
+        assert "watchdog" in status["detail"]  # the rig reported the fault on reconnect
+
+
+def test_gaps_in_the_sample_stream_are_recorded(tmp_path):
+    emu = Emulator(tmp_path / "e.log", None, "--drop-every", "4")
+    emu.start()
+    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
+    srv.env["VSL_LAB_RIG"] = f"bridge://127.0.0.1:{emu.port}"
+    try:
+        srv.start()
+        with srv.client() as c:
+            wait_connected(c)
+            item = c.post(f"{API}/queue/items", json={"kind": "impact"}).json()
+            run = c.get(f"{API}/runs/{wait_item(c, item['id'])['run_id']}").json()
+            assert run["gaps"] and all(g["missing_frames"] == 1 for g in run["gaps"])
+            assert "lost" in run["error"]
+    finally:
+        srv.stop()
+        emu.stop()
+
+
+def _raw(port):
+    s = socket.create_connection(("127.0.0.1", port), timeout=3)
+    return s
+
+
+def _hello(s, version=PROTOCOL_VERSION):
+    s.sendall(encode({"type": "hello", "protocol": version, "client": "test"}))
+    return read_frame(s)
+
+
+@pytest.mark.parametrize(
+    ("payload", "code"),
+    [
+        (b"\x00\x00\x00\x05hello", "protocol"),  # not msgpack
+        (struct.pack(">I", 50_000_000), "protocol"),  # oversized
+        (struct.pack(">I", 10) + b"\x81", "truncated"),  # then the write side closes
+        (encode({"no": "type"}), "protocol"),
+        (encode({"type": "hello", "protocol": 99}), "version"),
+    ],
+)
+def test_bad_frames_end_in_a_clear_error_and_the_emulator_lives_on(emulator, payload, code):
+    s = _raw(emulator.port)
+    s.sendall(payload)
+    if code == "truncated":
+        s.shutdown(socket.SHUT_WR)
+    answer = read_frame(s)
+    assert answer["type"] == "error"
+    if code == "truncated":
+        assert answer["code"] == "protocol" and "inside a frame" in answer["message"]
+    else:
+        assert answer["code"] == code and answer["message"]
+    s.close()
+    time.sleep(0.1)
+    good = _raw(emulator.port)
+    assert _hello(good)["type"] == "welcome"  # still serving
+    good.close()
+    assert emulator.proc.poll() is None
+
+
+def test_one_client_at_a_time(emulator):
+    first = _raw(emulator.port)
+    assert _hello(first)["type"] == "welcome"
+    second = _raw(emulator.port)
+    answer = read_frame(second)
+    assert answer["type"] == "error" and answer["code"] == "busy"
+    first.close()
+    second.close()
+
+
+class FakeRig:
+    """A misbehaving device: answers the handshake as told, then does as told."""
+
+    def __init__(self, welcome: dict, then: str) -> None:
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = self.server.getsockname()[1]
+        self.welcome, self.then = welcome, then
+        self.connections = 0
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                conn, _ = self.server.accept()
+            except OSError:
+                return
+            self.connections += 1
+            try:
+                read_frame(conn)
+                conn.sendall(encode(self.welcome))
+                if self.then == "garbage":
+                    conn.sendall(b"\x00\x00\x00\x03\xc1\xc1\xc1")
+                elif self.then == "stall":
+                    time.sleep(5)  # socket open, no bytes
+            except OSError:
+                pass
+            finally:
+                time.sleep(0.2)
+                conn.close()
+
+    def close(self) -> None:
+        self.server.close()
+
+
+WELCOME = {"type": "welcome", "protocol": PROTOCOL_VERSION, "rig_id": "fake", "limits": {},
+           "faults": [], "status": {"busy": False}}
+
+
+def _until(predicate, timeout_s=10.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_a_stalled_rig_is_detected_and_reconnected():
+    fake = FakeRig(WELCOME, "stall")
+    rig = BridgedRig("127.0.0.1", fake.port, silence_s=0.5)
+    try:
+        assert _until(lambda: rig.status().connected)
+        assert _until(lambda: "silent" in rig.status().detail)
+        assert not rig.ready()
+        assert _until(lambda: fake.connections >= 2)  # it keeps trying
+    finally:
+        rig.close()
+        fake.close()
+
+
+def test_malformed_frames_from_the_rig_do_not_crash_the_bridge():
+    fake = FakeRig(WELCOME, "garbage")
+    rig = BridgedRig("127.0.0.1", fake.port)
+    try:
+        assert _until(lambda: "undecodable" in rig.status().detail or fake.connections >= 2)
+        assert _until(lambda: fake.connections >= 2)
+    finally:
+        rig.close()
+        fake.close()
+
+
+def test_a_protocol_version_mismatch_is_a_clear_state():
+    fake = FakeRig({**WELCOME, "protocol": 99}, "stall")
+    rig = BridgedRig("127.0.0.1", fake.port)
+    try:
+        assert _until(lambda: "version mismatch" in rig.status().detail)
+        assert not rig.status().connected
+    finally:
+        rig.close()
+        fake.close()
+
+
+def test_bridge_urls():
+    assert parse_bridge_url("bridge://rig:7700") == ("rig", 7700)
+    for bad in ("tcp://rig:7700", "bridge://rig", "bridge://:7700", "bridge://rig:99999"):
+        with pytest.raises(ValueError, match="bridge://host:port"):
+            parse_bridge_url(bad)
+
+
+def test_msgpack_frames_round_trip():
+    import io
+
+    data = encode({"type": "samples", "data": b"\x00" * 8, "n": 1})
+    assert struct.unpack(">I", data[:4])[0] == len(data) - 4
+    assert msgpack.unpackb(data[4:])["n"] == 1
+    assert io.BytesIO(data).read(4) == data[:4]
