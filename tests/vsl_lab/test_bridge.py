@@ -328,3 +328,10 @@ def test_msgpack_frames_round_trip():
     assert struct.unpack(">I", data[:4])[0] == len(data) - 4
     assert msgpack.unpackb(data[4:])["n"] == 1
     assert io.BytesIO(data).read(4) == data[:4]
+
+
+def test_the_documented_hello_frame_is_what_the_client_sends():
+    doc = (ROOT / "docs" / "rig-protocol.md").read_text()
+    block = doc.split("The `hello` frame, exactly")[1].split("```")[1]
+    documented = bytes.fromhex(" ".join(block.split()))
+    assert documented == encode({"type": "hello", "protocol": 1, "client": "vsl-lab/0.1.0"})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -23,7 +24,8 @@ from vsl_lab.settings import Settings, get_settings
 
 log = logging.getLogger("vsl_lab")
 API = "/api/v1"
-STATIC = Path(__file__).resolve().parents[3] / "frontend_static"
+STATIC = Path(os.environ.get("VSL_LAB_STATIC_DIR")
+              or Path(__file__).resolve().parents[3] / "frontend_static")
 
 
 def _validation_errors(exc: RequestValidationError) -> list[dict[str, str]]:

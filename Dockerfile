@@ -1,0 +1,15 @@
+# The VSL Lab image: the lab server and the rig emulator (two services in docker-compose.yml).
+FROM python:3.11-slim
+WORKDIR /app
+ENV PYTHONUNBUFFERED=1 \
+    VSL_LAB_ALEMBIC_DIR=/app/alembic \
+    VSL_LAB_STATIC_DIR=/app/frontend_static \
+    VSL_NUMBA_CACHE_DIR=/tmp/vsl-numba
+COPY pyproject.toml README.md alembic.ini ./
+COPY backend ./backend
+COPY alembic ./alembic
+COPY frontend_static ./frontend_static
+RUN pip install --no-cache-dir . && useradd --create-home lab && mkdir /data && chown lab /data
+USER lab
+EXPOSE 8000 8080 7700
+CMD ["vsl-lab", "serve"]
