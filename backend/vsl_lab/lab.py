@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
 from sqlalchemy import Engine
 
@@ -13,6 +14,9 @@ from vsl_lab.services.auth import ensure_bootstrap_token
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.worker import Worker, recover_interrupted
 from vsl_lab.settings import Settings
+
+if TYPE_CHECKING:
+    from vsl_lab.viewer import Viewer
 
 log = logging.getLogger("vsl_lab")
 
@@ -40,15 +44,17 @@ class Lab:
         self.bus = EventBus(self.factory)
         self.rig = make_rig(settings)
         self.worker = Worker(self.factory, self.rig, self.bus)
-        self.viewer = None
+        self.viewer: Viewer | None = None
         self.bootstrap_secret = ensure_bootstrap_token(self.factory, settings.bootstrap_token)
 
     def start(self) -> None:
-        self.worker.start()
         if self.settings.viewer_enabled:
             from vsl_lab.viewer import start_viewer
 
             self.viewer = start_viewer(self)
+            if self.viewer is not None:
+                self.worker.observer = self.viewer.on_samples
+        self.worker.start()
 
     def stop(self) -> None:
         self.worker.stop()

@@ -23,6 +23,7 @@ from vsl.impact import IMPACT_CHANNELS, ImpactExperiment, simulate_impact
 from vsl.params import RigParams
 from vsl.planning import Trajectory
 from vsl.replanning import plan_stop
+from vsl.safety import hic
 from vsl.sim import CHANNELS, MotionExperiment, motion_metrics, prepare_motion, pressure_schedule
 from vsl_lab.rig.base import Rig, RigLimits, RigStatus, RunOutcome, RunSink
 from vsl_lab.specs import ImpactSpec, MotionSpec, to_core
@@ -160,6 +161,7 @@ class SimulatedRig(Rig):
             pacer.wait((start + block.shape[0]) / fs)
         m = result.metrics
         self._k = m.k_link_n_per_m
+        window = hic(result.head_accel_g, fs)
         return RunOutcome("completed", {
             "hic15": m.hic15, "hic15_first_phase": m.hic15_first_phase,
             "peak_force_n": m.peak_force_n, "peak_head_accel_g": m.peak_head_accel_g,
@@ -169,7 +171,9 @@ class SimulatedRig(Rig):
                       "phases_s": [list(p) for p in m.phases_s],
                       "first_phase_duration_s": m.first_phase_duration_s,
                       "torque_cut_s": m.torque_cut_s,
-                      "t0_s": float(result.t[0])},
+                      "t0_s": float(result.t[0]),
+                      "hic_window_s": [window.t1_s + float(result.t[0]),
+                                       window.t2_s + float(result.t[0])]},
         })
 
 

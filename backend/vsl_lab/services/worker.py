@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import threading
 import zlib
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -20,6 +21,8 @@ from vsl_lab.services.events import EventBus
 from vsl_lab.specs import ExperimentSpec, summary_columns
 
 log = logging.getLogger(__name__)
+SampleObserver = Callable[[int, list[str], np.ndarray, float, int], None]
+"""(run id, channels, samples, sample rate [Hz], index of the first row) — e.g. the 3D view."""
 SPEC = TypeAdapter(ExperimentSpec)
 METRIC_COLUMNS = ("hic15", "hic15_first_phase", "peak_force_n", "peak_head_accel_g",
                   "tip_deflection_rms_mm", "tracking_error_rms_rad", "tracking_error_max_rad",
@@ -38,15 +41,19 @@ class DbRunSink(RunSink):
     """Stores each block of samples as a chunk in its own transaction, and reports progress."""
 
     def __init__(self, factory: sessionmaker[Session], bus: EventBus, item_id: int,
-                 run_id: int) -> None:
+                 run_id: int, observer: SampleObserver | None = None) -> None:
         self.factory, self.bus, self.item_id, self.run_id = factory, bus, item_id, run_id
+        self.observer = observer
         self.seq = 0
         self.n = 0
         self.n_channels = 0
+        self.channels: list[str] = []
+        self.sample_rate_hz = 1.0
 
     def begin(self, channels: tuple[str, ...], sample_rate_hz: float,
               expected_samples: int) -> None:
         self.n_channels = len(channels)
+        self.channels, self.sample_rate_hz = list(channels), float(sample_rate_hz)
         with self.factory.begin() as session:
             run = session.get(Run, self.run_id)
             assert run is not None
@@ -62,6 +69,12 @@ class DbRunSink(RunSink):
             session.execute(update(Run).where(Run.id == self.run_id)
                             .values(n_samples=self.n))
         self.seq += 1
+        if self.observer is not None:
+            try:
+                self.observer(self.run_id, self.channels, samples, self.sample_rate_hz,
+                              self.n - samples.shape[0])
+            except Exception:  # a display must never break a run
+                log.exception("the sample observer failed")
 
     def progress(self, fraction: float, live: dict[str, float]) -> None:
         self.bus.progress(self.item_id, {"run_id": self.run_id,
@@ -79,6 +92,7 @@ class Worker:
         self._abort_reason: str | None = None
         self._thread: threading.Thread | None = None
         self.current_item_id: int | None = None
+        self.observer: SampleObserver | None = None
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._loop, name="vsl-lab-worker", daemon=True)
@@ -148,7 +162,7 @@ class Worker:
             item = session.get(QueueItem, item_id)
             assert item is not None and item.run_id is not None
             spec, run_id = SPEC.validate_python(item.spec), item.run_id
-        sink = DbRunSink(self.factory, self.bus, item_id, run_id)
+        sink = DbRunSink(self.factory, self.bus, item_id, run_id, self.observer)
         try:
             outcome = self.rig.run(spec, sink, self._abort.is_set)
         except Exception as exc:
