@@ -6,10 +6,11 @@ STAMP := $(VENV)/.installed
 
 .PHONY: serve test test-slow lint bench experiments clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml frontend_static/package-lock.json
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	npm ci --prefix frontend_static --no-audit --no-fund --loglevel=error
 	touch $(STAMP)
 
 # The lab server on 127.0.0.1:8000 (API docs at /docs), the 3D viewer on 127.0.0.1:8080.

@@ -72,6 +72,11 @@ class ArmScene:
                                    colors=(255, 40, 40), shaft_radius=0.004, head_radius=0.01,
                                    head_length=0.02, visible=False)
         self.label = sc.add_label("/label", "", position=(-0.3, 0.35, 0.0))
+        try:  # look at the arm from above and in front
+            server.initial_camera.position = (0.15, -0.55, 0.55)
+            server.initial_camera.look_at = (0.1, 0.1, 0.0)
+        except AttributeError:  # older viser
+            pass
         self.head_angle: float | None = None
         self.update(0.0, 0.0, p.k_link_max_n_per_m)
 
@@ -176,6 +181,8 @@ class Viewer:
                            f"t = {live['t']:.2f} s")
                 self.last_latency_s = time.monotonic() - live["received"]
                 self.frames_sent += 1
+                if self.frames_sent % 30 == 1:
+                    self.status.content = f"Live: run {live['run_id']}"
             elif self._playing and self._replay is not None:
                 t = float(self.slider.value) + period
                 if t >= self.slider.max:

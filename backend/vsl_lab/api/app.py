@@ -16,7 +16,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import vsl_lab
-from vsl_lab.api.routes import events, queue, rig, runs, tokens
+from vsl_lab.api.routes import events, plan, queue, rig, runs, tokens, viewer
 from vsl_lab.errors import LabError
 from vsl_lab.lab import Lab
 from vsl_lab.schemas import Health
@@ -104,8 +104,11 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None) -> Fast
     def health() -> Health:
         return Health(status="ok", version=vsl_lab.__version__)
 
-    for module in (queue, runs, rig, events, tokens):
+    for module in (queue, runs, rig, events, tokens, plan, viewer):
         app.include_router(module.router, prefix=API)
+    uplot = STATIC / "node_modules" / "uplot" / "dist"
+    if uplot.exists():
+        app.mount("/vendor/uplot", StaticFiles(directory=uplot), name="uplot")
     if (STATIC / "index.html").exists():
         app.mount("/", StaticFiles(directory=STATIC, html=True), name="dashboard")
     return app
