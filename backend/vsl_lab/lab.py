@@ -23,7 +23,7 @@ log = logging.getLogger("vsl_lab")
 
 def make_rig(settings: Settings) -> Rig:
     if settings.rig == "sim":
-        return SimulatedRig(chunk_seconds=settings.chunk_seconds)
+        return SimulatedRig()
     from vsl_lab.rig.bridge import BridgedRig, parse_bridge_url
 
     host, port = parse_bridge_url(settings.rig)
@@ -43,7 +43,7 @@ class Lab:
             log.warning("marked %d run(s) interrupted after an unclean stop", interrupted)
         self.bus = EventBus(self.factory)
         self.rig = make_rig(settings)
-        self.worker = Worker(self.factory, self.rig, self.bus)
+        self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds)
         self.viewer: Viewer | None = None
         self.bootstrap_secret = ensure_bootstrap_token(self.factory, settings.bootstrap_token)
 

@@ -89,3 +89,57 @@ def test_replay_of_an_impact_shows_the_head_and_follows_the_slider(lab):
     np.testing.assert_allclose(viewer.scene.payload.position[:2], expected, atol=1e-9)
     assert tip_deflection(p, 0.0) == 0.0
     assert not viewer.load_run(99999)  # an unknown run is reported, not raised
+
+
+def decode_viser(frame: bytes) -> list[dict]:
+    """One viser websocket frame: [u64 raw size][u64 zstd size][zstd msgpack]…"""
+    import struct
+
+    import msgpack
+    import zstandard
+
+    raw, packed = struct.unpack("<QQ", frame[:16])
+    inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + packed], max_output_size=raw)
+    return list(msgpack.unpackb(inner, raw=False)["messages"])
+
+
+def test_a_websocket_client_receives_the_scene_and_live_updates(lab):
+    import threading
+
+    import viser
+    from websockets.sync.client import connect
+
+    received: list[bytes] = []
+    stop = threading.Event()
+
+    def listen() -> None:
+        url = f"ws://127.0.0.1:{lab.viewer.server.get_port()}"
+        with connect(url, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+            while not stop.is_set():
+                try:
+                    msg = ws.recv(timeout=0.2)
+                except TimeoutError:
+                    continue
+                received.append(msg if isinstance(msg, bytes) else msg.encode())
+
+    th = threading.Thread(target=listen, daemon=True)
+    th.start()
+    time.sleep(1.0)
+    initial = [m for frame in received for m in decode_viser(frame)]
+    names = {m.get("name") for m in initial}
+    assert {"/arm/flex_a", "/arm/flex_b", "/arm/payload", "/head/skull"} <= names
+    before = len(received)
+    item = queue.submit(lab.factory, lab.bus, [MotionSpec(realtime=True, settle_s=0.0)],
+                        "test", lab.rig.limits, lab.settings.hic_max)[0]
+    lab.worker.notify()
+    _wait(lab, item.id, "running")
+    time.sleep(1.0)
+    live = len(received) - before
+    stop.set()
+    th.join(2)
+    lab.worker.abort()
+    _wait(lab, item.id, "aborted")
+    assert live >= 10  # the arm moves in the client while the run streams
+    updates = [m for frame in received[before:] for m in decode_viser(frame)
+               if m.get("name") == "/arm/flex_a"]
+    assert len(updates) >= 10

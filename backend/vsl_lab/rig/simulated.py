@@ -33,11 +33,13 @@ class SimulatedRig(Rig):
     """The paper's rig in simulation (``RigParams()`` unless given)."""
 
     def __init__(self, params: RigParams | None = None, chunk_seconds: float = 0.25,
-                 realtime_speed: float = 1.0) -> None:
+                 realtime_speed: float = 1.0, realtime_block_s: float = 1 / 60) -> None:
         self.params = RigParams() if params is None else params
         self.limits = RigLimits(self.params.k_link_min_n_per_m, self.params.k_link_max_n_per_m)
         self.chunk_seconds = chunk_seconds
         self.realtime_speed = realtime_speed
+        self.realtime_block_s = realtime_block_s
+        """Block length when paced in real time [s]: small, so that watchers see it move."""
         self._estop = threading.Event()
         self._busy = False
         self._k: float | None = self.params.k_link_max_n_per_m
@@ -76,7 +78,8 @@ class SimulatedRig(Rig):
         sink.begin(CHANNELS, rate, ref.shape[0])
         pacer = _Pacer(realtime, self.realtime_speed)
         x, st = setup.initial_state.copy(), np.zeros(STATE_SIZE)
-        chunk = max(1, round(self.chunk_seconds * rate))
+        block_s = self.realtime_block_s * self.realtime_speed if realtime else self.chunk_seconds
+        chunk = max(1, round(block_s * rate))
         recorded: list[np.ndarray] = []
         done, aborted = 0, False
         while done < ref.shape[0]:
@@ -150,7 +153,8 @@ class SimulatedRig(Rig):
         fs = result.sample_rate_hz
         sink.begin(IMPACT_CHANNELS, fs, result.data.shape[0])
         pacer = _Pacer(realtime, self.realtime_speed)
-        chunk = max(1, round(self.chunk_seconds * fs))
+        block_s = self.realtime_block_s * self.realtime_speed if realtime else self.chunk_seconds
+        chunk = max(1, round(block_s * fs))
         for start in range(0, result.data.shape[0], chunk):
             if self._estop.is_set():
                 return RunOutcome("aborted", {}, "e-stop: torque off")

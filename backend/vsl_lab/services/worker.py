@@ -38,12 +38,18 @@ def decode_chunk(data: bytes, n: int, n_channels: int) -> np.ndarray:
 
 
 class DbRunSink(RunSink):
-    """Stores each block of samples as a chunk in its own transaction, and reports progress."""
+    """Stores samples in chunks of about ``chunk_seconds``, each in its own transaction, shows
+    every block to the observer as it comes, and reports progress."""
 
     def __init__(self, factory: sessionmaker[Session], bus: EventBus, item_id: int,
-                 run_id: int, observer: SampleObserver | None = None) -> None:
+                 run_id: int, observer: SampleObserver | None = None,
+                 chunk_seconds: float = 0.25) -> None:
         self.factory, self.bus, self.item_id, self.run_id = factory, bus, item_id, run_id
         self.observer = observer
+        self.chunk_seconds = chunk_seconds
+        self._pending: list[np.ndarray] = []
+        self._pending_rows = 0
+        self.received = 0
         self.seq = 0
         self.n = 0
         self.n_channels = 0
@@ -62,19 +68,31 @@ class DbRunSink(RunSink):
     def write(self, samples: np.ndarray) -> None:
         if samples.ndim != 2 or samples.shape[1] != self.n_channels:
             raise ValueError(f"samples must have shape (n, {self.n_channels})")
-        with self.factory.begin() as session:
-            session.add(RunChunk(run_id=self.run_id, seq=self.seq, start_index=self.n,
-                                 n=samples.shape[0], data=encode_chunk(samples)))
-            self.n += samples.shape[0]
-            session.execute(update(Run).where(Run.id == self.run_id)
-                            .values(n_samples=self.n))
-        self.seq += 1
+        self._pending.append(samples)
+        self._pending_rows += samples.shape[0]
+        self.received += samples.shape[0]
         if self.observer is not None:
             try:
                 self.observer(self.run_id, self.channels, samples, self.sample_rate_hz,
-                              self.n - samples.shape[0])
+                              self.received - samples.shape[0])
             except Exception:  # a display must never break a run
                 log.exception("the sample observer failed")
+        if self._pending_rows >= self.chunk_seconds * self.sample_rate_hz:
+            self.flush()
+
+    def flush(self) -> None:
+        """Store what is pending as one chunk."""
+        if not self._pending:
+            return
+        block = np.concatenate(self._pending)
+        self._pending, self._pending_rows = [], 0
+        with self.factory.begin() as session:
+            session.add(RunChunk(run_id=self.run_id, seq=self.seq, start_index=self.n,
+                                 n=block.shape[0], data=encode_chunk(block)))
+            self.n += block.shape[0]
+            session.execute(update(Run).where(Run.id == self.run_id)
+                            .values(n_samples=self.n))
+        self.seq += 1
 
     def progress(self, fraction: float, live: dict[str, float]) -> None:
         self.bus.progress(self.item_id, {"run_id": self.run_id,
@@ -84,8 +102,10 @@ class DbRunSink(RunSink):
 class Worker:
     """Runs queued items on the rig until stopped; ``abort()`` stops the running one safely."""
 
-    def __init__(self, factory: sessionmaker[Session], rig: Rig, bus: EventBus) -> None:
+    def __init__(self, factory: sessionmaker[Session], rig: Rig, bus: EventBus,
+                 chunk_seconds: float = 0.25) -> None:
         self.factory, self.rig, self.bus = factory, rig, bus
+        self.chunk_seconds = chunk_seconds
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._abort = threading.Event()
@@ -162,12 +182,18 @@ class Worker:
             item = session.get(QueueItem, item_id)
             assert item is not None and item.run_id is not None
             spec, run_id = SPEC.validate_python(item.spec), item.run_id
-        sink = DbRunSink(self.factory, self.bus, item_id, run_id, self.observer)
+        sink = DbRunSink(self.factory, self.bus, item_id, run_id, self.observer,
+                         self.chunk_seconds)
         try:
             outcome = self.rig.run(spec, sink, self._abort.is_set)
         except Exception as exc:
             log.exception("run %s failed", run_id)
             outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
+        try:
+            sink.flush()
+        except Exception as exc:
+            log.exception("run %s: the last samples could not be stored", run_id)
+            outcome = RunOutcome("failed", outcome.metrics, f"storing samples failed: {exc}")
         if outcome.status == "aborted" and self._abort_reason and outcome.error and \
                 outcome.error.startswith("aborted"):
             outcome.error = self._abort_reason
