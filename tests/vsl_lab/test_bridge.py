@@ -174,9 +174,10 @@ def test_gaps_in_the_sample_stream_are_recorded(tmp_path):
         srv.start()
         with srv.client() as c:
             wait_connected(c)
-            item = c.post(f"{API}/queue/items", json={"kind": "impact"}).json()
+            item = c.post(f"{API}/queue/items", json={"kind": "motion"}).json()
             run = c.get(f"{API}/runs/{wait_item(c, item['id'])['run_id']}").json()
             assert run["gaps"] and all(g["missing_frames"] == 1 for g in run["gaps"])
+            assert run["n_samples"] < 12285  # the lost frames are not invented
             assert "lost" in run["error"]
     finally:
         srv.stop()
