@@ -169,7 +169,13 @@ class Viewer:
 
     def _loop(self) -> None:
         period = 1.0 / FRAME_HZ
-        while not self._stop.wait(period):
+        deadline = time.monotonic()
+        while True:  # frames on a fixed 60 Hz grid, whatever drawing takes
+            deadline += period
+            if self._stop.wait(max(0.0, deadline - time.monotonic())):
+                return
+            if time.monotonic() - deadline > period:
+                deadline = time.monotonic()  # fell behind: skip, do not burst
             with self._lock:
                 live = self._live
                 if live is None or live["drawn"]:

@@ -33,7 +33,7 @@ class SimulatedRig(Rig):
     """The paper's rig in simulation (``RigParams()`` unless given)."""
 
     def __init__(self, params: RigParams | None = None, chunk_seconds: float = 0.25,
-                 realtime_speed: float = 1.0, realtime_block_s: float = 1 / 60) -> None:
+                 realtime_speed: float = 1.0, realtime_block_s: float = 1 / 120) -> None:
         self.params = RigParams() if params is None else params
         self.limits = RigLimits(self.params.k_link_min_n_per_m, self.params.k_link_max_n_per_m)
         self.chunk_seconds = chunk_seconds
