@@ -26,11 +26,12 @@ import zstandard
 from websockets.sync.client import connect
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.vsl_lab.conftest import ADMIN, ServerProcess, free_port  # noqa: E402
-from vsl_lab.lab import Lab  # noqa: E402
-from vsl_lab.services import queue  # noqa: E402
-from vsl_lab.settings import Settings  # noqa: E402
-from vsl_lab.specs import MotionSpec  # noqa: E402
+from tests.vsl_lab.conftest import ADMIN, ServerProcess, free_port
+
+from vsl_lab.lab import Lab
+from vsl_lab.services import queue
+from vsl_lab.settings import Settings
+from vsl_lab.specs import MotionSpec
 
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update",
