@@ -46,6 +46,16 @@ def cmd_db_upgrade(_: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_db_backup(args: argparse.Namespace) -> int:
+    from vsl_lab.db.engine import backup
+
+    settings = Settings()
+    pages = backup(settings.database_url, args.destination)
+    print(f"backed up {settings.database_url} to {args.destination} ({pages} pages, "
+          "integrity ok); restore by pointing VSL_LAB_DATABASE_URL at the copy")
+    return 0
+
+
 def cmd_token_create(args: argparse.Namespace) -> int:
     from vsl_lab.db.engine import make_engine, make_sessionmaker
     from vsl_lab.db.migrate import upgrade
@@ -134,6 +144,9 @@ def parser() -> argparse.ArgumentParser:
                    help="the device side of the bridge: vsl-lab rig-emulator --help")
     db = sub.add_parser("db", help="database maintenance").add_subparsers(dest="db", required=True)
     db.add_parser("upgrade", help="apply pending migrations").set_defaults(func=cmd_db_upgrade)
+    bk = db.add_parser("backup", help="online backup of the SQLite database to a new file")
+    bk.add_argument("destination")
+    bk.set_defaults(func=cmd_db_backup)
     tok = sub.add_parser("token", help="tokens").add_subparsers(dest="token", required=True)
     create = tok.add_parser("create", help="create a token and print it once")
     create.add_argument("--role", choices=("viewer", "operator", "admin"), required=True)
@@ -176,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # show a user's error as one line, not a traceback
         from vsl_lab.client import LabError
 
-        if isinstance(exc, LabError | FileNotFoundError | json.JSONDecodeError | ValueError):
+        if isinstance(exc, LabError | FileNotFoundError | FileExistsError |
+                      json.JSONDecodeError | ValueError):
             print(f"vsl-lab: {exc}", file=sys.stderr)
             for err in getattr(exc, "errors", []):
                 print(f"  {err.get('path')}: {err.get('message')}", file=sys.stderr)

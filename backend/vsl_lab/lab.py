@@ -10,7 +10,7 @@ from sqlalchemy import Engine
 from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.rig import Rig, SimulatedRig
-from vsl_lab.services.auth import ensure_bootstrap_token
+from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.worker import Worker, recover_interrupted
 from vsl_lab.settings import Settings
@@ -36,7 +36,8 @@ class Lab:
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
         upgrade(settings.database_url)
-        self.engine: Engine = make_engine(settings.database_url)
+        self.engine: Engine = make_engine(settings.database_url, settings.busy_timeout_ms,
+                                          settings.sqlite_max_pages)
         self.factory = make_sessionmaker(self.engine)
         interrupted = recover_interrupted(self.factory)
         if interrupted:
@@ -46,6 +47,7 @@ class Lab:
         self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds)
         self.viewer: Viewer | None = None
         self.bootstrap_secret = ensure_bootstrap_token(self.factory, settings.bootstrap_token)
+        self.limiter = FailureLimiter(settings.signin_failures_per_minute, 60.0)
 
     def start(self) -> None:
         if self.settings.viewer_enabled:

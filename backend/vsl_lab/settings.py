@@ -41,6 +41,12 @@ class Settings(BaseSettings):
     chunk_seconds: float = Field(0.25, gt=0, le=10)
     """Simulated seconds per stored time-series chunk."""
     log_level: Literal["debug", "info", "warning", "error"] = "info"
+    signin_failures_per_minute: int = Field(20, ge=1)
+    """Failed sign-ins from one address per minute before it gets 429s."""
+    busy_timeout_ms: int = Field(10_000, ge=0)
+    """How long a write waits for a locked SQLite database before it fails [ms]."""
+    sqlite_max_pages: int | None = Field(None, ge=1)
+    """Cap on the database size in pages (tests use it to simulate a full disk)."""
 
     @field_validator("rig")
     @classmethod

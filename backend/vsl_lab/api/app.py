@@ -63,6 +63,8 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None) -> Fast
     app = FastAPI(title="VSL Lab", version=vsl_lab.__version__, lifespan=lifespan,
                   docs_url="/docs", openapi_url=f"{API}/openapi.json",
                   description="Experiments on a variable-stiffness-link arm: queue, runs, rig.")
+    if lab is not None:  # available before the lifespan runs (e.g. to ASGI test clients)
+        app.state.lab = lab
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["Authorization", "Content-Type"])
@@ -91,6 +93,10 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None) -> Fast
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and "parsing the body" in str(exc.detail):
+            return JSONResponse(status_code=422, content={
+                "message": "body: not valid JSON (or nested too deeply)",
+                "errors": [{"path": "body", "message": "send a JSON object"}]})
         return JSONResponse(status_code=exc.status_code, content={"message": str(exc.detail),
                                                                   "errors": []})
 

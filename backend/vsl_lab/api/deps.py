@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import Depends, Header, Request
 from sqlalchemy.orm import Session
 
+from vsl_lab.errors import Unauthorized
 from vsl_lab.lab import Lab
 from vsl_lab.services.auth import Principal, authenticate
 
@@ -31,8 +32,16 @@ SessionDep = Annotated[Session, Depends(get_session)]
 def caller(role: str) -> Callable[..., Principal]:
     """A dependency that authenticates the bearer token and requires at least ``role``."""
 
-    def dependency(lab: LabDep, authorization: Annotated[str | None, Header()] = None) -> Principal:
-        principal = authenticate(lab.factory, authorization)
+    def dependency(request: Request, lab: LabDep,
+                   authorization: Annotated[str | None, Header()] = None) -> Principal:
+        client = request.client.host if request.client else "unknown"
+        lab.limiter.check(client)
+        try:
+            principal = authenticate(lab.factory, authorization)
+        except Unauthorized:
+            if authorization and authorization.strip():  # a token was tried, and was wrong
+                lab.limiter.failed(client)
+            raise
         principal.require(role)
         return principal
 

@@ -5,13 +5,15 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
+import threading
+import time
 from dataclasses import dataclass
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.models import ApiToken, utcnow
-from vsl_lab.errors import Forbidden, Invalid, NotFound, Unauthorized
+from vsl_lab.errors import Forbidden, Invalid, NotFound, TooManyRequests, Unauthorized
 
 ROLES = ("viewer", "operator", "admin")
 TOKEN_PREFIX = "vsl_"
@@ -56,6 +58,31 @@ def create_token(session: Session, name: str, role: str, secret: str | None = No
     session.add(row)
     session.flush()
     return row, secret
+
+
+class FailureLimiter:
+    """Refuses a client after ``limit`` failed sign-ins within ``window_s`` (429 until then)."""
+
+    def __init__(self, limit: int = 20, window_s: float = 60.0) -> None:
+        self.limit, self.window_s = limit, window_s
+        self._failures: dict[str, list[float]] = {}
+        self._lock = threading.Lock()
+
+    def check(self, client: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            recent = [t for t in self._failures.get(client, []) if now - t < self.window_s]
+            self._failures[client] = recent
+            if len(recent) >= self.limit:
+                wait = self.window_s - (now - recent[0])
+                raise TooManyRequests(f"too many failed sign-ins from this address; "
+                                      f"try again in {wait:.0f} s")
+
+    def failed(self, client: str) -> None:
+        with self._lock:
+            self._failures.setdefault(client, []).append(time.monotonic())
+            if len(self._failures) > 10_000:  # bound the memory an attacker can use
+                self._failures.clear()
 
 
 def authenticate(factory: sessionmaker[Session], authorization: str | None) -> Principal:

@@ -197,7 +197,14 @@ class Worker:
         if outcome.status == "aborted" and self._abort_reason and outcome.error and \
                 outcome.error.startswith("aborted"):
             outcome.error = self._abort_reason
-        self._finish(item_id, run_id, outcome)
+        for attempt in range(5):  # the final status must land, or a restart marks it
+            try:
+                self._finish(item_id, run_id, outcome)
+                break
+            except Exception as exc:
+                log.exception("run %s: storing its end failed (attempt %d)", run_id, attempt + 1)
+                outcome = RunOutcome("failed", {}, f"storing the run failed: {exc}")
+                self._stop.wait(0.5 * (attempt + 1))
         self.current_item_id = None
 
     def _finish(self, item_id: int, run_id: int, outcome: RunOutcome) -> None:

@@ -1,0 +1,63 @@
+"""Every route in the OpenAPI schema, with no token, a viewer's, an operator's and an admin's."""
+
+import re
+
+import pytest
+
+from tests.vsl_lab.conftest import auth, make_token
+
+MUTATING = {"post", "patch", "put", "delete"}
+PUBLIC = {("get", "/api/v1/health")}
+ADMIN_ONLY = re.compile(r"^/api/v1/tokens")
+READ_ONLY_POSTS = {"/api/v1/plan"}  # a viewer may preview a plan: it changes nothing
+
+
+def _routes(client):
+    schema = client.get("/api/v1/openapi.json").json()
+    for path, ops in schema["paths"].items():
+        for method in ops:
+            yield method, path
+
+
+def _call(client, method, path, token):
+    concrete = re.sub(r"\{[^}]+\}", "1", path)
+    headers = auth(token) if token else {"Authorization": ""}
+    kwargs = {"headers": headers}
+    if method in ("post", "patch", "put"):
+        kwargs["json"] = {}
+    if path.endswith("/events"):
+        kwargs["params"] = {"max_seconds": 0.2}
+    return client.request(method.upper(), concrete, **kwargs)
+
+
+def test_every_route_checks_the_role(client):
+    tokens = {"viewer": make_token(client, "viewer"), "operator": make_token(client, "operator"),
+              "admin": client.headers["Authorization"].split()[1]}
+    client.post("/api/v1/queue/pause")  # nothing runs while we walk
+    seen = 0
+    for method, path in _routes(client):
+        seen += 1
+        if (method, path) in PUBLIC:
+            assert _call(client, method, path, None).status_code == 200
+            continue
+        assert _call(client, method, path, None).status_code == 401, (method, path)
+        viewer = _call(client, method, path, tokens["viewer"]).status_code
+        operator = _call(client, method, path, tokens["operator"]).status_code
+        admin = _call(client, method, path, tokens["admin"]).status_code
+        if ADMIN_ONLY.match(path):
+            assert viewer == 403 and operator == 403, (method, path)
+            assert admin not in (401, 403), (method, path)
+        elif method in MUTATING and path not in READ_ONLY_POSTS:
+            assert viewer == 403, (method, path, viewer)
+            assert operator not in (401, 403), (method, path, operator)
+        else:
+            assert viewer not in (401, 403), (method, path, viewer)
+        for status in (viewer, operator, admin):
+            assert status < 500, (method, path, status)
+    assert seen >= 25
+
+
+@pytest.mark.parametrize("header", ["Bearer", "Basic abc", "Bearer " + "x" * 5000, "bearer  "])
+def test_malformed_authorization_headers(client, header):
+    r = client.get("/api/v1/queue/items", headers={"Authorization": header})
+    assert r.status_code == 401 and r.json()["message"]
