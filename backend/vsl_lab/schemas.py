@@ -152,3 +152,15 @@ class Message(BaseModel):
 class Health(BaseModel):
     status: str
     version: str
+
+
+class FieldError(BaseModel):
+    path: str = Field(description="Dotted path of the invalid field, e.g. items.0.v_max_rad_s")
+    message: str
+
+
+class ErrorBody(BaseModel):
+    """Every error answer: a message a person can act on, and per-field details."""
+
+    message: str
+    errors: list[FieldError] = []

@@ -11,7 +11,7 @@ from pathlib import Path
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -19,11 +19,17 @@ import vsl_lab
 from vsl_lab.api.routes import events, plan, queue, rig, runs, tokens, viewer
 from vsl_lab.errors import LabError
 from vsl_lab.lab import Lab
-from vsl_lab.schemas import Health
+from vsl_lab.schemas import ErrorBody, Health
 from vsl_lab.settings import Settings, get_settings
 
 log = logging.getLogger("vsl_lab")
 API = "/api/v1"
+ERRORS: dict[int | str, dict[str, object]] = {
+    code: {"model": ErrorBody, "description": text} for code, text in (
+        (401, "no or unknown token"), (403, "the token's role is too low"),
+        (404, "unknown id"), (409, "the item's state does not allow this"),
+        (413, "request body too large"), (422, "invalid input; errors name the fields"),
+        (429, "too many failed sign-ins"))}
 STATIC = Path(os.environ.get("VSL_LAB_STATIC_DIR")
               or Path(__file__).resolve().parents[3] / "frontend_static")
 
@@ -111,10 +117,14 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None) -> Fast
         return Health(status="ok", version=vsl_lab.__version__)
 
     for module in (queue, runs, rig, events, tokens, plan, viewer):
-        app.include_router(module.router, prefix=API)
+        app.include_router(module.router, prefix=API, responses=ERRORS)
     uplot = STATIC / "node_modules" / "uplot" / "dist"
     if uplot.exists():
         app.mount("/vendor/uplot", StaticFiles(directory=uplot), name="uplot")
     if (STATIC / "index.html").exists():
-        app.mount("/", StaticFiles(directory=STATIC, html=True), name="dashboard")
+        app.mount("/static", StaticFiles(directory=STATIC / "app"), name="dashboard")
+
+        @app.get("/", include_in_schema=False)
+        def index() -> FileResponse:
+            return FileResponse(STATIC / "index.html")
     return app

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import Annotated
 
-from fastapi import Depends, Header, Request
+from fastapi import Depends, Header, Path, Request
 from sqlalchemy.orm import Session
 
 from vsl_lab.errors import Unauthorized
@@ -47,6 +47,9 @@ def caller(role: str) -> Callable[..., Principal]:
 
     return dependency
 
+
+MAX_ID = 2**62
+Id = Annotated[int, Path(ge=1, le=MAX_ID, description="an id (SQLite integer)")]
 
 Viewer = Annotated[Principal, Depends(caller("viewer"))]
 Operator = Annotated[Principal, Depends(caller("operator"))]

@@ -34,6 +34,8 @@ def _decode_cursor(cursor: str) -> tuple[Any, int]:
     try:
         data = json.loads(base64.urlsafe_b64decode(cursor.encode()))
         value, run_id = data["v"], int(data["id"])
+        if not 0 <= run_id <= 2**62 or (isinstance(value, int) and abs(value) > 2**62):
+            raise ValueError("out of range")
         if isinstance(value, dict):
             value = datetime.fromisoformat(value["t"])
         return value, run_id
@@ -109,9 +111,9 @@ def get_run(session: Session, run_id: int) -> Run:
 
 
 def compare(session: Session, ids: list[int]) -> list[Run]:
-    if not 1 <= len(ids) <= 100:
-        raise Invalid("give 1 to 100 run ids to compare", [{"path": "ids",
-                                                            "message": "1 to 100 ids"}])
+    if not 1 <= len(ids) <= 100 or any(not 1 <= i <= 2**62 for i in ids):
+        raise Invalid("give 1 to 100 run ids (each ≥ 1) to compare",
+                      [{"path": "ids", "message": "1 to 100 ids"}])
     runs = {r.id: r for r in session.scalars(select(Run).where(Run.id.in_(ids)))}
     missing = [i for i in ids if i not in runs]
     if missing:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Query, status
 
-from vsl_lab.api.deps import LabDep, Operator, SessionDep, Viewer
+from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.errors import Conflict
 from vsl_lab.schemas import Message, MovePosition, QueueItemList, QueueItemPublic, QueueState
 from vsl_lab.services import audit, queue
@@ -43,17 +43,17 @@ def list_items(session: SessionDep, _: Viewer) -> QueueItemList:
 
 
 @router.get("/items/{item_id}", response_model=QueueItemPublic)
-def get_item(item_id: int, session: SessionDep, _: Viewer) -> QueueItemPublic:
+def get_item(item_id: Id, session: SessionDep, _: Viewer) -> QueueItemPublic:
     return QueueItemPublic.model_validate(queue.get(session, item_id))
 
 
 @router.post("/items/{item_id}/cancel", response_model=QueueItemPublic)
-def cancel_item(item_id: int, lab: LabDep, who: Operator) -> QueueItemPublic:
+def cancel_item(item_id: Id, lab: LabDep, who: Operator) -> QueueItemPublic:
     return QueueItemPublic.model_validate(queue.cancel(lab.factory, lab.bus, item_id, who.name))
 
 
 @router.post("/items/{item_id}/move", response_model=QueueItemPublic)
-def move_item(item_id: int, body: MovePosition, lab: LabDep, who: Operator) -> QueueItemPublic:
+def move_item(item_id: Id, body: MovePosition, lab: LabDep, who: Operator) -> QueueItemPublic:
     return QueueItemPublic.model_validate(
         queue.move(lab.factory, lab.bus, item_id, body.position, who.name))
 
@@ -96,6 +96,6 @@ def clear(lab: LabDep, who: Operator) -> Message:
 
 @router.get("/history", response_model=QueueItemList)
 def history(session: SessionDep, _: Viewer, limit: int = Query(50, ge=1, le=1000),
-            before_id: int | None = Query(None, ge=1)) -> QueueItemList:
+            before_id: int | None = Query(None, ge=1, le=2**62)) -> QueueItemList:
     items = [QueueItemPublic.model_validate(it) for it in queue.history(session, limit, before_id)]
     return QueueItemList(items=items, count=len(items))

@@ -6,7 +6,7 @@ from typing import Literal
 
 from fastapi import APIRouter, Query, Response
 
-from vsl_lab.api.deps import LabDep, Operator, SessionDep, Viewer
+from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.errors import Invalid
 from vsl_lab.schemas import RunAnnotation, RunList, RunPublic, SeriesJson
 from vsl_lab.services import runs
@@ -39,19 +39,19 @@ def compare(session: SessionDep, _: Viewer,
 
 
 @router.get("/{run_id}", response_model=RunPublic)
-def get_run(run_id: int, session: SessionDep, _: Viewer) -> RunPublic:
+def get_run(run_id: Id, session: SessionDep, _: Viewer) -> RunPublic:
     return RunPublic.model_validate(runs.get_run(session, run_id))
 
 
 @router.patch("/{run_id}", response_model=RunPublic)
-def annotate(run_id: int, body: RunAnnotation, lab: LabDep, who: Operator) -> RunPublic:
+def annotate(run_id: Id, body: RunAnnotation, lab: LabDep, who: Operator) -> RunPublic:
     return RunPublic.model_validate(runs.annotate(lab.factory, run_id, body.tags, body.note,
                                                   who.name))
 
 
 @router.get("/{run_id}/series", response_model=SeriesJson,
             responses={200: {"content": {"text/csv": {}, "application/octet-stream": {}}}})
-def series(run_id: int, session: SessionDep, _: Viewer,
+def series(run_id: Id, session: SessionDep, _: Viewer,
            channels: str | None = Query(None, max_length=2000,
                                         description="comma-separated; all by default"),
            format: Literal["json", "csv", "npz"] = "json",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, status
 
-from vsl_lab.api.deps import Admin, LabDep, SessionDep, Viewer
+from vsl_lab.api.deps import Admin, Id, LabDep, SessionDep, Viewer
 from vsl_lab.db.models import ApiToken
 from vsl_lab.schemas import Me, TokenCreate, TokenCreated, TokenList, TokenPublic
 from vsl_lab.services import audit, auth
@@ -33,7 +33,7 @@ def list_tokens(session: SessionDep, _: Admin) -> TokenList:
 
 
 @router.delete("/tokens/{token_id}", response_model=TokenPublic)
-def revoke_token(token_id: int, lab: LabDep, who: Admin) -> TokenPublic:
+def revoke_token(token_id: Id, lab: LabDep, who: Admin) -> TokenPublic:
     with lab.factory.begin() as session:
         row = auth.revoke_token(session, token_id)
         audit.record(session, who.name, "token_revoke", str(token_id))
