@@ -8,6 +8,7 @@ cases is printed at the end of the run.
 from __future__ import annotations
 
 import atexit
+import os
 import tempfile
 from pathlib import Path
 
@@ -41,7 +42,7 @@ APP = create_app(LAB.settings, lab=LAB)
 SCHEMA = schemathesis.openapi.from_asgi("/api/v1/openapi.json", APP).exclude(
     path="/api/v1/events")  # an endless stream by design; tested in test_api_runs
 CASES = {"authenticated": 0, "anonymous": 0}
-EXAMPLES = 8
+EXAMPLES = int(os.environ.get("VSL_FUZZ_EXAMPLES", "8"))
 
 
 @SCHEMA.parametrize()
