@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.reliability.test_kill_loop import kill_loop  # noqa: E402
+from tests.reliability.test_kill_loop import kill_loop
 
 
 def main() -> None:

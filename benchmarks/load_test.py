@@ -22,8 +22,8 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.bench_server import TOKEN, Server, populate  # noqa: E402
-from vsl_lab.db.migrate import upgrade  # noqa: E402
+from benchmarks.bench_server import TOKEN, Server, populate
+from vsl_lab.db.migrate import upgrade
 
 QUERIES = ["kind = 'impact' and covering = 'foam' and hic15 < 0.02",
            "kind = 'motion' and controller = 'PDESO'", "peak_force_n > 50", ""]
