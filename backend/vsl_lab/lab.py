@@ -44,7 +44,8 @@ class Lab:
             log.warning("marked %d run(s) interrupted after an unclean stop", interrupted)
         self.bus = EventBus(self.factory)
         self.rig = make_rig(settings)
-        self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds)
+        self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds,
+                             settings.hic_max)
         self.viewer: Viewer | None = None
         self.bootstrap_secret = ensure_bootstrap_token(self.factory, settings.bootstrap_token)
         self.limiter = FailureLimiter(settings.signin_failures_per_minute, 60.0)

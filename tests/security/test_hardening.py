@@ -109,3 +109,23 @@ def test_the_interlocks_hold_under_random_request_sequences(client):
             for k in ("k_min_n_per_m", "k_max_n_per_m", "k_constant_n_per_m"):
                 assert 140.0 <= s[k] <= 3900.0
     assert any(it["kind"] == "motion" for it in items)  # some valid ones got through
+
+
+def test_a_lower_hic_limit_after_restart_stops_queued_items_at_start(tmp_path):
+    path = tmp_path / "i.sqlite3"
+    first = Settings(database_url=f"sqlite:///{path}", viewer_enabled=False,
+                     bootstrap_token=ADMIN)
+    with TestClient(create_app(first)) as c:
+        c.headers.update(auth(ADMIN))
+        c.post(f"{API}/queue/pause")
+        item = c.post(f"{API}/queue/items", json={"kind": "motion"}).json()
+    stricter = Settings(database_url=f"sqlite:///{path}", viewer_enabled=False,
+                        bootstrap_token=ADMIN, hic_max=0.001)
+    with TestClient(create_app(stricter)) as c:
+        c.headers.update(auth(ADMIN))
+        c.post(f"{API}/queue/resume")
+        ended = wait_item(c, item["id"])
+        assert ended["state"] == "failed"
+        assert "safety interlock" in ended["error"] and "HIC-derived limit" in ended["error"]
+        run = c.get(f"{API}/runs/{ended['run_id']}").json()
+        assert run["n_samples"] == 0  # the rig never moved

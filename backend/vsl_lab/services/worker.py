@@ -15,9 +15,11 @@ from sqlalchemy.orm import Session, sessionmaker
 
 import vsl_lab
 from vsl_lab.db.models import QueueItem, Run, RunChunk, utcnow
+from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import Rig, RunOutcome, RunSink
 from vsl_lab.services import queue
 from vsl_lab.services.events import EventBus
+from vsl_lab.services.validation import check_spec
 from vsl_lab.specs import ExperimentSpec, summary_columns
 
 log = logging.getLogger(__name__)
@@ -103,9 +105,11 @@ class Worker:
     """Runs queued items on the rig until stopped; ``abort()`` stops the running one safely."""
 
     def __init__(self, factory: sessionmaker[Session], rig: Rig, bus: EventBus,
-                 chunk_seconds: float = 0.25) -> None:
+                 chunk_seconds: float = 0.25, hic_max: float | None = None) -> None:
         self.factory, self.rig, self.bus = factory, rig, bus
         self.chunk_seconds = chunk_seconds
+        self.hic_max = hic_max
+        """If set, every item is checked again against the interlock just before it starts."""
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._abort = threading.Event()
@@ -182,6 +186,14 @@ class Worker:
             item = session.get(QueueItem, item_id)
             assert item is not None and item.run_id is not None
             spec, run_id = SPEC.validate_python(item.spec), item.run_id
+        if self.hic_max is not None:  # defence in depth: the queue may be older than the rules
+            try:
+                check_spec(spec, self.rig.limits, self.hic_max)
+            except Invalid as exc:
+                self._finish(item_id, run_id, RunOutcome(
+                    "failed", {}, f"refused at start by the safety interlock: {exc.message}"))
+                self.current_item_id = None
+                return
         sink = DbRunSink(self.factory, self.bus, item_id, run_id, self.observer,
                          self.chunk_seconds)
         try:
