@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import struct
@@ -111,8 +112,10 @@ def test_parity_with_the_simulated_rig(bridged):
     assert motion["n_samples"] == ref_run.data.shape[0]
 
 
-def test_the_rig_enforces_its_own_limits(tmp_path):
-    emu = Emulator(tmp_path / "e.log", None, "--v-max-rad-s", "0.5")
+@contextlib.contextmanager
+def bridged_pair(tmp_path, *emulator_args):
+    """An emulator started with ``emulator_args`` and a server bridged to it, connected."""
+    emu = Emulator(tmp_path / "e.log", None, *emulator_args)
     emu.start()
     srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
     srv.env["VSL_LAB_RIG"] = f"bridge://127.0.0.1:{emu.port}"
@@ -120,13 +123,18 @@ def test_the_rig_enforces_its_own_limits(tmp_path):
         srv.start()
         with srv.client() as c:
             wait_connected(c)
-            item = c.post(f"{API}/queue/items", json={"kind": "motion"}).json()  # VC = 1 > 0.5
-            ended = wait_item(c, item["id"])
-            assert ended["state"] == "failed"
-            assert "refused" in ended["error"] and "exceeds this rig's limit" in ended["error"]
+            yield c
     finally:
         srv.stop()
         emu.stop()
+
+
+def test_the_rig_enforces_its_own_limits(tmp_path):
+    with bridged_pair(tmp_path, "--v-max-rad-s", "0.5") as c:
+        item = c.post(f"{API}/queue/items", json={"kind": "motion"}).json()  # VC = 1 > 0.5
+        ended = wait_item(c, item["id"])
+        assert ended["state"] == "failed"
+        assert "refused" in ended["error"] and "exceeds this rig's limit" in ended["error"]
 
 
 def test_emulator_killed_mid_run_then_restarted(bridged, emulator):
@@ -166,22 +174,12 @@ def test_server_killed_mid_run_trips_the_watchdog(bridged, emulator):
 
 
 def test_gaps_in_the_sample_stream_are_recorded(tmp_path):
-    emu = Emulator(tmp_path / "e.log", None, "--drop-every", "4")
-    emu.start()
-    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
-    srv.env["VSL_LAB_RIG"] = f"bridge://127.0.0.1:{emu.port}"
-    try:
-        srv.start()
-        with srv.client() as c:
-            wait_connected(c)
-            item = c.post(f"{API}/queue/items", json={"kind": "motion"}).json()
-            run = c.get(f"{API}/runs/{wait_item(c, item['id'])['run_id']}").json()
-            assert run["gaps"] and all(g["missing_frames"] == 1 for g in run["gaps"])
-            assert run["n_samples"] < 12285  # the lost frames are not invented
-            assert "lost" in run["error"]
-    finally:
-        srv.stop()
-        emu.stop()
+    with bridged_pair(tmp_path, "--drop-every", "4") as c:
+        item = c.post(f"{API}/queue/items", json={"kind": "motion"}).json()
+        run = c.get(f"{API}/runs/{wait_item(c, item['id'])['run_id']}").json()
+        assert run["gaps"] and all(g["missing_frames"] == 1 for g in run["gaps"])
+        assert run["n_samples"] < 12285  # the lost frames are not invented
+        assert "lost" in run["error"]
 
 
 def _raw(port):
