@@ -347,7 +347,7 @@ async function showCompare(ids) {
     const runs = await api(`/runs/compare?ids=${ids.join(",")}`);
     const fields = ["id", "kind", "controller", "link_mode", "covering", "impact_speed_m_s", "hic15", "peak_force_n", "tip_deflection_rms_mm", "tracking_error_max_rad"];
     table.innerHTML = `<tr>${fields.map((f) => `<th>${f}</th>`).join("")}</tr>` +
-      runs.map((r) => `<tr>${fields.map((f) => `<td>${typeof r[f] === "number" ? fmt(r[f]) : (r[f] ?? "–")}</td>`).join("")}</tr>`).join("");
+      runs.map((r) => `<tr>${fields.map((f) => `<td>${typeof r[f] === "number" && !Number.isInteger(r[f]) ? fmt(r[f]) : (r[f] ?? "–")}</td>`).join("")}</tr>`).join("");
   }
   window.vsl.ready = true;
 }
