@@ -26,23 +26,27 @@ def status(lab: LabDep, _: Viewer) -> RigStatusPublic:
     return _status(lab)
 
 
+def _act(lab: LabDep, who: str, action: str) -> RigStatusPublic:
+    if action == "estop":
+        lab.rig.estop()
+    else:
+        lab.rig.reset()
+    with lab.factory.begin() as session:
+        audit.record(session, who, action)
+    lab.bus.publish("rig", {"estopped": action == "estop", "by": who})
+    lab.worker.notify()
+    return _status(lab)
+
+
 @router.post("/estop", response_model=RigStatusPublic)
 def estop(lab: LabDep, who: Operator) -> RigStatusPublic:
-    lab.rig.estop()
-    with lab.factory.begin() as session:
-        audit.record(session, who.name, "estop")
-    lab.bus.publish("rig", {"estopped": True, "by": who.name})
-    return _status(lab)
+    """Stop the rig now (torque off); it refuses new runs until reset."""
+    return _act(lab, who.name, "estop")
 
 
 @router.post("/reset", response_model=RigStatusPublic)
 def reset(lab: LabDep, who: Operator) -> RigStatusPublic:
-    lab.rig.reset()
-    with lab.factory.begin() as session:
-        audit.record(session, who.name, "reset")
-    lab.bus.publish("rig", {"estopped": False, "by": who.name})
-    lab.worker.notify()
-    return _status(lab)
+    return _act(lab, who.name, "reset")
 
 
 @router.get("/limits", response_model=Message)
