@@ -1,4 +1,10 @@
 # The VSL Lab image: the lab server and the rig emulator (two services in docker-compose.yml).
+# Browser libraries come from npm at build time (no CDN at run time).
+FROM node:20-slim AS web
+WORKDIR /web
+COPY frontend_static/package.json frontend_static/package-lock.json ./
+RUN npm ci --no-audit --no-fund
+
 FROM python:3.11-slim
 WORKDIR /app
 ENV PYTHONUNBUFFERED=1 \
@@ -9,6 +15,7 @@ COPY pyproject.toml README.md alembic.ini ./
 COPY backend ./backend
 COPY alembic ./alembic
 COPY frontend_static ./frontend_static
+COPY --from=web /web/node_modules ./frontend_static/node_modules
 RUN pip install --no-cache-dir . && useradd --create-home lab && mkdir /data && chown lab /data
 USER lab
 EXPOSE 8000 8080 7700

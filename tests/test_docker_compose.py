@@ -72,3 +72,7 @@ def test_dockerfile_installs_the_project_and_finds_its_migrations():
     assert "COPY alembic ./alembic" in text and "VSL_LAB_ALEMBIC_DIR=/app/alembic" in text
     assert "pip install --no-cache-dir ." in text
     assert "FROM python:3.11" in text
+    # the dashboard's plotting library is installed from npm in the image, not copied
+    assert "npm ci" in text and "COPY --from=web /web/node_modules" in text
+    ignored = (ROOT / ".dockerignore").read_text().split()
+    assert {".venv", "data", "frontend_static/node_modules"} <= set(ignored)
