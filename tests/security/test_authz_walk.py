@@ -8,7 +8,7 @@ from tests.vsl_lab.conftest import auth, make_token
 
 MUTATING = {"post", "patch", "put", "delete"}
 PUBLIC = {("get", "/api/v1/health")}
-ADMIN_ONLY = re.compile(r"^/api/v1/tokens")
+ADMIN_ONLY = re.compile(r"^/api/v1/(tokens|audit)")
 READ_ONLY_POSTS = {"/api/v1/plan"}  # a viewer may preview a plan: it changes nothing
 
 
@@ -20,7 +20,7 @@ def _routes(client):
 
 
 def _call(client, method, path, token):
-    concrete = re.sub(r"\{[^}]+\}", "1", path)
+    concrete = re.sub(r"\{[^}]+\}", "999999", path)  # unknown ids: never revoke our own token
     headers = auth(token) if token else {"Authorization": ""}
     kwargs = {"headers": headers}
     if method in ("post", "patch", "put"):

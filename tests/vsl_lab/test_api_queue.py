@@ -176,3 +176,21 @@ def test_tokens_are_stored_hashed(client, settings):
     raw = b"".join(f.read_bytes() for f in files if f.exists())
     assert hashlib.sha256(secret.encode()).hexdigest().encode() in raw  # the hash is there
     assert secret.encode() not in raw  # the secret is not
+
+
+def test_the_audit_log_records_who_did_what(client):
+    operator = make_token(client, "operator")
+    item = client.post(f"{API}/queue/items", json={"kind": "impact"}, headers=auth(operator))
+    client.post(f"{API}/queue/pause", headers=auth(operator))
+    client.post(f"{API}/rig/estop", headers=auth(operator))
+    client.post(f"{API}/rig/reset")
+    log = client.get(f"{API}/audit").json()["items"]
+    actions = [(e["actor"], e["action"]) for e in log]
+    assert ("operator-user", "submit") in actions and ("operator-user", "pause") in actions
+    assert ("operator-user", "estop") in actions and ("admin", "reset") in actions
+    assert ("admin", "token_create") in actions
+    submit = next(e for e in log if e["action"] == "submit")
+    assert submit["target"] == str(item.json()["id"])
+    only = client.get(f"{API}/audit", params={"action": "estop"}).json()["items"]
+    assert [e["action"] for e in only] == ["estop"]
+    assert client.get(f"{API}/audit", headers=auth(operator)).status_code == 403

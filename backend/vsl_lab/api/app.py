@@ -16,7 +16,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import vsl_lab
-from vsl_lab.api.routes import events, plan, queue, rig, runs, tokens, viewer
+from vsl_lab.api.routes import audit, events, plan, queue, rig, runs, tokens, viewer
 from vsl_lab.errors import LabError
 from vsl_lab.lab import Lab
 from vsl_lab.schemas import ErrorBody, Health
@@ -116,7 +116,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None) -> Fast
     def health() -> Health:
         return Health(status="ok", version=vsl_lab.__version__)
 
-    for module in (queue, runs, rig, events, tokens, plan, viewer):
+    for module in (queue, runs, rig, events, tokens, plan, viewer, audit):
         app.include_router(module.router, prefix=API, responses=ERRORS)
     uplot = STATIC / "node_modules" / "uplot" / "dist"
     if uplot.exists():
