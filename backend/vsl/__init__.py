@@ -1,13 +1,16 @@
-"""vsl: the numerical core of VSL Lab (PRBM model, stiffness, planning, control, simulation).
+"""vsl: the numerical core of VSL Lab (PRBM model, stiffness, planning, control, simulation,
+HIC and the impact test).
 
 Pure functions and small value types over numpy/scipy (compiled with numba where it is hot);
 it never imports the web application.
 """
 
 from vsl.control import Controller, ControllerGains
+from vsl.impact import ImpactExperiment, ImpactResult, simulate_impact, simulate_impacts
 from vsl.params import RigParams
 from vsl.planning import Profile, Trajectory, plan_durations, plan_rest_to_rest
-from vsl.replanning import OnlineTrajectory, plan_to_rest
+from vsl.replanning import OnlineTrajectory, plan_stop, plan_to_rest
+from vsl.safety import SafetyModel, hic
 from vsl.sim import (
     Imperfections,
     MotionExperiment,
@@ -20,6 +23,8 @@ from vsl.sim import (
 __all__ = [
     "Controller",
     "ControllerGains",
+    "ImpactExperiment",
+    "ImpactResult",
     "Imperfections",
     "MotionExperiment",
     "MotionMetrics",
@@ -27,10 +32,15 @@ __all__ = [
     "OnlineTrajectory",
     "Profile",
     "RigParams",
+    "SafetyModel",
     "Trajectory",
+    "hic",
     "plan_durations",
     "plan_rest_to_rest",
+    "plan_stop",
     "plan_to_rest",
+    "simulate_impact",
+    "simulate_impacts",
     "simulate_many",
     "simulate_motion",
 ]
