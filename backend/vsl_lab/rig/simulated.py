@@ -25,6 +25,7 @@ from vsl.planning import Trajectory
 from vsl.replanning import plan_stop
 from vsl.safety import hic
 from vsl.sim import CHANNELS, MotionExperiment, motion_metrics, prepare_motion, pressure_schedule
+from vsl.stiffness import link_stiffness_from_pressure, pressure_from_link_stiffness
 from vsl_lab.rig.base import Rig, RigLimits, RigStatus, RunOutcome, RunSink
 from vsl_lab.specs import ImpactSpec, MotionSpec, to_core
 
@@ -165,6 +166,10 @@ class SimulatedRig(Rig):
             pacer.wait((start + block.shape[0]) / fs)
         m = result.metrics
         self._k = m.k_link_n_per_m
+        k_lo = float(link_stiffness_from_pressure(0.0))
+        k_hi = float(link_stiffness_from_pressure(self.params.pressure_max_pa))
+        self._p = float(pressure_from_link_stiffness(min(max(self._k, k_lo), k_hi),
+                                                     self.params.pressure_max_pa))
         window = hic(result.head_accel_g, fs)
         return RunOutcome("completed", {
             "hic15": m.hic15, "hic15_first_phase": m.hic15_first_phase,
