@@ -205,10 +205,17 @@ def test_safety_model_defaults_are_the_rigs_tip_masses():
     model = SafetyModel()
     assert model.m_end_kg == pytest.approx(m_end, abs=1e-4)
     assert model.m_rot_kg == pytest.approx(m_rot, abs=1e-4)
-    # a rigid arm (q2 locked) seen at the tip has the mass M11(0) / r²
-    assert m_end + m_rot == pytest.approx(
-        float(np.asarray(__import__("vsl.model", fromlist=["mass_matrix"]).mass_matrix(
-            RigParams(), [0.0, 0.0]))[0, 0]) / 0.31**2)
+    # by hand from the geometry (eqs. 3-6), not from the mass matrix code: a rigid arm's
+    # inertia about the axis, and what moves with q2 when the hub is held, seen at the tip
+    p = RigParams()
+    g, length = p.prb_gamma, p.flexible_length_m
+    a, b = p.hub_radius_m + (1 - g) * length / 2, g * length / 2
+    c, d = p.payload_radius_m + (1 - g) * length, g * length
+    rigid = (p.motor_inertia_kg_m2 + p.payload_inertia_kg_m2 + 2 * p.link_inertia
+             + 2 * p.link_mass_kg * (a + b) ** 2 + p.payload_mass_kg * (c + d) ** 2)
+    assert m_end + m_rot == pytest.approx(rigid / p.total_length_m**2, rel=1e-12)
+    held = 2 * p.link_mass_kg * b**2 + p.payload_mass_kg * d**2 + 2 * p.link_inertia
+    assert m_end == pytest.approx(held / d**2, rel=1e-12)
 
 
 def test_safety_model_speed_limit_round_trips_and_softer_is_faster():

@@ -1,6 +1,5 @@
 """Queue endpoints through the in-process app: submit, batch, interlock, ordering, states."""
 
-import math
 
 import pytest
 
@@ -136,7 +135,8 @@ def test_nan_is_refused(client):
     r = client.post(f"{API}/queue/items", content='{"kind": "motion", "v_max_rad_s": NaN}',
                     headers={"content-type": "application/json"})
     assert r.status_code == 422
-    assert not math.isnan(0.0)
+    assert r.json()["message"]
+    assert client.get(f"{API}/queue/items").json()["count"] == 0
 
 
 def test_unknown_ids_are_404(client):

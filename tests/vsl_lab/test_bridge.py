@@ -52,8 +52,7 @@ class Emulator:
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
+            self.kill()
 
 
 @pytest.fixture
@@ -321,12 +320,9 @@ def test_bridge_urls():
 
 
 def test_msgpack_frames_round_trip():
-    import io
-
     data = encode({"type": "samples", "data": b"\x00" * 8, "n": 1})
     assert struct.unpack(">I", data[:4])[0] == len(data) - 4
     assert msgpack.unpackb(data[4:])["n"] == 1
-    assert io.BytesIO(data).read(4) == data[:4]
 
 
 def test_the_documented_hello_frame_is_what_the_client_sends():

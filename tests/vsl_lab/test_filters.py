@@ -11,7 +11,7 @@ from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.db.models import Run
 from vsl_lab.errors import Invalid
-from vsl_lab.filters import FIELDS, NUMERIC, TEXT
+from vsl_lab.filters import FIELDS, NUMERIC
 from vsl_lab.services.runs import list_runs
 
 OPS = ["=", "!=", "<", "<=", ">", ">="]
@@ -147,8 +147,9 @@ def test_every_field_is_accepted(db):
     with factory() as s:
         for name in FIELDS:
             value = "1" if name in NUMERIC else ("'2026-01-01'" if name.endswith("_at") else "'x'")
-            list_runs(s, f"{name} != {value}", name, 5, None)
-            assert name in NUMERIC or name in TEXT or name.endswith("_at")
+            rows, count, cursor = list_runs(s, f"{name} != {value}", name, 5, None)
+            assert len(rows) == min(5, count)
+            assert (cursor is None) == (count <= 5)
 
 
 def test_bad_sort_limit_and_cursor(db):

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from tests.vsl_lab.conftest import free_port
-from vsl.model import tip_deflection
 from vsl.params import RigParams
 from vsl_lab.lab import Lab
 from vsl_lab.services import queue
@@ -87,7 +86,6 @@ def test_replay_of_an_impact_shows_the_head_and_follows_the_slider(lab):
     d = p.prb_gamma * p.flexible_length_m
     expected = [c * math.cos(q1) + d * math.cos(q1 + q2), c * math.sin(q1) + d * math.sin(q1 + q2)]
     np.testing.assert_allclose(viewer.scene.payload.position[:2], expected, atol=1e-9)
-    assert tip_deflection(p, 0.0) == 0.0
     assert not viewer.load_run(99999)  # an unknown run is reported, not raised
 
 
