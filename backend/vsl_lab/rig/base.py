@@ -32,6 +32,34 @@ class RigStatus:
     detail: str = ""
 
 
+@dataclass(frozen=True)
+class SpeedLimit:
+    """What the rig-side speed supervisor enforces during a run (sent before every start).
+
+    The rig stops the arm (a jerk-limited stop, then torque off if it does not slow down) when
+    the measured hub speed |q̇1|, or the tip's angular speed |q̇1 + δ̇_t / L| about the hub,
+    exceeds ``hub_rad_s · (1 + margin)``. A rig refuses a start without one.
+    """
+
+    hub_rad_s: float
+    """The HIC-derived velocity limit VC of eq. (62) [rad/s]."""
+    margin: float = 0.05
+    """Fraction above ``hub_rad_s`` that trips the supervisor [-]."""
+
+    @property
+    def trip_rad_s(self) -> float:
+        """The speed at which the supervisor trips [rad/s]."""
+        return self.hub_rad_s * (1.0 + self.margin)
+
+
+@dataclass(frozen=True)
+class EstopResult:
+    """Whether the rig acknowledged an e-stop within the time allowed, and what it said."""
+
+    confirmed: bool
+    detail: str = ""
+
+
 @dataclass
 class RunOutcome:
     """How a run ended: ``completed``, ``aborted`` or ``failed``, with metrics and a reason."""
@@ -67,12 +95,17 @@ class Rig(abc.ABC):
 
     @abc.abstractmethod
     def run(self, spec: MotionSpec | ImpactSpec, sink: RunSink,
-            should_abort: Callable[[], bool]) -> RunOutcome:
-        """Run ``spec``; when ``should_abort()`` turns true, stop safely and return aborted."""
+            should_abort: Callable[[], bool], speed_limit: SpeedLimit | None) -> RunOutcome:
+        """Run ``spec``; when ``should_abort()`` turns true, stop safely and return aborted.
+
+        ``speed_limit`` is supervised on the rig while the arm moves; without one the rig
+        refuses to start (``failed``).
+        """
 
     @abc.abstractmethod
-    def estop(self) -> None:
-        """Stop now (torque off) and refuse new runs until :meth:`reset`."""
+    def estop(self, timeout_s: float = 0.5) -> EstopResult:
+        """Stop now (torque off) and refuse new runs until :meth:`reset`; ``confirmed`` only
+        when the rig acknowledged the stop within ``timeout_s``."""
 
     @abc.abstractmethod
     def reset(self) -> None: ...

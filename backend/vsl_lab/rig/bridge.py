@@ -18,7 +18,15 @@ from collections.abc import Callable
 from typing import Any
 
 import vsl_lab
-from vsl_lab.rig.base import Rig, RigLimits, RigStatus, RunOutcome, RunSink
+from vsl_lab.rig.base import (
+    EstopResult,
+    Rig,
+    RigLimits,
+    RigStatus,
+    RunOutcome,
+    RunSink,
+    SpeedLimit,
+)
 from vsl_lab.rig.protocol import (
     HEARTBEAT_INTERVAL_S,
     PROTOCOL_VERSION,
@@ -85,9 +93,11 @@ class BridgedRig(Rig):
         """Faults the rig reported (e.g. a watchdog stop while the server was away)."""
         return list(self._faults)
 
-    def estop(self) -> None:
+    def estop(self, timeout_s: float = 0.5) -> EstopResult:
         self._estop_local = True
-        self._send({"type": "estop"})
+        sent = self._send({"type": "estop"})
+        return EstopResult(False, "sent to the rig, not yet acknowledged" if sent
+                           else "the rig is not connected")
 
     def reset(self) -> None:
         self._estop_local = False
@@ -99,7 +109,7 @@ class BridgedRig(Rig):
         self._thread.join(5)
 
     def run(self, spec: MotionSpec | ImpactSpec, sink: RunSink,
-            should_abort: Callable[[], bool]) -> RunOutcome:
+            should_abort: Callable[[], bool], speed_limit: SpeedLimit | None) -> RunOutcome:
         if not self._connected.is_set():
             return RunOutcome("failed", {}, f"the rig is not connected ({self._detail})")
         run_id = f"{time.time_ns()}"

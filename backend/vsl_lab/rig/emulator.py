@@ -23,7 +23,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from vsl.params import RigParams
 from vsl_lab.errors import Invalid
-from vsl_lab.rig.base import RigLimits, RunOutcome, RunSink
+from vsl_lab.rig.base import RigLimits, RunOutcome, RunSink, SpeedLimit
 from vsl_lab.rig.protocol import (
     HEARTBEAT_INTERVAL_S,
     PROTOCOL_VERSION,
@@ -88,6 +88,8 @@ class RigEmulator:
         self._abort = threading.Event()
         self._abort_reason = ""
         self._last_rx = time.monotonic()
+        self._speed_limit = SpeedLimit(v_max_rad_s)
+        """Until the protocol carries the lab's limit, the rig's own v_max is supervised."""
         self._server: socket.socket | None = None
         self._stopping = threading.Event()
 
@@ -247,7 +249,7 @@ class RigEmulator:
 
         try:
             outcome = self.sim.run(spec, _StreamSink(send, run_id, self.drop_every),
-                                   self._abort.is_set)
+                                   self._abort.is_set, self._speed_limit)
         except Exception as exc:  # report, never die
             log.exception("run %s failed", run_id)
             outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
@@ -272,7 +274,7 @@ class RigEmulator:
         if self._running():
             writer.send({"type": "error", "code": "busy", "message": "a run is active"})
             return
-        self.sim._k = float(k)
+        self.sim.set_rest_stiffness(float(k))
         writer.send({"type": "configured", "k_link_n_per_m": float(k)})
 
     # -- helpers -----------------------------------------------------------------------

@@ -26,7 +26,15 @@ from vsl.replanning import plan_stop
 from vsl.safety import hic
 from vsl.sim import CHANNELS, MotionExperiment, motion_metrics, prepare_motion, pressure_schedule
 from vsl.stiffness import link_stiffness_from_pressure, pressure_from_link_stiffness
-from vsl_lab.rig.base import Rig, RigLimits, RigStatus, RunOutcome, RunSink
+from vsl_lab.rig.base import (
+    EstopResult,
+    Rig,
+    RigLimits,
+    RigStatus,
+    RunOutcome,
+    RunSink,
+    SpeedLimit,
+)
 from vsl_lab.specs import ImpactSpec, MotionSpec, to_core
 
 
@@ -51,14 +59,22 @@ class SimulatedRig(Rig):
                          estopped=self._estop.is_set(), k_link_n_per_m=self._k,
                          pressure_pa=self._p)
 
-    def estop(self) -> None:
+    def estop(self, timeout_s: float = 0.5) -> EstopResult:
         self._estop.set()
+        return EstopResult(True, "the simulated rig stopped (torque off)")
+
+    def set_rest_stiffness(self, k_link_n_per_m: float) -> None:
+        """The link stiffness reported at rest [N/m] (the bridge's ``configure``)."""
+        self._k = float(k_link_n_per_m)
 
     def reset(self) -> None:
         self._estop.clear()
 
     def run(self, spec: MotionSpec | ImpactSpec, sink: RunSink,
-            should_abort: Callable[[], bool]) -> RunOutcome:
+            should_abort: Callable[[], bool], speed_limit: SpeedLimit | None) -> RunOutcome:
+        if speed_limit is None:
+            return RunOutcome("failed", error="no speed limit was given; the rig does not "
+                                              "start without one")
         if self._estop.is_set():
             return RunOutcome("failed", error="the rig is e-stopped; reset it first")
         self._busy = True

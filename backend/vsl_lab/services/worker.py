@@ -16,10 +16,10 @@ from sqlalchemy.orm import Session, sessionmaker
 import vsl_lab
 from vsl_lab.db.models import QueueItem, Run, RunChunk, utcnow
 from vsl_lab.errors import Invalid
-from vsl_lab.rig.base import Rig, RunOutcome, RunSink
+from vsl_lab.rig.base import Rig, RunOutcome, RunSink, SpeedLimit
 from vsl_lab.services import queue
 from vsl_lab.services.events import EventBus
-from vsl_lab.services.validation import check_spec
+from vsl_lab.services.validation import check_spec, velocity_limit_rad_s
 from vsl_lab.specs import ExperimentSpec, summary_columns
 
 log = logging.getLogger(__name__)
@@ -197,7 +197,7 @@ class Worker:
         sink = DbRunSink(self.factory, self.bus, item_id, run_id, self.observer,
                          self.chunk_seconds)
         try:
-            outcome = self.rig.run(spec, sink, self._abort.is_set)
+            outcome = self.rig.run(spec, sink, self._abort.is_set, self._speed_limit())
         except Exception as exc:
             log.exception("run %s failed", run_id)
             outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
@@ -218,6 +218,11 @@ class Worker:
                 outcome = RunOutcome("failed", {}, f"storing the run failed: {exc}")
                 self._stop.wait(0.5 * (attempt + 1))
         self.current_item_id = None
+
+    def _speed_limit(self) -> SpeedLimit:
+        """The limit the rig supervises: eq. (62) at the rig's softest link."""
+        hic_max = self.hic_max if self.hic_max is not None else 0.01
+        return SpeedLimit(velocity_limit_rad_s(hic_max, self.rig.limits))
 
     def _finish(self, item_id: int, run_id: int, outcome: RunOutcome) -> None:
         metrics = dict(outcome.metrics)
