@@ -62,9 +62,28 @@ def integrate_free(coeffs, x0, tau, k_link, h, n_steps, out):
         out[i + 1] = x
 
 
+# supervisor vector layout (see run_motion)
+SUP_TRIP, SUP_RADIUS, SUP_TORQUE_ON = range(3)
+SUP_SIZE = 3
+
+
 @njit
-def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out):
-    """Run len(p_cmd) control cycles from plant state x (5 entries); fill out[:, :N_CHANNELS]."""
+def tip_angular_speed(gl, radius, q2, qd1, qd2):
+    """Angular speed of the tip about the hub [rad/s]: q̇1 + δ̇_t / r, δ_t = γL tan q2 (eq. 17)."""
+    t = np.tan(q2)
+    return qd1 + gl * (1.0 + t * t) * qd2 / radius
+
+
+@njit
+def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out, sup):
+    """Run up to len(p_cmd) control cycles from plant state x (5 entries); fill out[:, :N_CHANNELS].
+
+    ``sup`` = [trip speed [rad/s] (≤ 0: no supervision), tip radius [m], torque on (1/0)]. Before
+    each cycle the hub speed |q̇1| and the tip's angular speed are compared with the trip speed;
+    at the first cycle where either exceeds it the loop returns without running that cycle.
+    With torque off the motor applies no torque (the controller still runs). Returns the
+    number of cycles run (rows of ``out`` filled).
+    """
     coeffs = plant[P_COEF:P_COEF + 6]
     gl = coeffs[k.GAMMA_L]
     fc, fv, veps = plant[P_FC], plant[P_FV], plant[P_VEPS]
@@ -76,16 +95,20 @@ def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out):
     enc = plant[P_ENC]
     tau_max = plant[P_TAU_MAX]
     tau_dist = plant[P_DIST]
+    trip, radius, torque_on = sup[SUP_TRIP], sup[SUP_RADIUS], sup[SUP_TORQUE_ON] != 0.0
     if lag <= 0.0:
         x[4] = p_cmd[0]
     k_now = k.link_stiffness(x[4])
     for i in range(p_cmd.shape[0]):
+        if trip > 0.0 and (abs(x[2]) > trip
+                           or abs(tip_angular_speed(gl, radius, x[1], x[2], x[3])) > trip):
+            return i
         q1_m = np.round(x[0] / enc) * enc if enc > 0.0 else x[0]
         tip = gl * np.tan(x[1])
         q2_m = np.arctan((tip + gauge_noise[i]) / gl)  # eq. (17)
         tau = controller_step(ctl_cfg, ctl_state, q1_m, q2_m, k_now,
                               ref[i, 0], ref[i, 1], ref[i, 2])
-        tau = min(max(tau, -tau_max), tau_max)
+        tau = min(max(tau, -tau_max), tau_max) if torque_on else 0.0
         out[i, CH_Q1], out[i, CH_Q1_REF], out[i, CH_Q1_DOT] = x[0], ref[i, 0], x[2]
         out[i, CH_Q1_DOT_REF], out[i, CH_Q2], out[i, CH_TIP] = ref[i, 1], x[1], tip
         out[i, CH_TAU], out[i, CH_K_LINK], out[i, CH_PRESSURE] = tau, k_now, x[4]
@@ -105,3 +128,4 @@ def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out):
                 k_end = k.link_stiffness(x[4])
             rk4_step(coeffs, x, tau + tau_dist, fc, fv, veps, k_now, k_mid, k_end, h)
             k_now = k_end
+    return p_cmd.shape[0]

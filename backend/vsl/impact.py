@@ -182,9 +182,24 @@ def _head_config(exp: ImpactExperiment, params: RigParams, theta_h: float) -> ND
     return hc
 
 
+class ApproachTripped(RuntimeError):
+    """The speed supervisor stopped an impact test's approach before the contact."""
+
+    def __init__(self, t_s: float, speed_rad_s: float, trip_rad_s: float) -> None:
+        super().__init__(f"the approach reached {speed_rad_s:.4f} rad/s at t = {t_s:.3f} s, "
+                         f"above the trip speed {trip_rad_s:.4f} rad/s")
+        self.t_s, self.speed_rad_s, self.trip_rad_s = t_s, speed_rad_s, trip_rad_s
+
+
 def simulate_impact(experiment: ImpactExperiment | None = None,
-                    params: RigParams | None = None) -> ImpactResult:
-    """Simulate one impact test on the rig ``params`` (default: the paper's)."""
+                    params: RigParams | None = None,
+                    trip_speed_rad_s: float | None = None) -> ImpactResult:
+    """Simulate one impact test on the rig ``params`` (default: the paper's).
+
+    With ``trip_speed_rad_s`` the approach is supervised as in :mod:`vsl.stepper`: a hub or
+    tip angular speed above it before the contact raises :class:`ApproachTripped` (the rig
+    stops the arm instead of striking the head).
+    """
     exp = ImpactExperiment() if experiment is None else experiment
     params = RigParams() if params is None else params
     motion = exp.motion_experiment(params)
@@ -198,9 +213,14 @@ def simulate_impact(experiment: ImpactExperiment | None = None,
     x = setup.initial_state.copy()
     ctl_state = np.zeros(STATE_SIZE)
     scratch = np.empty((i_pre, sk.N_CHANNELS))
-    sk.run_motion(setup.plant_config, setup.controller_config, ctl_state, x,
-                  setup.reference[:i_pre], setup.pressure_command_pa[:i_pre],
-                  setup.gauge_noise_m[:i_pre], scratch)
+    sup = np.array([trip_speed_rad_s or 0.0, params.total_length_m, 1.0])
+    done = sk.run_motion(setup.plant_config, setup.controller_config, ctl_state, x,
+                         setup.reference[:i_pre], setup.pressure_command_pa[:i_pre],
+                         setup.gauge_noise_m[:i_pre], scratch, sup)
+    if done < i_pre:
+        gl = params.prb_gamma * params.flexible_length_m
+        tip = sk.tip_angular_speed(gl, params.total_length_m, x[1], x[2], x[3])
+        raise ApproachTripped(done * dt, max(abs(x[2]), abs(tip)), float(sup[0]))
     x_full = np.concatenate([x, [0.0, 0.0]])
     theta_h = float(setup.trajectory.sample(np.array(t_head))[0])
     hc = _head_config(exp, params, theta_h)

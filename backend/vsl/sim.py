@@ -23,7 +23,6 @@ from vsl._parallel import parallel_map
 from vsl._validate import check_finite, check_in_range, check_positive
 from vsl.control import (
     CONTROLLER_KINDS,
-    STATE_SIZE,
     ControllerGains,
     ControllerKind,
     controller_config,
@@ -298,12 +297,10 @@ def simulate_motion_samples(
     exp: MotionExperiment, params: RigParams
 ) -> tuple[Trajectory, NDArray[np.float64]]:
     """The planned trajectory and the float64 samples (columns :data:`CHANNELS`) of a run."""
-    setup = prepare_motion(exp, params)
-    out = np.empty((setup.reference.shape[0], sk.N_CHANNELS))
-    sk.run_motion(setup.plant_config, setup.controller_config, np.zeros(STATE_SIZE),
-                  setup.initial_state.copy(), setup.reference, setup.pressure_command_pa,
-                  setup.gauge_noise_m, out)
-    return setup.trajectory, out
+    from vsl.stepper import MotionStepper  # the stepper builds on this module
+
+    stepper = MotionStepper(exp, params)
+    return stepper.trajectory, stepper.run_to_end()
 
 
 def motion_metrics(out: NDArray[np.float64], traj: Trajectory) -> MotionMetrics:

@@ -42,3 +42,9 @@ class Forbidden(LabError):
 
 class TooManyRequests(LabError):
     status = 429
+
+
+class Unavailable(LabError):
+    """The rig (or a bound of the server) cannot serve this now; the message says what to do."""
+
+    status = 503

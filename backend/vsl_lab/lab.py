@@ -12,6 +12,7 @@ from vsl_lab.db.migrate import upgrade
 from vsl_lab.rig import Rig, SimulatedRig
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.events import EventBus
+from vsl_lab.services.validation import RunBounds
 from vsl_lab.services.worker import Worker, recover_interrupted
 from vsl_lab.settings import Settings
 
@@ -24,10 +25,9 @@ log = logging.getLogger("vsl_lab")
 def make_rig(settings: Settings) -> Rig:
     if settings.rig == "sim":
         return SimulatedRig()
-    from vsl_lab.rig.bridge import BridgedRig, parse_bridge_url
+    from vsl_lab.rig.bridge import bridged_rig_from_settings
 
-    host, port = parse_bridge_url(settings.rig)
-    return BridgedRig(host, port)
+    return bridged_rig_from_settings(settings)  # needs the rig secret (ValueError otherwise)
 
 
 class Lab:
@@ -44,8 +44,9 @@ class Lab:
             log.warning("marked %d run(s) interrupted after an unclean stop", interrupted)
         self.bus = EventBus(self.factory)
         self.rig = make_rig(settings)
+        self.run_bounds = RunBounds(settings.max_run_duration_s, settings.max_samples_per_run)
         self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds,
-                             settings.hic_max)
+                             settings.hic_max, self.run_bounds, settings.speed_margin)
         self.viewer: Viewer | None = None
         self.bootstrap_secret = ensure_bootstrap_token(self.factory, settings.bootstrap_token)
         self.limiter = FailureLimiter(settings.signin_failures_per_minute, 60.0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from vsl.contact import ContactLaw
 from vsl.control import ControllerGains
@@ -24,28 +24,44 @@ class _Spec(BaseModel):
 
 
 class GainsSpec(_Spec):
-    """Controller gains (defaults: the paper's motion test)."""
+    """Controller gains (defaults: the paper's motion test). The ranges bound what a spec may
+    ask for; within them the safety interlock still refuses an unstable loop or one whose
+    predicted speed exceeds the limit."""
 
-    kp: float = Field(25.0, gt=0, le=1e4)
-    kd: float = Field(10.0, gt=0, le=1e4)
-    eso_gains: tuple[float, float, float] = (3000.0, 3.0e6, 2.0e9)
-    alpha1: float = Field(0.5, gt=-1, le=100)
-    alpha2: float = Field(8.0, gt=0, le=1e4)
-    derivative_cutoff_hz: float = Field(100.0, gt=0, le=1e5)
+    kp: float = Field(25.0, gt=0, le=400, description="K_P [1/s²], in (0, 400]")
+    kd: float = Field(10.0, gt=0, le=100, description="K_D [1/s], in (0, 100]")
+    eso_gains: tuple[Annotated[float, Field(gt=0, le=1e4)], Annotated[float, Field(gt=0, le=1e8)],
+                     Annotated[float, Field(gt=0, le=1e11)]] = Field(
+        (3000.0, 3.0e6, 2.0e9),
+        description="ESO gains [β1 1/s in (0, 1e4], β2 1/s² in (0, 1e8], β3 1/s³ in (0, 1e11]]")
+    alpha1: float = Field(0.5, gt=-1, le=10, description="α1 [-], in (-1, 10]")
+    alpha2: float = Field(8.0, gt=0, le=100, description="α2 [1/s], in (0, 100]")
+    derivative_cutoff_hz: float = Field(100.0, ge=1, le=1000,
+                                        description="derivative low-pass [Hz], in [1, 1000]")
     slow_manifold: Literal["paper", "with_disturbance"] = "with_disturbance"
     eso_discretization: Literal["pole_mapped", "euler", "zoh_input"] = "pole_mapped"
 
 
 class ImperfectionsSpec(_Spec):
-    """Plant imperfections of the simulated rig (see ``vsl.sim.Imperfections``)."""
+    """Plant imperfections of the simulated rig (see ``vsl.sim.Imperfections``), bounded to
+    what a small geared servo rig plausibly has."""
 
-    coulomb_friction_nm: float = Field(0.02, ge=0, le=10)
-    viscous_friction_nms_per_rad: float = Field(0.01, ge=0, le=10)
-    nominal_payload_scale: float = Field(0.8, gt=0, le=10)
-    nominal_inertia_scale: float = Field(0.9, gt=0, le=10)
-    encoder_counts_per_rev: int = Field(2**17, ge=0, le=2**30)
-    strain_gauge_noise_m: float = Field(5e-6, ge=0, le=1e-2)
-    pressure_lag_s: float = Field(0.05, ge=0, le=10)
+    coulomb_friction_nm: float = Field(0.02, ge=0, le=0.2, description="[N·m], in [0, 0.2]")
+    viscous_friction_nms_per_rad: float = Field(0.01, ge=0, le=0.1,
+                                                description="[N·m·s/rad], in [0, 0.1]")
+    nominal_payload_scale: float = Field(0.8, ge=0.5, le=2, description="[-], in [0.5, 2]")
+    nominal_inertia_scale: float = Field(0.9, ge=0.5, le=2, description="[-], in [0.5, 2]")
+    encoder_counts_per_rev: int = Field(2**17, ge=0, le=2**24,
+                                        description="[counts/rev], 0 (ideal) or 2^10 … 2^24")
+    strain_gauge_noise_m: float = Field(5e-6, ge=0, le=1e-4, description="[m], in [0, 1e-4]")
+    pressure_lag_s: float = Field(0.05, ge=0, le=1, description="[s], in [0, 1]")
+
+    @field_validator("encoder_counts_per_rev")
+    @classmethod
+    def _encoder(cls, value: int) -> int:
+        if 0 < value < 2**10:
+            raise ValueError("must be 0 (an ideal encoder) or at least 1024 counts/rev")
+        return value
 
 
 class MotionSpec(_Spec):
@@ -55,8 +71,8 @@ class MotionSpec(_Spec):
     controller: Literal["PD", "PDESO", "PDESODF"] = "PDESODF"
     target_angle_rad: float = Field(math.pi, ge=-4 * math.pi, le=4 * math.pi)
     v_max_rad_s: float = Field(1.0, gt=0, le=20)
-    a_max_rad_s2: float = Field(1.0, gt=0, le=100)
-    j_max_rad_s3: float = Field(1.0, gt=0, le=1000)
+    a_max_rad_s2: float = Field(1.0, gt=0, le=50, description="AC [rad/s²], in (0, 50]")
+    j_max_rad_s3: float = Field(1.0, gt=0, le=500, description="JC [rad/s³], in (0, 500]")
     stiffness_mode: Literal["scheduled", "constant"] = "scheduled"
     k_min_n_per_m: float = Field(140.0, gt=0, le=1e5)
     k_max_n_per_m: float = Field(3900.0, gt=0, le=1e5)

@@ -8,23 +8,18 @@ the next chunk and holds the rig until reset.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from vsl import _sim_kernel as sk
-from vsl.control import STATE_SIZE
-from vsl.impact import IMPACT_CHANNELS, ImpactExperiment, simulate_impact
+from vsl.impact import IMPACT_CHANNELS, ApproachTripped, ImpactExperiment, simulate_impact
 from vsl.params import RigParams
-from vsl.planning import Trajectory
-from vsl.replanning import plan_stop
 from vsl.safety import hic
-from vsl.sim import CHANNELS, MotionExperiment, motion_metrics, prepare_motion, pressure_schedule
+from vsl.sim import CHANNELS, MotionExperiment, motion_metrics
+from vsl.stepper import MotionStepper, SpeedSupervisor, SupervisorTrip
 from vsl.stiffness import link_stiffness_from_pressure, pressure_from_link_stiffness
 from vsl_lab.rig.base import (
     EstopResult,
@@ -36,6 +31,9 @@ from vsl_lab.rig.base import (
     SpeedLimit,
 )
 from vsl_lab.specs import ImpactSpec, MotionSpec, to_core
+
+CH_Q1, CH_TIP, CH_K_LINK, CH_PRESSURE = (CHANNELS.index(c) for c in (
+    "q1_rad", "tip_deflection_m", "k_link_n_per_m", "pressure_pa"))
 
 
 class SimulatedRig(Rig):
@@ -81,74 +79,60 @@ class SimulatedRig(Rig):
         try:
             exp = to_core(spec)
             if isinstance(exp, MotionExperiment):
-                return self._run_motion(exp, spec.realtime, sink, should_abort)
-            return self._run_impact(exp, spec.realtime, sink, should_abort)
+                return self._run_motion(exp, spec.realtime, sink, should_abort, speed_limit)
+            return self._run_impact(exp, spec.realtime, sink, should_abort, speed_limit)
         finally:
             self._busy = False
 
     # -- motion ------------------------------------------------------------------------
     def _run_motion(self, exp: MotionExperiment, realtime: bool, sink: RunSink,
-                    should_abort: Callable[[], bool]) -> RunOutcome:
-        setup = prepare_motion(exp, self.params)
-        rate = exp.control_rate_hz
-        ref, p_cmd, noise = setup.reference, setup.pressure_command_pa, setup.gauge_noise_m
-        sink.begin(CHANNELS, rate, ref.shape[0])
+                    should_abort: Callable[[], bool], limit: SpeedLimit) -> RunOutcome:
+        stepper = MotionStepper(exp, self.params, SpeedSupervisor(limit.trip_rad_s))
+        rate = stepper.sample_rate_hz
+        sink.begin(CHANNELS, rate, stepper.planned_samples)
         pacer = _Pacer(realtime, self.realtime_speed)
-        x, st = setup.initial_state.copy(), np.zeros(STATE_SIZE)
         block_s = self.realtime_block_s * self.realtime_speed if realtime else self.chunk_seconds
         chunk = max(1, round(block_s * rate))
         recorded: list[np.ndarray] = []
-        done, aborted = 0, False
-        while done < ref.shape[0]:
+        aborted = False
+        while not stepper.finished:
             if self._estop.is_set():
-                return self._motion_outcome(recorded, setup.trajectory, "aborted",
+                return self._motion_outcome(recorded, stepper, limit, "aborted",
                                             "e-stop: torque off")
             if should_abort() and not aborted:
                 aborted = True
-                ref, p_cmd, noise = self._stop_reference(exp, ref[done], rate)
-                done = 0
+                stepper.stop()
                 sink.progress(1.0, {"stopping": 1.0})
-                continue
-            end = min(done + chunk, ref.shape[0])
-            out = np.empty((end - done, sk.N_CHANNELS))
-            sk.run_motion(setup.plant_config, setup.controller_config, st, x, ref[done:end],
-                          p_cmd[done:end], noise[done:end], out)
+            tripped = stepper.trip is not None
+            out = stepper.step(chunk)
             recorded.append(out)
             sink.write(out.astype(np.float32))
-            self._k, self._p = float(out[-1, sk.CH_K_LINK]), float(out[-1, sk.CH_PRESSURE])
-            if not aborted:
-                sink.progress(end / ref.shape[0], {
-                    "t_s": sum(len(r) for r in recorded) / rate,
-                    "q1_rad": float(out[-1, sk.CH_Q1]),
-                    "tip_deflection_mm": float(out[-1, sk.CH_TIP]) * 1e3,
+            self._k, self._p = float(out[-1, CH_K_LINK]), float(out[-1, CH_PRESSURE])
+            if stepper.trip is not None and not tripped:
+                sink.progress(1.0, {"stopping": 1.0})
+            elif not aborted and stepper.trip is None:
+                sink.progress(stepper.samples_done / stepper.planned_samples, {
+                    "t_s": stepper.t_s, "q1_rad": float(out[-1, CH_Q1]),
+                    "tip_deflection_mm": float(out[-1, CH_TIP]) * 1e3,
                     "k_link_n_per_m": self._k})
-            pacer.wait(sum(len(r) for r in recorded) / rate)
-            done = end
+            pacer.wait(stepper.t_s)
+        if stepper.trip is not None:
+            return self._motion_outcome(recorded, stepper, limit, "failed",
+                                        _trip_message(stepper.trip, limit))
         if aborted:
-            return self._motion_outcome(recorded, setup.trajectory, "aborted",
+            return self._motion_outcome(recorded, stepper, limit, "aborted",
                                         "aborted: stopped with a jerk-limited stop")
-        return self._motion_outcome(recorded, setup.trajectory, "completed", None)
-
-    def _stop_reference(self, exp: MotionExperiment, state: np.ndarray,
-                        rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        stop = plan_stop(float(state[0]), float(state[1]), float(state[2]), exp.v_max_rad_s,
-                         exp.a_max_rad_s2, exp.j_max_rad_s3)
-        n = math.ceil((stop.duration_s + 0.2) * rate) + 1
-        pos, vel, acc, _ = stop.sample(np.arange(n) / rate)
-        ref = np.ascontiguousarray(np.stack([pos, vel, acc], axis=1))
-        p_cmd = pressure_schedule(vel, replace(exp, v_max_rad_s=max(exp.v_max_rad_s, 1e-9)),
-                                  self.params)
-        return ref, p_cmd, np.zeros(n)
+        return self._motion_outcome(recorded, stepper, limit, "completed", None)
 
     @staticmethod
-    def _motion_outcome(recorded: list[np.ndarray], traj: Trajectory, status: str,
-                        error: str | None) -> RunOutcome:
+    def _motion_outcome(recorded: list[np.ndarray], stepper: MotionStepper, limit: SpeedLimit,
+                        status: str, error: str | None) -> RunOutcome:
         if not recorded:
             return RunOutcome(status, {}, error)
         samples = np.concatenate(recorded)
         if not np.all(np.isfinite(samples)):
             return RunOutcome("failed", {}, "the simulation diverged (non-finite state)")
-        m = motion_metrics(samples, traj)
+        m = motion_metrics(samples, stepper.trajectory)
         metrics: dict[str, Any] = {
             "tracking_error_max_rad": m.tracking_error_max_rad,
             "tracking_error_rms_rad": m.tracking_error_rms_rad,
@@ -157,16 +141,30 @@ class SimulatedRig(Rig):
             "peak_torque_nm": m.peak_torque_nm,
             "duration_s": m.planned_duration_s,
             "extra": {"final_error_rad": m.final_error_rad,
-                      "tip_deflection_max_mm": m.tip_deflection_max_mm},
+                      "tip_deflection_max_mm": m.tip_deflection_max_mm,
+                      "speed_limit_rad_s": limit.hub_rad_s,
+                      "speed_trip_rad_s": limit.trip_rad_s},
         }
+        if stepper.trip is not None:
+            metrics["extra"]["supervisor"] = {
+                "t_s": stepper.trip.t_s, "hub_speed_rad_s": stepper.trip.hub_speed_rad_s,
+                "tip_speed_rad_s": stepper.trip.tip_speed_rad_s,
+                "torque_off_t_s": stepper.trip.torque_off_t_s}
         return RunOutcome(status, metrics, error)
 
     # -- impact ------------------------------------------------------------------------
     def _run_impact(self, exp: ImpactExperiment, realtime: bool, sink: RunSink,
-                    should_abort: Callable[[], bool]) -> RunOutcome:
+                    should_abort: Callable[[], bool], limit: SpeedLimit) -> RunOutcome:
         if should_abort():
             return RunOutcome("aborted", {}, "aborted before the impact")
-        result = simulate_impact(exp, self.params)
+        try:
+            result = simulate_impact(exp, self.params, trip_speed_rad_s=limit.trip_rad_s)
+        except ApproachTripped as trip:
+            return RunOutcome("failed", {"peak_speed_rad_s": trip.speed_rad_s}, (
+                f"speed supervisor: the approach reached {trip.speed_rad_s:.4f} rad/s at "
+                f"t = {trip.t_s:.3f} s, above the limit {limit.hub_rad_s:.4f} rad/s + "
+                f"{100 * limit.margin:g} % (trip at {limit.trip_rad_s:.4f} rad/s); the arm "
+                "was stopped before the contact"))
         fs = result.sample_rate_hz
         sink.begin(IMPACT_CHANNELS, fs, result.data.shape[0])
         pacer = _Pacer(realtime, self.realtime_speed)
@@ -200,6 +198,16 @@ class SimulatedRig(Rig):
                       "hic_window_s": [window.t1_s + float(result.t[0]),
                                        window.t2_s + float(result.t[0])]},
         })
+
+
+def _trip_message(trip: SupervisorTrip, limit: SpeedLimit) -> str:
+    action = ("then the torque was cut at t = "
+              f"{trip.torque_off_t_s:.3f} s because the arm did not slow down"
+              if trip.torque_off_t_s is not None else "the arm came to rest")
+    return (f"speed supervisor: measured hub speed {abs(trip.hub_speed_rad_s):.4f} rad/s and "
+            f"tip speed {abs(trip.tip_speed_rad_s):.4f} rad/s at t = {trip.t_s:.3f} s; the "
+            f"limit is {limit.hub_rad_s:.4f} rad/s + {100 * limit.margin:g} % (trip at "
+            f"{limit.trip_rad_s:.4f} rad/s). Stopped with a jerk-limited stop; {action}")
 
 
 class _Pacer:

@@ -1,11 +1,45 @@
-"""Checks of a spec against the rig's limits and the HIC-derived safety interlock (eq. 62)."""
+"""Checks of a spec before it is queued (and again when it starts): the rig's limits, the size
+of the run, and the safety interlock.
+
+The interlock (layer 1 of DESIGN.md's safety layers) does not trust the planned VC alone: it
+simulates the spec on the rig's nominal model and refuses it when the *predicted* closed-loop
+peak speed of the hub or the tip exceeds the HIC-derived limit (eq. 62), or when the sampled
+closed loop is unstable at either end of the spec's stiffness range (``vsl.stability``).
+Impact tests strike the dummy head on purpose at their planned speed (bounded by the rig's
+``max_impact_speed_m_s``); for them the limit is that planned speed plus
+``IMPACT_SPEED_ALLOWANCE``.
+"""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass, fields, replace
+from functools import lru_cache
+
+from vsl.control import ControllerGains
+from vsl.impact import ImpactExperiment
+from vsl.params import RigParams
+from vsl.planning import plan_rest_to_rest
 from vsl.safety import SafetyModel
+from vsl.sim import Imperfections, MotionExperiment
+from vsl.stability import closed_loop_spectral_radius
+from vsl.stepper import peak_speeds
+from vsl.stiffness import link_stiffness_from_pressure
 from vsl_lab.errors import Invalid
-from vsl_lab.rig.base import RigLimits
+from vsl_lab.rig.base import RigLimits, SpeedLimit
 from vsl_lab.specs import ImpactSpec, MotionSpec, to_core
+
+IMPACT_SPEED_ALLOWANCE = 0.05
+"""An impact test's approach may exceed its planned cruise speed by this fraction [-]."""
+DEFAULT_SPEED_MARGIN = 0.05
+
+
+@dataclass(frozen=True)
+class RunBounds:
+    """Largest run the lab accepts (settings ``max_run_duration_s``, ``max_samples_per_run``)."""
+
+    max_duration_s: float = 120.0
+    max_samples: int = 1_000_000
 
 
 def velocity_limit_rad_s(hic_max: float, limits: RigLimits) -> float:
@@ -13,8 +47,19 @@ def velocity_limit_rad_s(hic_max: float, limits: RigLimits) -> float:
     return SafetyModel().velocity_limit_rad_s(hic_max, limits.k_min_n_per_m)
 
 
+def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
+                    margin: float = DEFAULT_SPEED_MARGIN,
+                    params: RigParams | None = None) -> SpeedLimit:
+    """The limit the rig supervises for ``spec``: eq. (62) for motions, the planned cruise
+    speed plus the allowance for impact tests."""
+    if isinstance(spec, ImpactSpec):
+        radius = (params or RigParams()).total_length_m
+        return SpeedLimit(spec.impact_speed_m_s / radius * (1 + IMPACT_SPEED_ALLOWANCE), margin)
+    return SpeedLimit(velocity_limit_rad_s(hic_max, limits), margin)
+
+
 def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
-               prefix: str = "") -> None:
+               prefix: str = "", bounds: RunBounds | None = None) -> None:
     """Raise :class:`Invalid` (422) naming the field if the rig must not run ``spec``."""
     errors: list[dict[str, str]] = []
     lo, hi = limits.k_min_n_per_m, limits.k_max_n_per_m
@@ -31,6 +76,7 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
                            "message": f"v_max_rad_s = {spec.v_max_rad_s:g} rad/s exceeds the "
                                       f"HIC-derived limit {limit:.4f} rad/s (eq. 62, HIC_max = "
                                       f"{hic_max:g}, K_min = {lo:g} N/m)"})
+        errors += _size_errors(spec, bounds or RunBounds(), prefix)
     if isinstance(spec, ImpactSpec) and spec.impact_speed_m_s > limits.max_impact_speed_m_s:
         errors.append({"path": f"{prefix}impact_speed_m_s",
                        "message": f"impact_speed_m_s must be ≤ {limits.max_impact_speed_m_s:g} "
@@ -42,3 +88,89 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
     except Invalid as exc:
         raise Invalid(exc.message, [{"path": f"{prefix}{e['path']}", "message": e["message"]}
                                     for e in exc.errors]) from exc
+    problem = interlock(spec, speed_limit_for(spec, limits, hic_max).hub_rad_s)
+    if problem is not None:
+        path, message = problem
+        raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}])
+
+
+def _size_errors(spec: MotionSpec, bounds: RunBounds, prefix: str) -> list[dict[str, str]]:
+    """A run longer than the bounds (a 35-hour move at 1e-4 rad/s, say) is refused."""
+    traj = plan_rest_to_rest(spec.target_angle_rad, spec.v_max_rad_s, spec.a_max_rad_s2,
+                             spec.j_max_rad_s3)
+    duration = traj.duration_s + spec.settle_s
+    samples = math.ceil(duration * MotionExperiment().control_rate_hz) + 1
+    if duration <= bounds.max_duration_s and samples <= bounds.max_samples:
+        return []
+    return [{"path": f"{prefix}v_max_rad_s", "message": (
+        f"this run would last {duration:.4g} s ({samples} samples); the lab runs at most "
+        f"{bounds.max_duration_s:g} s and {bounds.max_samples} samples: raise v_max_rad_s, "
+        "a_max_rad_s2 or j_max_rad_s3, or shorten target_angle_rad or settle_s")}]
+
+
+def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float) -> tuple[str, str] | None:
+    """(field, message) if the predicted run is unstable or faster than ``limit_rad_s``."""
+    return _interlock(spec.model_dump_json(exclude={"realtime"}), type(spec), limit_rad_s)
+
+
+@lru_cache(maxsize=4096)
+def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
+               limit_rad_s: float) -> tuple[str, str] | None:
+    spec = kind.model_validate_json(key)
+    core = to_core(spec)
+    params = RigParams()
+    motion = core.motion_experiment(params) if isinstance(core, ImpactExperiment) else core
+    unstable = _unstable(motion)
+    if unstable is not None:
+        return "gains", unstable
+    peak = peak_speeds(motion, params)
+    if peak.max_rad_s <= limit_rad_s:
+        return None
+    what = (f"the predicted closed-loop peak speed is {peak.max_rad_s:.4f} rad/s (hub "
+            f"{peak.hub_rad_s:.4f}, tip {peak.tip_rad_s:.4f}) on the rig's nominal model, above "
+            f"the limit {limit_rad_s:.4f} rad/s")
+    for field, alt in (("gains", replace(motion, gains=ControllerGains())),
+                       ("imperfections", replace(motion, imperfections=Imperfections()))):
+        if alt != motion and peak_speeds(alt, params).max_rad_s <= limit_rad_s:
+            return field, f"{what}; with the default {field} it stays below: change {field}"
+    if isinstance(core, ImpactExperiment):
+        return "impact_speed_m_s", f"{what}; lower impact_speed_m_s or change the gains"
+    suggestion = _slower(motion, limit_rad_s, peak.max_rad_s, params)
+    hint = (f"lower v_max_rad_s to {suggestion:.3f} or less" if suggestion is not None
+            else "change the gains or the trajectory limits")
+    return "v_max_rad_s", f"{what}; {hint}"
+
+
+def _unstable(exp: MotionExperiment) -> str | None:
+    """A message if the sampled closed loop is unstable at either end of the stiffness range."""
+    reachable = float(link_stiffness_from_pressure(0.0))
+    if exp.stiffness_mode == "constant":
+        ks = [exp.k_constant_n_per_m]
+    else:
+        ks = [max(exp.k_min_n_per_m, reachable), exp.k_max_n_per_m]
+    default = ControllerGains()
+    changed = ", ".join(f"gains.{f.name} = {getattr(exp.gains, f.name)!r}"
+                        for f in fields(ControllerGains)
+                        if getattr(exp.gains, f.name) != getattr(default, f.name))
+    for k in ks:
+        rho = closed_loop_spectral_radius(exp.controller, k, exp.control_rate_hz, exp.gains)
+        if not rho < 1.0:
+            return (f"the sampled closed loop of {exp.controller} is unstable at K_L = {k:g} N/m "
+                    f"(spectral radius {rho:.4f} ≥ 1) with {changed or 'these gains'}; the "
+                    "paper's gains (kp = 25, kd = 10, eso_gains = [3000, 3e6, 2e9], "
+                    "alpha1 = 0.5, alpha2 = 8, slow_manifold = 'with_disturbance') are stable")
+    return None
+
+
+def _slower(exp: MotionExperiment, limit_rad_s: float, peak_rad_s: float,
+            params: RigParams) -> float | None:
+    """A v_max_rad_s whose predicted peak stays below the limit (None if none is found)."""
+    v = exp.v_max_rad_s
+    for _ in range(4):
+        v = math.floor(v * limit_rad_s / peak_rad_s * 0.995 * 1000) / 1000
+        if v <= 0:
+            return None
+        peak_rad_s = peak_speeds(replace(exp, v_max_rad_s=v), params).max_rad_s
+        if peak_rad_s <= limit_rad_s:
+            return v
+    return None

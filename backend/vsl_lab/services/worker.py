@@ -16,10 +16,15 @@ from sqlalchemy.orm import Session, sessionmaker
 import vsl_lab
 from vsl_lab.db.models import QueueItem, Run, RunChunk, utcnow
 from vsl_lab.errors import Invalid
-from vsl_lab.rig.base import Rig, RunOutcome, RunSink, SpeedLimit
+from vsl_lab.rig.base import Rig, RunOutcome, RunSink
 from vsl_lab.services import queue
 from vsl_lab.services.events import EventBus
-from vsl_lab.services.validation import check_spec, velocity_limit_rad_s
+from vsl_lab.services.validation import (
+    DEFAULT_SPEED_MARGIN,
+    RunBounds,
+    check_spec,
+    speed_limit_for,
+)
 from vsl_lab.specs import ExperimentSpec, summary_columns
 
 log = logging.getLogger(__name__)
@@ -105,17 +110,23 @@ class Worker:
     """Runs queued items on the rig until stopped; ``abort()`` stops the running one safely."""
 
     def __init__(self, factory: sessionmaker[Session], rig: Rig, bus: EventBus,
-                 chunk_seconds: float = 0.25, hic_max: float | None = None) -> None:
+                 chunk_seconds: float = 0.25, hic_max: float = 0.01,
+                 bounds: RunBounds | None = None,
+                 speed_margin: float = DEFAULT_SPEED_MARGIN) -> None:
         self.factory, self.rig, self.bus = factory, rig, bus
         self.chunk_seconds = chunk_seconds
         self.hic_max = hic_max
-        """If set, every item is checked again against the interlock just before it starts."""
+        """Every item is checked again against the interlock just before it starts, and the
+        rig supervises the speed limit that follows from it."""
+        self.bounds = bounds
+        self.speed_margin = speed_margin
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._abort = threading.Event()
         self._abort_reason: str | None = None
         self._thread: threading.Thread | None = None
         self.current_item_id: int | None = None
+        self._held: str | None = None
         self.observer: SampleObserver | None = None
 
     def start(self) -> None:
@@ -124,6 +135,19 @@ class Worker:
 
     def notify(self) -> None:
         self._wake.set()
+
+    def hold(self, reason: str) -> None:
+        """Start nothing new until :meth:`release` (an e-stop's hold, kept in memory so that
+        it holds even when the database cannot be written)."""
+        self._held = reason
+
+    def release(self) -> None:
+        self._held = None
+
+    @property
+    def held(self) -> str | None:
+        """Why the worker holds the queue (None: it does not)."""
+        return self._held
 
     def abort(self, reason: str = "aborted") -> bool:
         """Ask the running item to stop safely; False if nothing is running."""
@@ -155,7 +179,7 @@ class Worker:
             self._execute(item_id)
 
     def _claim(self) -> int | None:
-        if not self.rig.ready():
+        if self._held is not None or not self.rig.ready():
             return None
         with self.factory.begin() as session:
             if queue.is_paused(session):
@@ -186,18 +210,18 @@ class Worker:
             item = session.get(QueueItem, item_id)
             assert item is not None and item.run_id is not None
             spec, run_id = SPEC.validate_python(item.spec), item.run_id
-        if self.hic_max is not None:  # defence in depth: the queue may be older than the rules
-            try:
-                check_spec(spec, self.rig.limits, self.hic_max)
-            except Invalid as exc:
-                self._finish(item_id, run_id, RunOutcome(
-                    "failed", {}, f"refused at start by the safety interlock: {exc.message}"))
-                self.current_item_id = None
-                return
+        try:  # defence in depth: the queue may be older than the rules
+            check_spec(spec, self.rig.limits, self.hic_max, bounds=self.bounds)
+        except Invalid as exc:
+            self._finish(item_id, run_id, RunOutcome(
+                "failed", {}, f"refused at start by the safety interlock: {exc.message}"))
+            self.current_item_id = None
+            return
         sink = DbRunSink(self.factory, self.bus, item_id, run_id, self.observer,
                          self.chunk_seconds)
         try:
-            outcome = self.rig.run(spec, sink, self._abort.is_set, self._speed_limit())
+            limit = speed_limit_for(spec, self.rig.limits, self.hic_max, self.speed_margin)
+            outcome = self.rig.run(spec, sink, self._abort.is_set, limit)
         except Exception as exc:
             log.exception("run %s failed", run_id)
             outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
@@ -218,11 +242,6 @@ class Worker:
                 outcome = RunOutcome("failed", {}, f"storing the run failed: {exc}")
                 self._stop.wait(0.5 * (attempt + 1))
         self.current_item_id = None
-
-    def _speed_limit(self) -> SpeedLimit:
-        """The limit the rig supervises: eq. (62) at the rig's softest link."""
-        hic_max = self.hic_max if self.hic_max is not None else 0.01
-        return SpeedLimit(velocity_limit_rad_s(hic_max, self.rig.limits))
 
     def _finish(self, item_id: int, run_id: int, outcome: RunOutcome) -> None:
         metrics = dict(outcome.metrics)

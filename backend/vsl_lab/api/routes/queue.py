@@ -7,7 +7,7 @@ from fastapi import APIRouter, Query, status
 from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.errors import Conflict
 from vsl_lab.schemas import Message, MovePosition, QueueItemList, QueueItemPublic, QueueState
-from vsl_lab.services import audit, queue
+from vsl_lab.services import audit, queue, rig_control
 from vsl_lab.specs import BatchSpec, ExperimentSpec
 
 router = APIRouter(prefix="/queue", tags=["queue"])
@@ -15,7 +15,7 @@ router = APIRouter(prefix="/queue", tags=["queue"])
 
 def _submit(lab: LabDep, who: Operator, specs: list, batch: bool) -> list[QueueItemPublic]:
     items = queue.submit(lab.factory, lab.bus, specs, who.name, lab.rig.limits,
-                         lab.settings.hic_max, batch=batch)
+                         lab.settings.hic_max, batch=batch, bounds=lab.run_bounds)
     lab.worker.notify()
     return [QueueItemPublic.model_validate(it) for it in items]
 
@@ -73,8 +73,7 @@ def pause(lab: LabDep, who: Operator) -> Message:
 
 @router.post("/resume", response_model=Message)
 def resume(lab: LabDep, who: Operator) -> Message:
-    queue.set_paused(lab.factory, lab.bus, False, who.name)
-    lab.worker.notify()
+    rig_control.resume(lab, who.name)
     return Message(message="resumed")
 
 

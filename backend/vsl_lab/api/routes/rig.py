@@ -5,20 +5,22 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from vsl_lab.api.deps import LabDep, Operator, Viewer
-from vsl_lab.schemas import Message, RigStatusPublic
-from vsl_lab.services import audit
+from vsl_lab.errors import Unavailable
+from vsl_lab.schemas import ErrorBody, Message, RigStatusPublic
+from vsl_lab.services import rig_control
 from vsl_lab.services.validation import velocity_limit_rad_s
 
 router = APIRouter(prefix="/rig", tags=["rig"])
 
 
-def _status(lab: LabDep) -> RigStatusPublic:
+def _status(lab: LabDep, notes: list[str] | None = None) -> RigStatusPublic:
     s = lab.rig.status()
     return RigStatusPublic(mode=s.mode, connected=s.connected, busy=s.busy, estopped=s.estopped,
                            k_link_n_per_m=s.k_link_n_per_m, pressure_pa=s.pressure_pa,
                            detail=s.detail, hic_max=lab.settings.hic_max,
                            velocity_limit_rad_s=velocity_limit_rad_s(lab.settings.hic_max,
-                                                                     lab.rig.limits))
+                                                                     lab.rig.limits),
+                           queue_held=lab.worker.held, notes=notes or [])
 
 
 @router.get("", response_model=RigStatusPublic)
@@ -26,27 +28,28 @@ def status(lab: LabDep, _: Viewer) -> RigStatusPublic:
     return _status(lab)
 
 
-def _act(lab: LabDep, who: str, action: str) -> RigStatusPublic:
-    if action == "estop":
-        lab.rig.estop()
-    else:
-        lab.rig.reset()
-    with lab.factory.begin() as session:
-        audit.record(session, who, action)
-    lab.bus.publish("rig", {"estopped": action == "estop", "by": who})
-    lab.worker.notify()
-    return _status(lab)
-
-
-@router.post("/estop", response_model=RigStatusPublic)
+@router.post("/estop", response_model=RigStatusPublic,
+             responses={503: {"model": ErrorBody, "description": "the rig did not confirm"}})
 def estop(lab: LabDep, who: Operator) -> RigStatusPublic:
-    """Stop the rig now (torque off); it refuses new runs until reset."""
-    return _act(lab, who.name, "estop")
+    """Stop the rig now (torque off). 200 only when the rig confirmed the stop within
+    ``VSL_LAB_ESTOP_TIMEOUT_S``; otherwise 503: use the hardware stop. The queue stays paused
+    until an operator resumes it."""
+    result, notes = rig_control.estop(lab, who.name)
+    if not result.confirmed:
+        raise Unavailable(
+            f"the rig did not confirm the stop within {lab.settings.estop_timeout_s:g} s "
+            f"({result.detail}); USE THE HARDWARE STOP. The queue is paused.",
+            [{"path": "rig", "message": result.detail}, *(
+                {"path": "storage", "message": n} for n in notes)])
+    return _status(lab, notes=[result.detail, *notes])
 
 
 @router.post("/reset", response_model=RigStatusPublic)
 def reset(lab: LabDep, who: Operator) -> RigStatusPublic:
-    return _act(lab, who.name, "reset")
+    """Clear the rig's e-stop. The queue stays paused until ``POST /queue/resume``."""
+    notes = rig_control.reset(lab, who.name)
+    return _status(lab, notes=["the queue stays paused: resume it to run queued items",
+                               *notes])
 
 
 @router.get("/limits", response_model=Message)
