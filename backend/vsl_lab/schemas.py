@@ -114,6 +114,8 @@ class RigStatusPublic(BaseModel):
     detail: str
     velocity_limit_rad_s: float = Field(description="HIC-derived VC limit (eq. 62)")
     hic_max: float
+    queue_held: str | None = Field(None, description="why the queue holds (after an e-stop)")
+    notes: list[str] = Field([], description="what the rig said; what could not be stored")
 
 
 class TokenCreate(BaseModel):

@@ -29,6 +29,15 @@ class Settings(BaseSettings):
     hic_max: float = Field(0.01, gt=0, allow_inf_nan=False)
     """HIC_max for the safety interlock (eq. 62). 0.01 admits the paper's VC = 1 rad/s motion
     test against the rigid dummy-head model with 4 % margin."""
+    speed_margin: float = Field(0.05, gt=0, le=0.5, allow_inf_nan=False)
+    """The rig-side speed supervisor stops a run whose measured hub or tip speed exceeds the
+    HIC-derived limit by this fraction [-] (a jerk-limited stop, then torque off)."""
+    max_run_duration_s: float = Field(120.0, gt=0, le=3600, allow_inf_nan=False)
+    """Longest motion run accepted (planned move plus settle) [s]."""
+    max_samples_per_run: int = Field(1_000_000, ge=1000)
+    """Most samples a motion run may record."""
+    estop_timeout_s: float = Field(0.5, gt=0, le=10, allow_inf_nan=False)
+    """How long an e-stop waits for the rig's confirmation before it reports 503 [s]."""
     bootstrap_token: str | None = None
     """If set and the database has no tokens, this becomes the first admin token (for CI and
     scripted deployments); otherwise one is generated and printed once."""
