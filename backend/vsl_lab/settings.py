@@ -6,7 +6,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -26,6 +26,15 @@ class Settings(BaseSettings):
     viewer_port: int = Field(8080, ge=0, le=65535)
     rig: str = "sim"
     """``sim`` for the simulated rig, ``bridge://host:port`` for a rig over the network."""
+    rig_secret: SecretStr | None = None
+    """The shared secret that authenticates the rig link (``bridge://``; ≥ 16 bytes). Prefer
+    ``rig_secret_file``; never put it on a command line."""
+    rig_secret_file: Path | None = None
+    """A file holding the rig link's shared secret (trailing newline ignored)."""
+    rig_progress_timeout_s: float = Field(5.0, gt=0, le=600, allow_inf_nan=False)
+    """A bridged run that receives no samples for this long fails and the link is re-made [s]."""
+    rig_stop_timeout_s: float = Field(10.0, gt=0, le=600, allow_inf_nan=False)
+    """A bridged run whose stop the rig does not confirm (``finished``) in this long fails [s]."""
     hic_max: float = Field(0.01, gt=0, allow_inf_nan=False)
     """HIC_max for the safety interlock (eq. 62). 0.01 admits the paper's VC = 1 rad/s motion
     test against the rigid dummy-head model with 4 % margin."""
