@@ -32,8 +32,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
     print(f"VSL Lab on http://{settings.host}:{settings.port} (API docs at /docs)", flush=True)
+    # forwarded headers only from configured proxies (uvicorn would trust 127.0.0.1 by default)
+    proxies = [p.strip() for p in settings.forwarded_allow_ips.split(",") if p.strip()]
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
-                timeout_graceful_shutdown=30)
+                timeout_graceful_shutdown=30, proxy_headers=bool(proxies),
+                forwarded_allow_ips=proxies or None)
     return 0
 
 

@@ -24,6 +24,8 @@ class Settings(BaseSettings):
     """Start the viser 3D viewer in the server process."""
     viewer_host: str = "127.0.0.1"
     viewer_port: int = Field(8080, ge=0, le=65535)
+    viewer_ticket_ttl_s: float = Field(60.0, gt=0, le=3600, allow_inf_nan=False)
+    """How long a 3D-viewer ticket (``POST /api/v1/viewer/ticket``) stays valid [s]; single use."""
     rig: str = "sim"
     """``sim`` for the simulated rig, ``bridge://host:port`` for a rig over the network."""
     rig_secret: SecretStr | None = None
@@ -65,6 +67,20 @@ class Settings(BaseSettings):
     """How long a write waits for a locked SQLite database before it fails [ms]."""
     sqlite_max_pages: int | None = Field(None, ge=1)
     """Cap on the database size in pages (tests use it to simulate a full disk)."""
+    forwarded_allow_ips: str = ""
+    """Comma-separated addresses or networks of reverse proxies whose ``X-Forwarded-For`` is
+    trusted (e.g. ``127.0.0.1`` behind nginx on this host). Empty, the default: no forwarded
+    header is trusted, and the sign-in limiter counts the TCP peer's address."""
+    series_max_values_json: int = Field(1_000_000, ge=1000)
+    """Most values, samples × (channels + 1), in one JSON ``/series`` answer (≈ 20 bytes
+    each); larger requests get a 422 that says to decimate, narrow the range or use npz."""
+    series_max_values_binary: int = Field(5_000_000, ge=1000)
+    """Most values in one csv or npz ``/series`` answer."""
+    max_event_streams: int = Field(100, ge=1)
+    """Most ``/events`` streams open at once; one more gets a 503 with ``Retry-After``."""
+    event_stream_max_s: float = Field(300.0, gt=0, le=86400)
+    """Longest life of one ``/events`` stream [s]; then it ends and the client resumes with
+    ``Last-Event-ID`` (browsers' EventSource does so by itself)."""
 
     @field_validator("rig")
     @classmethod

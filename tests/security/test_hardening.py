@@ -19,9 +19,10 @@ def test_failed_sign_ins_are_rate_limited(tmp_path):
         codes = [c.get(f"{API}/queue/items", headers=auth(f"vsl_wrong_{i:08d}")).status_code
                  for i in range(8)]
         assert codes[:5] == [401] * 5 and codes[5:] == [429] * 3
-        r = c.get(f"{API}/queue/items", headers=auth(ADMIN))
-        assert r.status_code == 429  # even the right token waits: the address is throttled
-        assert "try again" in r.json()["message"]
+        r = c.get(f"{API}/queue/items", headers=auth("vsl_wrong_again_0000"))
+        assert r.status_code == 429 and "try again" in r.json()["message"]
+        # a valid token is never refused: guessing cannot lock an operator out
+        assert c.get(f"{API}/queue/items", headers=auth(ADMIN)).status_code == 200
 
 
 def test_cors_is_closed_by_default(client):

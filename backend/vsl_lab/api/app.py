@@ -4,22 +4,24 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import vsl_lab
+from vsl_lab.api.body_limit import BodyLimit
 from vsl_lab.api.routes import audit, events, plan, queue, rig, runs, tokens, viewer
 from vsl_lab.errors import LabError
 from vsl_lab.lab import Lab
 from vsl_lab.schemas import ErrorBody, Health
+from vsl_lab.services.events import StreamSlots
 from vsl_lab.settings import Settings, get_settings
 
 log = logging.getLogger("vsl_lab")
@@ -29,7 +31,8 @@ ERRORS: dict[int | str, dict[str, object]] = {
         (401, "no or unknown token"), (403, "the token's role is too low"),
         (404, "unknown id"), (409, "the item's state does not allow this"),
         (413, "request body too large"), (422, "invalid input; errors name the fields"),
-        (429, "too many failed sign-ins"))}
+        (429, "too many failed sign-ins"),
+        (503, "too many event streams open; retry after Retry-After seconds"))}
 STATIC = Path(os.environ.get("VSL_LAB_STATIC_DIR")
               or Path(__file__).resolve().parents[3] / "frontend_static")
 
@@ -71,22 +74,17 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None) -> Fast
                   description="Experiments on a variable-stiffness-link arm: queue, runs, rig.")
     if lab is not None:  # available before the lifespan runs (e.g. to ASGI test clients)
         app.state.lab = lab
-    if settings.cors_origins:
+    app.state.streams = StreamSlots(settings.max_event_streams)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
+    if settings.cors_origins:  # outermost, so that its headers reach every answer
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["Authorization", "Content-Type"])
 
-    @app.middleware("http")
-    async def limit_body(request: Request,
-                         call_next: Callable[[Request], Awaitable[Response]]) -> Response:
-        length = request.headers.get("content-length")
-        if length and length.isdigit() and int(length) > settings.max_request_bytes:
-            return JSONResponse(status_code=413, content={
-                "message": f"request body larger than {settings.max_request_bytes} bytes"})
-        return await call_next(request)
-
     @app.exception_handler(LabError)
     async def lab_error(_: Request, exc: LabError) -> JSONResponse:
-        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        headers: dict[str, str] = dict(getattr(exc, "headers", None) or {})
+        if exc.status == 401:
+            headers["WWW-Authenticate"] = "Bearer"
         return JSONResponse(status_code=exc.status, headers=headers,
                             content={"message": exc.message, "errors": exc.errors})
 

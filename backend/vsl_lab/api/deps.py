@@ -34,12 +34,13 @@ def caller(role: str) -> Callable[..., Principal]:
 
     def dependency(request: Request, lab: LabDep,
                    authorization: Annotated[str | None, Header()] = None) -> Principal:
-        client = request.client.host if request.client else "unknown"
-        lab.limiter.check(client)
-        try:
+        try:  # first: a valid token is never refused by the sign-in limiter
             principal = authenticate(lab.factory, authorization)
         except Unauthorized:
             if authorization and authorization.strip():  # a token was tried, and was wrong
+                # the TCP peer, or the proxy's X-Forwarded-For if VSL_LAB_FORWARDED_ALLOW_IPS
+                client = request.client.host if request.client else "unknown"
+                lab.limiter.check(client)
                 lab.limiter.failed(client)
             raise
         principal.require(role)

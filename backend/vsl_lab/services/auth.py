@@ -7,6 +7,7 @@ import hmac
 import secrets
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 from sqlalchemy import select
@@ -61,28 +62,44 @@ def create_token(session: Session, name: str, role: str, secret: str | None = No
 
 
 class FailureLimiter:
-    """Refuses a client after ``limit`` failed sign-ins within ``window_s`` (429 until then)."""
+    """Counts failed sign-ins (unknown or revoked tokens) per client address.
 
-    def __init__(self, limit: int = 20, window_s: float = 60.0) -> None:
-        self.limit, self.window_s = limit, window_s
-        self._failures: dict[str, list[float]] = {}
+    After ``limit`` failures within ``window_s`` an address gets 429 for its *wrong* tokens
+    until the window has passed; a valid token is never refused (callers authenticate first
+    and consult the limiter only when that fails), so guessing from a shared address cannot
+    lock an operator out of E-STOP. Memory is bounded: ``max_clients`` addresses, each with
+    at most ``limit`` timestamps; expired addresses are dropped first, then the oldest.
+    """
+
+    def __init__(self, limit: int = 20, window_s: float = 60.0,
+                 max_clients: int = 10_000) -> None:
+        self.limit, self.window_s, self.max_clients = limit, window_s, max_clients
+        self._failures: dict[str, deque[float]] = {}
         self._lock = threading.Lock()
 
     def check(self, client: str) -> None:
+        """Raise ``TooManyRequests`` if ``client`` used up its failures in the window."""
         now = time.monotonic()
         with self._lock:
-            recent = [t for t in self._failures.get(client, []) if now - t < self.window_s]
-            self._failures[client] = recent
+            recent = [t for t in self._failures.get(client, ()) if now - t < self.window_s]
             if len(recent) >= self.limit:
-                wait = self.window_s - (now - recent[0])
+                wait = self.window_s - (now - recent[-self.limit])
                 raise TooManyRequests(f"too many failed sign-ins from this address; "
-                                      f"try again in {wait:.0f} s")
+                                      f"try again in {max(wait, 1):.0f} s with a valid token")
 
     def failed(self, client: str) -> None:
+        now = time.monotonic()
         with self._lock:
-            self._failures.setdefault(client, []).append(time.monotonic())
-            if len(self._failures) > 10_000:  # bound the memory an attacker can use
-                self._failures.clear()
+            if client not in self._failures and len(self._failures) >= self.max_clients:
+                self._evict(now)
+            self._failures.setdefault(client, deque(maxlen=self.limit)).append(now)
+
+    def _evict(self, now: float) -> None:
+        expired = [c for c, ts in self._failures.items() if not ts or now - ts[-1] >= self.window_s]
+        for c in expired:
+            del self._failures[c]
+        while len(self._failures) >= self.max_clients:  # drop the oldest address
+            del self._failures[next(iter(self._failures))]
 
 
 def authenticate(factory: sessionmaker[Session], authorization: str | None) -> Principal:
@@ -97,6 +114,13 @@ def authenticate(factory: sessionmaker[Session], authorization: str | None) -> P
                                                                               digest):
         raise Unauthorized("unknown or revoked token")
     return Principal(row.id, row.name, row.role)
+
+
+def is_active(factory: sessionmaker[Session], token_id: int) -> bool:
+    """Whether the token still exists and is not revoked (streams re-check this)."""
+    with factory() as session:
+        row = session.get(ApiToken, token_id)
+        return row is not None and row.revoked_at is None
 
 
 def revoke_token(session: Session, token_id: int) -> ApiToken:

@@ -2,14 +2,28 @@
 
 from __future__ import annotations
 
+import asyncio
+import json
+import re
 import threading
 import time
-from typing import Any
+from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import Any, ClassVar
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
+from starlette.concurrency import run_in_threadpool
 
 from vsl_lab.db.models import Event
+from vsl_lab.errors import Invalid, LabError
+
+MAX_EVENT_ID = 2**62
+HEARTBEAT_S = 15.0
+"""A comment line this often keeps idle connections (and proxies) open."""
+AUTH_RECHECK_S = 0.5
+"""How often an open stream checks that its token is still valid [s]."""
+POLL_S = 0.05
+_EVENT_ID = re.compile(r"[0-9]{1,19}")
 
 
 class EventBus:
@@ -51,3 +65,84 @@ class EventBus:
         with self.factory() as session:
             return list(session.scalars(select(Event).where(Event.id > last_id)
                                         .order_by(Event.id).limit(limit)))
+
+
+def parse_event_id(raw: str | None, name: str = "Last-Event-ID") -> int | None:
+    """An event id from a header (decimal digits, ≤ 2**62); None if absent or empty."""
+    if raw is None or not raw.strip():
+        return None
+    raw = raw.strip()
+    if not _EVENT_ID.fullmatch(raw) or int(raw) > MAX_EVENT_ID:
+        shown = raw[:20] + ("…" if len(raw) > 20 else "")
+        raise Invalid(f"{name} must be an event id from this stream (decimal digits, at most "
+                      f"{MAX_EVENT_ID}), got {shown!r}; omit it to start from now",
+                      [{"path": name, "message": f"an integer from 0 to {MAX_EVENT_ID}"}])
+    return int(raw)
+
+
+class StreamsFull(LabError):
+    """Every event-stream slot is taken (503; ``Retry-After`` says when to try again)."""
+
+    status = 503
+    headers: ClassVar[dict[str, str]] = {"Retry-After": "5"}
+
+
+class StreamSlots:
+    """At most ``limit`` event streams open at once."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.open = 0
+        self._lock = threading.Lock()
+
+    def acquire(self) -> Callable[[], None]:
+        """Take a slot (or raise ``StreamsFull``); returns its release, safe to call twice."""
+        with self._lock:
+            if self.open >= self.limit:
+                raise StreamsFull(f"{self.open} event streams are open, the most this server "
+                                  f"allows (VSL_LAB_MAX_EVENT_STREAMS); retry in a few seconds "
+                                  "or close another stream")
+            self.open += 1
+        released = False
+
+        def release() -> None:
+            nonlocal released
+            with self._lock:
+                if not released:
+                    released, self.open = True, self.open - 1
+
+        return release
+
+
+async def stream(bus: EventBus, after_id: int, lifetime_s: float,
+                 disconnected: Callable[[], Awaitable[bool]],
+                 authorised: Callable[[], bool]) -> AsyncIterator[str]:
+    """Server-Sent Events after ``after_id`` until the client leaves, the token is revoked
+    (checked every ``AUTH_RECHECK_S``) or ``lifetime_s`` has passed (the client then resumes
+    with ``Last-Event-ID``)."""
+    loop = asyncio.get_running_loop()
+    opened = idle_since = checked = loop.time()
+    last = after_id
+    yield "retry: 1000\n\n"
+    while not await disconnected():
+        now = loop.time()
+        if now - opened >= lifetime_s:
+            yield ": the stream's lifetime is over; reconnect with Last-Event-ID\n\n"
+            return
+        if now - checked >= AUTH_RECHECK_S:
+            checked = now
+            if not await run_in_threadpool(authorised):
+                yield ('event: auth\ndata: {"message": "the token was revoked; '
+                       'sign in with a valid token"}\n\n')
+                return
+        batch = await run_in_threadpool(bus.since, last)
+        for ev in batch:
+            last = ev.id
+            yield f"id: {ev.id}\nevent: {ev.type}\ndata: {json.dumps(ev.data)}\n\n"
+        if batch:
+            idle_since = loop.time()
+            continue
+        if loop.time() - idle_since > HEARTBEAT_S:
+            idle_since = loop.time()
+            yield ": heartbeat\n\n"
+        await asyncio.sleep(POLL_S)
