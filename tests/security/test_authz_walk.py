@@ -9,7 +9,8 @@ from tests.vsl_lab.conftest import auth, make_token
 MUTATING = {"post", "patch", "put", "delete"}
 PUBLIC = {("get", "/api/v1/health")}
 ADMIN_ONLY = re.compile(r"^/api/v1/(tokens|audit)")
-READ_ONLY_POSTS = {"/api/v1/plan"}  # a viewer may preview a plan: it changes nothing
+READ_ONLY_POSTS = {"/api/v1/plan",  # a viewer may preview a plan: it changes nothing
+                   "/api/v1/viewer/ticket"}  # and get a ticket to the 3D view: read only
 
 
 def _routes(client):
