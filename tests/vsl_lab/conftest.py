@@ -19,6 +19,8 @@ from vsl_lab.settings import Settings
 
 ADMIN = "vsl_admin_token_for_tests_0123456789"
 ROOT = Path(__file__).resolve().parents[2]
+RIG_SECRET = "vsl-lab-test-rig-secret-0123456789"
+"""The rig link's shared secret in tests (server processes and emulators get it by env)."""
 
 
 def auth(token: str) -> dict[str, str]:
@@ -70,7 +72,8 @@ class ServerProcess:
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = {**os.environ, "VSL_LAB_DATABASE_URL": f"sqlite:///{db_path}",
                     "VSL_LAB_PORT": str(self.port), "VSL_LAB_VIEWER_ENABLED": "false",
-                    "VSL_LAB_BOOTSTRAP_TOKEN": ADMIN, "VSL_LAB_LOG_LEVEL": "warning"}
+                    "VSL_LAB_BOOTSTRAP_TOKEN": ADMIN, "VSL_LAB_LOG_LEVEL": "warning",
+                    "VSL_LAB_RIG_SECRET": RIG_SECRET}
         self.log_path = log_path
         self.proc: subprocess.Popen[bytes] | None = None
 

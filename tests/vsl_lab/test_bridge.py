@@ -3,56 +3,21 @@
 from __future__ import annotations
 
 import contextlib
-import os
 import socket
 import struct
-import subprocess
-import sys
-import threading
 import time
-from pathlib import Path
 
 import msgpack
 import pytest
 
-from tests.vsl_lab.conftest import ROOT, ServerProcess, free_port, wait_item
+from tests.vsl_lab.conftest import ROOT, ServerProcess, wait_item
+from tests.vsl_lab.rig_peers import SECRET, DeviceConn, Emulator, FakeDevice, RawClient, until
 from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.sim import MotionExperiment, simulate_motion
 from vsl_lab.rig.bridge import BridgedRig, parse_bridge_url
-from vsl_lab.rig.protocol import PROTOCOL_VERSION, encode, read_frame
+from vsl_lab.rig.protocol import encode
 
 API = "/api/v1"
-
-
-class Emulator:
-    def __init__(self, log: Path, port: int | None = None, *extra: str) -> None:
-        self.port = port or free_port()
-        self.log = log
-        self.extra = extra
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "vsl_lab.cli", "rig-emulator", "--port", str(self.port),
-             "--speed", "20", "--watchdog-ms", "200", *self.extra],
-            stdout=self.log.open("ab"), stderr=subprocess.STDOUT, cwd=ROOT, env=os.environ)
-        for _ in range(200):
-            try:
-                socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
-                time.sleep(0.1)  # let the probe's session end
-                return
-            except OSError:
-                time.sleep(0.05)
-        raise RuntimeError(self.log.read_text())
-
-    def kill(self) -> None:
-        assert self.proc is not None
-        self.proc.kill()
-        self.proc.wait(10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.kill()
 
 
 @pytest.fixture
@@ -176,19 +141,12 @@ def test_gaps_in_the_sample_stream_are_recorded(tmp_path):
     with bridged_pair(tmp_path, "--drop-every", "4") as c:
         item = c.post(f"{API}/queue/items", json={"kind": "motion"}).json()
         run = c.get(f"{API}/runs/{wait_item(c, item['id'])['run_id']}").json()
-        assert run["gaps"] and all(g["missing_frames"] == 1 for g in run["gaps"])
-        assert run["n_samples"] < 12285  # the lost frames are not invented
+        gaps = run["gaps"]
+        assert gaps and all(g["missing_frames"] == 1 for g in gaps)
+        # exact accounting: what arrived plus what the gaps say is missing is the whole run
+        assert run["n_samples"] + sum(g["missing_samples"] for g in gaps) == 12285
+        assert all(g["missing_samples"] > 0 for g in gaps)
         assert "lost" in run["error"]
-
-
-def _raw(port):
-    s = socket.create_connection(("127.0.0.1", port), timeout=3)
-    return s
-
-
-def _hello(s, version=PROTOCOL_VERSION):
-    s.sendall(encode({"type": "hello", "protocol": version, "client": "test"}))
-    return read_frame(s)
 
 
 @pytest.mark.parametrize(
@@ -202,110 +160,71 @@ def _hello(s, version=PROTOCOL_VERSION):
     ],
 )
 def test_bad_frames_end_in_a_clear_error_and_the_emulator_lives_on(emulator, payload, code):
-    s = _raw(emulator.port)
-    s.sendall(payload)
+    s = RawClient(emulator.port)
+    assert s.read()["type"] == "challenge"
+    s.sock.sendall(payload)
     if code == "truncated":
-        s.shutdown(socket.SHUT_WR)
-    answer = read_frame(s)
+        s.sock.shutdown(socket.SHUT_WR)
+    answer = s.read()
     assert answer["type"] == "error"
     if code == "truncated":
         assert answer["code"] == "protocol" and "inside a frame" in answer["message"]
     else:
         assert answer["code"] == code and answer["message"]
     s.close()
-    time.sleep(0.1)
-    good = _raw(emulator.port)
-    assert _hello(good)["type"] == "welcome"  # still serving
+    good = RawClient(emulator.port)
+    assert good.authenticate()["type"] == "welcome"  # still serving
     good.close()
     assert emulator.proc.poll() is None
 
 
 def test_one_client_at_a_time(emulator):
-    first = _raw(emulator.port)
-    assert _hello(first)["type"] == "welcome"
-    second = _raw(emulator.port)
-    answer = read_frame(second)
+    first = RawClient(emulator.port)
+    assert first.authenticate()["type"] == "welcome"
+    second = RawClient(emulator.port)
+    answer = second.authenticate()
     assert answer["type"] == "error" and answer["code"] == "busy"
     first.close()
     second.close()
 
 
-class FakeRig:
-    """A misbehaving device: answers the handshake as told, then does as told."""
-
-    def __init__(self, welcome: dict, then: str) -> None:
-        self.server = socket.create_server(("127.0.0.1", 0))
-        self.port = self.server.getsockname()[1]
-        self.welcome, self.then = welcome, then
-        self.connections = 0
-        threading.Thread(target=self._serve, daemon=True).start()
-
-    def _serve(self) -> None:
-        while True:
-            try:
-                conn, _ = self.server.accept()
-            except OSError:
-                return
-            self.connections += 1
-            try:
-                read_frame(conn)
-                conn.sendall(encode(self.welcome))
-                if self.then == "garbage":
-                    conn.sendall(b"\x00\x00\x00\x03\xc1\xc1\xc1")
-                elif self.then == "stall":
-                    time.sleep(5)  # socket open, no bytes
-            except OSError:
-                pass
-            finally:
-                time.sleep(0.2)
-                conn.close()
-
-    def close(self) -> None:
-        self.server.close()
+def _garbage(conn: DeviceConn) -> None:
+    conn.send_raw(b"\x00\x00\x00\x03\xc1\xc1\xc1")
 
 
-WELCOME = {"type": "welcome", "protocol": PROTOCOL_VERSION, "rig_id": "fake", "limits": {},
-           "faults": [], "status": {"busy": False}}
-
-
-def _until(predicate, timeout_s=10.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
+def _stall(conn: DeviceConn) -> None:
+    time.sleep(5)  # socket open, no bytes
 
 
 def test_a_stalled_rig_is_detected_and_reconnected():
-    fake = FakeRig(WELCOME, "stall")
-    rig = BridgedRig("127.0.0.1", fake.port, silence_s=0.5)
+    fake = FakeDevice(_stall)
+    rig = BridgedRig("127.0.0.1", fake.port, SECRET, silence_s=0.5)
     try:
-        assert _until(lambda: rig.status().connected)
-        assert _until(lambda: "silent" in rig.status().detail)
+        assert until(lambda: rig.status().connected)
+        assert until(lambda: "silent" in rig.status().detail)
         assert not rig.ready()
-        assert _until(lambda: fake.connections >= 2)  # it keeps trying
+        assert until(lambda: fake.connections >= 2)  # it keeps trying
     finally:
         rig.close()
         fake.close()
 
 
 def test_malformed_frames_from_the_rig_do_not_crash_the_bridge():
-    fake = FakeRig(WELCOME, "garbage")
-    rig = BridgedRig("127.0.0.1", fake.port)
+    fake = FakeDevice(_garbage)
+    rig = BridgedRig("127.0.0.1", fake.port, SECRET)
     try:
-        assert _until(lambda: "undecodable" in rig.status().detail or fake.connections >= 2)
-        assert _until(lambda: fake.connections >= 2)
+        assert until(lambda: "undecodable" in rig.status().detail)  # the reason is shown
+        assert until(lambda: fake.connections >= 2)  # and it reconnects
     finally:
         rig.close()
         fake.close()
 
 
 def test_a_protocol_version_mismatch_is_a_clear_state():
-    fake = FakeRig({**WELCOME, "protocol": 99}, "stall")
-    rig = BridgedRig("127.0.0.1", fake.port)
+    fake = FakeDevice(_stall, welcome={"protocol": 99})
+    rig = BridgedRig("127.0.0.1", fake.port, SECRET)
     try:
-        assert _until(lambda: "version mismatch" in rig.status().detail)
+        assert until(lambda: "version mismatch" in rig.status().detail)
         assert not rig.status().connected
     finally:
         rig.close()
@@ -326,7 +245,15 @@ def test_msgpack_frames_round_trip():
 
 
 def test_the_documented_hello_frame_is_what_the_client_sends():
+    """The doc's worked example (fixed secret and nonces), byte for byte."""
     doc = (ROOT / "docs" / "rig-protocol.md").read_text()
-    block = doc.split("The `hello` frame, exactly")[1].split("```")[1]
+    block = doc.split("The `hello` frame of the example, exactly")[1].split("```")[1]
     documented = bytes.fromhex(" ".join(block.split()))
-    assert documented == encode({"type": "hello", "protocol": 1, "client": "vsl-lab/0.1.0"})
+    from tests.vsl_lab.rig_peers import client_proof
+
+    secret = b"an example secret, 32 bytes long"
+    device_nonce, client_nonce = bytes(range(32)), bytes(range(32, 64))
+    proof = client_proof(secret, device_nonce, client_nonce)
+    assert documented == encode({"type": "hello", "protocol": 2, "client": "vsl-lab/0.1.0",
+                                 "nonce": client_nonce, "proof": proof})
+    assert proof.hex() in doc.replace(" ", "")

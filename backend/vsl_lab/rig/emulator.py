@@ -118,8 +118,7 @@ class RigEmulator:
         except (Refused, ProtocolError, ConnectionError, OSError) as exc:
             code = exc.code if isinstance(exc, Refused) else "protocol"
             log.warning("refused %s (%s): %s", addr, code, exc)
-            if not isinstance(exc, OSError):
-                self._try_send(writer, {"type": "error", "code": code, "message": str(exc)})
+            self._try_send(writer, {"type": "error", "code": code, "message": str(exc)})
             self._end(conn, reader)
             return
         finally:
