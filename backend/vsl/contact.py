@@ -9,19 +9,53 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.optimize import brentq
 
 from vsl._validate import check_in_range, check_positive, finite_array
 
 
+def hunt_crossley_alpha(restitution: float) -> float:
+    """The product α = λ·v of the Hunt–Crossley law that gives restitution e exactly.
+
+    A mass m striking F = k δ^n (1 + λ δ̇) at speed v obeys, in u = δ̇/v,
+    u du/dξ = −ξ^n (1 + α u) with ξ = δ (k/(m v²))^{1/(n+1)}. The variables separate:
+    G(u) = u/α − ln(1 + α u)/α² changes by the same ξ_max^{n+1}/(n+1) while compressing
+    (u: 1 → 0) as while restoring (u: 0 → −e), so G(−e) = G(1), i.e.
+
+        α − ln(1 + α) = −α e − ln(1 − α e),
+
+    whatever k, m and n (the force stays ≥ 0 throughout, since 1 − α e > 0). For e → 1 this
+    gives the small-damping approximation α ≈ 3(1 − e)/2; at e = 0.6 that approximation is
+    9 % low in α and delivers e ≈ 0.7. Solved here by bracketed root finding (relative 1e-13)
+    in s = −ln(1 − α e).
+    """
+    e = check_in_range("restitution", restitution, 0.0, 1.0, low_open=True)
+    if e == 1.0:
+        return 0.0
+
+    # in s = −ln(1 − α e) ∈ (0, ∞), so that α e → 1 (small e) stays representable
+    def alpha_of(s: float) -> float:
+        return -math.expm1(-s) / e
+
+    def gap(s: float) -> float:  # ÷ s² removes the trivial root s = 0
+        a = alpha_of(s)
+        return (a - math.log1p(a) + a * e - s) / (s * s)
+
+    s_root = brentq(gap, 1e-7, 1.0 / e + 2.0, xtol=1e-15, rtol=1e-13)
+    return float(alpha_of(s_root))
+
+
 @dataclass(frozen=True)
 class ContactLaw:
-    """Hunt–Crossley contact: F = k δ^n (1 + λ δ̇), λ = 3(1 − e) / (2 v_impact), F ≥ 0.
+    """Hunt–Crossley contact: F = k δ^n (1 + λ δ̇), F ≥ 0, with λ = α(e) / v_impact.
 
-    The damping factor uses the planned impact speed for v_impact (the law's usual
-    approximation of the speed at first touch), so that restitution is e at that speed.
+    α(e) is the exact solution of :func:`hunt_crossley_alpha`, so that a free mass striking
+    the law at ``v_impact`` rebounds with restitution e, for any n. The planned impact speed
+    stands for v_impact (the speed at first touch differs by the arm's small tracking error).
     """
 
     stiffness: float
@@ -40,7 +74,12 @@ class ContactLaw:
     def damping_factor(self, impact_speed_m_s: float) -> float:
         """λ [s/m] of the Hunt–Crossley law for this impact speed."""
         v = check_positive("impact_speed_m_s", impact_speed_m_s)
-        return 1.5 * (1.0 - self.restitution) / v
+        return _alpha(self.restitution) / v
+
+
+@lru_cache(maxsize=256)
+def _alpha(restitution: float) -> float:
+    return hunt_crossley_alpha(restitution)
 
 
 CONTACTS: dict[str, ContactLaw] = {
