@@ -28,6 +28,9 @@ async function api(path, opts = {}) {
   }
   return (r.headers.get("content-type") || "").includes("json") ? r.json() : r;
 }
+/* safety.js and viewer.js (ES modules) use these; a failed action is shown by safety.js */
+window.vsl.api = api;
+const fail = (what, e) => (window.vsl.fail ? window.vsl.fail(what, e) : alert(`${what} failed: ${e.message}`));
 
 /* ---- sign in ------------------------------------------------------------------------ */
 async function signIn(token) {
@@ -55,12 +58,21 @@ async function refreshRig() {
   $("#rig-p").textContent = s.pressure_pa === null ? "–" : fmt(s.pressure_pa / 1000, 3);
   $("#rig-vc").textContent = fmt(s.velocity_limit_rad_s);
   $("#rig-state").textContent = s.estopped ? "E-STOPPED — reset to continue" : (s.busy ? "running" : "idle");
+  document.dispatchEvent(new CustomEvent("vsl:rig", { detail: s }));
 }
+window.vsl.refreshRig = () => refreshRig().catch(() => {});
 async function pollRig() {
   while (state.token) { try { await refreshRig(); } catch { /* shown on the next poll */ } await sleep(1000); }
 }
-$("#estop").addEventListener("click", async () => { await api("/rig/estop", { method: "POST" }); refreshRig(); });
-$("#reset").addEventListener("click", async () => { await api("/rig/reset", { method: "POST" }); refreshRig(); });
+/* E-STOP stays here, in the classic script, so that it works even if a module fails to load */
+$("#estop").addEventListener("click", async () => {
+  let outcome;
+  try { outcome = { ok: true, status: await api("/rig/estop", { method: "POST" }) }; } catch (e) { outcome = { ok: false, error: e }; }
+  if (window.vsl.onEstop) window.vsl.onEstop(outcome);
+  else if (!outcome.ok) alert(`E-STOP NOT CONFIRMED: ${outcome.error.message}`);
+  window.vsl.refreshRig();
+});
+$("#reset").addEventListener("click", () => api("/rig/reset", { method: "POST" }).then(window.vsl.refreshRig).catch((e) => fail("Reset", e)));
 
 /* ---- events stream (fetch, so that the token travels in a header) -------------------- */
 async function streamEvents() {
@@ -171,7 +183,8 @@ for (const form of document.querySelectorAll("form.spec")) {
         items = [await api("/queue/items", { method: "POST", json: readForm(form) })];
       }
       showErrors(form, null);
-      $("#submitted").textContent = `queued item(s) ${items.map((i) => i.id).join(", ")}`;
+      $("#submitted").textContent = `queued item(s) ${items.map((i) => i.id).join(", ")}` +
+        (window.vsl.queuePaused ? " — the queue is paused: they wait until an operator resumes it" : "");
     } catch (e) { showErrors(form, e); }
   });
 }
@@ -188,16 +201,16 @@ async function loadQueue() {
     const actions = tr.lastChild;
     if (it.state === "queued") {
       const up = document.createElement("button"); up.textContent = "↑";
-      up.onclick = () => api(`/queue/items/${it.id}/move`, { method: "POST", json: { position: Math.max(1, it.position - 1) } }).then(loadQueue);
+      up.onclick = () => api(`/queue/items/${it.id}/move`, { method: "POST", json: { position: Math.max(1, it.position - 1) } }).then(loadQueue).catch((e) => fail("Move", e));
       const cancel = document.createElement("button"); cancel.textContent = "cancel";
-      cancel.onclick = () => api(`/queue/items/${it.id}/cancel`, { method: "POST" }).then(loadQueue);
+      cancel.onclick = () => api(`/queue/items/${it.id}/cancel`, { method: "POST" }).then(loadQueue).catch((e) => fail("Cancel", e));
       actions.append(up, cancel);
     }
     body.append(tr);
   }
 }
-for (const [id, path] of [["#pause", "/queue/pause"], ["#resume", "/queue/resume"], ["#abort", "/queue/abort"], ["#clear", "/queue/clear"]]) {
-  $(id).addEventListener("click", () => api(path, { method: "POST" }).then(loadQueue).catch((e) => alert(e.message)));
+for (const [id, path, what] of [["#pause", "/queue/pause", "Pause"], ["#resume", "/queue/resume", "Resume"], ["#abort", "/queue/abort", "Abort"], ["#clear", "/queue/clear", "Clear"]]) {
+  $(id).addEventListener("click", () => api(path, { method: "POST" }).then(() => { loadQueue(); window.vsl.refreshRig(); }).catch((e) => fail(what, e)));
 }
 
 /* ---- runs ---------------------------------------------------------------------------- */
@@ -352,25 +365,18 @@ async function showCompare(ids) {
   window.vsl.ready = true;
 }
 
-/* ---- 3D view ------------------------------------------------------------------------- */
-async function showView() {
-  const v = await api("/viewer");
-  if (!v.enabled) { $("#view-note").textContent = "The 3D viewer is disabled on this server."; return; }
-  $("#view-note").textContent = `viser at ${v.url} (display only; it cannot move the rig)`;
-  if ($("#viewer").src !== v.url + "/") $("#viewer").src = v.url;
-}
-
 /* ---- routing ------------------------------------------------------------------------- */
 function route() {
   if (!state.token) return;
   const [, page, arg] = (location.hash || "#/new").split("/");
   for (const p of document.querySelectorAll(".page")) p.hidden = true;
   const show = (id) => { $(id).hidden = false; };
+  window.vsl.page = page || "new";
   if (page === "queue") { show("#page-queue"); loadQueue(); }
   else if (page === "runs") { show("#page-runs"); loadRuns(true); }
   else if (page === "run") { show("#page-run"); showRun(Number(arg)); }
   else if (page === "compare") { show("#page-compare"); showCompare(arg ? arg.split(",").map(Number) : []); }
-  else if (page === "view") { show("#page-view"); showView(); }
+  else if (page === "view") { show("#page-view"); if (window.vsl.showView) window.vsl.showView(); }
   else { show("#page-new"); previewMotion(); }
 }
 window.addEventListener("hashchange", route);

@@ -43,16 +43,23 @@ def live_server(tmp_path_factory) -> Iterator[ServerProcess]:
     srv.stop()
 
 
-@pytest.fixture
-def page(browser, live_server):
+def sign_in(browser, server: ServerProcess, token: str):
+    """A page of a new browser context, signed in with ``token`` (close its context after)."""
     context = browser.new_context(viewport={"width": 1400, "height": 1000})
     pg = context.new_page()
-    pg.goto(live_server.url + "/")
-    pg.fill("#token", ADMIN)
+    pg.goto(server.url + "/")
+    pg.fill("#token", token)
     pg.click("#signin-form button[type=submit]")
+    pg.wait_for_selector("#who:not(:empty)")
+    return pg
+
+
+@pytest.fixture
+def page(browser, live_server):
+    pg = sign_in(browser, live_server, ADMIN)
     pg.wait_for_selector("#who:has-text('admin')")
     yield pg
-    context.close()
+    pg.context.close()
 
 
 def screenshot(page, name: str) -> None:
