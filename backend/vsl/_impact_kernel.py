@@ -1,8 +1,9 @@
 """Compiled impact phase: the arm (PRBM + controller) against a dummy head on a neck spring.
 
-State x = [q1, q2, q̇1, q̇2, p, x_h, v_h]: the arm, the regulator's pressure p [Pa] (held: the
-stiffness is constant during the short impact) and the head's displacement and velocity along the
-tangent of the tip's path at the contact angle θ_h. The penetration of the tip into the head is
+State: the arm's (``_sim_kernel.PLANT_STATE``; the regulator's pressure is held, so the
+stiffness is constant during the short impact) and the head's displacement x_h and velocity
+v_h along the tangent of the tip's path at the contact angle θ_h. The penetration of the tip
+into the head is
 
     δ = c sin(q1 − θ_h) + d sin(q1 + q2 − θ_h) − x_h,   c = r_p + (1−γ)L, d = γL,
 
@@ -13,78 +14,113 @@ m_h ẍ_h = F − k_neck x_h − c_neck ẋ_h.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from vsl import _kernels as k
-from vsl import _sim_kernel as sk
 from vsl._jit import njit
-from vsl.control import S_X3, controller_step
+from vsl.control import controller_step
 
-# contact/head configuration vector
-H_THETA, H_C, H_D, H_K, H_N, H_LAMBDA, H_MASS, H_KNECK, H_CNECK = range(9)
-H_THRESHOLD, H_DELAY, H_REC_EVERY = 9, 10, 11
-HEAD_CFG_SIZE = 12
-# recorded channels (at the DAQ rate)
-(I_FORCE, I_HEAD_ACC, I_HEAD_POS, I_HEAD_VEL, I_PEN, I_Q1, I_Q2, I_Q1_DOT, I_Q2_DOT, I_TIP,
- I_TAU, I_TIP_SPEED, I_DIST) = range(13)
-N_IMPACT_CHANNELS = 13
+
+class HeadConfig(NamedTuple):
+    """The contact law, the head on its neck and the torque cut-off, for the compiled loop."""
+
+    theta_rad: float
+    """θ_h: the hub angle at which the tip meets the head [rad]."""
+    c_m: float
+    """c = r_p + (1 − γ)L [m]."""
+    d_m: float
+    """d = γL [m]."""
+    stiffness: float
+    """k of the contact law [N/m^n]."""
+    exponent: float
+    """n of the contact law [-]."""
+    damping_factor_s_per_m: float
+    """λ of the contact law [s/m]."""
+    mass_kg: float
+    neck_stiffness_n_per_m: float
+    neck_damping_n_s_per_m: float
+    force_threshold_n: float
+    """Contact force that cuts the motor torque [N]."""
+    detection_delay_s: float
+    record_every: int
+    """Plant sub-steps per recorded sample."""
+
+
+IMPACT_RECORD = np.dtype([(name, np.float64) for name in (
+    "contact_force_n", "head_accel_m_s2", "head_position_m", "head_velocity_m_s",
+    "penetration_m", "q1_rad", "q2_rad", "q1_dot_rad_s", "q2_dot_rad_s", "tip_deflection_m",
+    "torque_nm", "tip_speed_m_s", "disturbance_estimate_rad_s2")])
+"""One recorded row of an impact run; ``vsl.impact.IMPACT_CHANNELS`` are its field names."""
 
 
 @njit
 def contact_force(hc, q1, q2, qd1, qd2, xh, vh):
     """Contact force F [N], ∂δ/∂q1, ∂δ/∂q2 and the penetration δ [m]."""
-    s1 = q1 - hc[H_THETA]
+    s1 = q1 - hc.theta_rad
     s2 = s1 + q2
-    pen = hc[H_C] * np.sin(s1) + hc[H_D] * np.sin(s2) - xh
-    j1 = hc[H_C] * np.cos(s1) + hc[H_D] * np.cos(s2)
-    j2 = hc[H_D] * np.cos(s2)
+    pen = hc.c_m * np.sin(s1) + hc.d_m * np.sin(s2) - xh
+    j1 = hc.c_m * np.cos(s1) + hc.d_m * np.cos(s2)
+    j2 = hc.d_m * np.cos(s2)
     if pen <= 0.0:
         return 0.0, j1, j2, pen
     rate = j1 * qd1 + j2 * qd2 - vh
-    f = hc[H_K] * pen ** hc[H_N] * (1.0 + hc[H_LAMBDA] * rate)
+    f = hc.stiffness * pen ** hc.exponent * (1.0 + hc.damping_factor_s_per_m * rate)
     return max(f, 0.0), j1, j2, pen
 
 
 @njit
-def _derivs(coeffs, hc, x, tau, fc, fv, veps, k_link):
-    f, j1, j2, _ = contact_force(hc, x[0], x[1], x[2], x[3], x[5], x[6])
-    friction = fv * x[2] + fc * np.tanh(x[2] / veps)
-    a1, a2 = k.accelerations_forced(coeffs, x[1], x[2], x[3], tau - friction - f * j1,
-                                    -f * j2, k_link)
-    ah = (f - hc[H_KNECK] * x[5] - hc[H_CNECK] * x[6]) / hc[H_MASS]
-    return x[2], x[3], a1, a2, x[6], ah
+def _derivs(coeffs, hc, q1, q2, w1, w2, xh, vh, tau, fc, fv, veps, k_link):
+    f, j1, j2, _ = contact_force(hc, q1, q2, w1, w2, xh, vh)
+    friction = fv * w1 + fc * np.tanh(w1 / veps)
+    a1, a2 = k.accelerations_forced(coeffs, q2, w1, w2, tau - friction - f * j1, -f * j2,
+                                    k_link)
+    ah = (f - hc.neck_stiffness_n_per_m * xh - hc.neck_damping_n_s_per_m * vh) / hc.mass_kg
+    return w1, w2, a1, a2, vh, ah
 
 
 @njit
-def _rk4(coeffs, hc, x, tau, fc, fv, veps, k_link, h):
-    y = x.copy()
-    d1 = _derivs(coeffs, hc, y, tau, fc, fv, veps, k_link)
-    idx = (0, 1, 2, 3, 5, 6)
-    for m in range(6):
-        y[idx[m]] = x[idx[m]] + 0.5 * h * d1[m]
-    d2 = _derivs(coeffs, hc, y, tau, fc, fv, veps, k_link)
-    for m in range(6):
-        y[idx[m]] = x[idx[m]] + 0.5 * h * d2[m]
-    d3 = _derivs(coeffs, hc, y, tau, fc, fv, veps, k_link)
-    for m in range(6):
-        y[idx[m]] = x[idx[m]] + h * d3[m]
-    d4 = _derivs(coeffs, hc, y, tau, fc, fv, veps, k_link)
-    for m in range(6):
-        x[idx[m]] += h / 6.0 * (d1[m] + 2.0 * d2[m] + 2.0 * d3[m] + d4[m])
+def _rk4(coeffs, hc, y, tau, fc, fv, veps, k_link, h):
+    """y = (q1, q2, q̇1, q̇2, x_h, v_h) after one RK4 step of length h [s]."""
+    d1 = _derivs(coeffs, hc, *y, tau, fc, fv, veps, k_link)
+    y2 = (y[0] + 0.5 * h * d1[0], y[1] + 0.5 * h * d1[1], y[2] + 0.5 * h * d1[2],
+          y[3] + 0.5 * h * d1[3], y[4] + 0.5 * h * d1[4], y[5] + 0.5 * h * d1[5])
+    d2 = _derivs(coeffs, hc, *y2, tau, fc, fv, veps, k_link)
+    y3 = (y[0] + 0.5 * h * d2[0], y[1] + 0.5 * h * d2[1], y[2] + 0.5 * h * d2[2],
+          y[3] + 0.5 * h * d2[3], y[4] + 0.5 * h * d2[4], y[5] + 0.5 * h * d2[5])
+    d3 = _derivs(coeffs, hc, *y3, tau, fc, fv, veps, k_link)
+    y4 = (y[0] + h * d3[0], y[1] + h * d3[1], y[2] + h * d3[2],
+          y[3] + h * d3[3], y[4] + h * d3[4], y[5] + h * d3[5])
+    d4 = _derivs(coeffs, hc, *y4, tau, fc, fv, veps, k_link)
+    w = h / 6.0
+    return (y[0] + w * (d1[0] + 2.0 * d2[0] + 2.0 * d3[0] + d4[0]),
+            y[1] + w * (d1[1] + 2.0 * d2[1] + 2.0 * d3[1] + d4[1]),
+            y[2] + w * (d1[2] + 2.0 * d2[2] + 2.0 * d3[2] + d4[2]),
+            y[3] + w * (d1[3] + 2.0 * d2[3] + 2.0 * d3[3] + d4[3]),
+            y[4] + w * (d1[4] + 2.0 * d2[4] + 2.0 * d3[4] + d4[4]),
+            y[5] + w * (d1[5] + 2.0 * d2[5] + 2.0 * d3[5] + d4[5]))
 
 
 @njit
-def run_impact(plant, coeffs, hc, ctl_cfg, ctl_state, x, ref, gauge_noise, dt, n_sub, t0, out):
-    """Run len(ref) control cycles with contact; record every ``hc[H_REC_EVERY]`` sub-steps.
+def run_impact(plant, hc, ctl_cfg, ctl_state, state, ref, gauge_noise, n_sub, t0, out):
+    """Run len(ref) control cycles with contact from the arm ``state[0]`` and the head at rest;
+    record every ``hc.record_every`` sub-steps into ``out`` (:data:`IMPACT_RECORD` rows).
 
     Returns the time the motor torque was cut [s] (or −1 if the threshold was never crossed).
     """
-    fc, fv, veps = plant[sk.P_FC], plant[sk.P_FV], plant[sk.P_VEPS]
-    enc, tau_max, tau_dist = plant[sk.P_ENC], plant[sk.P_TAU_MAX], plant[sk.P_DIST]
-    gl = coeffs[k.GAMMA_L]
+    coeffs = plant.coeffs
+    fc, fv, veps = (plant.coulomb_friction_nm, plant.viscous_friction_nms_per_rad,
+                    plant.friction_smoothing_rad_s)
+    enc, tau_max = plant.encoder_step_rad, plant.torque_limit_nm
+    tau_dist = plant.disturbance_torque_nm
+    gl = coeffs.gamma_l
+    dt = plant.dt_s
     h = dt / n_sub
-    rec_every = int(hc[H_REC_EVERY])
-    k_link = k.link_stiffness(x[4])
+    rec_every = hc.record_every
+    s0 = state[0]
+    y = (s0.q1, s0.q2, s0.qd1, s0.qd2, 0.0, 0.0)
+    k_link = k.link_stiffness(s0.pressure_pa)
     t_detect = -1.0
     t_cut = -1.0
     row = 0
@@ -93,27 +129,31 @@ def run_impact(plant, coeffs, hc, ctl_cfg, ctl_state, x, ref, gauge_noise, dt, n
         if t_cut >= 0.0 and t >= t_cut:
             tau = 0.0
         else:
-            q1_m = np.round(x[0] / enc) * enc if enc > 0.0 else x[0]
-            tip = gl * np.tan(x[1])
+            q1, q2 = y[0], y[1]  # the arm's angles of the state tuple
+            q1_m = np.round(q1 / enc) * enc if enc > 0.0 else q1
+            tip = gl * np.tan(q2)
             q2_m = np.arctan((tip + gauge_noise[i]) / gl)
+            rf = ref[i]
             tau = controller_step(ctl_cfg, ctl_state, q1_m, q2_m, k_link,
-                                  ref[i, 0], ref[i, 1], ref[i, 2])
+                                  rf.q_rad, rf.qd_rad_s, rf.qdd_rad_s2)
             tau = min(max(tau, -tau_max), tau_max)
-        for s in range(n_sub):
-            if s % rec_every == 0 and row < out.shape[0]:
-                f, j1, j2, pen = contact_force(hc, x[0], x[1], x[2], x[3], x[5], x[6])
-                if t_detect < 0.0 and f > hc[H_THRESHOLD]:
-                    t_detect = t + s * h
-                    t_cut = t_detect + hc[H_DELAY]
-                out[row, I_FORCE] = f
-                out[row, I_HEAD_ACC] = (f - hc[H_KNECK] * x[5] - hc[H_CNECK] * x[6]) / hc[H_MASS]
-                out[row, I_HEAD_POS], out[row, I_HEAD_VEL], out[row, I_PEN] = x[5], x[6], pen
-                out[row, I_Q1], out[row, I_Q2], out[row, I_Q1_DOT] = x[0], x[1], x[2]
-                out[row, I_Q2_DOT] = x[3]
-                out[row, I_TIP] = gl * np.tan(x[1])
-                out[row, I_TAU] = tau
-                out[row, I_TIP_SPEED] = j1 * x[2] + j2 * x[3]
-                out[row, I_DIST] = ctl_state[S_X3]
+        for sub in range(n_sub):
+            if sub % rec_every == 0 and row < out.shape[0]:
+                q1, q2, w1, w2, xh, vh = y
+                f, j1, j2, pen = contact_force(hc, q1, q2, w1, w2, xh, vh)
+                if t_detect < 0.0 and f > hc.force_threshold_n:
+                    t_detect = t + sub * h
+                    t_cut = t_detect + hc.detection_delay_s
+                r = out[row]
+                r.contact_force_n = f
+                r.head_accel_m_s2 = (f - hc.neck_stiffness_n_per_m * xh
+                                     - hc.neck_damping_n_s_per_m * vh) / hc.mass_kg
+                r.head_position_m, r.head_velocity_m_s, r.penetration_m = xh, vh, pen
+                r.q1_rad, r.q2_rad, r.q1_dot_rad_s, r.q2_dot_rad_s = q1, q2, w1, w2
+                r.tip_deflection_m = gl * np.tan(q2)
+                r.torque_nm = tau
+                r.tip_speed_m_s = j1 * w1 + j2 * w2
+                r.disturbance_estimate_rad_s2 = ctl_state[0].x3
                 row += 1
-            _rk4(coeffs, hc, x, tau + tau_dist, fc, fv, veps, k_link, h)
+            y = _rk4(coeffs, hc, y, tau + tau_dist, fc, fv, veps, k_link, h)
     return t_cut

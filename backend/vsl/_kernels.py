@@ -4,17 +4,34 @@ Each kernel is plain arithmetic over floats, so its ``py_func`` also broadcasts 
 arrays: ``vsl.model`` calls the ``py_func`` for its public array API and the simulator calls the
 compiled version, and every equation is written once, here.
 
-``coeffs`` is the float64 vector built by :func:`vsl.model.model_coefficients`:
-``[alpha, beta, delta, spring_per_k_link, damping, gamma_l]``.
+``coeffs`` is a :class:`ModelCoefficients` record, built once by
+:func:`vsl.model.model_coefficients`; kernels read its fields by name.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 from vsl._jit import njit
 
-ALPHA, BETA, DELTA, SPRING, DAMPING, GAMMA_L = range(6)
+
+class ModelCoefficients(NamedTuple):
+    """The constants of the PRBM model (eq. 8 and the springs of eq. 2), by name."""
+
+    alpha: float
+    """α of eq. (8) [kg·m²]."""
+    beta: float
+    """β of eq. (8) [kg·m²]."""
+    delta: float
+    """δ of eq. (8) [kg·m²]."""
+    spring_per_k_link: float
+    """K / K_L = ¼ γ² L² [m²]: the PRB spring per unit lateral link stiffness (eq. 2)."""
+    damping: float
+    """The link's internal viscous damping d_l [N·m·s/rad]."""
+    gamma_l: float
+    """γL [m], the length of the flexible segment of the PRBM."""
 
 
 @njit
@@ -27,23 +44,23 @@ def link_stiffness(pressure_pa):
 def mass_entries(coeffs, q2):
     """M11, M12 (= M21), M22 of eq. (8): M11 = α + 2β cos q2, M12 = δ + β cos q2, M22 = δ."""
     c2 = np.cos(q2)
-    m11 = coeffs[ALPHA] + 2.0 * coeffs[BETA] * c2
-    m12 = coeffs[DELTA] + coeffs[BETA] * c2
-    m22 = coeffs[DELTA] + 0.0 * c2
+    m11 = coeffs.alpha + 2.0 * coeffs.beta * c2
+    m12 = coeffs.delta + coeffs.beta * c2
+    m22 = coeffs.delta + 0.0 * c2
     return m11, m12, m22
 
 
 @njit
 def coriolis_entries(coeffs, q2, qd1, qd2):
     """C11, C12, C21 of eqs. (12), (15) with h = −β sin q2 (C22 = 0, eq. 16)."""
-    h = -coeffs[BETA] * np.sin(q2)
+    h = -coeffs.beta * np.sin(q2)
     return h * qd2, h * (qd1 + qd2), -h * qd1
 
 
 @njit
 def spring_coefficient(coeffs, k_link):
     """4K [N·m/rad], the combined stiffness of the four PRB springs, K = ¼ K_L γ² L² (eq. 2)."""
-    return 4.0 * coeffs[SPRING] * k_link
+    return 4.0 * coeffs.spring_per_k_link * k_link
 
 
 @njit
@@ -58,7 +75,7 @@ def accelerations_forced(coeffs, q2, qd1, qd2, tau1, tau2, k_link):
     m11, m12, m22 = mass_entries(coeffs, q2)
     c11, c12, c21 = coriolis_entries(coeffs, q2, qd1, qd2)
     r1 = tau1 - c11 * qd1 - c12 * qd2
-    r2 = tau2 - c21 * qd1 - spring_coefficient(coeffs, k_link) * q2 - coeffs[DAMPING] * qd2
+    r2 = tau2 - c21 * qd1 - spring_coefficient(coeffs, k_link) * q2 - coeffs.damping * qd2
     det = m11 * m22 - m12 * m12
     return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
@@ -75,7 +92,7 @@ def linearizing_terms(coeffs, q2, qd1, qd2, k_link):
     four_k = spring_coefficient(coeffs, k_link)
     m_bar = m11 - m12 * m12 / m22
     bias = (c11 - m12 * c21 / m22) * qd1 + c12 * qd2 \
-        - m12 * (four_k * q2 + coeffs[DAMPING] * qd2) / m22
+        - m12 * (four_k * q2 + coeffs.damping * qd2) / m22
     return m_bar, bias
 
 

@@ -1,27 +1,92 @@
 """Compiled closed-loop loop of the motion test: controller at the control rate, RK4 plant below it.
 
-The plant state is [q1, q2, q̇1, q̇2, p] with p the regulator's pressure [Pa]; within one control
-cycle the torque and pressure commands are held (zero-order hold) and the plant takes ``n_sub``
-RK4 steps. The pressure follows its command through a first-order lag, solved exactly, and sets
-the link stiffness by eq. (18) at the RK4 stages' times.
+The plant state (:data:`PLANT_STATE`) is q1, q2, q̇1, q̇2 and the regulator's pressure [Pa];
+within one control cycle the torque and pressure commands are held (zero-order hold) and the
+plant takes ``substeps`` RK4 steps. The pressure follows its command through a first-order lag,
+solved exactly, and sets the link stiffness by eq. (18) at the RK4 stages' times.
+
+Every kernel argument is a typed record built by one constructor: :class:`PlantConfig`
+(``vsl.sim.plant_config``), the controller's ``ControllerConfig`` and memory, the plant state,
+:class:`Supervision`, and the output rows of :data:`MOTION_RECORD`, whose field names are the
+recorded channels.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
+from numpy.typing import NDArray
 
 from vsl import _kernels as k
 from vsl._jit import njit
-from vsl.control import S_X3, controller_step
+from vsl._kernels import ModelCoefficients
+from vsl.control import controller_step
 
-# plant configuration vector layout
-P_FC, P_FV, P_VEPS, P_TAU_MAX, P_LAG, P_ENC, P_NSUB, P_DT, P_DIST = range(9)
-P_COEF = 9
-PLANT_CFG_SIZE = 15
-# recorded channels
-(CH_Q1, CH_Q1_REF, CH_Q1_DOT, CH_Q1_DOT_REF, CH_Q2, CH_TIP, CH_TAU, CH_K_LINK, CH_PRESSURE,
- CH_DIST) = range(10)
-N_CHANNELS = 10
+
+class PlantConfig(NamedTuple):
+    """The imperfect plant of a motion run, as the compiled loop reads it."""
+
+    coulomb_friction_nm: float
+    viscous_friction_nms_per_rad: float
+    friction_smoothing_rad_s: float
+    torque_limit_nm: float
+    pressure_lag_s: float
+    """Time constant of the pressure regulator [s] (0: it follows its command at once)."""
+    encoder_step_rad: float
+    """Quantisation step of the encoder [rad] (0: ideal)."""
+    substeps: int
+    """RK4 steps per control cycle."""
+    dt_s: float
+    """Control period [s]."""
+    disturbance_torque_nm: float
+    coeffs: ModelCoefficients
+    """The true model of the plant."""
+
+
+class Supervision(NamedTuple):
+    """The speed supervisor's settings for one call of :func:`run_motion`."""
+
+    trip_rad_s: float
+    """Hub or tip angular speed that stops the loop [rad/s] (≤ 0: not supervised)."""
+    tip_radius_m: float
+    """Joint axis to tip [m], to turn the tip's deflection rate into an angular speed."""
+    torque_on: bool
+    """False: the motor applies no torque (the controller still runs)."""
+
+
+PLANT_STATE = np.dtype([("q1", np.float64), ("q2", np.float64), ("qd1", np.float64),
+                        ("qd2", np.float64), ("pressure_pa", np.float64)])
+"""The plant's state: angles [rad], rates [rad/s] and the regulator's pressure [Pa]."""
+
+MOTION_RECORD = np.dtype([(name, np.float64) for name in (
+    "q1_rad", "q1_ref_rad", "q1_dot_rad_s", "q1_dot_ref_rad_s", "q2_rad", "tip_deflection_m",
+    "torque_nm", "k_link_n_per_m", "pressure_pa", "disturbance_estimate_rad_s2")])
+"""One recorded row of a motion run; ``vsl.sim.CHANNELS`` are its field names."""
+
+REFERENCE = np.dtype([("q_rad", np.float64), ("qd_rad_s", np.float64),
+                      ("qdd_rad_s2", np.float64)])
+"""One control cycle of the reference: planned position, velocity and acceleration."""
+
+
+def new_plant_state(pressure_pa: float) -> NDArray[np.void]:
+    """The plant at rest at q = 0 with the regulator at ``pressure_pa``."""
+    x = np.zeros(1, dtype=PLANT_STATE)
+    x[0]["pressure_pa"] = pressure_pa
+    return x
+
+
+def new_reference(pos: NDArray[np.float64], vel: NDArray[np.float64],
+                  acc: NDArray[np.float64]) -> NDArray[np.void]:
+    """A reference of :data:`REFERENCE` rows from sampled position, velocity, acceleration."""
+    ref = np.empty(len(pos), dtype=REFERENCE)
+    ref["q_rad"], ref["qd_rad_s"], ref["qdd_rad_s2"] = pos, vel, acc
+    return ref
+
+
+def as_columns(rows: NDArray[np.void]) -> NDArray[np.float64]:
+    """Rows of :data:`MOTION_RECORD` (or any all-float64 record) as an (n, channels) array view."""
+    return rows.view(np.float64).reshape(rows.shape[0], len(rows.dtype.names or ()))
 
 
 @njit
@@ -32,13 +97,12 @@ def _derivs(coeffs, q2, qd1, qd2, tau_motor, fc, fv, veps, k_link):
 
 
 @njit
-def rk4_step(coeffs, x, tau, fc, fv, veps, k_start, k_mid, k_end, h):
-    """Advance x = [q1, q2, q̇1, q̇2, ...] (in place) by one RK4 step of length h [s].
+def rk4_step(coeffs, q1, q2, w1, w2, tau, fc, fv, veps, k_start, k_mid, k_end, h):
+    """(q1, q2, q̇1, q̇2) after one RK4 step of length h [s] under motor torque ``tau``.
 
     ``k_start``, ``k_mid``, ``k_end`` are the link stiffness K_L [N/m] at the start, middle and
     end of the step (known in closed form from the pressure's first-order response).
     """
-    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
     k1 = _derivs(coeffs, q2, w1, w2, tau, fc, fv, veps, k_start)
     k2 = _derivs(coeffs, q2 + 0.5 * h * k1[1], w1 + 0.5 * h * k1[2], w2 + 0.5 * h * k1[3],
                  tau, fc, fv, veps, k_mid)
@@ -46,25 +110,24 @@ def rk4_step(coeffs, x, tau, fc, fv, veps, k_start, k_mid, k_end, h):
                  tau, fc, fv, veps, k_mid)
     k4 = _derivs(coeffs, q2 + h * k3[1], w1 + h * k3[2], w2 + h * k3[3],
                  tau, fc, fv, veps, k_end)
-    x[0] = q1 + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-    x[1] = q2 + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-    x[2] = w1 + h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-    x[3] = w2 + h / 6.0 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    return (q1 + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            q2 + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            w1 + h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            w2 + h / 6.0 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]))
 
 
 @njit
-def integrate_free(coeffs, x0, tau, k_link, h, n_steps, out):
-    """Open-loop plant, constant torque and K_L, no friction: out[i] = state after i steps."""
-    x = x0.copy()
-    out[0] = x
-    for i in range(n_steps):
-        rk4_step(coeffs, x, tau, 0.0, 0.0, 1.0, k_link, k_link, k_link, h)
-        out[i + 1] = x
-
-
-# supervisor vector layout (see run_motion)
-SUP_TRIP, SUP_RADIUS, SUP_TORQUE_ON = range(3)
-SUP_SIZE = 3
+def integrate_free(coeffs, state, tau, k_link, h, n_steps, out):
+    """Open-loop plant from ``state[0]``, constant torque and K_L, no friction:
+    ``out[i]`` is the state after i steps (out has :data:`PLANT_STATE` rows)."""
+    s = state[0]
+    q1, q2, w1, w2 = s.q1, s.q2, s.qd1, s.qd2
+    for i in range(n_steps + 1):
+        r = out[i]
+        r.q1, r.q2, r.qd1, r.qd2, r.pressure_pa = q1, q2, w1, w2, s.pressure_pa
+        if i < n_steps:
+            q1, q2, w1, w2 = rk4_step(coeffs, q1, q2, w1, w2, tau, 0.0, 0.0, 1.0,
+                                      k_link, k_link, k_link, h)
 
 
 @njit
@@ -75,57 +138,65 @@ def tip_angular_speed(gl, radius, q2, qd1, qd2):
 
 
 @njit
-def run_motion(plant, ctl_cfg, ctl_state, x, ref, p_cmd, gauge_noise, out, sup):
-    """Run up to len(p_cmd) control cycles from plant state x (5 entries); fill out[:, :N_CHANNELS].
+def run_motion(plant, ctl_cfg, ctl_state, state, ref, p_cmd, gauge_noise, out, sup):
+    """Run up to len(p_cmd) control cycles from the plant ``state[0]`` along ``ref``
+    (:data:`REFERENCE` rows); fill ``out`` (:data:`MOTION_RECORD` rows).
 
-    ``sup`` = [trip speed [rad/s] (≤ 0: no supervision), tip radius [m], torque on (1/0)]. Before
-    each cycle the hub speed |q̇1| and the tip's angular speed are compared with the trip speed;
-    at the first cycle where either exceeds it the loop returns without running that cycle.
-    With torque off the motor applies no torque (the controller still runs). Returns the
-    number of cycles run (rows of ``out`` filled).
+    Before each cycle the hub speed |q̇1| and the tip's angular speed are compared with
+    ``sup.trip_rad_s``; at the first cycle where either exceeds it the loop returns without
+    running that cycle. With ``sup.torque_on`` false the motor applies no torque. Returns the
+    number of cycles run (rows of ``out`` filled); ``state`` holds the plant after them.
     """
-    coeffs = plant[P_COEF:P_COEF + 6]
-    gl = coeffs[k.GAMMA_L]
-    fc, fv, veps = plant[P_FC], plant[P_FV], plant[P_VEPS]
-    n_sub = int(plant[P_NSUB])
-    h = plant[P_DT] / n_sub
-    lag = plant[P_LAG]
+    coeffs = plant.coeffs
+    gl = coeffs.gamma_l
+    fc, fv, veps = (plant.coulomb_friction_nm, plant.viscous_friction_nms_per_rad,
+                    plant.friction_smoothing_rad_s)
+    n_sub = plant.substeps
+    h = plant.dt_s / n_sub
+    lag = plant.pressure_lag_s
     decay_mid = np.exp(-0.5 * h / lag) if lag > 0.0 else 0.0
     decay_end = decay_mid * decay_mid
-    enc = plant[P_ENC]
-    tau_max = plant[P_TAU_MAX]
-    tau_dist = plant[P_DIST]
-    trip, radius, torque_on = sup[SUP_TRIP], sup[SUP_RADIUS], sup[SUP_TORQUE_ON] != 0.0
+    enc = plant.encoder_step_rad
+    tau_max = plant.torque_limit_nm
+    tau_dist = plant.disturbance_torque_nm
+    trip, radius, torque_on = sup.trip_rad_s, sup.tip_radius_m, sup.torque_on
+    s = state[0]
+    q1, q2, w1, w2, p = s.q1, s.q2, s.qd1, s.qd2, s.pressure_pa
     if lag <= 0.0:
-        x[4] = p_cmd[0]
-    k_now = k.link_stiffness(x[4])
+        p = p_cmd[0]
+    k_now = k.link_stiffness(p)
+    done = p_cmd.shape[0]
     for i in range(p_cmd.shape[0]):
-        if trip > 0.0 and (abs(x[2]) > trip
-                           or abs(tip_angular_speed(gl, radius, x[1], x[2], x[3])) > trip):
-            return i
-        q1_m = np.round(x[0] / enc) * enc if enc > 0.0 else x[0]
-        tip = gl * np.tan(x[1])
+        if trip > 0.0 and (abs(w1) > trip
+                           or abs(tip_angular_speed(gl, radius, q2, w1, w2)) > trip):
+            done = i
+            break
+        q1_m = np.round(q1 / enc) * enc if enc > 0.0 else q1
+        tip = gl * np.tan(q2)
         q2_m = np.arctan((tip + gauge_noise[i]) / gl)  # eq. (17)
+        rf = ref[i]
         tau = controller_step(ctl_cfg, ctl_state, q1_m, q2_m, k_now,
-                              ref[i, 0], ref[i, 1], ref[i, 2])
+                              rf.q_rad, rf.qd_rad_s, rf.qdd_rad_s2)
         tau = min(max(tau, -tau_max), tau_max) if torque_on else 0.0
-        out[i, CH_Q1], out[i, CH_Q1_REF], out[i, CH_Q1_DOT] = x[0], ref[i, 0], x[2]
-        out[i, CH_Q1_DOT_REF], out[i, CH_Q2], out[i, CH_TIP] = ref[i, 1], x[1], tip
-        out[i, CH_TAU], out[i, CH_K_LINK], out[i, CH_PRESSURE] = tau, k_now, x[4]
-        out[i, CH_DIST] = ctl_state[S_X3]
+        r = out[i]
+        r.q1_rad, r.q1_ref_rad, r.q1_dot_rad_s, r.q1_dot_ref_rad_s = q1, rf.q_rad, w1, rf.qd_rad_s
+        r.q2_rad, r.tip_deflection_m, r.torque_nm, r.k_link_n_per_m = q2, tip, tau, k_now
+        r.pressure_pa, r.disturbance_estimate_rad_s2 = p, ctl_state[0].x3
         target = p_cmd[i]
         for _ in range(n_sub):
             # first-order regulator, solved exactly: p(s) = p_cmd + (p0 − p_cmd) e^(−s/lag)
-            gap = x[4] - target
+            gap = p - target
             if gap == 0.0:
                 k_mid = k_end = k_now
             elif lag <= 0.0:
-                x[4] = target
+                p = target
                 k_mid = k_end = k_now = k.link_stiffness(target)
             else:
                 k_mid = k.link_stiffness(target + gap * decay_mid)
-                x[4] = target + gap * decay_end
-                k_end = k.link_stiffness(x[4])
-            rk4_step(coeffs, x, tau + tau_dist, fc, fv, veps, k_now, k_mid, k_end, h)
+                p = target + gap * decay_end
+                k_end = k.link_stiffness(p)
+            q1, q2, w1, w2 = rk4_step(coeffs, q1, q2, w1, w2, tau + tau_dist, fc, fv, veps,
+                                      k_now, k_mid, k_end, h)
             k_now = k_end
-    return p_cmd.shape[0]
+    s.q1, s.q2, s.qd1, s.qd2, s.pressure_pa = q1, q2, w1, w2, p
+    return done

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vsl import _kernels as k
 from vsl._jit import njit
+from vsl._kernels import ModelCoefficients
 from vsl._validate import check_finite, check_positive, finite_array, state_vector
 from vsl.model import model_coefficients
 from vsl.params import RigParams
@@ -41,17 +42,50 @@ from vsl.params import RigParams
 ControllerKind = Literal["PD", "PDESO", "PDESODF"]
 CONTROLLER_KINDS: tuple[str, ...] = ("PD", "PDESO", "PDESODF")
 
-# configuration vector layout
-C_KIND, C_KP, C_KD, C_A1, C_A2, C_TAU_MAX, C_FILT = range(7)
-C_PHI = 7  # 9 entries, row-major Φ
-C_GAM = 16  # 6 entries, row-major Γ (3 × [v, y])
-C_COEF = 22  # 6 model coefficients
-C_DT = 28
-C_MANIFOLD = 29
-CFG_SIZE = 30
-# state vector layout
-S_X1, S_X2, S_X3, S_Q1_PREV, S_Q1D, S_Q2_PREV, S_Q2D, S_INIT = range(8)
-STATE_SIZE = 8
+
+
+class ControllerConfig(NamedTuple):
+    """A controller's constants, as the compiled step reads them (built by
+    :func:`controller_config`)."""
+
+    kind: int
+    """0: PD, 1: PDESO, 2: PDESODF (the index in :data:`CONTROLLER_KINDS`)."""
+    kp: float
+    """K_P [1/s²]."""
+    kd: float
+    """K_D [1/s]."""
+    alpha1: float
+    """α1 of the deflection feedback [-]."""
+    alpha2: float
+    """α2 of the deflection feedback [1/s]."""
+    torque_limit_nm: float
+    """The torque command's saturation [N·m]."""
+    derivative_filter: float
+    """Gain 1 − e^(−2π f_c dt) of the first-order low-pass on differentiated signals [-]."""
+    phi: NDArray[np.float64]
+    """Φ (3 × 3) of the discrete ESO x̂[k+1] = Φ x̂[k] + Γ [v, y]."""
+    gamma: NDArray[np.float64]
+    """Γ (3 × 2) of the discrete ESO."""
+    coeffs: ModelCoefficients
+    """The nominal model the controller believes."""
+    dt_s: float
+    """Control period [s]."""
+    manifold_with_disturbance: bool
+    """h_s from v̄ + x̂3 (True) or from v̄ alone as eq. (52) is printed (False)."""
+
+
+CONTROLLER_STATE = np.dtype([
+    ("x1", np.float64), ("x2", np.float64), ("x3", np.float64),  # ESO: q̂1, q̂̇1, d̂
+    ("q1_prev", np.float64), ("q1_rate", np.float64),  # last q1, low-passed q̇1
+    ("q2_prev", np.float64), ("q2_rate", np.float64),  # last q2, low-passed q̇2
+    ("initialised", np.bool_),
+])
+"""The controller's memory between cycles (a one-element structured array)."""
+
+
+def new_controller_state() -> NDArray[np.void]:
+    """Fresh controller memory: the first step initialises it from its measurement."""
+    return np.zeros(1, dtype=CONTROLLER_STATE)
 
 
 @dataclass(frozen=True)
@@ -148,69 +182,68 @@ def eso_matrices(
 
 def controller_config(
     kind: str, gains: ControllerGains, nominal: RigParams, rate_hz: float
-) -> NDArray[np.float64]:
-    """Pack a controller's constants into the float vector the compiled step reads."""
+) -> ControllerConfig:
+    """The constants the compiled step reads, for a controller at ``rate_hz``."""
     if kind not in CONTROLLER_KINDS:
         raise ValueError(f"controller must be one of {CONTROLLER_KINDS}, got {kind!r}")
     dt = 1.0 / check_positive("rate_hz", rate_hz)
     phi, gam = eso_matrices(gains.eso_gains, dt, gains.eso_discretization)
-    cfg = np.zeros(CFG_SIZE)
-    cfg[C_KIND] = CONTROLLER_KINDS.index(kind)
-    cfg[C_KP], cfg[C_KD], cfg[C_A1], cfg[C_A2] = gains.kp, gains.kd, gains.alpha1, gains.alpha2
-    cfg[C_TAU_MAX] = nominal.motor_torque_limit_nm
-    cfg[C_FILT] = 1.0 - math.exp(-2.0 * math.pi * gains.derivative_cutoff_hz * dt)
-    cfg[C_PHI:C_PHI + 9] = phi.ravel()
-    cfg[C_GAM:C_GAM + 6] = gam.ravel()
-    cfg[C_COEF:C_COEF + 6] = model_coefficients(nominal)
-    cfg[C_DT] = dt
-    cfg[C_MANIFOLD] = 1.0 if gains.slow_manifold == "with_disturbance" else 0.0
-    return cfg
+    return ControllerConfig(
+        kind=CONTROLLER_KINDS.index(kind), kp=gains.kp, kd=gains.kd, alpha1=gains.alpha1,
+        alpha2=gains.alpha2, torque_limit_nm=nominal.motor_torque_limit_nm,
+        derivative_filter=1.0 - math.exp(-2.0 * math.pi * gains.derivative_cutoff_hz * dt),
+        phi=np.ascontiguousarray(phi), gamma=np.ascontiguousarray(gam),
+        coeffs=model_coefficients(nominal), dt_s=dt,
+        manifold_with_disturbance=gains.slow_manifold == "with_disturbance")
 
 
 @njit
-def controller_step(cfg, st, q1_m, q2_m, k_link_m, qd, qd_dot, qd_ddot):
-    """One control cycle: update the estimates in ``st`` and return the torque command [N·m]."""
-    dt = cfg[C_DT]
-    coeffs = cfg[C_COEF:C_COEF + 6]
-    kind = int(cfg[C_KIND])
-    if st[S_INIT] == 0.0:
-        st[S_X1], st[S_X2], st[S_X3] = q1_m, 0.0, 0.0
-        st[S_Q1_PREV], st[S_Q2_PREV] = q1_m, q2_m
-        st[S_Q1D], st[S_Q2D] = 0.0, 0.0
-        st[S_INIT] = 1.0
-    f = cfg[C_FILT]
-    st[S_Q1D] += f * ((q1_m - st[S_Q1_PREV]) / dt - st[S_Q1D])
-    st[S_Q2D] += f * ((q2_m - st[S_Q2_PREV]) / dt - st[S_Q2D])
-    st[S_Q1_PREV], st[S_Q2_PREV] = q1_m, q2_m
-    q1d = st[S_Q1D] if kind == 0 else st[S_X2]
-    q2d = st[S_Q2D]
+def controller_step(cfg, state, q1_m, q2_m, k_link_m, qd, qd_dot, qd_ddot):
+    """One control cycle: update the memory ``state[0]`` and return the torque command [N·m]."""
+    dt = cfg.dt_s
+    coeffs = cfg.coeffs
+    kind = cfg.kind
+    st = state[0]
+    if not st.initialised:
+        st.x1, st.x2, st.x3 = q1_m, 0.0, 0.0
+        st.q1_prev, st.q2_prev = q1_m, q2_m
+        st.q1_rate, st.q2_rate = 0.0, 0.0
+        st.initialised = True
+    f = cfg.derivative_filter
+    st.q1_rate += f * ((q1_m - st.q1_prev) / dt - st.q1_rate)
+    st.q2_rate += f * ((q2_m - st.q2_prev) / dt - st.q2_rate)
+    st.q1_prev, st.q2_prev = q1_m, q2_m
+    q1d = st.q1_rate if kind == 0 else st.x2
+    q2d = st.q2_rate
 
-    v = qd_ddot - cfg[C_KP] * (q1_m - qd) - cfg[C_KD] * (q1d - qd_dot)  # eq. (26)
+    v = qd_ddot - cfg.kp * (q1_m - qd) - cfg.kd * (q1d - qd_dot)  # eq. (26)
     if kind >= 1:
-        v -= st[S_X3]  # eq. (42)
+        v -= st.x3  # eq. (42)
     if kind == 2:
         _, m12, m22 = k.mass_entries(coeffs, q2_m)
         _, _, c21 = k.coriolis_entries(coeffs, q2_m, q1d, q2d)
         eps = m22 / k.spring_coefficient(coeffs, k_link_m)  # eq. (46)
-        q1dd_slow = v + st[S_X3] * cfg[C_MANIFOLD]  # v̄ + d̂ (eq. 50) or v̄ (eq. 52 as printed)
+        # v̄ + d̂ (eq. 50) or v̄ (eq. 52 as printed)
+        q1dd_slow = v + st.x3 if cfg.manifold_with_disturbance else v
         h_s = -(m12 * q1dd_slow + c21 * q1d) / m22  # eq. (52)
         y1 = q2_m / eps - h_s
         y2 = q2d
-        v += m22 / m12 * (cfg[C_A1] * y1 + cfg[C_A2] * y2)  # eqs. (49), (55)
+        v += m22 / m12 * (cfg.alpha1 * y1 + cfg.alpha2 * y2)  # eqs. (49), (55)
     m_bar, bias = k.linearizing_terms(coeffs, q2_m, q1d, q2d, k_link_m)
     tau = m_bar * v + bias  # eq. (32)
-    tau_max = cfg[C_TAU_MAX]
+    tau_max = cfg.torque_limit_nm
     tau = min(max(tau, -tau_max), tau_max)
 
     if kind >= 1:  # ESO update with v actually applied (eq. 41)
         v_applied = (tau - bias) / m_bar
-        x1, x2, x3 = st[S_X1], st[S_X2], st[S_X3]
-        st[S_X1] = cfg[C_PHI] * x1 + cfg[C_PHI + 1] * x2 + cfg[C_PHI + 2] * x3 \
-            + cfg[C_GAM] * v_applied + cfg[C_GAM + 1] * q1_m
-        st[S_X2] = cfg[C_PHI + 3] * x1 + cfg[C_PHI + 4] * x2 + cfg[C_PHI + 5] * x3 \
-            + cfg[C_GAM + 2] * v_applied + cfg[C_GAM + 3] * q1_m
-        st[S_X3] = cfg[C_PHI + 6] * x1 + cfg[C_PHI + 7] * x2 + cfg[C_PHI + 8] * x3 \
-            + cfg[C_GAM + 4] * v_applied + cfg[C_GAM + 5] * q1_m
+        phi, gam = cfg.phi, cfg.gamma
+        x1, x2, x3 = st.x1, st.x2, st.x3
+        st.x1 = phi[0, 0] * x1 + phi[0, 1] * x2 + phi[0, 2] * x3 \
+            + gam[0, 0] * v_applied + gam[0, 1] * q1_m
+        st.x2 = phi[1, 0] * x1 + phi[1, 1] * x2 + phi[1, 2] * x3 \
+            + gam[1, 0] * v_applied + gam[1, 1] * q1_m
+        st.x3 = phi[2, 0] * x1 + phi[2, 1] * x2 + phi[2, 2] * x3 \
+            + gam[2, 0] * v_applied + gam[2, 1] * q1_m
     return tau
 
 
@@ -249,11 +282,11 @@ class Controller:
 
     def __post_init__(self) -> None:
         self.config = controller_config(self.kind, self.gains, self.nominal, self.rate_hz)
-        self.state = np.zeros(STATE_SIZE)
+        self.state = new_controller_state()
 
     def reset(self) -> None:
         """Forget all estimates; the next step re-initialises from its measurement."""
-        self.state[:] = 0.0
+        self.state = new_controller_state()
 
     def step(
         self,
@@ -275,9 +308,9 @@ class Controller:
     @property
     def disturbance_estimate(self) -> float:
         """The ESO's x̂3, the generalised disturbance d of eq. (38) [rad/s²] (0 for PD)."""
-        return float(self.state[S_X3])
+        return float(self.state[0]["x3"])
 
     @property
     def velocity_estimate(self) -> float:
         """The q̇1 the controller uses [rad/s]."""
-        return float(self.state[S_Q1D] if self.kind == "PD" else self.state[S_X2])
+        return float(self.state[0]["q1_rate"] if self.kind == "PD" else self.state[0]["x2"])

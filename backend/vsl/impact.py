@@ -25,21 +25,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsl import _impact_kernel as ik
-from vsl import _sim_kernel as sk
 from vsl._parallel import parallel_map
+from vsl._sim_kernel import as_columns
 from vsl._validate import check_in_range, check_positive
 from vsl.contact import CONTACTS, ContactLaw, HeadParams, contact_phases
-from vsl.control import STATE_SIZE, ControllerGains, ControllerKind
-from vsl.model import model_coefficients
+from vsl.control import ControllerGains, ControllerKind
 from vsl.params import RigParams
 from vsl.safety import G_PAPER, hic
-from vsl.sim import Imperfections, MotionExperiment, prepare_motion
+from vsl.sim import CHANNELS, Imperfections, MotionExperiment
+from vsl.stepper import MotionStepper, SpeedSupervisor
 
-IMPACT_CHANNELS: tuple[str, ...] = (
-    "contact_force_n", "head_accel_m_s2", "head_position_m", "head_velocity_m_s",
-    "penetration_m", "q1_rad", "q2_rad", "q1_dot_rad_s", "q2_dot_rad_s", "tip_deflection_m",
-    "torque_nm", "tip_speed_m_s", "disturbance_estimate_rad_s2",
-)
+IMPACT_CHANNELS: tuple[str, ...] = tuple(ik.IMPACT_RECORD.names or ())
 """Recorded channels of :class:`ImpactResult` (columns of ``data``)."""
 DAQ_RATE_HZ = 20_000.0
 
@@ -167,19 +163,19 @@ class ImpactResult:
         raise AttributeError(name)
 
 
-def _head_config(exp: ImpactExperiment, params: RigParams, theta_h: float) -> NDArray[np.float64]:
+def head_config(exp: ImpactExperiment, params: RigParams, theta_h: float) -> ik.HeadConfig:
+    """The contact, head and cut-off of an impact as the compiled loop reads them."""
     law, head = exp.contact_law, exp.head
-    hc = np.zeros(ik.HEAD_CFG_SIZE)
-    hc[ik.H_THETA] = theta_h
-    hc[ik.H_C] = params.payload_radius_m + (1 - params.prb_gamma) * params.flexible_length_m
-    hc[ik.H_D] = params.prb_gamma * params.flexible_length_m
-    hc[ik.H_K], hc[ik.H_N] = law.stiffness, law.exponent
-    hc[ik.H_LAMBDA] = law.damping_factor(exp.impact_speed_m_s)
-    hc[ik.H_MASS] = head.mass_kg
-    hc[ik.H_KNECK], hc[ik.H_CNECK] = head.translational_stiffness_n_per_m, head.damping_n_s_per_m
-    hc[ik.H_THRESHOLD], hc[ik.H_DELAY] = exp.force_threshold_n, exp.detection_delay_s
-    hc[ik.H_REC_EVERY] = exp.plant_rate_hz / DAQ_RATE_HZ
-    return hc
+    return ik.HeadConfig(
+        theta_rad=theta_h,
+        c_m=params.payload_radius_m + (1 - params.prb_gamma) * params.flexible_length_m,
+        d_m=params.prb_gamma * params.flexible_length_m,
+        stiffness=law.stiffness, exponent=law.exponent,
+        damping_factor_s_per_m=law.damping_factor(exp.impact_speed_m_s),
+        mass_kg=head.mass_kg, neck_stiffness_n_per_m=head.translational_stiffness_n_per_m,
+        neck_damping_n_s_per_m=head.damping_n_s_per_m,
+        force_threshold_n=exp.force_threshold_n, detection_delay_s=exp.detection_delay_s,
+        record_every=round(exp.plant_rate_hz / DAQ_RATE_HZ))
 
 
 class ApproachTripped(RuntimeError):
@@ -203,36 +199,30 @@ def simulate_impact(experiment: ImpactExperiment | None = None,
     exp = ImpactExperiment() if experiment is None else experiment
     params = RigParams() if params is None else params
     motion = exp.motion_experiment(params)
-    setup = prepare_motion(motion, params)
+    supervisor = SpeedSupervisor(trip_speed_rad_s) if trip_speed_rad_s else None
+    approach = MotionStepper(motion, params, supervisor)
+    setup = approach.setup
     rate = motion.control_rate_hz
     dt = 1.0 / rate
     t_head = 0.5 * setup.trajectory.duration_s
     i_pre = math.floor((t_head - exp.pre_contact_s) * rate)
     n_impact = min(math.ceil((exp.pre_contact_s + exp.record_s) * rate),
                    setup.reference.shape[0] - i_pre)
-    x = setup.initial_state.copy()
-    ctl_state = np.zeros(STATE_SIZE)
-    scratch = np.empty((i_pre, sk.N_CHANNELS))
-    sup = np.array([trip_speed_rad_s or 0.0, params.total_length_m, 1.0])
-    done = sk.run_motion(setup.plant_config, setup.controller_config, ctl_state, x,
-                         setup.reference[:i_pre], setup.pressure_command_pa[:i_pre],
-                         setup.gauge_noise_m[:i_pre], scratch, sup)
-    if done < i_pre:
-        gl = params.prb_gamma * params.flexible_length_m
-        tip = sk.tip_angular_speed(gl, params.total_length_m, x[1], x[2], x[3])
-        raise ApproachTripped(done * dt, max(abs(x[2]), abs(tip)), float(sup[0]))
-    x_full = np.concatenate([x, [0.0, 0.0]])
+    before = approach.step(i_pre)  # the compiled motion loop up to just before the contact
+    if approach.trip is not None:
+        trip = approach.trip
+        raise ApproachTripped(trip.t_s, trip.speed_rad_s, trip.trip_rad_s)
     theta_h = float(setup.trajectory.sample(np.array(t_head))[0])
-    hc = _head_config(exp, params, theta_h)
+    hc = head_config(exp, params, theta_h)
     n_sub = round(exp.plant_rate_hz / rate)
-    out = np.zeros((n_impact * round(DAQ_RATE_HZ / rate), ik.N_IMPACT_CHANNELS))
+    out = np.zeros(n_impact * round(DAQ_RATE_HZ / rate), dtype=ik.IMPACT_RECORD)
     t0 = i_pre * dt
-    t_cut = ik.run_impact(setup.plant_config, model_coefficients(params), hc,
-                          setup.controller_config, ctl_state, x_full,
+    t_cut = ik.run_impact(setup.plant_config, hc, setup.controller_config,
+                          approach.controller_state, approach.plant_state,
                           setup.reference[i_pre:i_pre + n_impact],
-                          setup.gauge_noise_m[i_pre:i_pre + n_impact], dt, n_sub, t0, out)
-    k_link = float(scratch[-1, sk.CH_K_LINK]) if i_pre > 0 else float("nan")
-    return _result(exp, out, t0, t_cut, k_link)
+                          setup.gauge_noise_m[i_pre:i_pre + n_impact], n_sub, t0, out)
+    k_link = float(before[-1, CHANNELS.index("k_link_n_per_m")]) if i_pre > 0 else float("nan")
+    return _result(exp, as_columns(out), t0, t_cut, k_link)
 
 
 def _result(exp: ImpactExperiment, out: NDArray[np.float64], t0: float, t_cut: float,
@@ -240,8 +230,8 @@ def _result(exp: ImpactExperiment, out: NDArray[np.float64], t0: float, t_cut: f
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the impact simulation diverged; raise plant_rate_hz")
     fs = DAQ_RATE_HZ
-    force = out[:, ik.I_FORCE]
-    accel_g = np.abs(out[:, ik.I_HEAD_ACC]) / G_PAPER
+    force = out[:, IMPACT_CHANNELS.index("contact_force_n")]
+    accel_g = np.abs(out[:, IMPACT_CHANNELS.index("head_accel_m_s2")]) / G_PAPER
     phases = contact_phases(force, fs)
     touched = np.flatnonzero(force > 0)
     i0 = int(touched[0]) if touched.size else 0
@@ -255,7 +245,8 @@ def _result(exp: ImpactExperiment, out: NDArray[np.float64], t0: float, t_cut: f
         hic15_first_phase=hic(first, fs).value,
         peak_force_n=float(np.max(force)),
         peak_head_accel_g=float(np.max(accel_g)),
-        impact_speed_m_s=float(out[i0, ik.I_TIP_SPEED]) if touched.size else 0.0,
+        impact_speed_m_s=(float(out[i0, IMPACT_CHANNELS.index("tip_speed_m_s")])
+                          if touched.size else 0.0),
         k_link_n_per_m=k_link,
         phases_s=tuple(((a - i0) / fs, (b - i0) / fs) for a, b in phases),
         torque_cut_s=(t_cut - contact_t) if t_cut >= 0 and touched.size else None,

@@ -27,8 +27,8 @@ from vsl.params import RigParams
 FloatArray = NDArray[np.float64]
 
 
-def model_coefficients(params: RigParams) -> FloatArray:
-    """The constants of the model, ``[α, β, δ, ¼γ²L², d_l, γL]`` (see the module docstring)."""
+def model_coefficients(params: RigParams) -> k.ModelCoefficients:
+    """The constants of the model, α, β, δ, ¼γ²L², d_l and γL (see the module docstring)."""
     gamma, length = params.prb_gamma, params.flexible_length_m
     a = params.hub_radius_m + 0.5 * (1.0 - gamma) * length  # eq. (3)
     b = 0.5 * gamma * length
@@ -44,9 +44,9 @@ def model_coefficients(params: RigParams) -> FloatArray:
     )
     beta = 2 * ml * a * b + mp * c * d
     delta = 2 * ml * b * b + mp * d * d + 2 * il
-    return np.array(
-        [alpha, beta, delta, 0.25 * d * d, params.link_damping_nms_per_rad, d], dtype=np.float64
-    )
+    return k.ModelCoefficients(alpha=float(alpha), beta=float(beta), delta=float(delta),
+                               spring_per_k_link=0.25 * d * d,
+                               damping=params.link_damping_nms_per_rad, gamma_l=d)
 
 
 def _k_link(k_link_n_per_m: ArrayLike) -> FloatArray:

@@ -23,6 +23,7 @@ from vsl._parallel import parallel_map
 from vsl._validate import check_finite, check_in_range, check_positive
 from vsl.control import (
     CONTROLLER_KINDS,
+    ControllerConfig,
     ControllerGains,
     ControllerKind,
     controller_config,
@@ -36,10 +37,7 @@ from vsl.stiffness import (
     scheduled_link_stiffness,
 )
 
-CHANNELS: tuple[str, ...] = (
-    "q1_rad", "q1_ref_rad", "q1_dot_rad_s", "q1_dot_ref_rad_s", "q2_rad", "tip_deflection_m",
-    "torque_nm", "k_link_n_per_m", "pressure_pa", "disturbance_estimate_rad_s2",
-)
+CHANNELS: tuple[str, ...] = tuple(sk.MOTION_RECORD.names or ())
 """Names (with units) of the recorded channels, in the order of ``MotionResult.data`` columns."""
 
 
@@ -205,20 +203,18 @@ class MotionResult:
         return int(self.data.nbytes)
 
 
-def _plant_config(exp: MotionExperiment, params: RigParams) -> NDArray[np.float64]:
+def plant_config(exp: MotionExperiment, params: RigParams) -> sk.PlantConfig:
+    """The plant of a run as the compiled loop reads it: ``params`` plus the imperfections."""
     imp = exp.imperfections
-    cfg = np.zeros(sk.PLANT_CFG_SIZE)
-    cfg[sk.P_FC], cfg[sk.P_FV] = imp.coulomb_friction_nm, imp.viscous_friction_nms_per_rad
-    cfg[sk.P_VEPS] = imp.friction_smoothing_rad_s
-    cfg[sk.P_TAU_MAX] = params.motor_torque_limit_nm
-    cfg[sk.P_LAG] = imp.pressure_lag_s
     enc = imp.encoder_counts_per_rev
-    cfg[sk.P_ENC] = 2 * math.pi / enc if enc > 0 else 0.0
-    cfg[sk.P_NSUB] = exp.plant_substeps
-    cfg[sk.P_DT] = 1.0 / exp.control_rate_hz
-    cfg[sk.P_DIST] = imp.disturbance_torque_nm
-    cfg[sk.P_COEF:sk.P_COEF + 6] = model_coefficients(params)
-    return cfg
+    return sk.PlantConfig(
+        coulomb_friction_nm=imp.coulomb_friction_nm,
+        viscous_friction_nms_per_rad=imp.viscous_friction_nms_per_rad,
+        friction_smoothing_rad_s=imp.friction_smoothing_rad_s,
+        torque_limit_nm=params.motor_torque_limit_nm, pressure_lag_s=imp.pressure_lag_s,
+        encoder_step_rad=2 * math.pi / enc if enc > 0 else 0.0, substeps=exp.plant_substeps,
+        dt_s=1.0 / exp.control_rate_hz, disturbance_torque_nm=imp.disturbance_torque_nm,
+        coeffs=model_coefficients(params))
 
 
 def pressure_schedule(
@@ -258,14 +254,15 @@ class MotionSetup:
     """Everything the compiled loop needs for a run (see :func:`prepare_motion`)."""
 
     trajectory: Trajectory
-    reference: NDArray[np.float64]
-    """(n, 3): planned position [rad], velocity [rad/s], acceleration [rad/s²] per cycle."""
+    reference: NDArray[np.void]
+    """One ``_sim_kernel.REFERENCE`` row per cycle: planned position [rad], velocity [rad/s],
+    acceleration [rad/s²]."""
     pressure_command_pa: NDArray[np.float64]
     gauge_noise_m: NDArray[np.float64]
-    controller_config: NDArray[np.float64]
-    plant_config: NDArray[np.float64]
-    initial_state: NDArray[np.float64]
-    """[q1, q2, q̇1, q̇2, p] at t = 0."""
+    controller_config: ControllerConfig
+    plant_config: sk.PlantConfig
+    initial_pressure_pa: float
+    """The regulator's pressure at t = 0 (the arm rests at q = 0)."""
 
 
 def prepare_motion(exp: MotionExperiment, params: RigParams) -> MotionSetup:
@@ -284,12 +281,12 @@ def prepare_motion(exp: MotionExperiment, params: RigParams) -> MotionSetup:
     nominal = params.with_nominal_errors(imp.nominal_payload_scale, imp.nominal_inertia_scale)
     return MotionSetup(
         trajectory=traj,
-        reference=np.ascontiguousarray(np.stack([pos, vel, acc], axis=1)),
+        reference=sk.new_reference(pos, vel, acc),
         pressure_command_pa=p_cmd,
         gauge_noise_m=noise,
         controller_config=controller_config(exp.controller, exp.gains, nominal, rate),
-        plant_config=_plant_config(exp, params),
-        initial_state=np.array([0.0, 0.0, 0.0, 0.0, p_cmd[0]]),
+        plant_config=plant_config(exp, params),
+        initial_pressure_pa=float(p_cmd[0]),
     )
 
 
@@ -308,16 +305,17 @@ def motion_metrics(out: NDArray[np.float64], traj: Trajectory) -> MotionMetrics:
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the simulation diverged (non-finite state); "
                                  "lower the gains or raise plant_substeps")
-    err = out[:, sk.CH_Q1] - out[:, sk.CH_Q1_REF]
-    tip = out[:, sk.CH_TIP]
+    col = {name: out[:, i] for i, name in enumerate(CHANNELS)}
+    err = col["q1_rad"] - col["q1_ref_rad"]
+    tip = col["tip_deflection_m"]
     return MotionMetrics(
         tracking_error_max_rad=float(np.max(np.abs(err))),
         tracking_error_rms_rad=float(np.sqrt(np.mean(err**2))),
         final_error_rad=float(abs(err[-1])),
         tip_deflection_rms_mm=float(np.sqrt(np.mean(tip**2))) * 1e3,  # eq. (89)
         tip_deflection_max_mm=float(np.max(np.abs(tip))) * 1e3,
-        peak_speed_rad_s=float(np.max(np.abs(out[:, sk.CH_Q1_DOT]))),
-        peak_torque_nm=float(np.max(np.abs(out[:, sk.CH_TAU]))),
+        peak_speed_rad_s=float(np.max(np.abs(col["q1_dot_rad_s"]))),
+        peak_torque_nm=float(np.max(np.abs(col["torque_nm"]))),
         planned_duration_s=traj.duration_s,
     )
 

@@ -12,24 +12,39 @@ from __future__ import annotations
 import numpy as np
 
 from vsl import _sim_kernel as sk
+from vsl._kernels import ModelCoefficients
 from vsl._validate import check_positive
-from vsl.control import STATE_SIZE, ControllerGains, ControllerKind, controller_config
+from vsl.control import (
+    ControllerConfig,
+    ControllerGains,
+    ControllerKind,
+    controller_config,
+    new_controller_state,
+)
 from vsl.model import model_coefficients
 from vsl.params import RigParams
 
-_CTL_MEMORY = (0, 1, 2, 3, 4, 5, 6)  # x̂1..3, q1_prev, q̇1 filter, q2_prev, q̇2 filter
+PLANT = ("q1", "q2", "qd1", "qd2")
+"""The plant's share of the linearised state (fields of ``_sim_kernel.PLANT_STATE``)."""
+MEMORY = ("x1", "x2", "x3", "q1_prev", "q1_rate", "q2_prev", "q2_rate")
+"""The controller's share (fields of ``control.CONTROLLER_STATE``)."""
+ESO_MEMORY = ("x1", "x2", "x3")
+"""The ESO's memory, unused by PD (left out of PD's Jacobian, where it would stay frozen)."""
 
 
-def _one_cycle(z: np.ndarray, coeffs: np.ndarray, cfg: np.ndarray, k_link: float,
-               n_sub: int, dt: float) -> np.ndarray:
-    x = np.append(z[:4], 0.0)
-    st = np.zeros(STATE_SIZE)
-    st[list(_CTL_MEMORY)] = z[4:]
-    st[-1] = 1.0  # initialised
-    tau = sk.controller_step(cfg, st, x[0], x[1], k_link, 0.0, 0.0, 0.0)
+def _one_cycle(z: dict[str, float], coeffs: ModelCoefficients, cfg: ControllerConfig, k_link: float,
+               n_sub: int, dt: float) -> dict[str, float]:
+    st = new_controller_state()
+    for name in MEMORY:
+        st[0][name] = z[name]
+    st[0]["initialised"] = True
+    q1, q2, w1, w2 = (z[name] for name in PLANT)
+    tau = sk.controller_step(cfg, st, q1, q2, k_link, 0.0, 0.0, 0.0)
     for _ in range(n_sub):
-        sk.rk4_step(coeffs, x, tau, 0.0, 0.0, 1.0, k_link, k_link, k_link, dt / n_sub)
-    return np.concatenate([x[:4], st[list(_CTL_MEMORY)]])
+        q1, q2, w1, w2 = sk.rk4_step(coeffs, q1, q2, w1, w2, tau, 0.0, 0.0, 1.0,
+                                     k_link, k_link, k_link, dt / n_sub)
+    return {"q1": q1, "q2": q2, "qd1": w1, "qd2": w2,
+            **{name: float(st[0][name]) for name in MEMORY}}
 
 
 def closed_loop_spectral_radius(
@@ -58,17 +73,12 @@ def closed_loop_spectral_radius(
     cfg = controller_config(controller, gains, params, rate_hz)
     coeffs = model_coefficients(params)
     dt = 1.0 / rate_hz
-    n = 4 + len(_CTL_MEMORY)
-    jac = np.empty((n, n))
-    base = np.zeros(n)
-    for i in range(n):
-        h = 1e-7
-        e = np.zeros(n)
-        e[i] = h
-        up = _one_cycle(base + e, coeffs, cfg, k_link_n_per_m, plant_substeps, dt)
-        down = _one_cycle(base - e, coeffs, cfg, k_link_n_per_m, plant_substeps, dt)
-        jac[:, i] = (up - down) / (2 * h)
-    if controller == "PD":  # the ESO's memory is unused by PD: leave out its frozen states
-        keep = [i for i in range(n) if i not in (4, 5, 6)]
-        jac = jac[np.ix_(keep, keep)]
+    names = [n for n in PLANT + MEMORY if controller != "PD" or n not in ESO_MEMORY]
+    jac = np.empty((len(names), len(names)))
+    rest = dict.fromkeys(PLANT + MEMORY, 0.0)
+    h = 1e-7
+    for i, name in enumerate(names):
+        up = _one_cycle({**rest, name: h}, coeffs, cfg, k_link_n_per_m, plant_substeps, dt)
+        down = _one_cycle({**rest, name: -h}, coeffs, cfg, k_link_n_per_m, plant_substeps, dt)
+        jac[:, i] = [(up[n] - down[n]) / (2 * h) for n in names]
     return float(np.max(np.abs(np.linalg.eigvals(jac))))

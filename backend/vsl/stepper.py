@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from vsl import _sim_kernel as sk
 from vsl._validate import check_positive
-from vsl.control import STATE_SIZE
+from vsl.control import new_controller_state
 from vsl.params import RigParams
 from vsl.replanning import plan_stop
 from vsl.sim import MotionExperiment, prepare_motion, pressure_schedule
@@ -115,12 +115,10 @@ class MotionStepper:
         """Samples of the run as planned (a stop changes the count)."""
         self._ref, self._p_cmd = setup.reference, setup.pressure_command_pa
         self._noise = setup.gauge_noise_m
-        self._x = setup.initial_state.copy()
-        self._ctl = np.zeros(STATE_SIZE)
-        self._sup = np.zeros(sk.SUP_SIZE)
-        self._sup[sk.SUP_RADIUS] = self.params.total_length_m
-        self._sup[sk.SUP_TORQUE_ON] = 1.0
-        self._sup[sk.SUP_TRIP] = supervisor.trip_rad_s if supervisor else 0.0
+        self._x = sk.new_plant_state(setup.initial_pressure_pa)
+        self._ctl = new_controller_state()
+        self._trip_rad_s = supervisor.trip_rad_s if supervisor else 0.0
+        self._torque_on = True
         self._i = 0  # next row of the current reference
         self.samples_done = 0
         self.stopping = False
@@ -136,19 +134,30 @@ class MotionStepper:
 
     @property
     def torque_on(self) -> bool:
-        return bool(self._sup[sk.SUP_TORQUE_ON])
+        """Whether the motor applies torque (False once the supervisor cut it)."""
+        return self._torque_on
 
     @property
     def t_s(self) -> float:
         """Run time of the next sample [s]."""
         return self.samples_done / self.sample_rate_hz
 
+    @property
+    def plant_state(self) -> NDArray[np.void]:
+        """The plant now (a one-element ``_sim_kernel.PLANT_STATE`` array; do not resize)."""
+        return self._x
+
+    @property
+    def controller_state(self) -> NDArray[np.void]:
+        """The controller's memory now (a one-element ``control.CONTROLLER_STATE`` array)."""
+        return self._ctl
+
     def speeds(self) -> tuple[float, float]:
         """The plant's hub speed and tip angular speed now [rad/s]."""
-        x = self._x
+        x = self._x[0]
         gl = self.params.prb_gamma * self.params.flexible_length_m
-        tip = sk.tip_angular_speed(gl, self.params.total_length_m, x[1], x[2], x[3])
-        return float(x[2]), float(tip)
+        tip = sk.tip_angular_speed(gl, self.params.total_length_m, x["q2"], x["qd1"], x["qd2"])
+        return float(x["qd1"]), float(tip)
 
     # -- stepping ------------------------------------------------------------------------
     def step(self, n: int) -> FloatArray:
@@ -159,14 +168,15 @@ class MotionStepper:
         """
         if not isinstance(n, int) or n < 1:
             raise ValueError(f"n must be an integer ≥ 1, got {n!r}")
-        out = np.empty((min(n, self._ref.shape[0] - self._i), sk.N_CHANNELS))
+        out = np.empty(min(n, self._ref.shape[0] - self._i), dtype=sk.MOTION_RECORD)
         filled = 0
         while filled < out.shape[0] and not self.finished:
             end = min(self._i + out.shape[0] - filled, self._ref.shape[0])
+            sup = sk.Supervision(self._trip_rad_s, self.params.total_length_m, self._torque_on)
             done = sk.run_motion(self.setup.plant_config, self.setup.controller_config,
                                  self._ctl, self._x, self._ref[self._i:end],
                                  self._p_cmd[self._i:end], self._noise[self._i:end],
-                                 out[filled:filled + end - self._i], self._sup)
+                                 out[filled:filled + end - self._i], sup)
             filled += done
             self._i += done
             self.samples_done += done
@@ -174,7 +184,7 @@ class MotionStepper:
                 self._on_trip()
             if self.finished and self.trip is not None:
                 self._after_stop_reference()
-        return out[:filled]
+        return sk.as_columns(out[:filled])
 
     def run_to_end(self) -> FloatArray:
         """Every remaining sample in one array."""
@@ -182,7 +192,7 @@ class MotionStepper:
         while not self.finished:
             parts.append(self.step(self._ref.shape[0] - self._i))
         if not parts:
-            return np.empty((0, sk.N_CHANNELS))
+            return np.empty((0, len(sk.MOTION_RECORD.names or ())))
         return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
     def stop(self) -> None:
@@ -190,12 +200,13 @@ class MotionStepper:
         if self.stopping or self.finished:
             return
         r = self._ref[min(self._i, self._ref.shape[0] - 1)]
-        self._begin_stop(float(r[0]), float(r[1]), float(r[2]), self.experiment.v_max_rad_s)
+        self._begin_stop(float(r["q_rad"]), float(r["qd_rad_s"]), float(r["qdd_rad_s2"]),
+                         self.experiment.v_max_rad_s)
 
     def cut_torque(self) -> None:
         """Motor torque off from the next cycle on (the run goes on coasting)."""
-        self._sup[sk.SUP_TORQUE_ON] = 0.0
-        self._sup[sk.SUP_TRIP] = 0.0
+        self._torque_on = False
+        self._trip_rad_s = 0.0
 
     # -- stops ---------------------------------------------------------------------------
     def _begin_stop(self, q: float, qd: float, qdd: float, v_max: float) -> None:
@@ -204,7 +215,7 @@ class MotionStepper:
         rate = self.sample_rate_hz
         n = math.ceil((stop.duration_s + STOP_SETTLE_S) * rate) + 1
         pos, vel, acc, _ = stop.sample(np.arange(n) / rate)
-        self._ref = np.ascontiguousarray(np.stack([pos, vel, acc], axis=1))
+        self._ref = sk.new_reference(pos, vel, acc)
         sched = replace(exp, v_max_rad_s=max(exp.v_max_rad_s, 1e-9))
         self._p_cmd = np.asarray(pressure_schedule(vel, sched, self.params))
         self._noise = np.zeros(n)
@@ -217,9 +228,8 @@ class MotionStepper:
         hub, tip = self.speeds()
         if self.trip is None:  # first trip: stop from the measured state
             self.trip = SupervisorTrip(self.t_s, hub, tip, sup.trip_rad_s)
-            self._sup[sk.SUP_TRIP] = sup.torque_off_factor * max(self.trip.speed_rad_s,
-                                                                 sup.trip_rad_s)
-            self._begin_stop(float(self._x[0]), hub, 0.0, self.experiment.v_max_rad_s)
+            self._trip_rad_s = sup.torque_off_factor * max(self.trip.speed_rad_s, sup.trip_rad_s)
+            self._begin_stop(float(self._x[0]["q1"]), hub, 0.0, self.experiment.v_max_rad_s)
         else:  # speeding up during the stop: torque off
             self._torque_off()
 
@@ -243,9 +253,8 @@ class MotionStepper:
     def _extend_hold(self, seconds: float) -> None:
         """Continue from here for ``seconds`` with a reference resting at the current angle."""
         n = max(1, round(seconds * self.sample_rate_hz))
-        q = float(self._x[0])
-        self._ref = np.ascontiguousarray(np.column_stack([np.full(n, q), np.zeros(n),
-                                                          np.zeros(n)]))
+        q = float(self._x[0]["q1"])
+        self._ref = sk.new_reference(np.full(n, q), np.zeros(n), np.zeros(n))
         self._p_cmd = np.full(n, float(self._p_cmd[-1]))
         self._noise = np.zeros(n)
         self._i = 0
@@ -279,7 +288,9 @@ def peak_speeds(experiment: MotionExperiment, params: RigParams | None = None) -
     data = MotionStepper(experiment, params).run_to_end()
     if not np.all(np.isfinite(data)):
         return PeakSpeeds(math.inf, math.inf, False)
-    qd1 = data[:, sk.CH_Q1_DOT]
-    tip_rate = np.gradient(data[:, sk.CH_TIP], 1.0 / experiment.control_rate_hz)
+    names = sk.MOTION_RECORD.names or ()
+    qd1 = data[:, names.index("q1_dot_rad_s")]
+    tip_rate = np.gradient(data[:, names.index("tip_deflection_m")],
+                           1.0 / experiment.control_rate_hz)
     tip = qd1 + tip_rate / params.total_length_m
     return PeakSpeeds(float(np.max(np.abs(qd1))), float(np.max(np.abs(tip))), True)

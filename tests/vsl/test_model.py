@@ -106,10 +106,12 @@ def test_single_state_shapes():
 
 
 def _free_run(params, x0, k_link, h, n, tau=0.0):
-    out = np.empty((n + 1, 5))
-    x = np.append(np.asarray(x0, float), 0.0)  # the pressure entry is unused here
-    sk.integrate_free(model_coefficients(params), x, tau, k_link, h, n, out)
-    return out[:, :4]
+    state = sk.new_plant_state(0.0)  # the pressure is unused here: K_L is given
+    for name, value in zip(("q1", "q2", "qd1", "qd2"), x0, strict=True):
+        state[0][name] = value
+    out = np.empty(n + 1, dtype=sk.PLANT_STATE)
+    sk.integrate_free(model_coefficients(params), state, tau, k_link, h, n, out)
+    return np.stack([out[name] for name in ("q1", "q2", "qd1", "qd2")], axis=1)
 
 
 def test_energy_is_conserved_without_torque_friction_or_damping():
