@@ -19,4 +19,5 @@ COPY --from=web /web/node_modules ./frontend_static/node_modules
 RUN pip install --no-cache-dir . && useradd --create-home lab && mkdir /data && chown lab /data
 USER lab
 EXPOSE 8000 8080 7700
+# The rig link's shared secret is mounted at run time (docker-compose secret), never copied in.
 CMD ["vsl-lab", "serve"]

@@ -8,7 +8,7 @@ import yaml
 
 from vsl_lab.cli import parser
 from vsl_lab.rig.bridge import parse_bridge_url
-from vsl_lab.rig.emulator import main as emulator_main
+from vsl_lab.rig.emulator import parser as emulator_parser
 from vsl_lab.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,10 +27,32 @@ def test_two_services_and_a_named_volume():
         assert service["build"] == "."
 
 
-def test_ports_bind_to_localhost_only():
+def test_ports_bind_to_localhost_only_and_the_rig_port_is_not_published():
     for service in COMPOSE["services"].values():
-        for mapping in service["ports"]:
+        for mapping in service.get("ports", []):
             assert mapping.startswith("127.0.0.1:"), mapping
+    rig = COMPOSE["services"]["rig"]
+    assert "ports" not in rig  # not even on localhost: any local process could reach it
+    # the rig is only on networks marked internal; the lab joins one of them
+    networks = COMPOSE["networks"]
+    assert rig["networks"] and all(networks[n].get("internal") is True for n in rig["networks"])
+    assert set(rig["networks"]) <= set(COMPOSE["services"]["lab"]["networks"])
+
+
+def test_both_services_get_the_rig_secret_from_a_docker_secret_not_a_command_line():
+    secret = COMPOSE["secrets"]["rig_secret"]
+    path = "/run/secrets/rig_secret"
+    lab, rig = COMPOSE["services"]["lab"], COMPOSE["services"]["rig"]
+    assert "rig_secret" in lab["secrets"] and "rig_secret" in rig["secrets"]
+    assert lab["environment"]["VSL_LAB_RIG_SECRET_FILE"] == path
+    assert "VSL_LAB_RIG_SECRET" not in lab["environment"]  # the value itself is never inline
+    args = emulator_parser().parse_args(rig["command"][2:])
+    assert args.secret_file == path
+    # the secret's file stays out of git and out of the image
+    source = secret["file"].removeprefix("./").rstrip("/")
+    top = source.split("/")[0]
+    assert f"{top}/" in (ROOT / ".gitignore").read_text().split()
+    assert top in (ROOT / ".dockerignore").read_text().split()
 
 
 def test_lab_command_and_environment_match_the_cli_and_settings(monkeypatch):
@@ -58,13 +80,16 @@ def test_lab_command_and_environment_match_the_cli_and_settings(monkeypatch):
 
 
 def test_rig_command_is_a_valid_emulator_invocation():
-    rig_cmd = COMPOSE["services"]["rig"]["command"]
-    assert rig_cmd[:2] == ["vsl-lab", "rig-emulator"]
+    rig = COMPOSE["services"]["rig"]
+    assert rig["command"][:2] == ["vsl-lab", "rig-emulator"]
+    # the emulator's real parser: an unknown or abbreviated flag exits with status 2
+    args = emulator_parser().parse_args(rig["command"][2:])
+    assert args.host == "0.0.0.0" and args.port == int(rig["expose"][0])
     with pytest.raises(SystemExit) as exc:
-        emulator_main([*rig_cmd[2:], "--help"])  # parses, then prints help
-    assert exc.value.code == 0
-    assert int(_option(rig_cmd, "--port")) == int(
-        COMPOSE["services"]["rig"]["ports"][0].split(":")[-1])
+        emulator_parser().parse_args([*rig["command"][2:], "--no-such-flag"])
+    assert exc.value.code == 2
+    with pytest.raises(SystemExit):
+        emulator_parser().parse_args(["--secret", "a-secret-on-the-command-line"])
 
 
 def test_dockerfile_installs_the_project_and_finds_its_migrations():

@@ -80,9 +80,26 @@ class RawClient:
     def __init__(self, port: int, timeout_s: float = 5.0) -> None:
         self.sock = socket.create_connection(("127.0.0.1", port), timeout=timeout_s)
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
 
     def send(self, message: dict[str, Any]) -> None:
-        self.sock.sendall(frame(message))
+        self.send_raw(frame(message))
+
+    def send_raw(self, data: bytes) -> None:
+        with self._lock:
+            self.sock.sendall(data)
+
+    def start_heartbeats(self) -> None:
+        """Heartbeats every 20 ms from a thread (whole frames) until :meth:`close`."""
+        def beat() -> None:
+            while not self._closed.wait(0.02):
+                try:
+                    self.send({"type": "heartbeat", "t": time.time()})
+                except OSError:
+                    return
+
+        threading.Thread(target=beat, daemon=True).start()
 
     def read(self) -> dict[str, Any]:
         return recv_frame(self.sock)
@@ -115,7 +132,9 @@ class RawClient:
         return answer
 
     def close(self) -> None:
-        self.sock.close()
+        self._closed.set()
+        with self._lock:
+            self.sock.close()
 
 
 class Emulator:

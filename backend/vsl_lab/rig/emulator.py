@@ -117,7 +117,8 @@ class RigEmulator:
             client_nonce, device_nonce = self._authenticate(reader, writer, addr)
         except (Refused, ProtocolError, ConnectionError, OSError) as exc:
             code = exc.code if isinstance(exc, Refused) else "protocol"
-            log.warning("refused %s (%s): %s", addr, code, exc)
+            quiet = isinstance(exc, ConnectionError) and reader.pending_bytes == 0
+            (log.info if quiet else log.warning)("refused %s (%s): %s", addr, code, exc)
             self._try_send(writer, {"type": "error", "code": code, "message": str(exc)})
             self._end(conn, reader)
             return
@@ -327,6 +328,7 @@ def _shutdown(conn: socket.socket) -> None:
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vsl-lab rig-emulator", description="The device side of the rig bridge, emulated.",
+        allow_abbrev=False,
         epilog=f"The shared secret comes from --secret-file, ${SECRET_FILE_ENV} or ${SECRET_ENV} "
                "(never from the command line); the emulator does not start without one.")
     p.add_argument("--host", default="127.0.0.1")
