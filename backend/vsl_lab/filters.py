@@ -128,12 +128,19 @@ def _condition(fk: str, field: str, fpos: int, ok: str, op: str, opos: int, vk: 
     return getattr(column, _OPS[op])(value)
 
 
+def to_utc_naive(t: datetime) -> datetime:
+    """``t`` as naive UTC, as stored; ``OverflowError`` if UTC leaves years 1–9999."""
+    return t.replace(tzinfo=None) if t.tzinfo is None else t.astimezone(UTC).replace(tzinfo=None)
+
+
 def parse_time(value: str, pos: int = 0) -> datetime:
     try:
-        t = datetime.fromisoformat(value)
+        return to_utc_naive(datetime.fromisoformat(value))
     except ValueError as exc:
         raise _error(f"expected an ISO 8601 time at position {pos}, got {value!r}") from exc
-    return t.replace(tzinfo=None) if t.tzinfo is None else t.astimezone(UTC).replace(tzinfo=None)
+    except OverflowError as exc:
+        raise _error(f"the time {value!r} at position {pos} is outside years 1–9999 in UTC; "
+                     "use a time from 0001-01-02 to 9999-12-30") from exc
 
 
 def sort_key(text: str) -> tuple[str, bool]:

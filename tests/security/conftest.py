@@ -35,8 +35,9 @@ def serve(tmp_path: Path) -> Iterator[Callable[..., ServerProcess]]:
 def raw_request(port: int, head: bytes, pieces: Iterable[bytes] = (),
                 pause_s: float = 0.0, timeout_s: float = 30.0) -> tuple[int, bytes]:
     """Send ``head`` and then each of ``pieces`` (in separate TCP segments, ``pause_s`` apart)
-    while a thread reads the answer; returns its status and bytes. Sending stops quietly if
-    the server closes the connection (as it should after refusing a body)."""
+    while a thread reads the answer until the server closes the connection (send
+    ``Connection: close``); returns its status and body. Sending stops quietly if the server
+    closes the connection early (as it should after refusing a body)."""
     sock = socket.create_connection(("127.0.0.1", port), timeout=timeout_s)
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     received = bytearray()
@@ -58,11 +59,7 @@ def raw_request(port: int, head: bytes, pieces: Iterable[bytes] = (),
             sock.sendall(piece)
     except OSError:  # refused mid-body: the connection was closed or reset
         pass
-    try:
-        sock.shutdown(socket.SHUT_WR)
-    except OSError:
-        pass
-    reader.join(timeout_s)
+    reader.join(timeout_s)  # (no half-close: uvicorn takes EOF for a full close)
     sock.close()
     text = bytes(received)
     assert text.startswith(b"HTTP/1.1 "), text[:200]

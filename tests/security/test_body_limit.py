@@ -19,7 +19,7 @@ BIG = json.dumps({"kind": "impact"}).encode() + b" " * (4 * LIMIT)
 
 def _head(path: str, *extra: str) -> bytes:
     lines = [f"POST {path} HTTP/1.1", "Host: 127.0.0.1", f"Authorization: Bearer {ADMIN}",
-             "Content-Type: application/json", *extra]
+             "Content-Type: application/json", "Connection: close", *extra]
     return ("\r\n".join(lines) + "\r\n\r\n").encode()
 
 

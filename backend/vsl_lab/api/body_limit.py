@@ -83,11 +83,16 @@ class BodyLimit:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        framed = False  # without Content-Length or Transfer-Encoding there is no body
         for name, value in scope.get("headers", ()):
             if name == b"content-length" and value.strip().isdigit() and \
                     int(value) > self.max_bytes:
                 await _answer(send, 413, *self._too_large())
                 return
+            framed = framed or name in (b"content-length", b"transfer-encoding")
+        if not framed:
+            await self.app(scope, receive, send)
+            return
         chunks, size = [], 0
         while True:
             message = await receive()

@@ -1,11 +1,12 @@
-"""Engine and sessions: SQLite in WAL mode, foreign keys on, a busy timeout."""
+"""Engine and sessions: SQLite in WAL mode, foreign keys on, a busy timeout, and write
+transactions that take the write lock when they begin."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy import Connection, Engine, create_engine, event, text
+from sqlalchemy.orm import Session, SessionTransaction, SessionTransactionOrigin, sessionmaker
 
 BUSY_TIMEOUT_MS = 10_000
 
@@ -40,7 +41,35 @@ def make_engine(url: str, busy_timeout_ms: int = BUSY_TIMEOUT_MS,
 
 
 def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
-    return sessionmaker(bind=engine, expire_on_commit=False)
+    """Sessions; ``factory.begin()`` is a write transaction, ``factory()`` a read.
+
+    On SQLite a write transaction starts with ``BEGIN IMMEDIATE``: it takes the database's
+    write lock before its first read (waiting up to the busy timeout), so read-then-write
+    changes such as "append after the last queue position" are serialised, and a stale read
+    snapshot can never make a write fail. Reads (autobegun sessions) take no lock. Other
+    dialects begin as usual; services that need the same guarantee there lock explicitly
+    (see :func:`lock_table`).
+    """
+    factory = sessionmaker(bind=engine, expire_on_commit=False)
+    event.listen(factory, "after_begin", _begin_immediate)
+    return factory
+
+
+def _begin_immediate(session: Session, transaction: SessionTransaction,
+                     connection: Connection) -> None:
+    if (connection.dialect.name == "sqlite" and transaction.parent is None
+            and transaction.origin is SessionTransactionOrigin.BEGIN):
+        # pysqlite has not begun yet (it would only before the first INSERT/UPDATE)
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+
+def lock_table(session: Session, table: str) -> None:
+    """Serialise write transactions on ``table`` until commit: a no-op on SQLite, where a
+    write transaction already holds the database's write lock; ``LOCK TABLE`` on PostgreSQL.
+    """
+    dialect = session.get_bind().dialect.name
+    if dialect == "postgresql":
+        session.execute(text(f'LOCK TABLE "{table}" IN SHARE ROW EXCLUSIVE MODE'))
 
 
 def backup(url: str, destination: str) -> int:

@@ -1,4 +1,9 @@
-"""The persistent FIFO queue: submit, cancel, move, pause, clear; each change one transaction."""
+"""The persistent FIFO queue: submit, cancel, move, pause, clear; each change one transaction.
+
+Queued items hold the positions 1..N without gaps or repeats, also under concurrent calls:
+every change is a write transaction (``factory.begin()``), which on SQLite holds the write
+lock from its start (``db.engine.make_sessionmaker``) and elsewhere locks the queue table.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +13,7 @@ from typing import Any
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
+from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import FINISHED_STATES, KeyValue, QueueItem, utcnow
 from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RigLimits
@@ -32,6 +38,7 @@ def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec
         check_spec(spec, limits, hic_max, prefix=f"items.{i}." if batch else "", bounds=bounds)
     batch_id = str(uuid.uuid4()) if batch else None
     with factory.begin() as session:
+        lock_table(session, QueueItem.__tablename__)
         last = session.scalar(select(func.max(QueueItem.position))
                               .where(QueueItem.state == "queued")) or 0
         items = [QueueItem(position=last + 1 + i, state="queued", kind=spec.kind,
@@ -69,6 +76,7 @@ def history(session: Session, limit: int, before_id: int | None) -> list[QueueIt
 
 
 def _renumber(session: Session) -> None:
+    lock_table(session, QueueItem.__tablename__)
     queued = session.scalars(select(QueueItem).where(QueueItem.state == "queued")
                              .order_by(QueueItem.position, QueueItem.id))
     for i, item in enumerate(queued, start=1):
@@ -77,6 +85,7 @@ def _renumber(session: Session) -> None:
 
 def cancel(factory: sessionmaker[Session], bus: EventBus, item_id: int, actor: str) -> QueueItem:
     with factory.begin() as session:
+        lock_table(session, QueueItem.__tablename__)
         item = get(session, item_id)
         if item.state != "queued":
             raise Conflict(f"item {item_id} is {item.state}; only queued items can be cancelled"
@@ -96,6 +105,7 @@ def move(factory: sessionmaker[Session], bus: EventBus, item_id: int, position: 
         raise Invalid(f"position must be ≥ 1, got {position}",
                       [{"path": "position", "message": "an integer ≥ 1"}])
     with factory.begin() as session:
+        lock_table(session, QueueItem.__tablename__)
         item = get(session, item_id)
         if item.state != "queued":
             raise Conflict(f"item {item_id} is {item.state}; only queued items can be moved")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import math
 import re
 from datetime import datetime
 from typing import Any
@@ -30,18 +31,40 @@ def _encode_cursor(value: Any, run_id: int) -> str:
     return base64.urlsafe_b64encode(raw).decode()
 
 
-def _decode_cursor(cursor: str) -> tuple[Any, int]:
+def _cursor_value(value: Any, field: str) -> Any:
+    """The cursor's sort value, checked against the type of the field sorted by."""
+    if value is None:
+        return None
+    if field in filters.TIME:
+        if not isinstance(value, dict) or not isinstance(value.get("t"), str):
+            raise TypeError("a time cursor holds {'t': iso}")
+        return filters.to_utc_naive(datetime.fromisoformat(value["t"]))
+    if field in filters.TEXT:
+        if not isinstance(value, str):
+            raise TypeError("a text cursor holds a string")
+        value.encode("utf-8")  # lone surrogates cannot be compared with stored text
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError("a number cursor holds a number")
+    if not math.isfinite(value) or abs(value) > 2**62:
+        raise ValueError("out of range")
+    return value
+
+
+def _decode_cursor(cursor: str, field: str) -> tuple[Any, int]:
     try:
         data = json.loads(base64.urlsafe_b64decode(cursor.encode()))
-        value, run_id = data["v"], int(data["id"])
-        if not 0 <= run_id <= 2**62 or (isinstance(value, int) and abs(value) > 2**62):
-            raise ValueError("out of range")
-        if isinstance(value, dict):
-            value = datetime.fromisoformat(value["t"])
-        return value, run_id
-    except (ValueError, KeyError, TypeError) as exc:
-        raise Invalid("cursor is not one this server issued; start again without it",
-                      [{"path": "cursor", "message": "a next_cursor from a previous page"}]
+        if not isinstance(data, dict):
+            raise TypeError("a cursor is an object")
+        run_id = data["id"]
+        if isinstance(run_id, bool) or not isinstance(run_id, int) or \
+                not 0 <= run_id <= 2**62:
+            raise ValueError("id out of range")
+        return _cursor_value(data["v"], field), run_id
+    except (ValueError, KeyError, TypeError, OverflowError, RecursionError) as exc:
+        raise Invalid("cursor is not one this server issued for this sort; start again "
+                      "without it", [{"path": "cursor",
+                                      "message": "a next_cursor from the previous page"}]
                       ) from exc
 
 
@@ -84,12 +107,12 @@ def list_runs(session: Session, filter_text: str, sort: str, limit: int,
     total = session.scalar(select(func.count()).select_from(base.subquery())) or 0
     by_id = [Run.id.desc() if desc else Run.id.asc()]
     if name == "id":
-        run_id = _decode_cursor(cursor)[1] if cursor else None
+        run_id = _decode_cursor(cursor, name)[1] if cursor else None
         where = Run.id.is_not(None) if run_id is None else (
             Run.id < run_id if desc else Run.id > run_id)
         parts: list[tuple[ColumnElement[bool], list[Any]]] = [(where, by_id)]
     else:
-        parts = _segments(column, desc, _decode_cursor(cursor) if cursor else None)
+        parts = _segments(column, desc, _decode_cursor(cursor, name) if cursor else None)
     rows: list[Run] = []
     for where, order in parts:
         if len(rows) > limit:
@@ -143,9 +166,34 @@ def annotate(factory: sessionmaker[Session], run_id: int, tags: list[str] | None
     return run
 
 
+def _index(x: float, n: int, up: bool) -> int:
+    """A sample index from a (possibly huge or infinite) float, rounded and clipped to [0, n]."""
+    x = min(max(x, 0.0), float(n))
+    return int(math.ceil(x) if up else math.floor(x))
+
+
+def _check_size(n_rows: int, n_channels: int, decimate: int, max_values: int,
+                fmt: str) -> None:
+    n_out = -(-n_rows // decimate)
+    values = n_out * (n_channels + 1)
+    if values <= max_values:
+        return
+    need = -(-n_rows // max(1, max_values // (n_channels + 1)))
+    other = " or format=npz, which allows more" if fmt == "json" else ""
+    raise Invalid(f"that is {n_out} samples × {n_channels} channels (+ time) = {values} values, "
+                  f"more than one {fmt} answer may hold ({max_values}); use decimate={need} "
+                  f"or more, a shorter t_start–t_end range, fewer channels{other}",
+                  [{"path": "decimate", "message": f"≥ {need} for this range and channels"}])
+
+
 def series(session: Session, run_id: int, channels: list[str] | None, t_start: float | None,
-           t_end: float | None, decimate: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Time [s] and the chosen channels of a run, over [t_start, t_end], every decimate-th."""
+           t_end: float | None, decimate: int, max_values: int = MAX_SERIES_VALUES,
+           fmt: str = "json") -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Time [s] and the chosen channels of a run, over [t_start, t_end], every decimate-th.
+
+    At most ``max_values`` values (samples × (channels + 1)) are returned, else ``Invalid``
+    says which decimate would do; memory stays within the answer and one chunk.
+    """
     run = get_run(session, run_id)
     names = list(run.channels)
     chosen = names if not channels else channels
@@ -155,19 +203,16 @@ def series(session: Session, run_id: int, channels: list[str] | None, t_start: f
                       [{"path": "channels", "message": f"any of {names}"}])
     if decimate < 1:
         raise Invalid("decimate must be ≥ 1", [{"path": "decimate", "message": "integer ≥ 1"}])
+    if t_start is not None and t_end is not None and t_end < t_start:
+        raise Invalid("t_end must be ≥ t_start", [{"path": "t_end", "message": "≥ t_start"}])
     fs = run.sample_rate_hz or 1.0
     # samples sit on a grid of 1/fs; impact records start before the contact (t0_s < 0)
     offset = round(float((run.metrics_extra or {}).get("t0_s", 0.0)) * fs)
-    i0 = 0 if t_start is None else max(0, int(np.ceil(t_start * fs - offset - 1e-9)))
-    i1 = run.n_samples if t_end is None else min(run.n_samples,
-                                                 int(np.floor(t_end * fs - offset + 1e-9)) + 1)
-    if t_start is not None and t_end is not None and t_end < t_start:
-        raise Invalid("t_end must be ≥ t_start", [{"path": "t_end", "message": "≥ t_start"}])
-    n_out = max(0, -(-(i1 - i0) // decimate))
-    if n_out * (len(chosen) + 1) > MAX_SERIES_VALUES:
-        raise Invalid(f"that is {n_out} samples × {len(chosen)} channels; ask for fewer channels, "
-                      "a shorter range or a larger decimate",
-                      [{"path": "decimate", "message": "larger"}])
+    n = run.n_samples
+    i0 = 0 if t_start is None else _index(t_start * fs - offset - 1e-9, n, up=True)
+    i1 = n if t_end is None else _index(t_end * fs - offset + 1e-9 + 1, n, up=False)
+    i1 = max(i0, i1)
+    _check_size(i1 - i0, len(chosen), decimate, max_values, fmt)
     cols = [names.index(c) for c in chosen]
     blocks = []
     if i1 > i0:
@@ -175,11 +220,13 @@ def series(session: Session, run_id: int, channels: list[str] | None, t_start: f
             RunChunk.run_id == run_id, RunChunk.start_index < i1,
             RunChunk.start_index + RunChunk.n > i0).order_by(RunChunk.seq))
         for ch in chunks:
-            data = decode_chunk(ch.data, ch.n, len(names))
             lo, hi = max(i0, ch.start_index), min(i1, ch.start_index + ch.n)
-            blocks.append(data[lo - ch.start_index:hi - ch.start_index, cols])
+            first = i0 + -(-(lo - i0) // decimate) * decimate  # the first kept index ≥ lo
+            if first >= hi:
+                continue
+            data = decode_chunk(ch.data, ch.n, len(names))
+            blocks.append(data[first - ch.start_index:hi - ch.start_index:decimate, cols])
     data = np.concatenate(blocks) if blocks else np.zeros((0, len(cols)), dtype=np.float32)
-    data = data[::decimate]
     t = (offset + i0 + decimate * np.arange(data.shape[0])) / fs
     return t, {c: data[:, k] for k, c in enumerate(chosen)}
 

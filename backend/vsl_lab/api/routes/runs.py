@@ -51,7 +51,7 @@ def annotate(run_id: Id, body: RunAnnotation, lab: LabDep, who: Operator) -> Run
 
 @router.get("/{run_id}/series", response_model=SeriesJson,
             responses={200: {"content": {"text/csv": {}, "application/octet-stream": {}}}})
-def series(run_id: Id, session: SessionDep, _: Viewer,
+def series(run_id: Id, session: SessionDep, lab: LabDep, _: Viewer,
            channels: str | None = Query(None, max_length=2000,
                                         description="comma-separated; all by default"),
            format: Literal["json", "csv", "npz"] = "json",
@@ -59,7 +59,9 @@ def series(run_id: Id, session: SessionDep, _: Viewer,
            t_end: float | None = Query(None, allow_inf_nan=False),
            decimate: int = Query(1, ge=1, le=1_000_000)) -> SeriesJson | Response:
     chosen = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
-    t, data = runs.series(session, run_id, chosen, t_start, t_end, decimate)
+    bound = (lab.settings.series_max_values_json if format == "json"
+             else lab.settings.series_max_values_binary)
+    t, data = runs.series(session, run_id, chosen, t_start, t_end, decimate, bound, format)
     if format == "csv":
         return Response(runs.series_csv(t, data), media_type="text/csv", headers={
             "Content-Disposition": f'attachment; filename="run-{run_id}.csv"'})
