@@ -24,6 +24,7 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vsl._jit import njit
 from vsl._validate import check_finite, check_positive, finite_array
 
 FloatArray = NDArray[np.float64]
@@ -43,6 +44,9 @@ class Profile(IntEnum):
     """Both VC and AC reached (eqs. 83–86)."""
 
 
+_PROFILES = {p.value: p for p in Profile}
+
+
 def _check_limits(v_max: ArrayLike, a_max: ArrayLike, j_max: ArrayLike) -> tuple[FloatArray, ...]:
     out = []
     for name, value in (("v_max", v_max), ("a_max", a_max), ("j_max", j_max)):
@@ -55,33 +59,43 @@ def _check_limits(v_max: ArrayLike, a_max: ArrayLike, j_max: ArrayLike) -> tuple
     return tuple(out)
 
 
-def _phase_times(
-    distance: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """T_j, T_a, T_v and peak speed for |distance| (vectorised)."""
-    d = np.abs(distance)
-    # acceleration phase to reach VC
-    ta_v = np.maximum(v / a - a / j, 0.0)
-    tj_v = np.where(v * j <= a * a, np.sqrt(v / j), a / j)
+@njit
+def _plan(distance, v, a, j):
+    """T_j, T_a, T_v, peak speed and profile number (1–4) for one move (the module's closed
+    form; the single and the batch API both call this)."""
+    d = abs(distance)
+    if d == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 1
+    # acceleration phase that reaches VC
+    if v * j <= a * a:
+        tj_v, ta_v = np.sqrt(v / j), 0.0
+    else:
+        tj_v, ta_v = a / j, v / a - a / j
     d_reach_v = v * (2.0 * tj_v + ta_v)
-    cruise = d >= d_reach_v
-    # VC not reached: peak speed from D = v_p (2 T_j + T_a)
-    d_no_plateau = 2.0 * a**3 / (j * j)
-    vp_1 = np.cbrt(d * d * j / 4.0)  # eq. (74): T = 4 (D/2JC)^(1/3)
-    vp_2 = 0.5 * a * (-a / j + np.sqrt((a / j) ** 2 + 4.0 * d / a))
-    vp = np.where(cruise, v, np.where(d <= d_no_plateau, vp_1, vp_2))
-    tj = np.where(vp * j <= a * a, np.sqrt(vp / j), a / j)
-    ta = np.maximum(vp / a - tj, 0.0) * (vp * j > a * a)
-    tv = np.where(cruise, (d - d_reach_v) / v, 0.0)
-    return tj, ta, tv, vp
-
-
-def _profiles(vp: FloatArray, tj: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray,
-              distance: FloatArray) -> NDArray[np.int64]:
+    if d >= d_reach_v:  # VC reached: cruise
+        vp, tj, ta, tv = v, tj_v, ta_v, (d - d_reach_v) / v
+    else:  # VC not reached: the peak speed solves D = v_p (2 T_j + T_a)
+        tv = 0.0
+        if d <= 2.0 * a**3 / (j * j):
+            vp = np.cbrt(d * d * j / 4.0)  # eq. (74): T = 4 (D/2JC)^(1/3)
+        else:
+            vp = 0.5 * a * (-a / j + np.sqrt((a / j) ** 2 + 4.0 * d / a))
+        if vp * j <= a * a:
+            tj, ta = np.sqrt(vp / j), 0.0
+        else:
+            tj, ta = a / j, max(vp / a - a / j, 0.0)
     vel = vp >= v * (1.0 - _REACHED_RTOL)
     acc = j * tj >= a * (1.0 - _REACHED_RTOL)
-    kind = np.where(vel, np.where(acc, 4, 3), np.where(acc, 2, 1))
-    return np.where(distance == 0, 1, kind).astype(np.int64)
+    kind = (4 if acc else 3) if vel else (2 if acc else 1)
+    return tj, ta, tv, vp, kind
+
+
+@njit
+def _plan_many(d, v, a, j, duration, kind):
+    for i in range(d.shape[0]):
+        tj, ta, tv, _, k = _plan(d[i], v[i], a[i], j[i])
+        duration[i] = 4.0 * tj + 2.0 * ta + tv
+        kind[i] = k
 
 
 def plan_durations(
@@ -89,14 +103,17 @@ def plan_durations(
 ) -> tuple[FloatArray, NDArray[np.int64]]:
     """Batch form: durations [s] and profile numbers (1–4) of many rest-to-rest moves.
 
-    All arguments broadcast against each other; no Python loop runs over the elements.
+    All arguments broadcast against each other; the loop over the elements is compiled.
     """
     d = finite_array("distance_rad", distance_rad)
     v, a, j = _check_limits(v_max, a_max, j_max)
     d, v, a, j = np.broadcast_arrays(d, v, a, j)
-    tj, ta, tv, vp = _phase_times(d, v, a, j)
-    duration = np.where(d == 0, 0.0, 4.0 * tj + 2.0 * ta + tv)
-    return duration, _profiles(vp, tj, v, a, j, d)
+    shape = d.shape
+    flat = [np.ascontiguousarray(x, dtype=np.float64).ravel() for x in (d, v, a, j)]
+    duration = np.empty(flat[0].shape[0])
+    kind = np.empty(flat[0].shape[0], dtype=np.int64)
+    _plan_many(*flat, duration, kind)
+    return duration.reshape(shape), kind.reshape(shape)
 
 
 @dataclass(frozen=True)
@@ -196,12 +213,8 @@ def plan_rest_to_rest(
     v = check_positive("v_max", v_max)
     a = check_positive("a_max", a_max)
     j = check_positive("j_max", j_max)
-    tj, ta, tv, vp = (float(x) for x in _phase_times(np.array(d), np.array(v), np.array(a),
-                                                     np.array(j)))
-    if d == 0:
-        tj = ta = tv = vp = 0.0
-    kind = Profile(int(_profiles(np.array(vp), np.array(tj), np.array(v), np.array(a),
-                                 np.array(j), np.array(d))))
+    tj, ta, tv, vp, number = _plan(d, v, a, j)
+    kind = _PROFILES[number]
     s = 1.0 if d >= 0 else -1.0
     return Trajectory(
         start_rad=float(start_rad),
