@@ -4,22 +4,26 @@ The arm, under PDESODF with the paper's gains, cruises at the impact speed into 
 head on a 10 N·m/rad neck; a 5 N contact force cuts the motor torque after 1 ms. CSL holds
 K_max = 3900 N/m, VSL is scheduled by eq. (88) (K_min at the cruise speed). Prints HIC15, the
 first phase's HIC15, peak force and head acceleration over a speed sweep, saves figures like
-Figs. 15–18, and optionally fits eqs. (59)–(61) to the simulation (--fit) and shows how the
+Figs. 15–18, and optionally: searches the contact parameters that reproduce the paper's
+qualitative findings (--calibrate: the contact laws are a calibration, not a measurement), fits
+eqs. (59)–(61) to the simulation with η's profile of misfit (--fit), and shows how the
 conclusions move with the assumed contact and rig parameters (--sensitivity).
 
-Run:  python experiments/02_impact_test.py [--out DIR] [--fit] [--sensitivity]
+Run:  python experiments/02_impact_test.py [--out DIR] [--calibrate] [--fit] [--sensitivity]
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
+import math
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import brentq
 
-from vsl.contact import CONTACTS
+from _impact_calibration import calibrate, findings
+from vsl.contact import CONTACTS, ContactLaw, HeadParams
 from vsl.impact import ImpactExperiment, ImpactResult, simulate_impacts
 from vsl.params import RigParams
 from vsl.safety import SafetyModel, hic15_mass_spring_mass, tip_masses
@@ -82,7 +86,7 @@ def figures(results: dict[tuple[str, str], list[ImpactResult]], out: Path) -> li
         ax[0, col].set_ylabel("contact force F [N]")
         ax[1, col].set_ylabel("head acceleration [g]")
         ax[1, col].set_xlabel("time from first contact t [ms]")
-        ax[0, col].set_xlim(-2, 60 if cov == "foam" else 40)
+        ax[0, col].set_xlim(-2, 80 if cov == "foam" else 40)
         for a in ax[:, col]:
             a.grid(alpha=0.3)
             a.legend()
@@ -112,60 +116,193 @@ def figures(results: dict[tuple[str, str], list[ImpactResult]], out: Path) -> li
     return paths
 
 
-def fit_eq_60(params: RigParams, covering: str, speed: float = 0.5) -> tuple[float, float, float]:
-    """Fit K_C and η of eqs. (59)–(61) to simulated first-phase HIC over the stiffness range."""
-    ks = np.array([165.5, 300.0, 600.0, 1000.0, 2000.0, 3900.0])
+FIT_STIFFNESSES_N_PER_M = (165.5, 300.0, 600.0, 1000.0, 2000.0, 3900.0)
+FIT_SPEED_M_S = 0.5
+ETA_TOLERANCE = 0.01
+"""Largest misfit [-] of eq. (61) to the simulation for which an η counts as fitting: the
+simulated HIC itself moves by up to 0.5 % when the plant rate is quadrupled."""
+
+
+@dataclass(frozen=True)
+class FitData:
+    """Simulated first-phase HIC15 over the link stiffness range, at one speed."""
+
+    k_link_n_per_m: np.ndarray
+    hic15: np.ndarray
+    pulse_s: np.ndarray
+    """Duration T of each first phase [s]: eq. (59) holds only while the half-sine's best
+    window, 0.67023·T (NOTES.md), is ≤ 15 ms."""
+    speed_m_s: float
+
+
+def fit_data(params: RigParams, covering: str, speed: float = FIT_SPEED_M_S) -> FitData:
+    ks = np.array(FIT_STIFFNESSES_N_PER_M)
     exps = [ImpactExperiment(link_mode="CSL", covering=covering, impact_speed_m_s=speed,
                              k_min_n_per_m=min(140.0, k), k_max_n_per_m=k) for k in ks]
-    sim = np.array([r.metrics.hic15_first_phase for r in simulate_impacts(exps, params)])
+    res = simulate_impacts(exps, params)
+    return FitData(ks, np.array([r.metrics.hic15_first_phase for r in res]),
+                   np.array([r.metrics.first_phase_duration_s for r in res]), speed)
+
+
+def fit_k_c(data: FitData, eta: float, m_end: float, m_rot: float) -> tuple[float, float]:
+    """For a given η, the K_C of eq. (61) that minimises the largest relative misfit; both.
+
+    HIC ∝ K_C^¾, so scaling K_C scales every prediction alike: the minimax factor is closed.
+    """
+    m_r = m_end + data.k_link_n_per_m / (data.k_link_n_per_m + eta) * m_rot  # eq. (60)
+    ref = np.array([hic15_mass_spring_mass(1e5, 2.5, float(m), data.speed_m_s) for m in m_r])
+    ratio = ref / data.hic15
+    scale = 2.0 / (ratio.max() + ratio.min())
+    misfit = (ratio.max() - ratio.min()) / (ratio.max() + ratio.min())
+    return float(1e5 * scale ** (4 / 3)), float(misfit)
+
+
+def eta_profile(data: FitData, m_end: float, m_rot: float,
+                etas: np.ndarray) -> list[tuple[float, float, float]]:
+    """(η, K_C, misfit) for each η: the profile of eq. (61)'s misfit over η."""
+    return [(float(eta), *fit_k_c(data, float(eta), m_end, m_rot)) for eta in etas]
+
+
+def allowed_speed_m_s(params: RigParams, hic_max: float, k_min: float) -> float:
+    """The impact speed at which the simulated HIC15 (whole record) reaches ``hic_max``, for a
+    link whose stiffness at cruise is K_min (VSL by eq. 88; CSL if K_min is the rig's K_max)."""
+
+    def excess(v: float) -> float:
+        exp = (ImpactExperiment(link_mode="VSL", impact_speed_m_s=v, k_min_n_per_m=k_min)
+               if k_min < 3900.0 else
+               ImpactExperiment(link_mode="CSL", impact_speed_m_s=v, k_max_n_per_m=k_min))
+        return math.log(simulate_impacts([exp], params)[0].metrics.hic15 / hic_max)
+
+    return float(brentq(excess, 0.2, 0.6, xtol=2e-4))
+
+
+def eq59_validity(data: FitData, k_c: float, neck_n_per_m: float) -> str | None:
+    """Why eq. (59) does not describe these impacts, or None if it does."""
+    reasons = []
+    window = 0.67023 * np.max(data.pulse_s)
+    if window > 0.015:
+        reasons.append(f"the pulse lasts up to {np.max(data.pulse_s) * 1e3:.0f} ms, so its best "
+                       f"HIC window would be {window * 1e3:.0f} ms > 15 ms")
+    if neck_n_per_m > 0.1 * k_c:
+        reasons.append(f"the neck ({neck_n_per_m:.0f} N/m) is not much softer than the contact "
+                       f"(K_C ≈ {k_c:.0f} N/m), while eq. 59 assumes a free head")
+    return "; ".join(reasons) or None
+
+
+def eta_lower_bound(data: FitData, m_end: float, m_rot: float, lo: float, hi: float) -> float:
+    """The η between ``lo`` (misfit > tolerance) and ``hi`` (≤) where the misfit crosses it."""
+    def gap(log_eta: float) -> float:
+        return fit_k_c(data, math.exp(log_eta), m_end, m_rot)[1] - ETA_TOLERANCE
+
+    return math.exp(brentq(gap, math.log(lo), math.log(hi), xtol=1e-3))
+
+
+def report_fit(params: RigParams, hic_max: float = 0.01) -> str:
     m_end, m_rot = tip_masses(params)
+    neck = HeadParams().translational_stiffness_n_per_m
+    etas = np.logspace(2, 10, 17)
+    out = [f"Eqs. (59)–(61) fitted to the simulated first phase at {FIT_SPEED_M_S} m/s over "
+           f"K_L = 165.5–3900 N/m (M_end = {m_end:.4f} kg, M_rot = {m_rot:.4f} kg):"]
+    base = SafetyModel()
+    lab = base.velocity_limit_rad_s(hic_max, 140.0)
+    r = params.total_length_m
+    v_sim = {k: allowed_speed_m_s(params, hic_max, k) / r for k in (140.0, 3900.0)}
+    for cov in ("rigid", "foam"):
+        data = fit_data(params, cov)
+        prof = eta_profile(data, m_end, m_rot, etas)
+        best = min(prof, key=lambda p: p[2])
+        why = eq59_validity(data, best[1], neck)
+        if why is not None:
+            out.append(f"  {cov}: not shown, eq. 59 is not valid here: {why}")
+            continue
+        i = next(j for j, p in enumerate(prof) if all(q[2] <= ETA_TOLERANCE for q in prof[j:]))
+        eta_lo = eta_lower_bound(data, m_end, m_rot, prof[i - 1][0], prof[i][0])
+        out.append(f"  {cov}: best η = {best[0]:.3g} N/m, K_C = {best[1]:.4g} N/m (misfit "
+                   f"{best[2]:.2%}); η is not identifiable, only bounded: every η ≥ "
+                   f"{eta_lo:.3g} N/m (up to {etas[-1]:.0e}, the grid's end) fits within "
+                   f"{ETA_TOLERANCE:.0%}")
+        out.append("\n| η [N/m] | K_C fitted [N/m] | max misfit | VC(K_min 140), this fit "
+                   "[rad/s] | VC(K_min 140), SafetyModel K_C, this η [rad/s] |")
+        out.append("|---|---|---|---|---|")
+        for eta, k_c, mis in prof:
+            fitted = replace(base, contact_stiffness_n_per_m=k_c, eta_n_per_m=eta)
+            mixed = replace(base, eta_n_per_m=eta)
+            out.append(f"| {eta:.3g} | {k_c:.4g} | {mis:.2%}{' ✓' if mis <= ETA_TOLERANCE else ''}"
+                       f" | {fitted.velocity_limit_rad_s(hic_max, 140.0):.4f} | "
+                       f"{mixed.velocity_limit_rad_s(hic_max, 140.0):.4f} |")
+        in_range = [(eta_lo, fit_k_c(data, eta_lo, m_end, m_rot)[0])] + [
+            (eta, k_c) for eta, k_c, _ in prof if eta > eta_lo]
+        vcs = [replace(base, contact_stiffness_n_per_m=k_c, eta_n_per_m=eta)
+               .velocity_limit_rad_s(hic_max, 140.0) for eta, k_c in in_range]
+        ours = [replace(base, eta_n_per_m=eta).velocity_limit_rad_s(hic_max, 140.0)
+                for eta, _ in in_range]
+        out.append(f"Over η ≥ {eta_lo:.3g} N/m, VC(K_min 140) = {min(vcs):.4f}–{max(vcs):.4f} "
+                   f"rad/s with each η's K_C, {min(ours):.4f}–{max(ours):.4f} rad/s with "
+                   "SafetyModel's K_C.")
+    out.append(f"\nThe lab's limit: SafetyModel().velocity_limit_rad_s({hic_max}, 140) = "
+               f"{lab:.4f} rad/s (K_C = {base.contact_stiffness_n_per_m:.4g} N/m, "
+               f"η = {base.eta_n_per_m:.3g} N/m).")
+    for k, vc in v_sim.items():
+        limit = base.velocity_limit_rad_s(hic_max, k)
+        out.append(f"Simulated impacts reach HIC15 = {hic_max} at VC = {vc:.4f} rad/s with "
+                   f"K_min = {k:g} N/m; eq. (62) with SafetyModel gives {limit:.4f} rad/s "
+                   f"({'safe' if limit <= vc else 'UNSAFE'}; the supervisor's trip at +5 %, "
+                   f"{limit * 1.05:.4f} rad/s, is {'below' if limit * 1.05 <= vc else 'ABOVE'}"
+                   " it).")
+    return "\n".join(out)
 
-    def model(x: np.ndarray) -> np.ndarray:
-        k_c, eta = np.exp(x)
-        m_r = m_end + ks / (ks + eta) * m_rot
-        return np.array([hic15_mass_spring_mass(k_c, 2.5, float(mr), speed) for mr in m_r])
 
-    fit = least_squares(lambda x: np.log(model(x)) - np.log(sim), x0=[np.log(1e5), np.log(1e3)])
-    k_c, eta = np.exp(fit.x)
-    return float(k_c), float(eta), float(np.max(np.abs(model(fit.x) / sim - 1)))
+def _sensitivity_cells(res: list[ImpactResult], cov: str) -> str:
+    f = findings(res[0], res[1])
+    cells = f"{res[0].metrics.hic15:.2e} | {f.hic_ratio:.2f} | {f.force_ratio:.2f} | {f.csl_phases}"
+    if cov == "rigid":
+        cells += f" | {f.second_start_ms:.1f}" if f.csl_phases > 1 else " | —"
+    return cells
 
 
 def sensitivity(params: RigParams) -> str:
+    """The findings at 0.31 m/s when one assumption changes (— : that covering is unchanged)."""
     rows = []
+    blank = {"rigid": "— | — | — | — | —", "foam": "— | — | — | —"}
 
-    def line(label: str, p: RigParams = params, **kw: object) -> None:
-        res = sweep(p, speeds=(0.31,), **kw)
-        cells = []
-        for cov in ("rigid", "foam"):
-            c, v = res[(cov, "CSL")][0].metrics, res[(cov, "VSL")][0].metrics
-            cells.append(f"{c.hic15:.2e} | {v.hic15 / c.hic15:.2f} | "
-                         f"{v.peak_force_n / c.peak_force_n:.2f} | {len(c.phases_s)}")
-        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    def run(p: RigParams, cov: str, law: ContactLaw | None = None,
+            **kw: float) -> list[ImpactResult]:
+        return simulate_impacts([ImpactExperiment(link_mode=m, covering=cov, contact=law,
+                                                  **kw)  # type: ignore[arg-type]
+                                 for m in ("CSL", "VSL")], p)
+
+    def line(label: str, p: RigParams = params, **kw: float) -> None:
+        rows.append(f"| {label} | " + " | ".join(_sensitivity_cells(run(p, cov, **kw), cov)
+                                                 for cov in ("rigid", "foam")) + " |")
+
+    def law_line(label: str, cov: str, law: ContactLaw) -> None:
+        cells = {c: blank[c] for c in ("rigid", "foam")}
+        cells[cov] = _sensitivity_cells(run(params, cov, law), cov)
+        rows.append(f"| {label} | {cells['rigid']} | {cells['foam']} |")
 
     line("defaults")
-    for cov in ("rigid", "foam"):
+    for cov, es in (("rigid", (0.4, 0.5, 0.55, 0.6, 0.7)), ("foam", (0.1, 0.2, 0.3, 0.4))):
+        law = CONTACTS[cov]
         for f in (0.25, 4.0):
-            law = CONTACTS[cov]
-            changed = replace(law, stiffness=law.stiffness * f)
-            res = simulate_impacts([ImpactExperiment(link_mode=m, covering=cov, contact=changed)
-                                    for m in ("CSL", "VSL")], params)
-            c, v = res[0].metrics, res[1].metrics
-            rows.append(f"| {cov} contact stiffness × {f} | " + (
-                f"{c.hic15:.2e} | {v.hic15 / c.hic15:.2f} | {v.peak_force_n / c.peak_force_n:.2f}"
-                f" | {len(c.phases_s)} | — | — | — | —" if cov == "rigid" else
-                f"— | — | — | — | {c.hic15:.2e} | {v.hic15 / c.hic15:.2f} | "
-                f"{v.peak_force_n / c.peak_force_n:.2f} | {len(c.phases_s)}") + " |")
+            law_line(f"{cov} contact stiffness × {f}", cov,
+                     replace(law, stiffness=law.stiffness * f))
+        for e in es:
+            law_line(f"{cov} restitution {law.restitution:g} → {e:g}", cov,
+                     replace(law, restitution=e))
     line("hub inertia × 10 (a geared motor)", replace(params, motor_inertia_kg_m2=0.0227))
     line("detection delay 5 ms", detection_delay_s=0.005)
     line("payload 0.16 kg", replace(params, payload_mass_kg=0.16))
     head = ("| change | rigid CSL HIC15 | rigid VSL/CSL HIC | rigid VSL/CSL F | rigid CSL phases "
-            "| foam CSL HIC15 | foam VSL/CSL HIC | foam VSL/CSL F | foam CSL phases |")
-    return "\n".join([head, "|---" * 9 + "|", *rows])
+            "| rigid CSL 2nd at [ms] | foam CSL HIC15 | foam VSL/CSL HIC | foam VSL/CSL F "
+            "| foam CSL phases |")
+    return "\n".join([head, "|---" * 10 + "|", *rows])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "out")
+    parser.add_argument("--calibrate", action="store_true",
+                        help="search the contact laws that reproduce the paper's findings")
     parser.add_argument("--fit", action="store_true", help="fit K_C and η of eqs. (59)–(61)")
     parser.add_argument("--sensitivity", action="store_true",
                         help="how the conclusions move with contact and rig parameters")
@@ -178,20 +315,12 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     for path in figures(results, args.out):
         print(f"figure: {path}")
+    if args.calibrate:
+        print("\nCalibration of the contact laws to §4.3's findings at 0.31 m/s:")
+        print(calibrate(params))
     if args.fit:
-        m_end, m_rot = tip_masses(params)
-        print(f"\nEqs. (59)–(61) fitted to the simulated first phase (M_end = {m_end:.4f} kg, "
-              f"M_rot = {m_rot:.4f} kg from the PRBM):")
-        for cov in ("rigid", "foam"):
-            k_c, eta, err = fit_eq_60(params, cov)
-            print(f"  {cov:<6} K_C = {k_c:.4g} N/m, η = {eta:.4g} N/m (max misfit {err:.1%})")
-        print("VC from eq. (62) for HIC_max = 0.01 with the rigid K_C, by η "
-              "(K_min = 165.5 vs K_max = 3900 N/m):")
-        base = SafetyModel()
-        for eta in (1e2, 1e3, 1e4, base.eta_n_per_m, 1e6):
-            model = replace(base, eta_n_per_m=eta)
-            print(f"  η = {eta:8.3g} N/m: VC = {model.velocity_limit_rad_s(0.01, 165.5):.3f} "
-                  f"vs {model.velocity_limit_rad_s(0.01, 3900.0):.3f} rad/s")
+        print()
+        print(report_fit(params))
     if args.sensitivity:
         print("\nSensitivity at 0.31 m/s:")
         print(sensitivity(params))

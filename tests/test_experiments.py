@@ -1,9 +1,11 @@
-"""The numbered experiment scripts run and say what the paper says (STYLE.md, habit 12)."""
+"""The numbered experiment scripts run and print the paper's findings (STYLE.md, habit 12)."""
 
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,12 +30,56 @@ def test_01_motion_test_prints_the_table_and_saves_the_figure(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_02_impact_test_prints_the_sweep_and_saves_the_figures(tmp_path):
-    out = _run("02_impact_test.py", tmp_path)
-    rows = [line.split() for line in out.splitlines()
-            if line.startswith(("rigid ", "foam ")) and " at " not in line]
-    assert {(r[0], r[1]) for r in rows} == {("rigid", "CSL"), ("rigid", "VSL"),
-                                            ("foam", "CSL"), ("foam", "VSL")}
-    assert "VSL/CSL" in out
+@pytest.fixture(scope="module")
+def impact_run(tmp_path_factory):
+    out_dir = tmp_path_factory.mktemp("impact")
+    return _run("02_impact_test.py", out_dir, "--calibrate", "--fit", "--sensitivity"), out_dir
+
+
+def _sweep_row(out: str, covering: str, link: str, speed: float) -> dict[str, float]:
+    for line in out.splitlines():
+        cells = line.split()
+        if cells[:2] == [covering, link] and len(cells) == 10 and float(cells[2]) == speed:
+            keys = ("hic15", "hic15_first", "peak_force_n", "peak_accel_g", "first_phase_ms",
+                    "phases")
+            return dict(zip(keys, map(float, cells[3:9]), strict=True))
+    raise AssertionError(f"no {covering} {link} row at {speed} m/s in the output")
+
+
+def test_02_impact_test_shows_the_papers_findings(impact_run):
+    """CALIBRATION GUARD for the printed findings (the contact laws were tuned to produce
+    them, see vsl.contact.CONTACTS): rigid: two phases, the first ≈ 4 ms; foam: one phase;
+    VSL below CSL; the foam reduction larger than the rigid one; and the figures exist."""
+    out, out_dir = impact_run
+    rows = {(c, m): _sweep_row(out, c, m, 0.31) for c in ("rigid", "foam")
+            for m in ("CSL", "VSL")}
+    assert rows["rigid", "CSL"]["phases"] == 2
+    assert 3.0 <= rows["rigid", "CSL"]["first_phase_ms"] <= 5.0
+    assert rows["foam", "CSL"]["phases"] == rows["foam", "VSL"]["phases"] == 1
+    ratio = {c: rows[c, "VSL"]["hic15"] / rows[c, "CSL"]["hic15"] for c in ("rigid", "foam")}
+    assert ratio["rigid"] < 1.0 and ratio["foam"] < 1.0
+    assert ratio["foam"] < 0.8 * ratio["rigid"]
+    assert rows["foam", "VSL"]["peak_force_n"] < rows["foam", "CSL"]["peak_force_n"]
     for name in ("fig15_17_impact_time_series.png", "fig16_18_hic_and_force_vs_speed.png"):
-        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out_dir / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_calibration_guard_02_search_chooses_the_default_contact_laws(impact_run):
+    """CALIBRATION GUARD: the grid search of --calibrate still picks CONTACTS' values."""
+    from vsl.contact import CONTACTS
+
+    out, _ = impact_run
+    for cov in ("rigid", "foam"):
+        law = CONTACTS[cov]
+        assert (f"chosen {cov}: n = {law.exponent:g}, k = {law.stiffness:.4g} N/m^n, "
+                f"e = {law.restitution:g}") in out
+
+
+def test_02_fit_bounds_eta_keeps_the_limit_safe_and_omits_the_invalid_foam_fit(impact_run):
+    out, _ = impact_run
+    assert "η is not identifiable, only bounded" in out
+    assert "foam: not shown, eq. 59 is not valid here" in out
+    limits = [line for line in out.splitlines() if line.startswith("Simulated impacts reach")]
+    assert len(limits) == 2 and all("(safe;" in line and "is below it" in line
+                                    for line in limits)
+    assert "| rigid restitution" in out and "| foam restitution" in out  # in the sensitivity

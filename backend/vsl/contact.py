@@ -1,8 +1,11 @@
 """Contact laws, the dummy head, and the segmentation of a contact force into phases (§4.3).
 
 The paper gives the head (2.5 kg aluminium with a silicone skin, on a 10 N·m/rad neck spring,
-Table 1) but no contact parameters; the values here are assumptions, with their reasons, and
-``experiments/02_impact_test.py --sensitivity`` shows how the conclusions move with them.
+Table 1) but no contact parameters. The contact laws of :data:`CONTACTS` are therefore a
+CALIBRATION, not a measurement: ``experiments/02_impact_test.py --calibrate`` searches a grid of
+(k, n, e) for the laws under which the simulation shows what §4.3 reports, and
+``--sensitivity`` shows how the conclusions move away from them. Tests that check those
+findings with these laws are regression guards of the calibration, not validations.
 """
 
 from __future__ import annotations
@@ -84,18 +87,37 @@ def _alpha(restitution: float) -> float:
 
 CONTACTS: dict[str, ContactLaw] = {
     "rigid": ContactLaw(
-        stiffness=8.0e6, exponent=1.5, restitution=0.6,
-        description="bare arm on the head's silicone skin: Hertzian (a rounded aluminium "
-        "payload on a few mm of silicone over aluminium). k is chosen so that the first contact "
-        "at 0.31 m/s lasts about 4 ms, the paper's measured first phase; e = 0.6 for silicone.",
+        stiffness=1.0e7, exponent=1.5, restitution=0.45,
+        description="bare arm on the head's silicone skin: Hertzian (n = 1.5, a rounded "
+        "aluminium payload on a few mm of silicone over aluminium). CALIBRATION, not a "
+        "measurement: k and e were chosen by the grid search of `experiments/02_impact_test.py "
+        "--calibrate` as the most robust law that reproduces the paper's rigid impact at "
+        "0.31 m/s (two phases, the first ≈ 4 ms, the second ≈ 10 ms after contact, VSL ≈ CSL "
+        "in the first and lower in the second). e = 0.45 lies in the range of silicone "
+        "(0.4–0.7); the second phase exists only for e ≈ 0.4–0.5.",
     ),
     "foam": ContactLaw(
-        stiffness=3000.0, exponent=1.0, restitution=0.2,
-        description="foam pad on the arm: a linear spring of 3000 N/m (≈ 20 mm of soft "
-        "polyurethane foam under a 30 mm contact patch) with heavy loss, e = 0.2. Chosen so "
-        "that impacts below about 0.3 m/s barely reach the 5 N threshold, as the paper says.",
+        stiffness=1500.0, exponent=1.0, restitution=0.35,
+        description="foam pad on the arm: a linear spring (n = 1, ≈ 20 mm of soft "
+        "polyurethane foam) with heavy loss. CALIBRATION, not a measurement: k and e were "
+        "chosen by the grid search of `experiments/02_impact_test.py --calibrate` as the most "
+        "robust law that reproduces the paper's soft impact at 0.31 m/s (one contact phase, "
+        "the torque cut by the 5 N threshold, a larger VSL-vs-CSL reduction than the rigid "
+        "impact's); lower e (≤ 0.2) gives CSL a second contact.",
     ),
 }
+"""The two coverings of §4.3. CALIBRATED to the paper's qualitative findings at 0.31 m/s (grid
+search of ``experiments/02_impact_test.py --calibrate``; each law was the grid point passing
+every check with the most passing neighbours):
+
+- ``"rigid"``: n = 1.5 (Hertz), k = 1e7 N/m^1.5, e = 0.45 — CSL: two phases, the first
+  4.1 ms, the second from 9.1 ms; VSL/CSL first-phase HIC15 0.986.
+- ``"foam"``: n = 1, k = 1500 N/m, e = 0.35 — one phase of ≈ 45 ms (CSL) and ≈ 59 ms (VSL),
+  both cut by the 5 N threshold; VSL/CSL HIC15 0.64, peak force 0.93.
+
+The paper measured neither; other values within the passing region (rigid: k 8e6–1.25e7,
+e 0.4–0.5; foam: k 1000–2000 N/m, e 0.3–0.4) would serve as well.
+"""
 
 
 @dataclass(frozen=True)

@@ -103,7 +103,7 @@ def cfc_filter(signal_in: ArrayLike, sample_rate_hz: float, cfc: float = 1000.0)
 
 @cache
 def mass_spring_mass_constant(g_m_s2: float = G_PAPER) -> float:
-    """The exact constant of eq. (59) for gravity ``g_m_s2`` (0.004336 for 9.8 m/s²).
+    """The exact constant of eq. (59) for gravity ``g_m_s2`` (0.0043327 for 9.8 m/s²).
 
     An undamped contact spring K_C between masses M_H and M_R at relative speed v gives the head
     a half-sine pulse of peak A = v√(K_C μ)/(M_H g) and duration T = π√(μ/K_C),
@@ -218,20 +218,36 @@ class SafetyModel:
     """The mass-spring-mass impact model of eqs. (59)–(62) for the rig and the dummy head.
 
     Defaults: the paper's rig (Table 1) against the head, bare (rigid) contact — the severe
-    case. K_C and η are fitted to the impact simulation's first-phase HIC over 165–3900 N/m at
-    0.5 m/s (``python experiments/02_impact_test.py --fit``: K_C = 1.24e5 N/m, η = 1.8e5 N/m,
-    misfit 0.2 %; with the foam cover K_C = 1.5e3 N/m, η = 1.2e3 N/m). η comes out close to
-    K_C: the link decouples M_rot only when it is soft compared with the contact. The contact
-    is Hertzian, so its HIC grows as v^2.8 rather than eq. (59)'s v^2.5: fitted at the top of
-    the tested speeds, the model over-predicts HIC (errs on the safe side) below 0.5 m/s.
+    case. ``python experiments/02_impact_test.py --fit`` fits eq. (61) to the simulation's
+    first-phase HIC over K_L = 165–3900 N/m at 0.5 m/s, with the calibrated contact laws of
+    :data:`vsl.contact.CONTACTS` (themselves a calibration to the paper's qualitative
+    findings, not a measurement):
+
+    - K_C: the fit gives 1.16e5 N/m. The default 1.24e5 N/m (the fit with the former,
+      approximate Hunt–Crossley damping) is kept because it is on the safe side: a stiffer
+      contact predicts a higher HIC, so VC is ≈ 2 % lower than with the fit.
+    - η is NOT identifiable from the rigid impact: the simulated HIC varies by only ≈ 1 %
+      across K_L, so every η ≥ 7e4 N/m (up to 1e10 and beyond) fits within 1 %. It is a lower
+      bound, not a value; 1.8e5 N/m lies in that range. Across it, VC at K_min = 140 N/m for
+      HIC_max = 0.01 moves by < 0.05 % with this K_C (1.0432–1.0436 rad/s) and lies at
+      1.064–1.069 rad/s with each η's own fitted K_C; the simulated impacts reach HIC15 = 0.01
+      only at 1.113 rad/s (VSL) and 1.110 rad/s (CSL), so the default's 1.0435 rad/s, and the
+      supervisor's trip 5 % above it, stay on the safe side whatever η is.
+    - The foam cover is outside eq. (59)'s validity (a 45–60 ms pulse, whose best window would
+      exceed 15 ms, and a contact no stiffer than the 1000 N/m neck), so no foam fit is given.
+
+    The contact is Hertzian, so its HIC grows as v^2.8 rather than eq. (59)'s v^2.5: fitted at
+    the top of the tested speeds, the model over-predicts HIC (errs on the safe side) below
+    0.5 m/s.
     """
 
     head_mass_kg: float = 2.5
     """M_H [kg] (Table 1)."""
     contact_stiffness_n_per_m: float = 1.24e5
-    """K_C of eq. (59) [N/m], fitted (see above)."""
+    """K_C of eq. (59) [N/m]: 7 % above the fit to the rigid impact, on the safe side (above)."""
     eta_n_per_m: float = 1.8e5
-    """η of eq. (60) [N/m], fitted (see above)."""
+    """η of eq. (60) [N/m]: within the range η ≥ 7e4 N/m that fits the rigid impact (above);
+    not identifiable, and the velocity limit does not depend on it within that range."""
     m_end_kg: float = 0.2133
     """M_end [kg]: :func:`tip_masses` of ``RigParams()``."""
     m_rot_kg: float = 0.0691

@@ -47,24 +47,59 @@ def test_impact_converges_with_the_plant_rate():
     assert a.first_phase_duration_s == pytest.approx(b.first_phase_duration_s, abs=1e-4)
 
 
-def test_rigid_impact_has_a_short_first_phase_where_vsl_equals_csl():
-    csl = simulate_impact(ImpactExperiment(link_mode="CSL", covering="rigid")).metrics
-    vsl = simulate_impact(ImpactExperiment(link_mode="VSL", covering="rigid")).metrics
-    assert 0.003 < csl.first_phase_duration_s < 0.005  # the paper measured about 4 ms
+def _pair(covering, **kw):
+    return simulate_impacts([ImpactExperiment(link_mode=m, covering=covering, **kw)
+                             for m in ("CSL", "VSL")])
+
+
+def _peak_force_after_first_phase(result):
+    later = result.t > result.metrics.phases_s[0][1] + 1e-9
+    return float(np.max(np.asarray(result.contact_force_n)[later], initial=0.0))
+
+
+def test_calibration_guard_rigid_impact_has_two_phases_the_first_about_4_ms():
+    """CALIBRATION GUARD, not a validation: CONTACTS["rigid"] (k, n, e) was chosen by
+    `experiments/02_impact_test.py --calibrate` to produce §4.3's rigid impact at 0.31 m/s.
+    A failure says the calibration no longer holds (re-run the search), not that physics broke."""
+    csl_r, vsl_r = _pair("rigid")
+    csl, vsl = csl_r.metrics, vsl_r.metrics
     assert vsl.k_link_n_per_m < 200 < 3800 < csl.k_link_n_per_m
-    # the contact is far shorter than the link's period: the soft link changes little
+    assert len(csl.phases_s) == 2  # the paper: two phases, no contact between them
+    assert 0.003 < csl.first_phase_duration_s < 0.005  # the paper measured about 4 ms
+    assert 0.007 < csl.phases_s[1][0] < 0.013  # the second starts ≈ 10 ms after the first
+    # the first phase ends long before the link can deflect: VSL ≈ CSL, and not above
     assert vsl.hic15_first_phase == pytest.approx(csl.hic15_first_phase, rel=0.1)
-    assert vsl.hic15_first_phase <= csl.hic15_first_phase
+    assert vsl.hic15_first_phase < csl.hic15_first_phase
+    # ... while after it the VSL is gentler (the paper's second phase)
+    assert _peak_force_after_first_phase(vsl_r) < _peak_force_after_first_phase(csl_r)
 
 
-def test_foam_lengthens_the_contact_and_vsl_lowers_hic_much_more():
-    csl = simulate_impact(ImpactExperiment(link_mode="CSL", covering="foam")).metrics
-    vsl = simulate_impact(ImpactExperiment(link_mode="VSL", covering="foam")).metrics
-    rigid = simulate_impact(ImpactExperiment(link_mode="CSL", covering="rigid")).metrics
+def test_calibration_guard_foam_impact_has_one_phase_and_a_larger_reduction():
+    """CALIBRATION GUARD, not a validation: CONTACTS["foam"] was chosen by
+    `experiments/02_impact_test.py --calibrate` to produce §4.3's soft impact at 0.31 m/s:
+    one phase, the torque cut by the threshold, VSL lowering HIC more than against the bare
+    arm."""
+    csl, vsl = (r.metrics for r in _pair("foam"))
+    rigid_csl, rigid_vsl = (r.metrics for r in _pair("rigid"))
     assert len(csl.phases_s) == len(vsl.phases_s) == 1  # a single phase
-    assert csl.first_phase_duration_s > 5 * rigid.first_phase_duration_s
-    assert vsl.hic15 < 0.75 * csl.hic15
+    assert csl.torque_cut_s is not None and vsl.torque_cut_s is not None
+    assert csl.first_phase_duration_s > 5 * rigid_csl.first_phase_duration_s
+    foam_ratio, rigid_ratio = vsl.hic15 / csl.hic15, rigid_vsl.hic15 / rigid_csl.hic15
+    assert foam_ratio < 0.8 * rigid_ratio < 0.8  # a much larger reduction than the rigid one
     assert vsl.peak_force_n < csl.peak_force_n
+
+
+def test_vsl_helps_more_the_softer_the_contact():
+    """A property of the model, whatever the calibration: the link decouples the hub only when
+    it is soft compared with the contact (eq. 60 with η ~ K_C), so the VSL/CSL HIC ratio falls
+    with the contact stiffness (checked on linear laws two decades apart)."""
+    ratios = []
+    for k in (3e5, 3e4, 3e3):
+        law = ContactLaw(k, 1.0, 0.9)
+        csl, vsl = (r.metrics for r in _pair("foam", contact=law))
+        ratios.append(vsl.hic15_first_phase / csl.hic15_first_phase)
+    assert ratios[0] > ratios[1] > ratios[2]
+    assert ratios[0] > 0.95 and ratios[2] < 0.85
 
 
 def test_the_torque_is_cut_after_the_threshold_and_delay():

@@ -239,3 +239,60 @@ def test_safety_model_errs_on_the_safe_side_of_the_simulated_impacts():
             predicted = model.hic15(sim.k_link_n_per_m, v)
             assert sim.hic15_first_phase <= predicted * 1.01  # conservative up to 0.5 m/s
             assert predicted < 1.6 * sim.hic15_first_phase  # and not uselessly so
+
+
+def test_eq_59_constant_to_five_digits():
+    # 2 x^−1.5 sin(x)^2.5 / 9.8^2.5 with tan x = 5x/3 (NOTES.md): 0.0043327, not 0.004336
+    assert mass_spring_mass_constant(9.8) == pytest.approx(0.0043327, abs=5e-8)
+
+
+def _rigid_first_phase_hic(ks, speed):
+    from vsl.impact import ImpactExperiment, simulate_impacts
+
+    exps = [ImpactExperiment(link_mode="CSL", covering="rigid", impact_speed_m_s=speed,
+                             k_min_n_per_m=min(140.0, k), k_max_n_per_m=k) for k in ks]
+    return np.array([r.metrics.hic15_first_phase for r in simulate_impacts(exps)])
+
+
+def _minimax_misfit(ks, sim, eta, speed, m_end, m_rot):
+    """Largest relative misfit of eq. (61) to ``sim`` for this η, at its best K_C (HIC ∝
+    K_C^¾, so the best K_C scales every prediction by the same factor)."""
+    m_r = effective_mass(ks, m_end, m_rot, eta)
+    ratio = np.array([hic15_mass_spring_mass(1e5, 2.5, float(m), speed) for m in m_r]) / sim
+    return (ratio.max() - ratio.min()) / (ratio.max() + ratio.min())
+
+
+def test_calibration_guard_eta_is_only_bounded_by_the_rigid_impact():
+    """CALIBRATION GUARD (it depends on CONTACTS["rigid"]): the simulated first-phase HIC
+    varies so little across K_L that every η from 7e4 N/m to 1e10 N/m fits eq. (61) within
+    1 % (η is a lower bound, not a value), while η well below the contact's stiffness does not
+    fit (the decoupling eq. 60 would predict is not there)."""
+    from vsl.params import RigParams
+    from vsl.safety import tip_masses
+
+    ks = np.array([165.5, 300.0, 600.0, 1000.0, 2000.0, 3900.0])
+    sim = _rigid_first_phase_hic(ks, 0.5)
+    m_end, m_rot = tip_masses(RigParams())
+    for eta in (7.5e4, 1.8e5, 1e6, 1e10):
+        assert _minimax_misfit(ks, sim, eta, 0.5, m_end, m_rot) < 0.01
+    assert _minimax_misfit(ks, sim, 1e3, 0.5, m_end, m_rot) > 0.05
+
+
+def test_the_labs_velocity_limit_is_safe_whatever_eta_is():
+    """The lab's VC (eq. 62, HIC_max 0.01, K_min 140 N/m) for every η in the range that fits,
+    plus the supervisor's 5 % trip margin, against the simulated impact at that speed."""
+    from dataclasses import replace
+
+    from vsl.impact import ImpactExperiment, simulate_impacts
+    from vsl.safety import SafetyModel
+
+    base = SafetyModel()
+    vcs = [replace(base, eta_n_per_m=eta).velocity_limit_rad_s(0.01, 140.0)
+           for eta in (7e4, 1.8e5, 1e6, 1e10)]
+    assert base.velocity_limit_rad_s(0.01, 140.0) == pytest.approx(1.0435, abs=5e-4)
+    assert max(vcs) - min(vcs) < 1e-3  # η does not matter within the range
+    v = max(vcs) * 1.05 * base.contact_radius_m
+    exps = [ImpactExperiment(link_mode="VSL", impact_speed_m_s=v, k_min_n_per_m=140.0),
+            ImpactExperiment(link_mode="CSL", impact_speed_m_s=v)]  # K_L = K_max: the worst
+    for r in simulate_impacts(exps):
+        assert r.metrics.hic15 <= 0.01
