@@ -5,6 +5,7 @@ Pure functions and small value types over numpy/scipy (compiled with numba where
 it never imports the web application.
 """
 
+from vsl._validate import InvalidParameter
 from vsl.control import Controller, ControllerGains
 from vsl.impact import ImpactExperiment, ImpactResult, simulate_impact, simulate_impacts
 from vsl.params import RigParams
@@ -19,6 +20,7 @@ from vsl.sim import (
     simulate_many,
     simulate_motion,
 )
+from vsl.stepper import MotionStepper, SpeedSupervisor
 
 __all__ = [
     "Controller",
@@ -26,13 +28,16 @@ __all__ = [
     "ImpactExperiment",
     "ImpactResult",
     "Imperfections",
+    "InvalidParameter",
     "MotionExperiment",
     "MotionMetrics",
     "MotionResult",
+    "MotionStepper",
     "OnlineTrajectory",
     "Profile",
     "RigParams",
     "SafetyModel",
+    "SpeedSupervisor",
     "Trajectory",
     "hic",
     "plan_durations",

@@ -7,6 +7,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
+from vsl._validate import InvalidParameter
+
 T = TypeVar("T")
 
 
@@ -14,7 +16,7 @@ def parallel_map(fn: Callable[[Any], T], items: Sequence[Any], workers: int | No
     """``[fn(x) for x in items]`` on ``workers`` processes (default: every core; 1: in-process)."""
     n_workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if n_workers < 1:
-        raise ValueError(f"workers must be ≥ 1, got {workers}")
+        raise InvalidParameter("workers", f"workers must be ≥ 1, got {workers}")
     if n_workers == 1 or len(items) <= 1:
         return [fn(x) for x in items]
     with ProcessPoolExecutor(max_workers=min(n_workers, len(items))) as pool:

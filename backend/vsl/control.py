@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from vsl import _kernels as k
 from vsl._jit import njit
 from vsl._kernels import ModelCoefficients
-from vsl._validate import check_finite, check_positive, finite_array, state_vector
+from vsl._validate import InvalidParameter, check_finite, check_positive, finite_array, state_vector
 from vsl.model import model_coefficients
 from vsl.params import RigParams
 
@@ -120,19 +120,22 @@ class ControllerGains:
         check_positive("kp", self.kp)
         check_positive("kd", self.kd)
         if len(self.eso_gains) != 3:
-            raise ValueError(f"eso_gains must have 3 entries, got {len(self.eso_gains)}")
+            raise InvalidParameter(
+                "eso_gains", f"eso_gains must have 3 entries, got {len(self.eso_gains)}")
         for i, g in enumerate(self.eso_gains):
             check_positive(f"eso_gains[{i}]", g)
         if check_finite("alpha1", self.alpha1) <= -1.0:
-            raise ValueError(f"alpha1 must be > -1 (α1 + 1 > 0), got {self.alpha1}")
+            raise InvalidParameter("alpha1", f"alpha1 must be > -1 (α1 + 1 > 0), got {self.alpha1}")
         check_positive("alpha2", self.alpha2)
         check_positive("derivative_cutoff_hz", self.derivative_cutoff_hz)
         if self.slow_manifold not in ("paper", "with_disturbance"):
-            raise ValueError("slow_manifold must be 'paper' or 'with_disturbance', "
+            raise InvalidParameter(
+                "slow_manifold", "slow_manifold must be 'paper' or 'with_disturbance', "
                              f"got {self.slow_manifold!r}")
         if self.eso_discretization not in ("pole_mapped", "euler", "zoh_input"):
-            raise ValueError("eso_discretization must be 'pole_mapped', 'euler' or 'zoh_input', "
-                             f"got {self.eso_discretization!r}")
+            raise InvalidParameter(
+                "eso_discretization", "eso_discretization must be 'pole_mapped', 'euler' or "
+                f"'zoh_input', got {self.eso_discretization!r}")
 
 
 def eso_matrices(
@@ -168,7 +171,8 @@ def eso_matrices(
         e = scipy.linalg.expm(aug * dt_s)
         return e[:3, :3], e[:3, 3:]
     if method != "pole_mapped":
-        raise ValueError(f"method must be 'pole_mapped', 'euler' or 'zoh_input', got {method!r}")
+        raise InvalidParameter(
+            "method", f"method must be 'pole_mapped', 'euler' or 'zoh_input', got {method!r}")
     h = dt_s
     a_d = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])  # e^{A h}
     b_d = np.array([[h * h / 2], [h], [0.0]])
@@ -185,7 +189,8 @@ def controller_config(
 ) -> ControllerConfig:
     """The constants the compiled step reads, for a controller at ``rate_hz``."""
     if kind not in CONTROLLER_KINDS:
-        raise ValueError(f"controller must be one of {CONTROLLER_KINDS}, got {kind!r}")
+        raise InvalidParameter(
+            "controller", f"controller must be one of {CONTROLLER_KINDS}, got {kind!r}")
     dt = 1.0 / check_positive("rate_hz", rate_hz)
     phi, gam = eso_matrices(gains.eso_gains, dt, gains.eso_discretization)
     return ControllerConfig(
@@ -257,7 +262,8 @@ def feedback_linearizing_torque(
     qv, qd = state_vector("q", q), state_vector("qdot", qdot)
     kl = finite_array("k_link_n_per_m", k_link_n_per_m)
     if np.any(kl <= 0):
-        raise ValueError(f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(kl))}")
+        raise InvalidParameter(
+            "k_link_n_per_m", f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(kl))}")
     m_bar, bias = k.linearizing_terms.py_func(
         model_coefficients(params), qv[..., 1], qd[..., 0], qd[..., 1], kl
     )

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from vsl import _impact_kernel as ik
 from vsl._parallel import parallel_map
 from vsl._sim_kernel import as_columns
-from vsl._validate import check_in_range, check_positive
+from vsl._validate import InvalidParameter, check_in_range, check_positive
 from vsl.contact import CONTACTS, ContactLaw, HeadParams, contact_phases
 from vsl.control import ControllerGains, ControllerKind
 from vsl.params import RigParams
@@ -73,19 +73,23 @@ class ImpactExperiment:
 
     def __post_init__(self) -> None:
         if self.link_mode not in ("VSL", "CSL"):
-            raise ValueError(f"link_mode must be 'VSL' or 'CSL', got {self.link_mode!r}")
+            raise InvalidParameter(
+                "link_mode", f"link_mode must be 'VSL' or 'CSL', got {self.link_mode!r}")
         if self.covering not in CONTACTS:
-            raise ValueError(f"covering must be one of {sorted(CONTACTS)}, got {self.covering!r}")
+            raise InvalidParameter(
+                "covering", f"covering must be one of {sorted(CONTACTS)}, got {self.covering!r}")
         check_in_range("impact_speed_m_s", self.impact_speed_m_s, 0.0, 5.0, low_open=True)
         for name in ("force_threshold_n", "record_s", "pre_contact_s"):
             check_positive(name, getattr(self, name))
         check_positive("detection_delay_s", self.detection_delay_s, allow_zero=True)
         check_in_range("plant_rate_hz", self.plant_rate_hz, 20_000.0, 2_000_000.0)
         if round(self.plant_rate_hz / DAQ_RATE_HZ) * DAQ_RATE_HZ != self.plant_rate_hz:
-            raise ValueError(f"plant_rate_hz must be a multiple of {DAQ_RATE_HZ:.0f} Hz, "
+            raise InvalidParameter(
+                "plant_rate_hz", f"plant_rate_hz must be a multiple of {DAQ_RATE_HZ:.0f} Hz, "
                              f"got {self.plant_rate_hz}")
         if self.record_s < 0.015:
-            raise ValueError(f"record_s must be ≥ 0.015 s (the HIC15 window), got {self.record_s}")
+            raise InvalidParameter(
+                "record_s", f"record_s must be ≥ 0.015 s (the HIC15 window), got {self.record_s}")
         # the motion part validates the rest (controller, limits, stiffness range, seed)
         self.motion_experiment(RigParams())
 
@@ -265,6 +269,6 @@ def simulate_impacts(experiments: Sequence[ImpactExperiment], params: RigParams 
     exps = list(experiments)
     for i, e in enumerate(exps):
         if not isinstance(e, ImpactExperiment):
-            raise ValueError(f"experiments[{i}] must be an ImpactExperiment, "
+            raise InvalidParameter("experiments", f"experiments[{i}] must be an ImpactExperiment, "
                              f"got {type(e).__name__}")
     return parallel_map(_simulate_pair, [(e, params) for e in exps], workers)

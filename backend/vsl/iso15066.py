@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from vsl._validate import check_positive
+from vsl._validate import InvalidParameter, check_positive
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,8 @@ def transient_speed_limit(region: str, robot_mass_kg: float, *, allow_head: bool
         For an unknown region, a non-positive mass, or a head region without ``allow_head``.
     """
     if region not in BODY_REGIONS:
-        raise ValueError(f"region must be one of {sorted(BODY_REGIONS)}, got {region!r}")
+        raise InvalidParameter(
+            "region", f"region must be one of {sorted(BODY_REGIONS)}, got {region!r}")
     m_r = check_positive("robot_mass_kg", robot_mass_kg)
     body = BODY_REGIONS[region]
     if not body.transient_allowed and not allow_head:

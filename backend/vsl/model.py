@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vsl import _kernels as k
-from vsl._validate import finite_array, state_vector
+from vsl._validate import InvalidParameter, finite_array, state_vector
 from vsl.params import RigParams
 
 FloatArray = NDArray[np.float64]
@@ -52,7 +52,8 @@ def model_coefficients(params: RigParams) -> k.ModelCoefficients:
 def _k_link(k_link_n_per_m: ArrayLike) -> FloatArray:
     kl = finite_array("k_link_n_per_m", k_link_n_per_m)
     if np.any(kl <= 0):
-        raise ValueError(f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(kl))}")
+        raise InvalidParameter(
+            "k_link_n_per_m", f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(kl))}")
     return kl
 
 
@@ -121,7 +122,7 @@ def tip_deflection(params: RigParams, q2: ArrayLike) -> FloatArray | float:
     """Tip deflection δ_t = γL tan q2 [m], the inverse of eq. (17), q2 = arctan(δ_t / γL)."""
     q = finite_array("q2", q2)
     if np.any(np.abs(q) >= np.pi / 2):
-        raise ValueError("q2 must satisfy |q2| < π/2 rad for eq. (17)")
+        raise InvalidParameter("q2", "q2 must satisfy |q2| < π/2 rad for eq. (17)")
     d = params.prb_gamma * params.flexible_length_m * np.tan(q)
     return float(d) if d.ndim == 0 else d
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 
-from vsl._validate import check_finite, check_in_range, check_positive
+from vsl._validate import InvalidParameter, check_finite, check_in_range, check_positive
 
 
 @dataclass(frozen=True)
@@ -93,13 +93,12 @@ class RigParams:
             check_positive("link_inertia_kg_m2", self.link_inertia_kg_m2, allow_zero=True)
         check_in_range("prb_gamma", self.prb_gamma, 0.0, 1.0, low_open=True)
         if self.total_length_m <= self.flexible_length_m:
-            raise ValueError(
-                "total_length_m must exceed flexible_length_m "
+            raise InvalidParameter("total_length_m", "total_length_m must exceed flexible_length_m "
                 f"(got {self.total_length_m} ≤ {self.flexible_length_m})"
             )
         if self.k_link_max_n_per_m <= self.k_link_min_n_per_m:
-            raise ValueError(
-                "k_link_max_n_per_m must exceed k_link_min_n_per_m "
+            raise InvalidParameter(
+                "k_link_max_n_per_m", "k_link_max_n_per_m must exceed k_link_min_n_per_m "
                 f"(got {self.k_link_max_n_per_m} ≤ {self.k_link_min_n_per_m})"
             )
 

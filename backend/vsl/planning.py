@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vsl._jit import njit
-from vsl._validate import check_finite, check_positive, finite_array
+from vsl._validate import InvalidParameter, check_finite, check_positive, finite_array
 
 FloatArray = NDArray[np.float64]
 _REACHED_RTOL = 1e-9
@@ -52,9 +52,9 @@ def _check_limits(v_max: ArrayLike, a_max: ArrayLike, j_max: ArrayLike) -> tuple
     for name, value in (("v_max", v_max), ("a_max", a_max), ("j_max", j_max)):
         arr = np.asarray(value, dtype=np.float64) if not isinstance(value, str) else None
         if arr is None or not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite, got {value!r}")
+            raise InvalidParameter(name, f"{name} must be finite, got {value!r}")
         if np.any(arr <= 0):
-            raise ValueError(f"{name} must be > 0, got {value!r}")
+            raise InvalidParameter(name, f"{name} must be > 0, got {value!r}")
         out.append(arr)
     return tuple(out)
 

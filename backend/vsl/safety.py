@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from scipy import optimize, signal
 
 from vsl._hic_kernel import hic_search
-from vsl._validate import check_finite, check_positive, finite_array
+from vsl._validate import InvalidParameter, check_finite, check_positive, finite_array
 from vsl.model import mass_matrix
 from vsl.params import RigParams
 
@@ -65,12 +65,14 @@ def hic(accel_g: ArrayLike, sample_rate_hz: float, max_window_s: float = 0.015) 
     """
     a = finite_array("accel_g", accel_g)
     if a.ndim != 1 or a.size < 2:
-        raise ValueError(f"accel_g must be a 1-D signal of at least 2 samples, got shape {a.shape}")
+        raise InvalidParameter(
+            "accel_g", f"accel_g must be a 1-D signal of at least 2 samples, got shape {a.shape}")
     fs = check_positive("sample_rate_hz", sample_rate_hz)
     window = check_positive("max_window_s", max_window_s)
     duration = (a.size - 1) / fs
     if window > duration * (1 + 1e-12):
-        raise ValueError(f"max_window_s ({window} s) is longer than the record ({duration} s); "
+        raise InvalidParameter(
+            "max_window_s", f"max_window_s ({window} s) is longer than the record ({duration} s); "
                          "pad the record or shorten the window")
     w = math.floor(window * fs * (1 + 1e-12))
     value, i, j = hic_search(np.ascontiguousarray(a), 1.0 / fs, w)
@@ -85,13 +87,15 @@ def cfc_filter(signal_in: ArrayLike, sample_rate_hz: float, cfc: float = 1000.0)
     """
     x = finite_array("signal_in", signal_in)
     if x.ndim != 1 or x.size < 16:
-        raise ValueError(f"signal_in must be 1-D with at least 16 samples, got shape {x.shape}")
+        raise InvalidParameter(
+            "signal_in", f"signal_in must be 1-D with at least 16 samples, got shape {x.shape}")
     fs = check_positive("sample_rate_hz", sample_rate_hz)
     c = check_positive("cfc", cfc)
     wd = 2 * math.pi * c * 2.0775
     half = wd / (2 * fs)
     if half >= math.pi / 2:
-        raise ValueError(f"sample_rate_hz must exceed {4.155 * c:.0f} Hz for CFC {c:g}, "
+        raise InvalidParameter(
+            "sample_rate_hz", f"sample_rate_hz must exceed {4.155 * c:.0f} Hz for CFC {c:g}, "
                          f"got {fs:g}")
     wa = math.tan(half)
     den = 1 + math.sqrt(2) * wa + wa * wa
@@ -147,7 +151,8 @@ def effective_mass(
     """Effective robot mass in an impact, eq. (60): M_R = M_end + K_L/(K_L + η) M_rot [kg]."""
     k = finite_array("k_link_n_per_m", k_link_n_per_m)
     if np.any(k <= 0):
-        raise ValueError(f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(k))}")
+        raise InvalidParameter(
+            "k_link_n_per_m", f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(k))}")
     check_positive("m_end_kg", m_end_kg)
     check_positive("m_rot_kg", m_rot_kg, allow_zero=True)
     check_positive("eta_n_per_m", eta_n_per_m)

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from vsl import _sim_kernel as sk
 from vsl._parallel import parallel_map
-from vsl._validate import check_finite, check_in_range, check_positive
+from vsl._validate import InvalidParameter, check_finite, check_in_range, check_positive
 from vsl.control import (
     CONTROLLER_KINDS,
     ControllerConfig,
@@ -78,8 +78,8 @@ class Imperfections:
                      "nominal_inertia_scale"):
             check_positive(name, getattr(self, name))
         if not isinstance(self.encoder_counts_per_rev, int) or self.encoder_counts_per_rev < 0:
-            raise ValueError(
-                "encoder_counts_per_rev must be an integer ≥ 0, "
+            raise InvalidParameter(
+                "encoder_counts_per_rev", "encoder_counts_per_rev must be an integer ≥ 0, "
                 f"got {self.encoder_counts_per_rev!r}"
             )
 
@@ -128,27 +128,28 @@ class MotionExperiment:
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLER_KINDS:
-            raise ValueError(
-                f"controller must be one of {CONTROLLER_KINDS}, got {self.controller!r}"
-            )
+            raise InvalidParameter(
+                "controller",
+                f"controller must be one of {CONTROLLER_KINDS}, got {self.controller!r}")
         if self.stiffness_mode not in ("scheduled", "constant"):
-            raise ValueError(
-                f"stiffness_mode must be 'scheduled' or 'constant', got {self.stiffness_mode!r}"
-            )
+            raise InvalidParameter(
+                "stiffness_mode", "stiffness_mode must be 'scheduled' or 'constant', "
+                f"got {self.stiffness_mode!r}")
         check_finite("target_angle_rad", self.target_angle_rad)
         for name in ("v_max_rad_s", "a_max_rad_s2", "j_max_rad_s3", "k_min_n_per_m",
                      "k_max_n_per_m", "k_constant_n_per_m"):
             check_positive(name, getattr(self, name))
         if self.k_max_n_per_m < self.k_min_n_per_m:
-            raise ValueError(f"k_max_n_per_m must be ≥ k_min_n_per_m, got "
+            raise InvalidParameter("k_max_n_per_m", f"k_max_n_per_m must be ≥ k_min_n_per_m, got "
                              f"{self.k_max_n_per_m} < {self.k_min_n_per_m}")
         check_in_range("control_rate_hz", self.control_rate_hz, 10.0, 1e6)
         if not isinstance(self.plant_substeps, int) or not 1 <= self.plant_substeps <= 64:
-            raise ValueError(f"plant_substeps must be an integer in [1, 64], "
+            raise InvalidParameter(
+                "plant_substeps", f"plant_substeps must be an integer in [1, 64], "
                              f"got {self.plant_substeps!r}")
         check_in_range("settle_s", self.settle_s, 0.0, 3600.0)
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise ValueError(f"seed must be an integer ≥ 0, got {self.seed!r}")
+            raise InvalidParameter("seed", f"seed must be an integer ≥ 0, got {self.seed!r}")
 
 
 @dataclass(frozen=True)
@@ -343,5 +344,7 @@ def simulate_many(
     exps = list(experiments)
     for i, e in enumerate(exps):
         if not isinstance(e, MotionExperiment):
-            raise ValueError(f"experiments[{i}] must be a MotionExperiment, got {type(e).__name__}")
+            raise InvalidParameter(
+                "experiments",
+                f"experiments[{i}] must be a MotionExperiment, got {type(e).__name__}")
     return parallel_map(_simulate_pair, [(e, params) for e in exps], workers)

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsl import _sim_kernel as sk
-from vsl._validate import check_positive
+from vsl._validate import InvalidParameter, check_positive
 from vsl.control import new_controller_state
 from vsl.params import RigParams
 from vsl.replanning import plan_stop
@@ -59,7 +59,8 @@ class SpeedSupervisor:
     def __post_init__(self) -> None:
         check_positive("trip_rad_s", self.trip_rad_s)
         if not math.isfinite(self.torque_off_factor) or self.torque_off_factor < 1.0:
-            raise ValueError(f"torque_off_factor must be ≥ 1, got {self.torque_off_factor}")
+            raise InvalidParameter(
+                "torque_off_factor", f"torque_off_factor must be ≥ 1, got {self.torque_off_factor}")
         check_positive("rest_fraction", self.rest_fraction)
 
 
@@ -167,7 +168,7 @@ class MotionStepper:
         the stop, and the chunk goes on along it.
         """
         if not isinstance(n, int) or n < 1:
-            raise ValueError(f"n must be an integer ≥ 1, got {n!r}")
+            raise InvalidParameter("n", f"n must be an integer ≥ 1, got {n!r}")
         out = np.empty(min(n, self._ref.shape[0] - self._i), dtype=sk.MOTION_RECORD)
         filled = 0
         while filled < out.shape[0] and not self.finished:

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vsl import _kernels
-from vsl._validate import check_positive, finite_array
+from vsl._validate import InvalidParameter, check_positive, finite_array
 from vsl.params import RigParams
 
 # eq. (18) coefficients, K_L = A + B exp(b p) − C exp(−c p), for the derivative below
@@ -25,7 +25,8 @@ def link_stiffness_from_pressure(pressure_pa: ArrayLike) -> NDArray[np.float64] 
     """
     p = finite_array("pressure_pa", pressure_pa)
     if np.any(p < 0):
-        raise ValueError(f"pressure_pa must be ≥ 0 Pa, got min {float(np.min(p))}")
+        raise InvalidParameter(
+            "pressure_pa", f"pressure_pa must be ≥ 0 Pa, got min {float(np.min(p))}")
     k = np.asarray(_kernels.link_stiffness.py_func(p))  # eq. (18)
     return float(k) if k.ndim == 0 else k
 
@@ -57,10 +58,10 @@ def pressure_from_link_stiffness(
     k_lo = float(link_stiffness_from_pressure(0.0))
     k_hi = float(link_stiffness_from_pressure(p_max))
     if np.any(k < k_lo) or np.any(k > k_hi):
-        raise ValueError(
-            f"k_link_n_per_m must be within eq. (18)'s range [{k_lo:.1f}, {k_hi:.1f}] N/m "
-            f"for 0..{p_max:.0f} Pa, got {float(np.min(k)):.6g}..{float(np.max(k)):.6g}"
-        )
+        raise InvalidParameter(
+            "k_link_n_per_m",
+            f"k_link_n_per_m must be within eq. (18)'s range [{k_lo:.1f}, {k_hi:.1f}] N/m for "
+            f"0..{p_max:.0f} Pa, got {float(np.min(k)):.6g}..{float(np.max(k)):.6g}")
     # start from a table of eq. (18), then safeguarded Newton: 2-4 iterations to 1e-9 Pa
     p_grid = np.linspace(0.0, p_max, 257)
     k_grid = _kernels.link_stiffness.py_func(p_grid)
@@ -88,7 +89,8 @@ def torsional_stiffness(
     params = RigParams() if params is None else params
     k = finite_array("k_link_n_per_m", k_link_n_per_m)
     if np.any(k <= 0):
-        raise ValueError(f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(k))}")
+        raise InvalidParameter(
+            "k_link_n_per_m", f"k_link_n_per_m must be > 0 N/m, got min {float(np.min(k))}")
     gl = params.prb_gamma * params.flexible_length_m
     out = 0.25 * k * gl * gl  # eq. (2)
     return float(out) if out.ndim == 0 else out
@@ -107,7 +109,7 @@ def scheduled_link_stiffness(
     check_positive("k_min", k_min)
     check_positive("k_max", k_max)
     if k_max < k_min:
-        raise ValueError(f"k_max must be ≥ k_min, got k_max={k_max} < k_min={k_min}")
+        raise InvalidParameter("k_max", f"k_max must be ≥ k_min, got k_max={k_max} < k_min={k_min}")
     ratio = np.minimum(np.abs(v) / v_limit_rad_s, 1.0)
     out = ratio * (k_min - k_max) + k_max  # eq. (88)
     return float(out) if out.ndim == 0 else out

@@ -8,15 +8,21 @@ would reject is ever queued.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal
+from collections.abc import Callable
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from vsl import InvalidParameter
 from vsl.contact import ContactLaw
 from vsl.control import ControllerGains
 from vsl.impact import ImpactExperiment
 from vsl.sim import Imperfections, MotionExperiment
 from vsl_lab.errors import Invalid
+
+_GAINS, _IMP = ControllerGains(), Imperfections()
+_MOTION, _IMPACT = MotionExperiment(), ImpactExperiment()
+"""The core's defaults: every default below is read from these, never typed again."""
 
 
 class _Spec(BaseModel):
@@ -28,33 +34,37 @@ class GainsSpec(_Spec):
     ask for; within them the safety interlock still refuses an unstable loop or one whose
     predicted speed exceeds the limit."""
 
-    kp: float = Field(25.0, gt=0, le=400, description="K_P [1/s²], in (0, 400]")
-    kd: float = Field(10.0, gt=0, le=100, description="K_D [1/s], in (0, 100]")
+    kp: float = Field(_GAINS.kp, gt=0, le=400, description="K_P [1/s²], in (0, 400]")
+    kd: float = Field(_GAINS.kd, gt=0, le=100, description="K_D [1/s], in (0, 100]")
     eso_gains: tuple[Annotated[float, Field(gt=0, le=1e4)], Annotated[float, Field(gt=0, le=1e8)],
                      Annotated[float, Field(gt=0, le=1e11)]] = Field(
-        (3000.0, 3.0e6, 2.0e9),
+        _GAINS.eso_gains,
         description="ESO gains [β1 1/s in (0, 1e4], β2 1/s² in (0, 1e8], β3 1/s³ in (0, 1e11]]")
-    alpha1: float = Field(0.5, gt=-1, le=10, description="α1 [-], in (-1, 10]")
-    alpha2: float = Field(8.0, gt=0, le=100, description="α2 [1/s], in (0, 100]")
-    derivative_cutoff_hz: float = Field(100.0, ge=1, le=1000,
+    alpha1: float = Field(_GAINS.alpha1, gt=-1, le=10, description="α1 [-], in (-1, 10]")
+    alpha2: float = Field(_GAINS.alpha2, gt=0, le=100, description="α2 [1/s], in (0, 100]")
+    derivative_cutoff_hz: float = Field(_GAINS.derivative_cutoff_hz, ge=1, le=1000,
                                         description="derivative low-pass [Hz], in [1, 1000]")
-    slow_manifold: Literal["paper", "with_disturbance"] = "with_disturbance"
-    eso_discretization: Literal["pole_mapped", "euler", "zoh_input"] = "pole_mapped"
+    slow_manifold: Literal["paper", "with_disturbance"] = _GAINS.slow_manifold
+    eso_discretization: Literal["pole_mapped", "euler", "zoh_input"] = _GAINS.eso_discretization
 
 
 class ImperfectionsSpec(_Spec):
     """Plant imperfections of the simulated rig (see ``vsl.sim.Imperfections``), bounded to
     what a small geared servo rig plausibly has."""
 
-    coulomb_friction_nm: float = Field(0.02, ge=0, le=0.2, description="[N·m], in [0, 0.2]")
-    viscous_friction_nms_per_rad: float = Field(0.01, ge=0, le=0.1,
+    coulomb_friction_nm: float = Field(_IMP.coulomb_friction_nm, ge=0, le=0.2,
+                                       description="[N·m], in [0, 0.2]")
+    viscous_friction_nms_per_rad: float = Field(_IMP.viscous_friction_nms_per_rad, ge=0, le=0.1,
                                                 description="[N·m·s/rad], in [0, 0.1]")
-    nominal_payload_scale: float = Field(0.8, ge=0.5, le=2, description="[-], in [0.5, 2]")
-    nominal_inertia_scale: float = Field(0.9, ge=0.5, le=2, description="[-], in [0.5, 2]")
-    encoder_counts_per_rev: int = Field(2**17, ge=0, le=2**24,
+    nominal_payload_scale: float = Field(_IMP.nominal_payload_scale, ge=0.5, le=2,
+                                         description="[-], in [0.5, 2]")
+    nominal_inertia_scale: float = Field(_IMP.nominal_inertia_scale, ge=0.5, le=2,
+                                         description="[-], in [0.5, 2]")
+    encoder_counts_per_rev: int = Field(_IMP.encoder_counts_per_rev, ge=0, le=2**24,
                                         description="[counts/rev], 0 (ideal) or 2^10 … 2^24")
-    strain_gauge_noise_m: float = Field(5e-6, ge=0, le=1e-4, description="[m], in [0, 1e-4]")
-    pressure_lag_s: float = Field(0.05, ge=0, le=1, description="[s], in [0, 1]")
+    strain_gauge_noise_m: float = Field(_IMP.strain_gauge_noise_m, ge=0, le=1e-4,
+                                        description="[m], in [0, 1e-4]")
+    pressure_lag_s: float = Field(_IMP.pressure_lag_s, ge=0, le=1, description="[s], in [0, 1]")
 
     @field_validator("encoder_counts_per_rev")
     @classmethod
@@ -68,19 +78,21 @@ class MotionSpec(_Spec):
     """A rest-to-rest motion test (§4.2); the defaults are the paper's."""
 
     kind: Literal["motion"] = "motion"
-    controller: Literal["PD", "PDESO", "PDESODF"] = "PDESODF"
-    target_angle_rad: float = Field(math.pi, ge=-4 * math.pi, le=4 * math.pi)
-    v_max_rad_s: float = Field(1.0, gt=0, le=20)
-    a_max_rad_s2: float = Field(1.0, gt=0, le=50, description="AC [rad/s²], in (0, 50]")
-    j_max_rad_s3: float = Field(1.0, gt=0, le=500, description="JC [rad/s³], in (0, 500]")
-    stiffness_mode: Literal["scheduled", "constant"] = "scheduled"
-    k_min_n_per_m: float = Field(140.0, gt=0, le=1e5)
-    k_max_n_per_m: float = Field(3900.0, gt=0, le=1e5)
-    k_constant_n_per_m: float = Field(3900.0, gt=0, le=1e5)
-    settle_s: float = Field(1.0, ge=0, le=60)
+    controller: Literal["PD", "PDESO", "PDESODF"] = _MOTION.controller
+    target_angle_rad: float = Field(_MOTION.target_angle_rad, ge=-4 * math.pi, le=4 * math.pi)
+    v_max_rad_s: float = Field(_MOTION.v_max_rad_s, gt=0, le=20)
+    a_max_rad_s2: float = Field(_MOTION.a_max_rad_s2, gt=0, le=50,
+                                description="AC [rad/s²], in (0, 50]")
+    j_max_rad_s3: float = Field(_MOTION.j_max_rad_s3, gt=0, le=500,
+                                description="JC [rad/s³], in (0, 500]")
+    stiffness_mode: Literal["scheduled", "constant"] = _MOTION.stiffness_mode
+    k_min_n_per_m: float = Field(_MOTION.k_min_n_per_m, gt=0, le=1e5)
+    k_max_n_per_m: float = Field(_MOTION.k_max_n_per_m, gt=0, le=1e5)
+    k_constant_n_per_m: float = Field(_MOTION.k_constant_n_per_m, gt=0, le=1e5)
+    settle_s: float = Field(_MOTION.settle_s, ge=0, le=60)
     gains: GainsSpec = GainsSpec()
     imperfections: ImperfectionsSpec = ImperfectionsSpec()
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    seed: int = Field(_MOTION.seed, ge=0, le=2**31 - 1)
     realtime: bool = False
     """Pace the run in real time (for watching); scripts default to as fast as possible."""
 
@@ -95,19 +107,19 @@ class ImpactSpec(_Spec):
     """An impact test against the dummy head (§4.3)."""
 
     kind: Literal["impact"] = "impact"
-    link_mode: Literal["VSL", "CSL"] = "VSL"
-    covering: Literal["rigid", "foam"] = "rigid"
-    impact_speed_m_s: float = Field(0.31, gt=0, le=1.0)
-    controller: Literal["PD", "PDESO", "PDESODF"] = "PDESODF"
-    force_threshold_n: float = Field(5.0, gt=0, le=1000)
-    detection_delay_s: float = Field(0.001, ge=0, le=0.1)
-    k_min_n_per_m: float = Field(140.0, gt=0, le=1e5)
-    k_max_n_per_m: float = Field(3900.0, gt=0, le=1e5)
+    link_mode: Literal["VSL", "CSL"] = _IMPACT.link_mode
+    covering: Literal["rigid", "foam"] = _IMPACT.covering
+    impact_speed_m_s: float = Field(_IMPACT.impact_speed_m_s, gt=0, le=1.0)
+    controller: Literal["PD", "PDESO", "PDESODF"] = _IMPACT.controller
+    force_threshold_n: float = Field(_IMPACT.force_threshold_n, gt=0, le=1000)
+    detection_delay_s: float = Field(_IMPACT.detection_delay_s, ge=0, le=0.1)
+    k_min_n_per_m: float = Field(_IMPACT.k_min_n_per_m, gt=0, le=1e5)
+    k_max_n_per_m: float = Field(_IMPACT.k_max_n_per_m, gt=0, le=1e5)
     contact: ContactSpec | None = None
-    record_s: float = Field(0.25, ge=0.015, le=2.0)
+    record_s: float = Field(_IMPACT.record_s, ge=0.015, le=2.0)
     gains: GainsSpec = GainsSpec()
     imperfections: ImperfectionsSpec = ImperfectionsSpec()
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    seed: int = Field(_IMPACT.seed, ge=0, le=2**31 - 1)
     realtime: bool = False
 
 
@@ -118,26 +130,30 @@ class BatchSpec(_Spec):
     items: list[ExperimentSpec] = Field(min_length=1)
 
 
-def _core_error(exc: ValueError, prefix: str = "") -> Invalid:
-    message = str(exc)
-    field = message.split(" ", 1)[0]
-    return Invalid(message, [{"path": f"{prefix}{field}", "message": message}])
+T = TypeVar("T")
+
+
+def _build(cls: Callable[..., T], prefix: str, **fields: Any) -> T:
+    """``cls(**fields)``; the core's :class:`InvalidParameter` becomes a 422 whose path is
+    ``prefix`` plus the field the core named."""
+    try:
+        return cls(**fields)
+    except InvalidParameter as exc:
+        raise Invalid(str(exc), [{"path": f"{prefix}{exc.name}", "message": str(exc)}]) from exc
 
 
 def to_core(spec: MotionSpec | ImpactSpec) -> MotionExperiment | ImpactExperiment:
-    """The core experiment for a spec; the core's ValueErrors become 422s naming the field."""
+    """The core experiment for a spec; the core's errors become 422s naming the field."""
     data: dict[str, Any] = spec.model_dump(exclude={"kind", "realtime", "gains",
                                                     "imperfections", "contact"})
-    try:
-        gains = ControllerGains(**spec.gains.model_dump())
-        imperfections = Imperfections(**spec.imperfections.model_dump())
-        if isinstance(spec, MotionSpec):
-            return MotionExperiment(gains=gains, imperfections=imperfections, **data)
-        contact = ContactLaw(**spec.contact.model_dump()) if spec.contact else None
-        return ImpactExperiment(gains=gains, imperfections=imperfections, contact=contact,
-                                **data)
-    except ValueError as exc:
-        raise _core_error(exc) from exc
+    gains = _build(ControllerGains, "gains.", **spec.gains.model_dump())
+    imperfections = _build(Imperfections, "imperfections.", **spec.imperfections.model_dump())
+    if isinstance(spec, MotionSpec):
+        return _build(MotionExperiment, "", gains=gains, imperfections=imperfections, **data)
+    contact = (_build(ContactLaw, "contact.", **spec.contact.model_dump())
+               if spec.contact else None)
+    return _build(ImpactExperiment, "", gains=gains, imperfections=imperfections,
+                  contact=contact, **data)
 
 
 def summary_columns(spec: MotionSpec | ImpactSpec) -> dict[str, Any]:

@@ -97,7 +97,7 @@ def test_abort_stops_the_running_item_and_keeps_the_run(client):
     assert client.post(f"{API}/queue/abort").status_code == 409  # nothing is running
 
 
-def test_estop_blocks_the_queue_until_reset(client):
+def test_estop_blocks_the_queue_until_reset_and_resume(client):
     client.post(f"{API}/rig/estop")
     assert client.get(f"{API}/rig").json()["estopped"] is True
     item_id = client.post(f"{API}/queue/items", json={"kind": "impact"}).json()["id"]
@@ -106,6 +106,9 @@ def test_estop_blocks_the_queue_until_reset(client):
     time.sleep(0.6)
     assert client.get(f"{API}/queue/items/{item_id}").json()["state"] == "queued"
     client.post(f"{API}/rig/reset")
+    time.sleep(0.6)  # a reset alone does not restart the queue (issue 10, finding 4)
+    assert client.get(f"{API}/queue/items/{item_id}").json()["state"] == "queued"
+    client.post(f"{API}/queue/resume")
     assert wait_item(client, item_id)["state"] == "completed"
 
 
