@@ -9,9 +9,13 @@ import random
 import sqlite3
 import time
 
+import numpy as np
 import pytest
+from pydantic import TypeAdapter
 
 from tests.vsl_lab.conftest import ServerProcess, wait_item
+from vsl import MotionExperiment, simulate_impact, simulate_motion
+from vsl_lab.specs import ExperimentSpec, to_core
 
 API = "/api/v1"
 
@@ -19,6 +23,21 @@ API = "/api/v1"
 def _finished_runs(c) -> dict[int, dict]:
     runs = c.get(f"{API}/runs", params={"filter": "status != 'running'", "limit": 1000}).json()
     return {r["id"]: r for r in runs["items"]}
+
+
+def _assert_a_prefix_of_the_simulation(c, run: dict) -> None:
+    """What was stored before the kill is exactly the first samples of the same run simulated
+    in one call (the simulated rig is deterministic, and chunking changes no bit)."""
+    n = run["n_samples"]
+    got = c.get(f"{API}/runs/{run['id']}/series",
+                params={"channels": "q1_rad", "decimate": 1}).json()
+    assert len(got["t_s"]) == n
+    spec = TypeAdapter(ExperimentSpec).validate_python(run["spec"])
+    exp = to_core(spec)
+    ref = simulate_motion(exp) if isinstance(exp, MotionExperiment) else simulate_impact(exp)
+    assert n <= ref.data.shape[0]
+    np.testing.assert_array_equal(np.asarray(got["channels"]["q1_rad"], dtype=np.float32),
+                                  ref.q1_rad[:n])
 
 
 def kill_loop(tmp_path, kills: int, seed: int) -> int:
@@ -53,7 +72,8 @@ def kill_loop(tmp_path, kills: int, seed: int) -> int:
                 series = c.get(f"{API}/runs/{run['id']}/series", params={"decimate": 1000000})
                 assert series.status_code == 200
                 if item["state"] == "interrupted":
-                    assert run["status"] == "interrupted" and run["n_samples"] >= 0
+                    assert run["status"] == "interrupted"
+                _assert_a_prefix_of_the_simulation(c, run)
                 remaining = [it["id"] for it in c.get(f"{API}/queue/items").json()["items"]]
                 assert remaining == queued[1:]  # the queue's order is unchanged
                 assert c.get(f"{API}/queue").json()["paused"] is True

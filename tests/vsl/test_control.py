@@ -28,12 +28,17 @@ def test_feedback_linearisation_gives_the_commanded_hub_acceleration():
 
 
 def test_continuous_observer_poles_are_the_papers():
-    a = np.array([[0, 1, 0], [0, 0, 1], [0, 0, 0.0]])
-    lg = np.array([[3000.0], [3e6], [2e9]])
-    poles = np.sort_complex(np.linalg.eigvals(a - lg @ np.array([[1.0, 0, 0]])))
+    """The observer the code builds (its default gains, and A − LC recovered from the Euler
+    form Φ = I + dt (A − LC)) has the paper's poles −2000 and −500 ± 866j rad/s."""
+    dt = 1e-4
+    phi, gam = eso_matrices(ControllerGains().eso_gains, dt, "euler")
+    a_cl = (phi - np.eye(3)) / dt
+    poles = np.sort_complex(np.linalg.eigvals(a_cl))
     expected = np.sort_complex(np.array([-2000, -500 + 500j * math.sqrt(3),
                                          -500 - 500j * math.sqrt(3)]))
     np.testing.assert_allclose(poles, expected, rtol=1e-9)
+    # and the gain it feeds the measurement with is L itself
+    np.testing.assert_allclose(gam[:, 1] / dt, [3000.0, 3e6, 2e9], rtol=1e-12)
 
 
 def test_pole_mapped_observer_has_the_mapped_poles():

@@ -76,11 +76,50 @@ def test_forward_dynamics_matches_symbolic_lagrangian():
     np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-9)
 
 
-def test_mass_matrix_symmetric_positive_definite():
-    q, _, _, _ = _random_states(500)
+@functools.cache
+def _symbolic_m_and_c():
+    """M(q) as the Hessian of the kinetic energy in q̇, and C(q, q̇) from its Christoffel
+    symbols c_ijk = ½(∂m_kj/∂q_i + ∂m_ki/∂q_j − ∂m_ij/∂q_k), all in sympy from the positions."""
+    x1, x2, w1, w2 = sp.symbols("x1 x2 w1 w2")
+    g, length = P.prb_gamma, P.flexible_length_m
+    rb, rp = P.hub_radius_m, P.payload_radius_m
+
+    def velocity(r_root, r_seg):
+        pos = sp.Matrix([r_root * sp.cos(x1) + r_seg * sp.cos(x1 + x2),
+                         r_root * sp.sin(x1) + r_seg * sp.sin(x1 + x2)])
+        return pos.jacobian([x1, x2]) * sp.Matrix([w1, w2])
+
+    v_mid = velocity(rb + (1 - g) * length / 2, g * length / 2)
+    v_tip = velocity(rp + (1 - g) * length, g * length)
+    kinetic = (P.link_mass_kg * v_mid.dot(v_mid) + P.payload_mass_kg * v_tip.dot(v_tip) / 2
+               + (P.motor_inertia_kg_m2 + P.payload_inertia_kg_m2) * w1**2 / 2
+               + P.link_inertia * (w1 + w2) ** 2)
+    m = sp.hessian(kinetic, [w1, w2])
+    q, w = [x1, x2], [w1, w2]
+    c = sp.Matrix(2, 2, lambda k, j: sum(
+        sp.Rational(1, 2) * (m[k, j].diff(q[i]) + m[k, i].diff(q[j]) - m[i, j].diff(q[k]))
+        * w[i] for i in range(2)))
+    return (sp.lambdify((x1, x2), m, "numpy"), sp.lambdify((x1, x2, w1, w2), c, "numpy"))
+
+
+def test_mass_matrix_is_the_symbolic_one_and_positive_definite():
+    f_m, _ = _symbolic_m_and_c()
+    q, _, _, _ = _random_states(300)
     m = mass_matrix(P, q)
-    np.testing.assert_array_equal(m, np.swapaxes(m, -1, -2))
+    ref = np.array([np.array(f_m(a, b), dtype=float) for a, b in q])
+    np.testing.assert_allclose(m, ref, rtol=1e-12, atol=1e-15)
     assert np.all(np.linalg.eigvalsh(m) > 0)
+
+
+def test_coriolis_matrix_is_the_symbolic_christoffel_one():
+    """Also checks eq. (16)'s C22 = 0 against the symbols, not against our own code."""
+    _, f_c = _symbolic_m_and_c()
+    q, qd, _, _ = _random_states(300)
+    c = coriolis_matrix(P, q, qd)
+    ref = np.array([np.array(f_c(a, b, u, v), dtype=float)
+                    for (a, b), (u, v) in zip(q, qd, strict=True)])
+    np.testing.assert_allclose(c, ref, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(ref[:, 1, 1], 0.0, atol=1e-15)
 
 
 def test_mdot_minus_2c_is_skew_symmetric():
@@ -91,9 +130,8 @@ def test_mdot_minus_2c_is_skew_symmetric():
     np.testing.assert_allclose(n + np.swapaxes(n, -1, -2), 0.0, atol=1e-8)
 
 
-def test_c22_is_zero_and_spring_torque_is_eq_14():
-    q, qd, _, k_l = _random_states(50)
-    assert np.all(coriolis_matrix(P, q, qd)[:, 1, 1] == 0)
+def test_spring_torque_is_eq_14():
+    q, _, _, k_l = _random_states(50)
     phi = spring_torque(P, q, k_l)
     gl = P.prb_gamma * P.flexible_length_m
     np.testing.assert_allclose(phi[:, 1], k_l * gl**2 * q[:, 1])

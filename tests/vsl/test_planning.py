@@ -191,11 +191,27 @@ def test_replanning_from_part_way_keeps_the_remaining_time():
         assert online.duration_s == pytest.approx(tr.duration_s - t0, rel=1e-6, abs=tol)
 
 
+def integrate_phases(p, v, a, durations, jerks):
+    """The state reached by integrating constant-jerk phases exactly (independent of sample(),
+    which forces the target once t ≥ T)."""
+    for dt, jk in zip(durations, jerks, strict=True):
+        p, v, a = (p + v * dt + a * dt * dt / 2 + jk * dt**3 / 6, v + a * dt + jk * dt * dt / 2,
+                   a + jk * dt)
+    return p, v, a
+
+
 def test_replanning_from_a_fast_state_brakes_and_stops_at_the_target():
     online = plan_to_rest(0.0, 2.0, 0.5, 1.0, 1.0, 1.0, 1.0)  # starts above VC
+    p_end, v_end, a_end = integrate_phases(0.0, 2.0, 0.5, online.phase_durations_s,
+                                           online.phase_jerks)
+    assert p_end == pytest.approx(1.0, abs=1e-9)
+    assert abs(v_end) < 1e-9 and abs(a_end) < 1e-9
+    assert sum(online.phase_durations_s) == pytest.approx(online.duration_s, rel=1e-12)
+    # just before the end (where sample() does not clamp yet) the arm is at the target
+    pb, vb, ab, _ = online.sample(np.array([online.duration_s * (1 - 1e-9)]))
+    assert pb[0] == pytest.approx(1.0, abs=1e-8) and abs(vb[0]) < 1e-8
     t = np.linspace(0, online.duration_s, 2001)
     p, v, a, j = online.sample(t)
-    assert p[-1] == 1.0 and v[-1] == 0.0 and a[-1] == 0.0
     assert np.all(np.abs(j) <= 1.0 + 1e-12)
     after_brake = t > online.phase_durations_s[0] + online.phase_durations_s[1]
     assert np.all(np.abs(v[after_brake]) <= 1.0 + 1e-9)
@@ -217,8 +233,11 @@ def test_plan_stop_brakes_time_optimally_to_rest():
     stop = plan_stop(1.0, 1.0, 0.0, 1.0, 1.0, 1.0)
     # from v = VC at a = 0 with AC = JC = 1: the mirror of a rest-to-VC ramp, 2 s over 1 rad
     assert stop.duration_s == pytest.approx(2.0, rel=1e-9)
-    assert stop.target_rad == pytest.approx(2.0, rel=1e-9)
-    p, v, a, _ = stop.sample(np.linspace(0, stop.duration_s, 101))
-    assert np.all(np.diff(p) >= -1e-12) and v[-1] == 0.0 and a[-1] == 0.0
+    p_end, v_end, a_end = integrate_phases(1.0, 1.0, 0.0, stop.phase_durations_s,
+                                           stop.phase_jerks)
+    assert p_end == pytest.approx(2.0, abs=1e-9) and abs(v_end) < 1e-9 and abs(a_end) < 1e-9
+    assert stop.target_rad == pytest.approx(p_end, abs=1e-9)
+    p, v, a, _ = stop.sample(np.linspace(0, stop.duration_s * (1 - 1e-9), 101))
+    assert np.all(np.diff(p) >= -1e-12) and abs(v[-1]) < 1e-8 and abs(a[-1]) < 1e-8
     with pytest.raises(ValueError, match="velocity_rad_s must be finite"):
         plan_stop(0.0, math.inf, 0.0, 1.0, 1.0, 1.0)

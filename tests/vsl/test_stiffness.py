@@ -17,11 +17,13 @@ from vsl.stiffness import (
 
 
 def test_end_points_of_eq_18():
-    # NOTES.md: K_L(0 Pa) ≈ 165.5 N/m, K_L(80 kPa) ≈ 4016 N/m; by hand from the coefficients
-    assert link_stiffness_from_pressure(0.0) == pytest.approx(264.3 + 2982.4 - 3081.2)
-    expected_80k = 264.3 + 2982.4 * math.exp(2.87e-6 * 8e4) - 3081.2 * math.exp(-2.85e-4 * 8e4)
-    assert link_stiffness_from_pressure(8e4) == pytest.approx(expected_80k)
+    """Against the figures worked out independently in shared/paper/NOTES.md (not a retyped
+    formula): K_L(0 Pa) ≈ 165.5 N/m and K_L(80 kPa) ≈ 4016 N/m, bracketing Table 1's
+    measured 140–3900 N/m within the fit's error."""
+    assert link_stiffness_from_pressure(0.0) == pytest.approx(165.5, abs=0.05)
     assert link_stiffness_from_pressure(8e4) == pytest.approx(4016, abs=1)
+    lo, hi = link_stiffness_from_pressure(0.0), link_stiffness_from_pressure(8e4)
+    assert abs(lo - 140.0) / 140.0 < 0.2 and abs(hi - 3900.0) / 3900.0 < 0.05
 
 
 def test_monotonic_over_the_range():
