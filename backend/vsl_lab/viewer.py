@@ -23,7 +23,7 @@ import numpy as np
 
 from vsl.params import RigParams
 from vsl_lab.services.auth import Principal
-from vsl_lab.services.tickets import TicketBook, TicketRefused
+from vsl_lab.services.tickets import TICKET_LENGTH, TICKET_PREFIX, TicketBook, TicketRefused
 from vsl_lab.viewer_scene import ArmScene, stiffness_color
 
 if TYPE_CHECKING:
@@ -55,6 +55,7 @@ class ClientView:
         self.plots: list[Any] = []
         self.lock = threading.RLock()
         self._gui: list[Any] = []
+        self._tried = ""
         self._show_sign_in("")
 
     # -- signing in and out -------------------------------------------------------------
@@ -67,11 +68,21 @@ class ClientView:
             self.open = gui.add_button("Open")
         self._gui = [folder]
         self.open.on_click(lambda _: self.redeem(str(self.ticket.value)))
+        self.ticket.on_update(lambda _: self._pasted(str(self.ticket.value)))
+
+    def _pasted(self, value: str) -> None:
+        """A whole ticket pasted opens the view at once (no need to press Open)."""
+        if value.strip().startswith(TICKET_PREFIX) and len(value.strip()) == TICKET_LENGTH:
+            self.redeem(value)
 
     def redeem(self, secret: str) -> bool:
         with self.lock:
             if self.principal is not None:
                 return True
+            secret = secret.strip()
+            if not secret or secret == self._tried:  # Open overtook the value, or Open after
+                return False  # a paste: the first answer stands
+            self._tried = secret
             try:
                 principal = self.viewer.tickets.redeem(secret)
                 if not self.viewer.token_valid(principal.token_id):
@@ -187,14 +198,14 @@ class ClientView:
             self.plots.append(gui.add_uplot(
                 data=(t[::step], data["tip_deflection_m"][::step] * 1e3),
                 series=({"label": "t [s]"}, {"label": "δ_t [mm]", "stroke": "blue"}),
-                title=title, aspect=2.0))
+                title=title, aspect=2.0, scales={"x": {"time": False}}))
         if "head_accel_m_s2" in data:
             hic15 = run.get("hic15")
             title = "head acceleration [g]" + (f", HIC15 = {hic15:.3g}" if hic15 else "")
             self.plots.append(gui.add_uplot(
                 data=(t[::step], np.abs(data["head_accel_m_s2"][::step]) / 9.8),
                 series=({"label": "t [s]"}, {"label": "a [g]", "stroke": "red"}),
-                title=title, aspect=2.0))
+                title=title, aspect=2.0, scales={"x": {"time": False}}))
 
     def show_replay(self, t_s: float) -> None:
         with self.lock:

@@ -101,11 +101,39 @@ def test_impact_run_shows_hic_window_and_the_3d_view_holds_arm_and_head(page, li
 
     page.goto(live_server.url + "/#/view")
     page.wait_for_function("document.querySelector('#viewer').src.startsWith('http')")
+    page.wait_for_selector("#view-ticket-code:has-text('vslt_')")
+    ticket = page.inner_text("#view-ticket-code")
     frame = page.frame_locator("#viewer")
     frame.locator("canvas").first.wait_for(timeout=30_000)
+    with live_server.client() as c:
+        before = {cl["client_id"] for cl in c.get("/api/v1/viewer/scene").json()["clients"]}
+    # the view shows the arm at rest and a ticket field; the ticket opens the replay
+    assert viser_input(frame, "run id").count() == 0  # no replay before the ticket
+    viser_input(frame, "ticket").fill(ticket)  # a whole ticket pasted opens the view
+    viser_input(frame, "run id").wait_for(timeout=10_000)
+    viser_input(frame, "run id").fill(str(run["id"]))
+
+    def loaded() -> dict | None:
+        with live_server.client() as c:
+            clients = c.get("/api/v1/viewer/scene").json()["clients"]
+        return next((cl for cl in clients if cl["client_id"] not in before
+                     and cl["replay_run_id"] == run["id"]), None)
+
+    deadline = time.monotonic() + 30
+    while (mine := loaded()) is None:  # viser sends an input's value at most every 50 ms:
+        assert time.monotonic() < deadline, "the embedded view did not load the run"
+        frame.get_by_role("button", name="Load run").click()  # a click may overtake it
+        time.sleep(0.5)
+    nodes = {n["name"]: n for n in mine["nodes"]}
+    assert {"/arm/hub", "/arm/flex_a", "/arm/flex_b", "/arm/payload", "/head/skull",
+            "/head/neck"} <= set(nodes)
+    assert nodes["/head/skull"]["visible"]  # an impact run: the head is placed
+    frame.get_by_text("HIC15").first.wait_for(timeout=10_000)  # the run's uPlot panel
     time.sleep(1.0)
     screenshot(page, "06-3d-view")
-    with live_server.client() as c:
-        nodes = set(c.get("/api/v1/viewer/scene").json()["nodes"])
-    assert {"/arm/hub", "/arm/flex_a", "/arm/flex_b", "/arm/payload", "/head/skull",
-            "/head/neck"} <= nodes
+
+
+def viser_input(frame, label: str):
+    """The input next to a label in viser's control panel."""
+    return frame.locator(f"xpath=//label[normalize-space()='{label}']/ancestor::div[.//input]"
+                         "[1]//input").first

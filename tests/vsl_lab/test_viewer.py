@@ -199,8 +199,9 @@ def _has_run_data(messages: list[dict]) -> bool:
 
 def test_without_a_ticket_no_run_series_and_no_live_state_reach_a_client(srv, runs):
     hostile = ViserClient(_port(srv))
-    hostile.wait_gui("ticket")
     baseline = hostile.mark()
+    eventually(lambda: any(m["type"] == "GuiButtonMessage" for m in hostile.gui().values()),
+               what="the GUI")
     # everything the GUI it was sent allows: every number set to a stored run, every text
     # to a forged ticket, every button pressed, and a made-up element
     gui = hostile.gui()
@@ -308,6 +309,8 @@ def test_two_clients_controls_are_independent(srv, runs):
     assert nodes[ida]["/head/skull"]["visible"] and not nodes[idb]["/head/skull"]["visible"]
     b_payload = nodes[idb]["/arm/payload"]["position"]
     a_payload = nodes[ida]["/arm/payload"]["position"]
+    eventually(lambda: _has_run_data(b.received()) and "replay t" in b.texts(), what="b's replay")
+    time.sleep(0.5)  # viser sends in windows: let b's own replay arrive before the mark
     mark_b = b.mark()
     slider = a.gui()["time [s]"]
     a.set("time [s]", float(slider["props"]["max"]) * 0.5)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from vsl_lab.services.auth import Principal
 
 TICKET_PREFIX = "vslt_"
+TICKET_LENGTH = len(TICKET_PREFIX) + 32  # token_urlsafe(24): 192 random bits
 MAX_OUTSTANDING = 1000
 """Most unredeemed, unexpired tickets kept (the oldest are dropped beyond it)."""
 
