@@ -220,6 +220,20 @@ def test_malformed_frames_from_the_rig_do_not_crash_the_bridge():
         fake.close()
 
 
+@pytest.mark.parametrize("welcome", [{"limits": {"k_min_n_per_m": "soft"}},
+                                     {"limits": [1, 2]}, {"faults": [1]}, {"status": "idle"}])
+def test_a_malformed_welcome_does_not_kill_the_bridge(welcome):
+    fake = FakeDevice(_stall, welcome=welcome)
+    rig = BridgedRig("127.0.0.1", fake.port, SECRET)
+    try:
+        assert until(lambda: "malformed" in rig.status().detail)
+        assert until(lambda: fake.connections >= 2)  # the connection thread lives on
+        assert not rig.status().connected
+    finally:
+        rig.close()
+        fake.close()
+
+
 def test_a_protocol_version_mismatch_is_a_clear_state():
     fake = FakeDevice(_stall, welcome={"protocol": 99})
     rig = BridgedRig("127.0.0.1", fake.port, SECRET)

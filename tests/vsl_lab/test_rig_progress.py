@@ -192,16 +192,21 @@ def test_an_estop_is_confirmed_only_after_the_emulator_stopped_the_run(tmp_path)
         emu.stop()
 
 
-def _acks_wrongly(conn: DeviceConn) -> None:
-    estop = conn.wait_for("estop", 5)
-    if estop is None:
-        return
-    conn.send({"type": "estopped", "id": f"{estop.get('id')}-other", "torque_off": True})
-    _stream(conn, 5)
+def _acks_with(make_id):
+    def behaviour(conn: DeviceConn) -> None:
+        estop = conn.wait_for("estop", 5)
+        if estop is None:
+            return
+        conn.send({"type": "estopped", "id": make_id(estop.get("id")), "torque_off": True})
+        _stream(conn, 5)
+
+    return behaviour
 
 
-@pytest.mark.parametrize("behaviour", [lambda conn: _stream(conn, 5), _acks_wrongly],
-                         ids=["never acknowledges", "acknowledges another id"])
+@pytest.mark.parametrize("behaviour", [
+    lambda conn: _stream(conn, 5), _acks_with(lambda i: i + 1), _acks_with(lambda i: f"{i}"),
+    _acks_with(lambda i: True), _acks_with(lambda i: [i])],
+    ids=["never acknowledges", "another id", "the id as text", "true", "a list"])
 def test_an_estop_the_rig_does_not_acknowledge_is_reported_unconfirmed(behaviour):
     fake = FakeDevice(behaviour)
     rig = BridgedRig("127.0.0.1", fake.port, SECRET)

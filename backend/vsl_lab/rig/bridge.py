@@ -255,8 +255,11 @@ class BridgedRig(Rig):
                 self._connect()
                 backoff = 0.1
                 self._read_loop()
-            except (OSError, ProtocolError, ConnectionError) as exc:
+            except Exception as exc:  # whatever the rig sends, this thread lives on
                 if not self._closing.is_set():
+                    if not isinstance(exc, OSError | ProtocolError):
+                        exc = ProtocolError(f"malformed frame from the rig: "
+                                            f"{type(exc).__name__}: {exc}")
                     self._detail = f"disconnected: {exc}"
                     log.info("rig %s:%d: %s (retrying in %.1f s)", self.host, self.port, exc,
                              backoff)
@@ -323,7 +326,9 @@ class BridgedRig(Rig):
             if kind == "status":
                 self._rig_status = {k: v for k, v in msg.items() if k != "type"}
             elif kind == "estopped":
-                acked = self._estop_waiters.get(msg.get("id"))  # type: ignore[arg-type]
+                ack_id = msg.get("id")
+                acked = self._estop_waiters.get(ack_id) if isinstance(ack_id, int) and \
+                    not isinstance(ack_id, bool) else None
                 if acked is not None:
                     acked.set()
             elif kind == "error":
