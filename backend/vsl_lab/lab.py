@@ -44,7 +44,8 @@ class Lab:
             log.warning("marked %d run(s) interrupted after an unclean stop", interrupted)
         self.bus = EventBus(self.factory)
         self.rig = make_rig(settings)
-        self.run_bounds = RunBounds(settings.max_run_duration_s, settings.max_samples_per_run)
+        self.run_bounds = RunBounds(settings.max_run_duration_s, settings.max_samples_per_run,
+                                    settings.max_submission_run_s)
         self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds,
                              settings.hic_max, self.run_bounds, settings.speed_margin)
         self.viewer: Viewer | None = None

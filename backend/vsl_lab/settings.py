@@ -47,6 +47,9 @@ class Settings(BaseSettings):
     """Longest motion run accepted (planned move plus settle) [s]."""
     max_samples_per_run: int = Field(1_000_000, ge=1000)
     """Most samples a motion run may record."""
+    max_submission_run_s: float = Field(7200.0, gt=0, allow_inf_nan=False)
+    """Most motion run time one submission (an item or a batch) may ask for [s]; the
+    interlock simulates each spec, so this bounds the work of one request."""
     estop_timeout_s: float = Field(0.5, gt=0, le=10, allow_inf_nan=False)
     """How long an e-stop waits for the rig's confirmation before it reports 503 [s]."""
     bootstrap_token: str | None = None

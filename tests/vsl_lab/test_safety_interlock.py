@@ -171,3 +171,14 @@ def test_an_impact_approach_above_its_limit_is_stopped_before_the_contact() -> N
     out = SimulatedRig().run(ImpactSpec(impact_speed_m_s=0.31), sink, lambda: False,
                              SpeedLimit(0.5))
     assert out.status == "failed" and "before the contact" in (out.error or "")
+
+
+def test_one_submission_cannot_ask_for_hours_of_simulation(client: TestClient) -> None:
+    """The interlock simulates every spec, so a batch's total run time is bounded too."""
+    long_move = {"kind": "motion", "v_max_rad_s": 0.1, "target_angle_rad": 10.0,
+                 "a_max_rad_s2": 0.1, "j_max_rad_s3": 0.1, "settle_s": 10.0}  # ≈ 113 s each
+    before = client.get(f"{API}/queue/items").json()["count"]
+    r = client.post(f"{API}/queue/batch", json={"items": [long_move] * 70})
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"][0]["path"] == "items" and "split" in r.json()["message"]
+    assert client.get(f"{API}/queue/items").json()["count"] == before

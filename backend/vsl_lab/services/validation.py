@@ -36,10 +36,27 @@ DEFAULT_SPEED_MARGIN = 0.05
 
 @dataclass(frozen=True)
 class RunBounds:
-    """Largest run the lab accepts (settings ``max_run_duration_s``, ``max_samples_per_run``)."""
+    """Largest run the lab accepts (settings ``max_run_duration_s``, ``max_samples_per_run``),
+    and the most run time one submission may ask for (``max_submission_run_s``): the
+    interlock simulates every spec, so this bounds the work one request can cause."""
 
     max_duration_s: float = 120.0
     max_samples: int = 1_000_000
+    max_submission_s: float = 7200.0
+
+
+def check_submission_size(specs: list[MotionSpec | ImpactSpec],
+                          bounds: RunBounds | None = None) -> None:
+    """Refuse a submission whose motions add up to more than ``max_submission_s`` of run time."""
+    bounds = bounds or RunBounds()
+    total = sum(plan_rest_to_rest(s.target_angle_rad, s.v_max_rad_s, s.a_max_rad_s2,
+                                  s.j_max_rad_s3).duration_s + s.settle_s
+                for s in specs if isinstance(s, MotionSpec))
+    if total > bounds.max_submission_s:
+        message = (f"the motions of this submission add up to {total:.0f} s of run time; one "
+                   f"submission may ask for at most {bounds.max_submission_s:g} s: split it "
+                   "into several batches")
+        raise Invalid(message, [{"path": "items", "message": message}])
 
 
 def velocity_limit_rad_s(hic_max: float, limits: RigLimits) -> float:

@@ -8,12 +8,14 @@ from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.errors import Conflict
 from vsl_lab.schemas import Message, MovePosition, QueueItemList, QueueItemPublic, QueueState
 from vsl_lab.services import audit, queue, rig_control
+from vsl_lab.services.validation import check_submission_size
 from vsl_lab.specs import BatchSpec, ExperimentSpec
 
 router = APIRouter(prefix="/queue", tags=["queue"])
 
 
 def _submit(lab: LabDep, who: Operator, specs: list, batch: bool) -> list[QueueItemPublic]:
+    check_submission_size(specs, lab.run_bounds)
     items = queue.submit(lab.factory, lab.bus, specs, who.name, lab.rig.limits,
                          lab.settings.hic_max, batch=batch, bounds=lab.run_bounds)
     lab.worker.notify()
