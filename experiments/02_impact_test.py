@@ -215,12 +215,19 @@ def report_fit(params: RigParams, hic_max: float = 0.01) -> str:
         if why is not None:
             out.append(f"  {cov}: not shown, eq. 59 is not valid here: {why}")
             continue
-        i = next(j for j, p in enumerate(prof) if all(q[2] <= ETA_TOLERANCE for q in prof[j:]))
-        eta_lo = eta_lower_bound(data, m_end, m_rot, prof[i - 1][0], prof[i][0])
-        out.append(f"  {cov}: best η = {best[0]:.3g} N/m, K_C = {best[1]:.4g} N/m (misfit "
-                   f"{best[2]:.2%}); η is not identifiable, only bounded: every η ≥ "
-                   f"{eta_lo:.3g} N/m (up to {etas[-1]:.0e}, the grid's end) fits within "
-                   f"{ETA_TOLERANCE:.0%}")
+        i = next((j for j in range(len(prof)) if all(q[2] <= ETA_TOLERANCE for q in prof[j:])),
+                 None)
+        if i is None:
+            out.append(f"  {cov}: best η = {best[0]:.3g} N/m, K_C = {best[1]:.4g} N/m (misfit "
+                       f"{best[2]:.2%}); no range of η fits within {ETA_TOLERANCE:.0%}")
+            eta_lo = best[0]
+        else:
+            eta_lo = (prof[0][0] if i == 0 else
+                      eta_lower_bound(data, m_end, m_rot, prof[i - 1][0], prof[i][0]))
+            out.append(f"  {cov}: best η = {best[0]:.3g} N/m, K_C = {best[1]:.4g} N/m (misfit "
+                       f"{best[2]:.2%}); η is not identifiable, only bounded: every η ≥ "
+                       f"{eta_lo:.3g} N/m (up to {etas[-1]:.0e}, the grid's end) fits within "
+                       f"{ETA_TOLERANCE:.0%}")
         out.append("\n| η [N/m] | K_C fitted [N/m] | max misfit | VC(K_min 140), this fit "
                    "[rad/s] | VC(K_min 140), SafetyModel K_C, this η [rad/s] |")
         out.append("|---|---|---|---|---|")
