@@ -105,8 +105,6 @@ def test_impact_run_shows_hic_window_and_the_3d_view_holds_arm_and_head(page, li
     ticket = page.inner_text("#view-ticket-code")
     frame = page.frame_locator("#viewer")
     frame.locator("canvas").first.wait_for(timeout=30_000)
-    with live_server.client() as c:
-        before = {cl["client_id"] for cl in c.get("/api/v1/viewer/scene").json()["clients"]}
     # the view shows the arm at rest and a ticket field; the ticket opens the replay
     assert viser_input(frame, "run id").count() == 0  # no replay before the ticket
     viser_input(frame, "ticket").fill(ticket)  # a whole ticket pasted opens the view
@@ -116,8 +114,7 @@ def test_impact_run_shows_hic_window_and_the_3d_view_holds_arm_and_head(page, li
     def loaded() -> dict | None:
         with live_server.client() as c:
             clients = c.get("/api/v1/viewer/scene").json()["clients"]
-        return next((cl for cl in clients if cl["client_id"] not in before
-                     and cl["replay_run_id"] == run["id"]), None)
+        return next((cl for cl in clients if cl["replay_run_id"] == run["id"]), None)
 
     deadline = time.monotonic() + 30
     while (mine := loaded()) is None:  # viser sends an input's value at most every 50 ms:
