@@ -230,3 +230,35 @@ def test_the_implementation_computes_the_documented_proofs():
     assert proofs["hello.proof"] == auth.client_proof(secret, device_nonce, client_nonce)
     assert proofs["welcome.proof"] == auth.device_proof(secret, device_nonce, client_nonce)
     assert proofs["welcome.proof"] == device_proof(secret, device_nonce, client_nonce)
+
+
+@pytest.mark.parametrize(("says", "detail"), [("nothing", "no challenge"),
+                                              ("only a challenge", "no welcome")])
+def test_a_device_that_hangs_in_the_handshake_is_given_up_and_retried(says, detail):
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    accepted: list[socket.socket] = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            accepted.append(conn)
+            if says == "only a challenge":
+                conn.sendall(frame({"type": "challenge", "protocol": 2, "nonce": os.urandom(32)}))
+
+    threading.Thread(target=serve, daemon=True).start()
+    rig = BridgedRig("127.0.0.1", server.getsockname()[1], SECRET)
+    try:
+        assert until(lambda: detail in rig.status().detail, 15), rig.status().detail
+        assert until(lambda: len(accepted) >= 2, 15)  # bounded, then it tries again
+        assert not rig.status().connected
+    finally:
+        rig.close()
+        server.close()
+        for conn in accepted:
+            conn.close()
