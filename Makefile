@@ -39,7 +39,7 @@ bench: $(STAMP)
 
 experiments: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py --sensitivity
-	MPLBACKEND=Agg $(BIN)/python experiments/02_impact_test.py --fit --sensitivity
+	MPLBACKEND=Agg $(BIN)/python experiments/02_impact_test.py --calibrate --fit --sensitivity
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -19,12 +19,32 @@ def _run(script: str, tmp_path: Path, *args: str) -> str:
     return proc.stdout
 
 
-def test_01_motion_test_prints_the_table_and_saves_the_figure(tmp_path):
+def _motion_rows(out: str) -> dict[str, dict[str, float]]:
+    """The table's rows: controller → max |e| [deg], final e [deg], ψ [mm], peak q̇ [rad/s]."""
+    rows = {}
+    for line in out.splitlines():
+        name, _, rest = line.partition("  ")
+        cells = rest.split()
+        if name.strip() in ("PD", "PDESO", "PDESODF", "PDESODF (eq. 52 as printed)") \
+                and len(cells) == 7:
+            rows[name.strip()] = {"max_e_deg": float(cells[0]), "final_e_deg": float(cells[2]),
+                                  "psi_mm": float(cells[3]), "peak_speed": float(cells[5])}
+    return rows
+
+
+def test_01_motion_test_shows_the_papers_findings(tmp_path):
+    """§4.2's findings, asserted on the script's own table: PD without the ESO fails to track
+    under friction; PD + ESO and PD + ESO + deflection feedback track to a fraction of a
+    degree; deflection feedback lowers ψ; the law as printed (eq. 52) does not track."""
     out = _run("01_motion_test.py", tmp_path, "--seeds", "1")
-    rows = {line.split()[0]: line for line in out.splitlines()
-            if line.startswith(("PD ", "PDESO ", "PDESODF "))}
-    assert set(rows) == {"PD", "PDESO", "PDESODF"}
-    assert "ψ [mm]" in out
+    rows = _motion_rows(out)
+    assert set(rows) == {"PD", "PDESO", "PDESODF", "PDESODF (eq. 52 as printed)"}, out
+    assert rows["PD"]["max_e_deg"] > 5.0  # a large tracking error
+    for name in ("PDESO", "PDESODF"):
+        assert rows[name]["max_e_deg"] < 0.2 and rows[name]["final_e_deg"] < 0.05
+        assert rows[name]["peak_speed"] < 1.02  # VC = 1 rad/s held
+    assert rows["PDESODF"]["psi_mm"] < rows["PDESO"]["psi_mm"]
+    assert rows["PDESODF (eq. 52 as printed)"]["final_e_deg"] > 1.0
     png = tmp_path / "fig14_motion_test.png"
     assert png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -123,7 +123,13 @@ def test_record_layout_and_measured_speed():
     assert r.t[0] == pytest.approx(-0.01, abs=1e-3)
     assert r.metrics.impact_speed_m_s == pytest.approx(0.4, rel=0.02)
     np.testing.assert_allclose(np.diff(r.t), 1 / 20_000.0, rtol=1e-9)
-    assert r.head_accel_g.max() == pytest.approx(r.metrics.peak_head_accel_g, rel=1e-6)
+    # Newton on the head: m_h a = F − k_neck x − c_neck v, so at the peaks the recorded
+    # acceleration and force agree to within the neck's largest force
+    head = r.experiment.head
+    neck = (head.translational_stiffness_n_per_m * np.max(np.abs(r.head_position_m))
+            + head.damping_n_s_per_m * np.max(np.abs(r.head_velocity_m_s)))
+    force_as_g = r.metrics.peak_force_n / (head.mass_kg * 9.8)
+    assert abs(r.metrics.peak_head_accel_g - force_as_g) <= neck / (head.mass_kg * 9.8) + 1e-6
 
 
 def test_faster_impacts_are_more_severe():

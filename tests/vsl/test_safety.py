@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from scipy import signal
+from scipy.integrate import solve_ivp
 
 from vsl.iso15066 import BODY_REGIONS, transient_speed_limit
 from vsl.safety import (
@@ -158,12 +159,33 @@ def test_cfc_1000_frequency_response_meets_j211():
     assert int(np.argmax(y)) == 1000
 
 
+def _peak_contact_force(m_robot: float, m_body: float, k: float, v: float) -> float:
+    """Peak force of a robot mass striking a free body mass through a linear spring, by an
+    independent integration (scipy RK45), not by the formula under test."""
+    def rhs(_t, y):
+        f = k * max(y[0] - y[1], 0.0)
+        return [y[2], y[3], -f / m_robot, f / m_body]
+
+    t_end = 2 * math.pi * math.sqrt(1 / (k * (1 / m_robot + 1 / m_body)))
+    sol = solve_ivp(rhs, (0, t_end), [0.0, 0.0, v, 0.0], max_step=t_end / 4000, rtol=1e-10,
+                    atol=1e-14)
+    return float(np.max(k * np.maximum(sol.y[0] - sol.y[1], 0.0)))
+
+
 def test_iso15066_speed_limit_and_head_refusal():
-    hand = BODY_REGIONS["back_of_hand"]
+    """At the permitted speed, a simulated transient contact peaks exactly at ISO/TS 15066's
+    transient force limit, twice the quasi-static value of Table A.2 (back of the hand: 140 N,
+    0.6 kg, 75 N/mm; chest: 140 N, 40 kg, 25 N/mm)."""
+    for region, quasi_static, m_body, k in (("back_of_hand", 140.0, 0.6, 75e3),
+                                             ("chest", 140.0, 40.0, 25e3)):
+        v = transient_speed_limit(region, 1.0)
+        assert _peak_contact_force(1.0, m_body, k, v) == pytest.approx(2 * quasi_static,
+                                                                       rel=1e-3)
+        # and the table holds the standard's values
+        body = BODY_REGIONS[region]
+        assert (body.max_force_quasi_static_n, body.effective_mass_kg,
+                body.spring_constant_n_per_m) == (quasi_static, m_body, k)
     m_r = 1.0
-    mu = 1 / (1 / hand.effective_mass_kg + 1 / m_r)
-    expected = 2 * hand.max_force_quasi_static_n / math.sqrt(mu * hand.spring_constant_n_per_m)
-    assert transient_speed_limit("back_of_hand", m_r) == pytest.approx(expected)
     with pytest.raises(ValueError, match="permits no transient contact with the skull"):
         transient_speed_limit("skull_forehead", m_r)
     head = transient_speed_limit("skull_forehead", m_r, allow_head=True)
@@ -214,8 +236,19 @@ def test_safety_model_defaults_are_the_rigs_tip_masses():
     rigid = (p.motor_inertia_kg_m2 + p.payload_inertia_kg_m2 + 2 * p.link_inertia
              + 2 * p.link_mass_kg * (a + b) ** 2 + p.payload_mass_kg * (c + d) ** 2)
     assert m_end + m_rot == pytest.approx(rigid / p.total_length_m**2, rel=1e-12)
-    held = 2 * p.link_mass_kg * b**2 + p.payload_mass_kg * d**2 + 2 * p.link_inertia
-    assert m_end == pytest.approx(held / d**2, rel=1e-12)
+    # M_end: the mass seen at the tip when the hub is held, from the kinetic energy of the
+    # moving points (numerically differentiated positions), not from the δ of eq. (8)
+    w = 1e-3  # q̇2 [rad/s], q1 held, at q2 = 0
+
+    def pos(r_root, r_seg, q2):
+        return np.array([r_root + r_seg * math.cos(q2), r_seg * math.sin(q2)])
+
+    h = 1e-7
+    v_mid = (pos(a, b, h) - pos(a, b, -h)) / (2 * h) * w
+    v_tip = (pos(c, d, h) - pos(c, d, -h)) / (2 * h) * w
+    kinetic = (2 * 0.5 * p.link_mass_kg * v_mid @ v_mid + 0.5 * p.payload_mass_kg * v_tip @ v_tip
+               + 2 * 0.5 * p.link_inertia * w**2)
+    assert m_end == pytest.approx(2 * kinetic / (v_tip @ v_tip), rel=1e-7)
 
 
 def test_safety_model_speed_limit_round_trips_and_softer_is_faster():
