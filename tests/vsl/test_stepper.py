@@ -98,13 +98,19 @@ def test_requested_stop_is_jerk_limited_and_ends_at_rest() -> None:
     assert np.max(np.abs(acc)) <= exp.a_max_rad_s2 * 1.01
 
 
-def test_peak_speeds_match_the_recorded_samples() -> None:
-    exp = MotionExperiment(controller="PDESO")
+@pytest.mark.parametrize("controller", ["PD", "PDESO", "PDESODF"])
+def test_predicted_peak_is_where_the_supervisor_would_trip(controller: str) -> None:
+    """The prediction (recorded samples, tip rate by finite differences) and the supervisor
+    (exact state, analytic tip rate) agree on the run's peak speed to 0.1 %."""
+    exp = MotionExperiment(controller=controller)
     peak = peak_speeds(exp)
-    assert peak.finite
-    assert peak.hub_rad_s == pytest.approx(simulate_motion(exp).metrics.peak_speed_rad_s,
-                                           rel=1e-6)
-    assert peak.tip_rad_s > 0.9 and math.isfinite(peak.max_rad_s)
+    assert peak.finite and math.isfinite(peak.max_rad_s)
+    above = MotionStepper(exp, supervisor=SpeedSupervisor(peak.max_rad_s * 1.001))
+    above.run_to_end()
+    assert above.trip is None
+    below = MotionStepper(exp, supervisor=SpeedSupervisor(peak.max_rad_s * 0.999))
+    below.run_to_end()
+    assert below.trip is not None
 
 
 def test_step_validates_its_argument() -> None:
