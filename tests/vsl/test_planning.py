@@ -209,9 +209,10 @@ def test_replanning_from_a_fast_state_brakes_and_stops_at_the_target():
     assert sum(online.phase_durations_s) == pytest.approx(online.duration_s, rel=1e-12)
     # just before the end (where sample() does not clamp yet) the arm is at the target
     pb, vb, ab, _ = online.sample(np.array([online.duration_s * (1 - 1e-9)]))
+    assert abs(ab[0]) < 1e-6
     assert pb[0] == pytest.approx(1.0, abs=1e-8) and abs(vb[0]) < 1e-8
     t = np.linspace(0, online.duration_s, 2001)
-    p, v, a, j = online.sample(t)
+    _, v, a, j = online.sample(t)
     assert np.all(np.abs(j) <= 1.0 + 1e-12)
     after_brake = t > online.phase_durations_s[0] + online.phase_durations_s[1]
     assert np.all(np.abs(v[after_brake]) <= 1.0 + 1e-9)
