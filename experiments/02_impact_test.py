@@ -35,7 +35,7 @@ CASES = [(c, m) for c in ("rigid", "foam") for m in ("CSL", "VSL")]
 def sweep(params: RigParams, speeds=SPEEDS_M_S, **overrides) -> dict[tuple[str, str], list]:
     exps = [ImpactExperiment(link_mode=m, covering=c, impact_speed_m_s=v, **overrides)
             for c, m in CASES for v in speeds]
-    res = simulate_impacts(exps, params)
+    res = simulate_impacts(exps, params=params)
     n = len(speeds)
     return {case: res[i * n:(i + 1) * n] for i, case in enumerate(CASES)}
 
@@ -139,7 +139,7 @@ def fit_data(params: RigParams, covering: str, speed: float = FIT_SPEED_M_S) -> 
     ks = np.array(FIT_STIFFNESSES_N_PER_M)
     exps = [ImpactExperiment(link_mode="CSL", covering=covering, impact_speed_m_s=speed,
                              k_min_n_per_m=min(140.0, k), k_max_n_per_m=k) for k in ks]
-    res = simulate_impacts(exps, params)
+    res = simulate_impacts(exps, params=params)
     return FitData(ks, np.array([r.metrics.hic15_first_phase for r in res]),
                    np.array([r.metrics.first_phase_duration_s for r in res]), speed)
 
@@ -171,7 +171,7 @@ def allowed_speed_m_s(params: RigParams, hic_max: float, k_min: float) -> float:
         exp = (ImpactExperiment(link_mode="VSL", impact_speed_m_s=v, k_min_n_per_m=k_min)
                if k_min < 3900.0 else
                ImpactExperiment(link_mode="CSL", impact_speed_m_s=v, k_max_n_per_m=k_min))
-        return math.log(simulate_impacts([exp], params)[0].metrics.hic15 / hic_max)
+        return math.log(simulate_impacts([exp], params=params)[0].metrics.hic15 / hic_max)
 
     return float(brentq(excess, 0.2, 0.6, xtol=2e-4))
 
@@ -276,7 +276,7 @@ def sensitivity(params: RigParams) -> str:
             **kw: float) -> list[ImpactResult]:
         return simulate_impacts([ImpactExperiment(link_mode=m, covering=cov, contact=law,
                                                   **kw)  # type: ignore[arg-type]
-                                 for m in ("CSL", "VSL")], p)
+                                 for m in ("CSL", "VSL")], params=p)
 
     def line(label: str, p: RigParams = params, **kw: float) -> None:
         rows.append(f"| {label} | " + " | ".join(_sensitivity_cells(run(p, cov, **kw), cov)

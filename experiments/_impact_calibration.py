@@ -107,7 +107,7 @@ def evaluate(params: RigParams, covering: Literal["rigid", "foam"], laws: list[C
              speed: float = 0.31) -> list[Findings]:
     exps = [ImpactExperiment(link_mode=m, covering=covering, contact=law, impact_speed_m_s=speed)
             for law in laws for m in ("CSL", "VSL")]
-    res = simulate_impacts(exps, params)
+    res = simulate_impacts(exps, params=params)
     return [findings(res[2 * i], res[2 * i + 1]) for i in range(len(laws))]
 
 

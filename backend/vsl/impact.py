@@ -17,9 +17,10 @@ silicone skin) and ``"foam"`` (a foam pad on the arm); their contact laws are in
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -262,13 +263,31 @@ def _simulate_pair(args: tuple[ImpactExperiment, RigParams]) -> ImpactResult:
     return simulate_impact(*args)
 
 
-def simulate_impacts(experiments: Sequence[ImpactExperiment], params: RigParams | None = None,
-                     workers: int | None = None) -> list[ImpactResult]:
-    """Simulate many impact tests in parallel (default: every core); results keep the order."""
+def _simulate_metrics(args: tuple[ImpactExperiment, RigParams]) -> ImpactMetrics:
+    return simulate_impact(*args).metrics
+
+
+@overload
+def simulate_impacts(experiments: Sequence[ImpactExperiment], *, params: RigParams | None = ...,
+                     workers: int | None = ..., executor: Executor | None = ...,
+                     metrics_only: Literal[False] = ...) -> list[ImpactResult]: ...
+@overload
+def simulate_impacts(experiments: Sequence[ImpactExperiment], *, params: RigParams | None = ...,
+                     workers: int | None = ..., executor: Executor | None = ...,
+                     metrics_only: Literal[True]) -> list[ImpactMetrics]: ...
+def simulate_impacts(experiments: Sequence[ImpactExperiment], *,
+                     params: RigParams | None = None, workers: int | None = None,
+                     executor: Executor | None = None,
+                     metrics_only: bool = False) -> list[ImpactResult] | list[ImpactMetrics]:
+    """Simulate many impact tests in parallel; results keep the order. The options are those
+    of :func:`vsl.sim.simulate_many` (local processes, any Executor such as a Dask cluster's,
+    metrics without the samples)."""
     params = RigParams() if params is None else params
     exps = list(experiments)
     for i, e in enumerate(exps):
         if not isinstance(e, ImpactExperiment):
             raise InvalidParameter("experiments", f"experiments[{i}] must be an ImpactExperiment, "
                              f"got {type(e).__name__}")
-    return parallel_map(_simulate_pair, [(e, params) for e in exps], workers)
+    fn: Callable[[tuple[ImpactExperiment, RigParams]], Any] = (
+        _simulate_metrics if metrics_only else _simulate_pair)
+    return parallel_map(fn, [(e, params) for e in exps], workers, executor)

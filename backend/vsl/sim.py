@@ -11,9 +11,10 @@ giving the tip deflection with Gaussian noise, and the pressure transducer.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -325,11 +326,27 @@ def _simulate_pair(args: tuple[MotionExperiment, RigParams]) -> MotionResult:
     return simulate_motion(*args)
 
 
+def _simulate_metrics(args: tuple[MotionExperiment, RigParams]) -> MotionMetrics:
+    traj, out = simulate_motion_samples(*args)
+    return motion_metrics(out, traj)
+
+
+@overload
+def simulate_many(experiments: Sequence[MotionExperiment], *, params: RigParams | None = ...,
+                  workers: int | None = ..., executor: Executor | None = ...,
+                  metrics_only: Literal[False] = ...) -> list[MotionResult]: ...
+@overload
+def simulate_many(experiments: Sequence[MotionExperiment], *, params: RigParams | None = ...,
+                  workers: int | None = ..., executor: Executor | None = ...,
+                  metrics_only: Literal[True]) -> list[MotionMetrics]: ...
 def simulate_many(
     experiments: Sequence[MotionExperiment],
+    *,
     params: RigParams | None = None,
     workers: int | None = None,
-) -> list[MotionResult]:
+    executor: Executor | None = None,
+    metrics_only: bool = False,
+) -> list[MotionResult] | list[MotionMetrics]:
     """Simulate a sweep of motion experiments in parallel; results keep the input order.
 
     Parameters
@@ -338,7 +355,14 @@ def simulate_many(
     params : RigParams, optional
         The plant for every run (default: the paper's rig).
     workers : int, optional
-        Worker processes; default ``os.cpu_count()``. ``1`` runs in this process.
+        Local worker processes; default ``os.cpu_count()``. ``1`` runs in this process (as
+        does any call from a daemonic process, e.g. inside a Dask worker).
+    executor : concurrent.futures.Executor, optional
+        Where to run instead of a local pool, e.g. ``distributed.Client(...).get_executor()``
+        for a Dask cluster. Runs travel in batches.
+    metrics_only : bool
+        Return each run's :class:`MotionMetrics` only, without its samples (a few hundred
+        bytes per run instead of ~0.5 MB).
     """
     params = RigParams() if params is None else params
     exps = list(experiments)
@@ -347,4 +371,6 @@ def simulate_many(
             raise InvalidParameter(
                 "experiments",
                 f"experiments[{i}] must be a MotionExperiment, got {type(e).__name__}")
-    return parallel_map(_simulate_pair, [(e, params) for e in exps], workers)
+    fn: Callable[[tuple[MotionExperiment, RigParams]], Any] = (
+        _simulate_metrics if metrics_only else _simulate_pair)
+    return parallel_map(fn, [(e, params) for e in exps], workers, executor)

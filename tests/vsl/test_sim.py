@@ -90,7 +90,7 @@ def test_simulate_many_matches_serial_runs_in_order():
         np.testing.assert_array_equal(p.data, s.data)
     with pytest.raises(ValueError, match=r"experiments\[0\] must be a MotionExperiment"):
         simulate_many([{"controller": "PD"}])  # type: ignore[list-item]
-    with pytest.raises(ValueError, match="workers must be ≥ 1"):
+    with pytest.raises(ValueError, match="workers must be an integer ≥ 1"):
         simulate_many(exps, workers=0)
 
 
