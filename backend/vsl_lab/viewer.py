@@ -325,13 +325,31 @@ class Viewer:
         self.server.stop()
 
 
+def _server_class() -> type:
+    import viser
+
+    class LabViserServer(viser.ViserServer):
+        """viser without its share tunnel. Any websocket client may ask a ViserServer to
+        publish itself on share.viser.studio (a ``ShareUrlRequest`` message: a local process,
+        or any web page through the browser, since viser does not check the origin); the
+        lab's viewer stays where it is bound."""
+
+        refused_share_requests = 0
+
+        def request_share_url(self, verbose: bool = True) -> str | None:
+            self.refused_share_requests += 1
+            log.warning("refused a request to publish the 3D viewer through a share URL")
+            return None
+
+    return LabViserServer
+
+
 def start_viewer(lab: Lab) -> Viewer | None:
     """Start viser on the configured host and port with the arm scene (None on failure)."""
     try:
-        import viser
-
-        server = viser.ViserServer(host=lab.settings.viewer_host, port=lab.settings.viewer_port,
-                                   label="VSL Lab", verbose=False)
+        server = _server_class()(host=lab.settings.viewer_host, port=lab.settings.viewer_port,
+                                 label="VSL Lab", verbose=False)
+        server.gui.configure_theme(show_share_button=False)
     except Exception:  # the API must come up even if the viewer cannot
         log.exception("the 3D viewer could not start")
         return None

@@ -81,6 +81,17 @@ def test_viewer_serves_on_localhost_with_arm_and_head_nodes(lab):
                                                                  rel=0.1)
 
 
+def test_a_client_cannot_publish_the_viewer_through_a_share_url(lab):
+    ws = ViserClient(lab.viewer.server.get_port())
+    ws.mark()
+    ws.send({"type": "ShareUrlRequest"})  # what viser's share button sends
+    eventually(lambda: lab.viewer.server.refused_share_requests == 1, what="the refusal")
+    time.sleep(0.3)
+    assert not [m for m in ws.received() if m.get("type") == "ShareUrlUpdated"
+                and m.get("share_url")]
+    ws.close()
+
+
 def test_live_run_moves_a_signed_in_clients_arm_at_a_bounded_rate(lab):
     ws, view = _signed_in(lab)
     item = queue.submit(lab.factory, lab.bus, [MotionSpec(realtime=True, settle_s=0.0)],
