@@ -18,6 +18,7 @@ duration, π + 2 s for 180°, is the same either way.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -112,8 +113,20 @@ def plan_durations(
     flat = [np.ascontiguousarray(x, dtype=np.float64).ravel() for x in (d, v, a, j)]
     duration = np.empty(flat[0].shape[0])
     kind = np.empty(flat[0].shape[0], dtype=np.int64)
-    _plan_many(*flat, duration, kind)
+    try:
+        _plan_many(*flat, duration, kind)
+    except ZeroDivisionError:
+        duration[:] = np.nan
+    if not np.all(np.isfinite(duration)):
+        i = int(np.argmin(np.isfinite(duration)))
+        raise _too_small(*(float(x[i]) for x in flat))
     return duration.reshape(shape), kind.reshape(shape)
+
+
+def _too_small(d: float, v: float, a: float, j: float) -> InvalidParameter:
+    return InvalidParameter("j_max", (
+        f"the limits v_max = {v:g}, a_max = {a:g}, j_max = {j:g} are too small to plan a move "
+        f"of {d:g} rad in floating point; use larger limits"))
 
 
 @dataclass(frozen=True)
@@ -213,7 +226,12 @@ def plan_rest_to_rest(
     v = check_positive("v_max", v_max)
     a = check_positive("a_max", a_max)
     j = check_positive("j_max", j_max)
-    tj, ta, tv, vp, number = _plan(d, v, a, j)
+    try:
+        tj, ta, tv, vp, number = _plan(d, v, a, j)
+    except ZeroDivisionError:  # squares of subnormal limits underflow to 0
+        raise _too_small(d, v, a, j) from None
+    if not math.isfinite(tj + ta + tv + vp):
+        raise _too_small(d, v, a, j)
     kind = _PROFILES[number]
     s = 1.0 if d >= 0 else -1.0
     return Trajectory(

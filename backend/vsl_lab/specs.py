@@ -80,11 +80,12 @@ class MotionSpec(_Spec):
     kind: Literal["motion"] = "motion"
     controller: Literal["PD", "PDESO", "PDESODF"] = _MOTION.controller
     target_angle_rad: float = Field(_MOTION.target_angle_rad, ge=-4 * math.pi, le=4 * math.pi)
-    v_max_rad_s: float = Field(_MOTION.v_max_rad_s, gt=0, le=20)
-    a_max_rad_s2: float = Field(_MOTION.a_max_rad_s2, gt=0, le=50,
-                                description="AC [rad/s²], in (0, 50]")
-    j_max_rad_s3: float = Field(_MOTION.j_max_rad_s3, gt=0, le=500,
-                                description="JC [rad/s³], in (0, 500]")
+    v_max_rad_s: float = Field(_MOTION.v_max_rad_s, ge=1e-3, le=20,
+                               description="VC [rad/s], in [1e-3, 20]")
+    a_max_rad_s2: float = Field(_MOTION.a_max_rad_s2, ge=1e-3, le=50,
+                                description="AC [rad/s²], in [1e-3, 50]")
+    j_max_rad_s3: float = Field(_MOTION.j_max_rad_s3, ge=1e-3, le=500,
+                                description="JC [rad/s³], in [1e-3, 500]")
     stiffness_mode: Literal["scheduled", "constant"] = _MOTION.stiffness_mode
     k_min_n_per_m: float = Field(_MOTION.k_min_n_per_m, gt=0, le=1e5)
     k_max_n_per_m: float = Field(_MOTION.k_max_n_per_m, gt=0, le=1e5)
@@ -109,7 +110,8 @@ class ImpactSpec(_Spec):
     kind: Literal["impact"] = "impact"
     link_mode: Literal["VSL", "CSL"] = _IMPACT.link_mode
     covering: Literal["rigid", "foam"] = _IMPACT.covering
-    impact_speed_m_s: float = Field(_IMPACT.impact_speed_m_s, gt=0, le=1.0)
+    impact_speed_m_s: float = Field(_IMPACT.impact_speed_m_s, ge=0.01, le=1.0,
+                                    description="[m/s], in [0.01, 1]")
     controller: Literal["PD", "PDESO", "PDESODF"] = _IMPACT.controller
     force_threshold_n: float = Field(_IMPACT.force_threshold_n, gt=0, le=1000)
     detection_delay_s: float = Field(_IMPACT.detection_delay_s, ge=0, le=0.1)

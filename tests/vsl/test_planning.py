@@ -242,3 +242,12 @@ def test_plan_stop_brakes_time_optimally_to_rest():
     assert np.all(np.diff(p) >= -1e-12) and abs(v[-1]) < 1e-8 and abs(a[-1]) < 1e-8
     with pytest.raises(ValueError, match="velocity_rad_s must be finite"):
         plan_stop(0.0, math.inf, 0.0, 1.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("limits", [(1.0, 5e-324, 1.0), (1.0, 1.0, 5e-324), (5e-324, 1.0, 1.0)])
+def test_subnormal_limits_are_refused_not_crashed(limits):
+    """Found by fuzzing the API: squares of subnormal limits underflow to 0."""
+    with pytest.raises(ValueError, match="too small to plan"):
+        plan_rest_to_rest(math.pi, *limits)
+    with pytest.raises(ValueError, match="too small to plan"):
+        plan_durations(np.array([1.0, math.pi]), limits[0], limits[1], limits[2])

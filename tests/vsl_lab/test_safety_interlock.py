@@ -105,6 +105,9 @@ def test_seeded_random_specs_never_run_above_the_limit(client: TestClient) -> No
     ({"imperfections": {"encoder_counts_per_rev": 12}}, "imperfections.encoder_counts_per_rev"),
     ({"imperfections": {"nominal_payload_scale": 0.1}}, "imperfections.nominal_payload_scale"),
     ({"a_max_rad_s2": 1e3}, "a_max_rad_s2"),
+    ({"a_max_rad_s2": 5e-324}, "a_max_rad_s2"),  # found by the fuzzer: a 500 before
+    ({"j_max_rad_s3": 5e-324}, "j_max_rad_s3"),
+    ({"v_max_rad_s": 5e-324}, "v_max_rad_s"),
 ])
 def test_sizes_gains_and_imperfections_are_bounded(client: TestClient, spec: dict,
                                                    field: str) -> None:

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 
+from vsl import InvalidParameter
 from vsl.control import ControllerGains
 from vsl.impact import ImpactExperiment
 from vsl.params import RigParams
@@ -49,9 +50,7 @@ def check_submission_size(specs: list[MotionSpec | ImpactSpec],
                           bounds: RunBounds | None = None) -> None:
     """Refuse a submission whose motions add up to more than ``max_submission_s`` of run time."""
     bounds = bounds or RunBounds()
-    total = sum(plan_rest_to_rest(s.target_angle_rad, s.v_max_rad_s, s.a_max_rad_s2,
-                                  s.j_max_rad_s3).duration_s + s.settle_s
-                for s in specs if isinstance(s, MotionSpec))
+    total = sum(_duration_s(s) for s in specs if isinstance(s, MotionSpec))
     if total > bounds.max_submission_s:
         message = (f"the motions of this submission add up to {total:.0f} s of run time; one "
                    f"submission may ask for at most {bounds.max_submission_s:g} s: split it "
@@ -111,23 +110,36 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
         raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}])
 
 
+def _duration_s(spec: MotionSpec) -> float:
+    """Planned move plus settle [s] (inf when the limits are too small to plan at all)."""
+    try:
+        traj = plan_rest_to_rest(spec.target_angle_rad, spec.v_max_rad_s, spec.a_max_rad_s2,
+                                 spec.j_max_rad_s3)
+    except InvalidParameter:
+        return math.inf
+    return traj.duration_s + spec.settle_s
+
+
 def _size_errors(spec: MotionSpec, bounds: RunBounds, prefix: str) -> list[dict[str, str]]:
     """A run longer than the bounds (a 35-hour move at 1e-4 rad/s, say) is refused."""
-    traj = plan_rest_to_rest(spec.target_angle_rad, spec.v_max_rad_s, spec.a_max_rad_s2,
-                             spec.j_max_rad_s3)
-    duration = traj.duration_s + spec.settle_s
-    samples = math.ceil(duration * MotionExperiment().control_rate_hz) + 1
-    if duration <= bounds.max_duration_s and samples <= bounds.max_samples:
+    duration = _duration_s(spec)
+    if duration <= bounds.max_duration_s and \
+            math.ceil(duration * MotionExperiment().control_rate_hz) + 1 <= bounds.max_samples:
         return []
+    samples = (f"{math.ceil(duration * MotionExperiment().control_rate_hz) + 1} samples"
+               if math.isfinite(duration) else "too long to count")
     return [{"path": f"{prefix}v_max_rad_s", "message": (
-        f"this run would last {duration:.4g} s ({samples} samples); the lab runs at most "
+        f"this run would last {duration:.4g} s ({samples}); the lab runs at most "
         f"{bounds.max_duration_s:g} s and {bounds.max_samples} samples: raise v_max_rad_s, "
         "a_max_rad_s2 or j_max_rad_s3, or shorten target_angle_rad or settle_s")}]
 
 
 def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float) -> tuple[str, str] | None:
     """(field, message) if the predicted run is unstable or faster than ``limit_rad_s``."""
-    return _interlock(spec.model_dump_json(exclude={"realtime"}), type(spec), limit_rad_s)
+    try:
+        return _interlock(spec.model_dump_json(exclude={"realtime"}), type(spec), limit_rad_s)
+    except InvalidParameter as exc:  # the core could not even simulate it
+        return exc.name, str(exc)
 
 
 @lru_cache(maxsize=4096)
