@@ -13,23 +13,19 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import struct
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
-import msgpack
-import viser
-import zstandard
-from websockets.sync.client import connect
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.vsl_lab.conftest import ADMIN, ServerProcess, free_port
+from tests.vsl_lab.viser_client import ViserClient, node_updates
 
 from vsl_lab.lab import Lab
 from vsl_lab.services import queue
+from vsl_lab.services.auth import Principal
 from vsl_lab.settings import Settings
 from vsl_lab.specs import MotionSpec
 
@@ -88,23 +84,23 @@ def viewer_rate(seconds: float = 3.0) -> None:
         updates: list[float] = []
         latency: list[float] = []
         stop = threading.Event()
+        assert lab.viewer is not None
+        # a browser signs in with a ticket from the API before it sees any live state
+        client = ViserClient(lab.viewer.server.get_port())
+        client.sign_in(lab.viewer.tickets.issue(Principal(1, "admin", "admin")).secret)
 
         def listen() -> None:
-            url = f"ws://127.0.0.1:{lab.viewer.server.get_port()}"
-            with connect(url, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
-                dec = zstandard.ZstdDecompressor()
-                while not stop.is_set():
-                    try:
-                        frame = ws.recv(timeout=0.2)
-                    except TimeoutError:
-                        continue
-                    now = time.perf_counter()
-                    raw, packed = struct.unpack("<QQ", frame[:16])
-                    inner = msgpack.unpackb(dec.decompress(frame[16:16 + packed],
-                                                           max_output_size=raw))
-                    if any(m.get("name") == "/arm/flex_a" for m in inner["messages"]):
-                        updates.append(now)
-                        latency.append(now - inner["timestampSec"])
+            seen = 0
+            while not stop.is_set():
+                msgs = client.received(seen)
+                seen += len(msgs)
+                now = time.perf_counter()
+                frames = {m["_sent_s"]: m for m in node_updates(msgs, "/arm/flex_a")}
+                for sent, m in frames.items():  # one scene update may move several props
+                    updates.append(now)
+                    if sent is not None:
+                        latency.append(m["_received_s"] - sent)
+                time.sleep(0.002)
 
         th = threading.Thread(target=listen, daemon=True)
         th.start()
@@ -125,6 +121,7 @@ def viewer_rate(seconds: float = 3.0) -> None:
         drawn = (lab.viewer.frames_sent - f0) / seconds
         stop.set()
         th.join(2)
+        client.close()
         lab.worker.abort()
         time.sleep(0.5)
         lab.stop()

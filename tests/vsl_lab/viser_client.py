@@ -22,7 +22,11 @@ def decode_viser(frame: bytes) -> list[dict]:
     """One viser websocket frame: [u64 raw size][u64 zstd size][zstd msgpack]…"""
     raw, packed = struct.unpack("<QQ", frame[:16])
     inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + packed], max_output_size=raw)
-    return list(msgpack.unpackb(inner, raw=False)["messages"])
+    bundle = msgpack.unpackb(inner, raw=False)
+    messages = list(bundle["messages"])
+    for m in messages:  # when the server sent it, and when it arrived (for latency figures)
+        m["_sent_s"], m["_received_s"] = bundle.get("timestampSec"), time.perf_counter()
+    return messages
 
 
 class ViserClient:
