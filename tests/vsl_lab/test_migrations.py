@@ -2,10 +2,11 @@
 
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
+from alembic.script import ScriptDirectory
 from sqlalchemy import inspect, text
 
 from vsl_lab.db.engine import make_engine
-from vsl_lab.db.migrate import upgrade
+from vsl_lab.db.migrate import alembic_config, upgrade
 from vsl_lab.db.models import Base
 
 
@@ -35,4 +36,6 @@ def test_upgrade_is_idempotent(tmp_path):
     upgrade(url)
     upgrade(url)
     with make_engine(url).connect() as conn:
-        assert conn.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0001"
+        version = conn.execute(text("SELECT version_num FROM alembic_version")).scalar()
+    head = ScriptDirectory.from_config(alembic_config(url)).get_current_head()
+    assert version == head

@@ -67,6 +67,8 @@ class QueueItem(Base):
     progress: Mapped[float] = mapped_column(Float, default=0.0)
     error: Mapped[str | None] = mapped_column(Text)
     run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"))
+    worker_id: Mapped[str | None] = mapped_column(String(32), index=True)
+    """The worker that claimed the item (see :class:`WorkerLease`)."""
 
 
 class Run(Base):
@@ -173,3 +175,51 @@ class KeyValue(Base):
     __tablename__ = "key_values"
     key: Mapped[str] = mapped_column(String(64), primary_key=True)
     value: Mapped[Any] = mapped_column(JSON)
+
+
+class WorkerLease(Base):
+    """A worker process and its lease: it heartbeats every second or so; once its lease has
+    expired (or, on its own host, its process is gone) its running item is ``interrupted``."""
+
+    __tablename__ = "workers"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    host: Mapped[str] = mapped_column(String(255))
+    pid: Mapped[int] = mapped_column(Integer)
+    rig: Mapped[str] = mapped_column(String(255))
+    """The rig setting (``sim`` or the bridge URL)."""
+    rig_mode: Mapped[str] = mapped_column(String(64))
+    started_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    heartbeat_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    lease_expires_at: Mapped[datetime] = mapped_column(UTCDateTime(), index=True)
+    stopped_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    status: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    """The rig's last status and limits, the hold and the running item, as of the heartbeat."""
+
+
+class RigLease(Base):
+    """Who drives a bridged rig: exactly one worker, while its lease lasts."""
+
+    __tablename__ = "rig_leases"
+    rig: Mapped[str] = mapped_column(String(255), primary_key=True)
+    worker_id: Mapped[str] = mapped_column(String(32))
+    expires_at: Mapped[datetime] = mapped_column(UTCDateTime())
+
+
+class Command(Base):
+    """An order to one worker (abort, estop, reset, resume) from any API process, and the
+    worker's answer (``result``, e.g. whether the rig confirmed the stop)."""
+
+    __tablename__ = "commands"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    action: Mapped[str] = mapped_column(String(16))
+    worker_id: Mapped[str] = mapped_column(String(32))
+    item_id: Mapped[int | None] = mapped_column(Integer)
+    actor: Mapped[str] = mapped_column(String(64))
+    reason: Mapped[str | None] = mapped_column(Text)
+    state: Mapped[str] = mapped_column(String(16), default="pending")
+    """``pending`` until the worker acted, then ``done``."""
+    done_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    result: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+
+    __table_args__ = (Index("ix_commands_worker_state", "worker_id", "state"),)
