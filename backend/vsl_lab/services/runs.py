@@ -18,7 +18,7 @@ from vsl_lab import filters
 from vsl_lab.db.models import Run, RunChunk
 from vsl_lab.errors import Invalid, NotFound
 from vsl_lab.services import audit
-from vsl_lab.services.worker import decode_chunk
+from vsl_lab.services.run_sink import decode_chunk
 
 MAX_SERIES_VALUES = 5_000_000
 TAG_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,32}$")
