@@ -23,8 +23,8 @@ def serve(tmp_path: Path) -> Iterator[Callable[..., ServerProcess]]:
         n = len(started)
         srv = ServerProcess(tmp_path / f"lab{n}.sqlite3", tmp_path / f"server{n}.log")
         srv.env.update(env)
+        started.append(srv)  # first, so that a server that fails to start is stopped too
         srv.start()
-        started.append(srv)
         return srv
 
     yield start

@@ -29,11 +29,13 @@ def server(tmp_path_factory):
 
     path = tmp_path_factory.mktemp("body")
     srv = ServerProcess(path / "lab.sqlite3", path / "server.log")
-    srv.start()
-    with srv.client() as c:
-        c.post(f"{API}/queue/pause")
-    yield srv
-    srv.stop()
+    try:
+        srv.start()
+        with srv.client() as c:
+            c.post(f"{API}/queue/pause")
+        yield srv
+    finally:
+        srv.stop()
 
 
 def _queued(server) -> int:

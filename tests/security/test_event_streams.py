@@ -3,6 +3,7 @@ which the client resumes with Last-Event-ID, and the number of open streams is b
 
 from __future__ import annotations
 
+import json
 import socket
 import threading
 import time
@@ -87,10 +88,10 @@ def test_open_streams_are_bounded_and_slots_come_back(bounded):
     readers = [Reader(bounded.port, token) for _ in range(3)]
     assert [r.status for r in readers] == [200] * 3
     with httpx.Client(base_url=bounded.url, timeout=30) as c:
-        full = c.get(f"{API}/events", headers=auth(token))
-        assert full.status_code == 503
-        assert int(full.headers["retry-after"]) >= 1
-        assert "VSL_LAB_MAX_EVENT_STREAMS" in full.json()["message"]
+        with c.stream("GET", f"{API}/events", headers=auth(token)) as full:
+            assert full.status_code == 503
+            assert int(full.headers["retry-after"]) >= 1
+            assert "VSL_LAB_MAX_EVENT_STREAMS" in json.loads(full.read())["message"]
     readers[0].close()  # a client that vanishes without a goodbye frees its slot
     deadline = time.monotonic() + 15
     with httpx.Client(base_url=bounded.url, timeout=30) as c:

@@ -23,13 +23,16 @@ def srv(tmp_path_factory):
     path = tmp_path_factory.mktemp("no5xx")
     server = ServerProcess(path / "lab.sqlite3", path / "server.log")
     server.env["VSL_LAB_SERIES_MAX_VALUES_JSON"] = str(JSON_BOUND)
-    server.start()
-    with server.client() as c:
-        item = c.post(f"{API}/queue/items", json={"kind": "impact"}).json()
-        server.run_id = wait_item(c, item["id"])["run_id"]
-        c.post(f"{API}/queue/pause")
-    yield server
-    server.stop()
+    try:
+        server.start()
+        with server.client() as c:
+            item = c.post(f"{API}/queue/items", json={"kind": "impact"})
+            assert item.status_code == 201, item.text
+            server.run_id = wait_item(c, item.json()["id"])["run_id"]
+            c.post(f"{API}/queue/pause")
+        yield server
+    finally:
+        server.stop()
 
 
 def _is_4xx_naming(r, path: str | None = None) -> dict:
