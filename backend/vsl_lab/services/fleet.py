@@ -1,0 +1,125 @@
+"""The workers' rigs as seen from an API process: status from the workers' heartbeats, and
+e-stop, reset, resume and abort sent to them through the database (``leases.send``), with
+their answers awaited there."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from vsl_lab.db.models import WorkerLease
+from vsl_lab.rig.base import EstopResult, Rig, RigLimits, RigStatus, RunOutcome, RunSink, SpeedLimit
+from vsl_lab.services import leases
+from vsl_lab.specs import ImpactSpec, MotionSpec
+
+ROUND_TRIP_S = 0.25
+"""Added to the rig's own time limit for the command's trip through the database [s]."""
+
+
+def _who(w: WorkerLease) -> str:
+    return f"worker {w.id[:8]} ({w.rig_mode} on {w.host}, pid {w.pid})"
+
+
+def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
+                  exclude: str | None = None) -> list[tuple[str, EstopResult]]:
+    """E-stop every live worker's rig (but ``exclude``'s); each answer says whether that rig
+    confirmed within ``timeout_s`` — no answer within ``timeout_s + ROUND_TRIP_S`` is
+    unconfirmed."""
+    with factory() as session:
+        workers = leases.live_workers(session, exclude=exclude)
+    if not workers:
+        return []
+    ids = leases.send(factory, "estop", [w.id for w in workers], actor)
+    answers = leases.wait(factory, ids, timeout_s + ROUND_TRIP_S)
+    out = []
+    for w, cid in zip(workers, ids, strict=True):
+        a = answers[cid]
+        if a is None:
+            out.append((_who(w), EstopResult(False, f"{_who(w)} did not answer within "
+                                                    f"{timeout_s + ROUND_TRIP_S:g} s")))
+        else:
+            out.append((_who(w), EstopResult(bool(a.get("confirmed")),
+                                             str(a.get("detail", "")))))
+    return out
+
+
+def broadcast(factory: sessionmaker[Session], action: str, actor: str,
+              exclude: str | None = None, wait_s: float = 0.0) -> list[str]:
+    """Send ``action`` (reset, resume) to every live worker; notes on those that did not
+    answer within ``wait_s`` (no waiting when 0) or answered with a failure."""
+    with factory() as session:
+        workers = leases.live_workers(session, exclude=exclude)
+    ids = leases.send(factory, action, [w.id for w in workers], actor)
+    if not wait_s or not ids:
+        return []
+    answers = leases.wait(factory, ids, wait_s)
+    notes = []
+    for w, cid in zip(workers, ids, strict=True):
+        a = answers[cid]
+        if a is None:
+            notes.append(f"{_who(w)} did not answer the {action} within {wait_s:g} s")
+        elif a.get(action) is False:
+            notes.append(f"{_who(w)}: {action} failed: {a.get('detail', '')}")
+    return notes
+
+
+def combine(results: list[tuple[str, EstopResult]]) -> EstopResult:
+    """Confirmed only when there was a rig to stop and every one confirmed."""
+    if not results:
+        return EstopResult(False, "no worker is running, so no rig could confirm the stop")
+    if len(results) == 1:
+        return results[0][1]
+    return EstopResult(all(r.confirmed for _, r in results),
+                       "; ".join(f"{who}: {r.detail}" for who, r in results))
+
+
+class FleetRig(Rig):
+    """The rig of an API process without a worker: what the live workers report."""
+
+    def __init__(self, factory: sessionmaker[Session], limits: RigLimits,
+                 mode: str = "workers") -> None:
+        self.factory = factory
+        self.limits = limits
+        self.mode = mode
+
+    def workers(self) -> list[WorkerLease]:
+        with self.factory() as session:
+            return leases.live_workers(session)
+
+    def status(self) -> RigStatus:
+        workers = self.workers()
+        if not workers:
+            return RigStatus(mode=self.mode, connected=False, busy=False, estopped=False,
+                             detail="no worker is running: start one with 'vsl-lab worker'")
+        rigs: list[dict[str, Any]] = [dict((w.status or {}).get("rig") or {}) for w in workers]
+        first = rigs[0]
+        modes = sorted({str(r.get("mode", w.rig_mode)) for r, w in zip(rigs, workers,
+                                                                         strict=True)})
+        detail = "; ".join(f"{_who(w)}: {r.get('detail', '')}".rstrip(": ")
+                           for r, w in zip(rigs, workers, strict=True))
+        return RigStatus(mode=modes[0] if len(modes) == 1 else ", ".join(modes),
+                         connected=any(bool(r.get("connected")) for r in rigs),
+                         busy=any(bool(r.get("busy")) for r in rigs),
+                         estopped=any(bool(r.get("estopped")) for r in rigs),
+                         k_link_n_per_m=first.get("k_link_n_per_m"),
+                         pressure_pa=first.get("pressure_pa"),
+                         detail=f"{len(workers)} worker(s): {detail}")
+
+    def held(self) -> str | None:
+        for w in self.workers():
+            reason = (w.status or {}).get("held")
+            if reason:
+                return str(reason)
+        return None
+
+    def run(self, spec: MotionSpec | ImpactSpec, sink: RunSink,
+            should_abort: Callable[[], bool], speed_limit: SpeedLimit | None) -> RunOutcome:
+        raise RuntimeError("an API process runs nothing: the workers do")
+
+    def estop(self, timeout_s: float = 0.5) -> EstopResult:  # pragma: no cover - see below
+        raise RuntimeError("use fleet.estop_workers, which knows who asked")
+
+    def reset(self) -> None:  # pragma: no cover - see rig_control.reset
+        raise RuntimeError("use fleet.broadcast('reset')")

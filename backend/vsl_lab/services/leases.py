@@ -1,0 +1,255 @@
+"""Many API and worker processes on one database: worker leases, rig leases and commands.
+
+- Every worker process has a row in ``workers`` and renews its lease with a heartbeat every
+  ``heartbeat_s`` (default: each second, lease 10 s). A worker is *dead* once it stopped, once
+  its lease expired, or — on its own host, in its own PID namespace — once its process is gone.
+  Only a dead worker's running item is recovered as ``interrupted``
+  (:func:`vsl_lab.services.worker.recover_interrupted`), so a killed worker's item is recovered
+  within about a second on its host and within lease + heartbeat (≈ 11 s) from anywhere else.
+- A bridged rig has exactly one worker: the holder of its row in ``rig_leases``, renewed with
+  the heartbeat. A second worker for the same rig is refused while the holder is alive.
+- Abort, e-stop, reset and resume reach the worker that must obey through ``commands``: any
+  API process inserts a row for each worker concerned, the worker polls its pending commands
+  every ``COMMAND_POLL_S`` and writes its answer (for an e-stop: whether the rig confirmed),
+  which the API process waits for.
+
+Clocks: leases compare wall-clock times written by different hosts, so keep them in sync
+(NTP); a lease of 10 s tolerates skews well below that.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import time
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from typing import Any
+
+from sqlalchemy import delete, or_, select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from vsl_lab.db.engine import lock_table
+from vsl_lab.db.models import Command, RigLease, WorkerLease, utcnow
+
+log = logging.getLogger(__name__)
+
+COMMAND_POLL_S = 0.02
+"""How often a worker looks for commands [s]: an abort or e-stop is obeyed well within 100 ms."""
+COMMAND_ACTIONS = ("abort", "estop", "reset", "resume")
+FORGET_AFTER = timedelta(days=1)
+"""Rows of workers stopped or dead for this long are deleted, with their commands."""
+
+
+def _read(path: str) -> str:
+    try:
+        with open(path) as f:
+            return f.read().strip()
+    except OSError:
+        return ""
+
+
+def _pid_namespace() -> str:
+    try:
+        return os.readlink("/proc/self/ns/pid")
+    except OSError:
+        return ""
+
+
+@dataclass(frozen=True)
+class HostIdentity:
+    """Where a process runs: its PIDs mean something only on the same host, boot and PID
+    namespace (containers on one host have their own)."""
+
+    host: str
+    boot_id: str
+    pid_namespace: str
+
+    @classmethod
+    def here(cls) -> HostIdentity:
+        return cls(socket.gethostname(), _read("/proc/sys/kernel/random/boot_id"),
+                   _pid_namespace())
+
+    def as_dict(self) -> dict[str, str]:
+        return {"host": self.host, "boot_id": self.boot_id, "pid_namespace": self.pid_namespace}
+
+
+HERE = HostIdentity.here()
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host (a zombie counts as gone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    stat = _read(f"/proc/{pid}/stat")
+    if stat:
+        state = stat.rsplit(")", 1)[-1].split()[:1]
+        if state == ["Z"]:
+            return False
+    return True
+
+
+def is_dead(worker: WorkerLease, now: datetime | None = None) -> bool:
+    """Stopped, lease expired, or its process gone from this host."""
+    now = now or utcnow()
+    if worker.stopped_at is not None or worker.lease_expires_at <= now:
+        return True
+    ident = (worker.status or {}).get("identity") or {}
+    if (ident.get("host") == HERE.host and ident.get("boot_id") == HERE.boot_id
+            and ident.get("pid_namespace") == HERE.pid_namespace and HERE.boot_id):
+        return not pid_alive(worker.pid)
+    return False
+
+
+def register(factory: sessionmaker[Session], rig: str, rig_mode: str, lease_s: float) -> str:
+    """A new worker row; returns its id."""
+    worker_id = uuid.uuid4().hex
+    now = utcnow()
+    with factory.begin() as session:
+        session.add(WorkerLease(id=worker_id, host=HERE.host[:255], pid=os.getpid(),
+                                rig=rig[:255], rig_mode=rig_mode[:64], started_at=now,
+                                heartbeat_at=now,
+                                lease_expires_at=now + timedelta(seconds=lease_s),
+                                status={"identity": HERE.as_dict()}))
+    return worker_id
+
+
+def heartbeat(factory: sessionmaker[Session], worker_id: str, lease_s: float,
+              status: dict[str, Any]) -> None:
+    """Renew the worker's lease and record its rig's status."""
+    now = utcnow()
+    with factory.begin() as session:
+        session.execute(update(WorkerLease).where(WorkerLease.id == worker_id).values(
+            heartbeat_at=now, lease_expires_at=now + timedelta(seconds=lease_s),
+            stopped_at=None, status={"identity": HERE.as_dict(), **status}))
+
+
+def retire(factory: sessionmaker[Session], worker_id: str) -> None:
+    """The worker stopped cleanly: end its lease and give up its rig."""
+    now = utcnow()
+    with factory.begin() as session:
+        session.execute(update(WorkerLease).where(WorkerLease.id == worker_id)
+                        .values(stopped_at=now, lease_expires_at=now))
+        session.execute(delete(RigLease).where(RigLease.worker_id == worker_id))
+        session.execute(update(Command).where(Command.worker_id == worker_id,
+                                              Command.state == "pending")
+                        .values(state="expired", done_at=now))
+
+
+def live_workers(session: Session, exclude: str | None = None) -> list[WorkerLease]:
+    now = utcnow()
+    rows = session.scalars(select(WorkerLease).where(WorkerLease.stopped_at.is_(None),
+                                                     WorkerLease.lease_expires_at > now)
+                           .order_by(WorkerLease.started_at))
+    return [w for w in rows if w.id != exclude and not is_dead(w, now)]
+
+
+def dead_worker_ids(session: Session, ids: set[str]) -> set[str]:
+    """Which of ``ids`` are dead (or unknown)."""
+    if not ids:
+        return set()
+    now = utcnow()
+    rows = {w.id: w for w in session.scalars(select(WorkerLease)
+                                             .where(WorkerLease.id.in_(ids)))}
+    return {i for i in ids if i not in rows or is_dead(rows[i], now)}
+
+
+def forget_old(factory: sessionmaker[Session]) -> None:
+    """Delete long-dead workers and old commands (housekeeping)."""
+    cutoff = utcnow() - FORGET_AFTER
+    with factory.begin() as session:
+        session.execute(delete(WorkerLease).where(or_(WorkerLease.stopped_at < cutoff,
+                                                      WorkerLease.lease_expires_at < cutoff)))
+        session.execute(delete(Command).where(Command.at < cutoff))
+
+
+class RigTaken(RuntimeError):
+    """Another live worker drives this rig."""
+
+
+def acquire_rig(factory: sessionmaker[Session], rig: str, worker_id: str,
+                lease_s: float) -> None:
+    """Take the lease on ``rig`` for ``worker_id``, or raise :class:`RigTaken`."""
+    now = utcnow()
+    with factory.begin() as session:
+        lock_table(session, RigLease.__tablename__)
+        row = session.get(RigLease, rig)
+        if row is not None and row.worker_id != worker_id:
+            holder = session.get(WorkerLease, row.worker_id)
+            if row.expires_at > now and holder is not None and not is_dead(holder, now):
+                raise RigTaken(f"the rig {rig} is driven by worker {holder.id[:8]} on "
+                               f"{holder.host} (pid {holder.pid}); a bridged rig has exactly "
+                               "one worker: stop that one first")
+        if row is None:
+            session.add(RigLease(rig=rig, worker_id=worker_id,
+                                 expires_at=now + timedelta(seconds=lease_s)))
+        else:
+            row.worker_id, row.expires_at = worker_id, now + timedelta(seconds=lease_s)
+
+
+def renew_rig(factory: sessionmaker[Session], rig: str, worker_id: str, lease_s: float) -> bool:
+    """Extend our lease on ``rig``; False if we no longer hold it."""
+    now = utcnow()
+    with factory.begin() as session:
+        result = session.execute(update(RigLease).where(RigLease.rig == rig,
+                                                        RigLease.worker_id == worker_id)
+                                 .values(expires_at=now + timedelta(seconds=lease_s)))
+        return int(getattr(result, "rowcount", 0) or 0) == 1
+
+
+def holds_rig(session: Session, rig: str, worker_id: str) -> bool:
+    row = session.get(RigLease, rig)
+    return row is not None and row.worker_id == worker_id and row.expires_at > utcnow()
+
+
+# commands -------------------------------------------------------------------------------------
+
+def send(factory: sessionmaker[Session], action: str, worker_ids: list[str], actor: str,
+         item_id: int | None = None, reason: str | None = None) -> list[int]:
+    """One pending command per worker; returns their ids."""
+    assert action in COMMAND_ACTIONS, action
+    if not worker_ids:
+        return []
+    with factory.begin() as session:
+        rows = [Command(action=action, worker_id=w, item_id=item_id, actor=actor[:64],
+                        reason=reason, state="pending", result={}) for w in worker_ids]
+        session.add_all(rows)
+        session.flush()
+        return [r.id for r in rows]
+
+
+def pending(session: Session, worker_id: str) -> list[Command]:
+    return list(session.scalars(select(Command).where(Command.worker_id == worker_id,
+                                                      Command.state == "pending")
+                                .order_by(Command.id)))
+
+
+def complete(factory: sessionmaker[Session], command_id: int, result: dict[str, Any]) -> None:
+    with factory.begin() as session:
+        session.execute(update(Command).where(Command.id == command_id)
+                        .values(state="done", done_at=utcnow(), result=result))
+
+
+def wait(factory: sessionmaker[Session], command_ids: list[int],
+         timeout_s: float) -> dict[int, dict[str, Any] | None]:
+    """Each command's result once its worker answered; None for those still pending at the
+    deadline."""
+    deadline = time.monotonic() + timeout_s
+    results: dict[int, dict[str, Any] | None] = dict.fromkeys(command_ids)
+    todo = set(command_ids)
+    while todo:
+        with factory() as session:
+            for c in session.scalars(select(Command).where(Command.id.in_(todo),
+                                                           Command.state == "done")):
+                results[c.id] = dict(c.result or {})
+                todo.discard(c.id)
+        if not todo or time.monotonic() >= deadline:
+            break
+        time.sleep(0.005)
+    return results
