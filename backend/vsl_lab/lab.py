@@ -10,6 +10,8 @@ from sqlalchemy import Engine
 from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.rig import Rig, SimulatedRig
+from vsl_lab.services import artifacts
+from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.validation import RunBounds
@@ -35,10 +37,12 @@ class Lab:
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
-        upgrade(settings.database_url)
+        upgrade(settings.database_url, artifacts_url=settings.series_url)
         self.engine: Engine = make_engine(settings.database_url, settings.busy_timeout_ms,
                                           settings.sqlite_max_pages)
         self.factory = make_sessionmaker(self.engine)
+        self.series = SeriesStore(settings.series_url)
+        artifacts.attach(self.factory, self.series)  # where sinks and readers find it
         interrupted = recover_interrupted(self.factory)
         if interrupted:
             log.warning("marked %d run(s) interrupted after an unclean stop", interrupted)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -63,6 +64,16 @@ class Settings(BaseSettings):
     """Most experiments in one batch submission."""
     chunk_seconds: float = Field(0.25, gt=0, le=10)
     """Simulated seconds per stored time-series chunk."""
+    artifacts_url: str | None = None
+    """Where run series go as Parquet: a directory or any fsspec URL (``s3://bucket/lab``,
+    ``file:///srv/lab/series``). Default: ``<name>.series/`` beside the SQLite database
+    file, or ``./data/series`` for other databases."""
+    compute: str | None = None
+    """Where simulated items of a batch run: unset for the worker itself, one at a time;
+    ``dask://host:port`` for a Dask scheduler; ``local-dask`` for a local Dask cluster that
+    the server starts on 127.0.0.1 (``compute_workers`` processes)."""
+    compute_workers: int = Field(2, ge=1, le=256)
+    """Worker processes of a ``local-dask`` cluster (one thread each)."""
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     signin_failures_per_minute: int = Field(20, ge=1)
     """Failed sign-ins from one address per minute before it gets 429s."""
@@ -93,6 +104,22 @@ class Settings(BaseSettings):
 
             parse_bridge_url(value)
         return value
+
+    @field_validator("compute")
+    @classmethod
+    def _compute(cls, value: str | None) -> str | None:
+        if value in (None, "", "local-dask"):
+            return value or None
+        if not re.fullmatch(r"dask://[A-Za-z0-9_.\-\[\]:]+:\d{1,5}", value):
+            raise ValueError(f"compute must be local-dask or dask://host:port, got {value!r}")
+        return value
+
+    @property
+    def series_url(self) -> str:
+        """The artifact store's URL (``artifacts_url`` or its default)."""
+        from vsl_lab.services.artifacts import default_url
+
+        return self.artifacts_url or default_url(self.database_url)
 
     @property
     def sqlite_path(self) -> Path | None:

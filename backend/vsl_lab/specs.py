@@ -96,6 +96,8 @@ class MotionSpec(_Spec):
     seed: int = Field(_MOTION.seed, ge=0, le=2**31 - 1)
     realtime: bool = False
     """Pace the run in real time (for watching); scripts default to as fast as possible."""
+    store_series: bool = True
+    """Keep the run's samples; ``false`` keeps only its metrics (e.g. for a large sweep)."""
 
 
 class ContactSpec(_Spec):
@@ -123,6 +125,8 @@ class ImpactSpec(_Spec):
     imperfections: ImperfectionsSpec = ImperfectionsSpec()
     seed: int = Field(_IMPACT.seed, ge=0, le=2**31 - 1)
     realtime: bool = False
+    store_series: bool = True
+    """Keep the run's samples; ``false`` keeps only its metrics."""
 
 
 ExperimentSpec = Annotated[MotionSpec | ImpactSpec, Field(discriminator="kind")]
@@ -146,7 +150,7 @@ def _build(cls: Callable[..., T], prefix: str, **fields: Any) -> T:
 
 def to_core(spec: MotionSpec | ImpactSpec) -> MotionExperiment | ImpactExperiment:
     """The core experiment for a spec; the core's errors become 422s naming the field."""
-    data: dict[str, Any] = spec.model_dump(exclude={"kind", "realtime", "gains",
+    data: dict[str, Any] = spec.model_dump(exclude={"kind", "realtime", "store_series", "gains",
                                                     "imperfections", "contact"})
     gains = _build(ControllerGains, "gains.", **spec.gains.model_dump())
     imperfections = _build(Imperfections, "imperfections.", **spec.imperfections.model_dump())

@@ -10,8 +10,10 @@ import numpy as np
 from sqlalchemy import update
 from sqlalchemy.orm import Session, sessionmaker
 
-from vsl_lab.db.models import Run, RunChunk
+from vsl_lab.db.models import Run
 from vsl_lab.rig.base import RunSink
+from vsl_lab.services import artifacts
+from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.events import EventBus
 
 log = logging.getLogger(__name__)
@@ -20,31 +22,38 @@ SampleObserver = Callable[[int, list[str], np.ndarray, float, int], None]
 
 
 def encode_chunk(samples: np.ndarray) -> bytes:
+    """A block as the ``run_chunks`` table held it before migration 0003: zlib-1 float32."""
     return zlib.compress(np.ascontiguousarray(samples, dtype="<f4").tobytes(), 1)
 
 
 def decode_chunk(data: bytes, n: int, n_channels: int) -> np.ndarray:
+    """The inverse of :func:`encode_chunk`, shape (n, n_channels)."""
     return np.frombuffer(zlib.decompress(data), dtype="<f4").reshape(n, n_channels)
 
 
 class DbRunSink(RunSink):
-    """Stores samples in chunks of about ``chunk_seconds``, each in its own transaction, shows
-    every block to the observer as it comes, and reports progress."""
+    """Stores samples in chunks of about ``chunk_seconds`` in the artifact store, one file
+    each, and then the run's sample count in the database (so the database never counts a
+    sample that is not stored); shows every block to the observer as it comes, and reports
+    progress. :meth:`flush`, when the run has ended, stores the rest and seals the chunks
+    into one file. A spec with ``store_series: false`` keeps no samples (metrics only)."""
 
     def __init__(self, factory: sessionmaker[Session], bus: EventBus, item_id: int,
                  run_id: int, observer: SampleObserver | None = None,
-                 chunk_seconds: float = 0.25) -> None:
+                 chunk_seconds: float = 0.25, store: SeriesStore | None = None) -> None:
         self.factory, self.bus, self.item_id, self.run_id = factory, bus, item_id, run_id
         self.observer = observer
         self.chunk_seconds = chunk_seconds
+        self.store = store if store is not None else artifacts.store_of(factory)
         self._pending: list[np.ndarray] = []
         self._pending_rows = 0
         self.received = 0
-        self.seq = 0
         self.n = 0
         self.n_channels = 0
         self.channels: list[str] = []
         self.sample_rate_hz = 1.0
+        self.kind = ""
+        self.keep = True
 
     def begin(self, channels: tuple[str, ...], sample_rate_hz: float,
               expected_samples: int) -> None:
@@ -54,12 +63,14 @@ class DbRunSink(RunSink):
             run = session.get(Run, self.run_id)
             assert run is not None
             run.channels, run.sample_rate_hz = list(channels), float(sample_rate_hz)
+            self.kind = run.kind
+            self.keep = bool((run.spec or {}).get("store_series", True))
+        if self.keep:
+            self.store.begin_run(self.kind, self.run_id)
 
     def write(self, samples: np.ndarray) -> None:
         if samples.ndim != 2 or samples.shape[1] != self.n_channels:
             raise ValueError(f"samples must have shape (n, {self.n_channels})")
-        self._pending.append(samples)
-        self._pending_rows += samples.shape[0]
         self.received += samples.shape[0]
         if self.observer is not None:
             try:
@@ -67,22 +78,35 @@ class DbRunSink(RunSink):
                               self.received - samples.shape[0])
             except Exception:  # a display must never break a run
                 log.exception("the sample observer failed")
+        if not self.keep:
+            return
+        self._pending.append(samples)
+        self._pending_rows += samples.shape[0]
         if self._pending_rows >= self.chunk_seconds * self.sample_rate_hz:
-            self.flush()
+            self._store_pending()
 
-    def flush(self) -> None:
-        """Store what is pending as one chunk."""
+    def _store_pending(self) -> None:
+        """Store what is pending as one chunk, then count it in the database."""
         if not self._pending:
             return
         block = np.concatenate(self._pending)
         self._pending, self._pending_rows = [], 0
+        self.store.write_part(self.kind, self.run_id, self.n, self.channels, block)
         with self.factory.begin() as session:
-            session.add(RunChunk(run_id=self.run_id, seq=self.seq, start_index=self.n,
-                                 n=block.shape[0], data=encode_chunk(block)))
-            self.n += block.shape[0]
             session.execute(update(Run).where(Run.id == self.run_id)
-                            .values(n_samples=self.n))
-        self.seq += 1
+                            .values(n_samples=self.n + block.shape[0]))
+        self.n += block.shape[0]
+
+    def flush(self) -> None:
+        """The run has ended: store what is pending, then seal the run's chunks into one
+        file (if sealing fails the chunks stay, and read the same)."""
+        self._store_pending()
+        if self.n == 0:
+            return
+        try:
+            self.store.seal(self.kind, self.run_id, self.channels, self.n)
+        except Exception:
+            log.exception("run %s: sealing its series failed; its chunks are kept", self.run_id)
 
     def progress(self, fraction: float, live: dict[str, float]) -> None:
         self.bus.progress(self.item_id, {"run_id": self.run_id,

@@ -15,10 +15,9 @@ from sqlalchemy import ColumnElement, and_, func, literal, select, tuple_
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab import filters
-from vsl_lab.db.models import Run, RunChunk
+from vsl_lab.db.models import Run
 from vsl_lab.errors import Invalid, NotFound
-from vsl_lab.services import audit
-from vsl_lab.services.run_sink import decode_chunk
+from vsl_lab.services import artifacts, audit
 
 MAX_SERIES_VALUES = 5_000_000
 TAG_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,32}$")
@@ -192,7 +191,8 @@ def series(session: Session, run_id: int, channels: list[str] | None, t_start: f
     """Time [s] and the chosen channels of a run, over [t_start, t_end], every decimate-th.
 
     At most ``max_values`` values (samples × (channels + 1)) are returned, else ``Invalid``
-    says which decimate would do; memory stays within the answer and one chunk.
+    says which decimate would do; memory stays within the answer and one stored block (a
+    row group of the run's Parquet file, or one chunk of a run being recorded).
     """
     run = get_run(session, run_id)
     names = list(run.channels)
@@ -213,20 +213,7 @@ def series(session: Session, run_id: int, channels: list[str] | None, t_start: f
     i1 = n if t_end is None else _index(t_end * fs - offset + 1e-9 + 1, n, up=False)
     i1 = max(i0, i1)
     _check_size(i1 - i0, len(chosen), decimate, max_values, fmt)
-    cols = [names.index(c) for c in chosen]
-    blocks = []
-    if i1 > i0:
-        chunks = session.scalars(select(RunChunk).where(
-            RunChunk.run_id == run_id, RunChunk.start_index < i1,
-            RunChunk.start_index + RunChunk.n > i0).order_by(RunChunk.seq))
-        for ch in chunks:
-            lo, hi = max(i0, ch.start_index), min(i1, ch.start_index + ch.n)
-            first = i0 + -(-(lo - i0) // decimate) * decimate  # the first kept index ≥ lo
-            if first >= hi:
-                continue
-            data = decode_chunk(ch.data, ch.n, len(names))
-            blocks.append(data[first - ch.start_index:hi - ch.start_index:decimate, cols])
-    data = np.concatenate(blocks) if blocks else np.zeros((0, len(cols)), dtype=np.float32)
+    data = artifacts.store_of(session).read(run.kind, run.id, n, i0, i1, decimate, chosen)
     t = (offset + i0 + decimate * np.arange(data.shape[0])) / fs
     return t, {c: data[:, k] for k, c in enumerate(chosen)}
 

@@ -1,0 +1,350 @@
+"""The artifact store: each run's samples as Parquet files under a directory or fsspec URL.
+
+Layout (Hive-style, so that pandas, pyarrow and DuckDB read it as one data set)::
+
+    <root>/kind=motion/run_id=17/part-000000000000.parquet   one file per stored chunk
+    <root>/kind=motion/run_id=17/run.parquet                 the run, sealed when it ended
+
+Every file holds ``sample_index`` (int64, the row's index in the run) and one float32 column
+per channel, compressed with zstd after byte-stream-split (floats) or delta (the index)
+encoding; float32 samples round-trip bit for bit. While a run is recorded each flushed chunk
+is its own file, written whole and then renamed into place, so a crash loses at most the chunk
+not yet flushed; when the run ends the chunks are sealed into one file (row groups of
+``ROW_GROUP_ROWS``) and removed. Readers use ``run.parquet`` when it exists, else the chunks,
+and never read past the run's ``n_samples`` in the database, the count of samples whose
+storage was committed.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import os
+import re
+import uuid
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from fsspec import AbstractFileSystem
+from fsspec.core import url_to_fs
+from fsspec.implementations.local import LocalFileSystem
+from sqlalchemy.orm import Session, sessionmaker
+
+log = logging.getLogger(__name__)
+
+INDEX = "sample_index"
+"""The column holding each row's index in its run (t = t0_s + sample_index / sample_rate_hz)."""
+SEALED = "run.parquet"
+PART_RE = re.compile(r"^part-(\d{12})\.parquet$")
+ROW_GROUP_ROWS = 65_536
+"""Rows per row group of a sealed file: the unit a range read decodes."""
+ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 9
+"""zstd levels: fast for the chunks written while a run goes, tighter for the sealed file."""
+INFO_KEY = "vsl_lab.series_store"
+
+
+def default_url(database_url: str) -> str:
+    """Where series go unless configured: ``<name>.series/`` beside an SQLite file (so that a
+    backup copy ``lab.sqlite3`` has its ``lab.series/``), else ``./data/series``."""
+    prefix = "sqlite:///"
+    path = database_url[len(prefix):] if database_url.startswith(prefix) else ""
+    if path and path != ":memory:" and not path.startswith("file:"):
+        db = Path(path)
+        return str(db.with_name(db.stem + ".series"))
+    return str(Path("data") / "series")
+
+
+@dataclass(frozen=True)
+class RunFiles:
+    """The stored files of one run: the sealed file, or the chunks by first sample index."""
+
+    sealed: str | None
+    parts: list[tuple[int, str]]
+
+
+class SeriesStore:
+    """Run series as Parquet under ``url`` (a local directory or any fsspec URL: ``file://``,
+    ``s3://bucket/prefix``, ``memory://``)."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        fs, root = url_to_fs(url)
+        self.fs: AbstractFileSystem = fs
+        self.root = str(root).rstrip("/")
+        self.local = isinstance(fs, LocalFileSystem)
+
+    def __repr__(self) -> str:
+        return f"SeriesStore({self.url!r})"
+
+    # -- layout ------------------------------------------------------------------------
+    def run_dir(self, kind: str, run_id: int) -> str:
+        if not re.fullmatch(r"[a-z]{1,16}", kind):
+            raise ValueError(f"kind must be lower-case letters, got {kind!r}")
+        return f"{self.root}/kind={kind}/run_id={int(run_id)}"
+
+    def files(self, kind: str, run_id: int) -> RunFiles:
+        directory = self.run_dir(kind, run_id)
+        try:
+            names = [p.rsplit("/", 1)[-1] for p in self.fs.ls(directory, detail=False)]
+        except FileNotFoundError:
+            return RunFiles(None, [])
+        sealed = f"{directory}/{SEALED}" if SEALED in names else None
+        parts = sorted((int(m.group(1)), f"{directory}/{name}") for name in names
+                       if (m := PART_RE.match(name)))
+        return RunFiles(sealed, parts)
+
+    def runs(self) -> Iterator[tuple[str, int]]:
+        """Every (kind, run id) with a directory in the store."""
+        for path in self.fs.glob(f"{self.root}/kind=*/run_id=*"):
+            kind_part, run_part = str(path).rstrip("/").rsplit("/", 2)[-2:]
+            yield kind_part.split("=", 1)[1], int(run_part.split("=", 1)[1])
+
+    def nbytes(self, kind: str, run_id: int) -> int:
+        """Bytes stored for one run."""
+        f = self.files(kind, run_id)
+        paths = [f.sealed] if f.sealed else [p for _, p in f.parts]
+        return sum(int(self.fs.size(p)) for p in paths)
+
+    # -- writing -----------------------------------------------------------------------
+    def begin_run(self, kind: str, run_id: int) -> None:
+        """Clear whatever a run of this id left (a database reset or restored from an older
+        backup reuses ids), so that the new run's files are all there is."""
+        self.delete_run(kind, run_id)
+
+    def delete_run(self, kind: str, run_id: int) -> None:
+        directory = self.run_dir(kind, run_id)
+        if self.fs.exists(directory):
+            self.fs.rm(directory, recursive=True)
+
+    def write_part(self, kind: str, run_id: int, start_index: int,
+                   channels: Sequence[str], samples: np.ndarray) -> None:
+        """Store rows ``start_index …`` of a run as one file (complete once it is visible)."""
+        table = _table(channels, samples, start_index)
+        path = f"{self.run_dir(kind, run_id)}/part-{start_index:012d}.parquet"
+        with self._create(path) as f:
+            pq.write_table(table, f, **_options(channels, ZSTD_LEVEL_PART))
+
+    def write_run(self, kind: str, run_id: int, channels: Sequence[str],
+                  samples: np.ndarray) -> None:
+        """Store a whole run at once as its sealed file (replacing anything stored before)."""
+        self.delete_run(kind, run_id)
+        with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}") as f, \
+                pq.ParquetWriter(f, _schema(channels),
+                                 **_options(channels, ZSTD_LEVEL_SEALED)) as writer:
+            for start in range(0, max(samples.shape[0], 1), ROW_GROUP_ROWS):
+                writer.write_table(_table(channels, samples[start:start + ROW_GROUP_ROWS],
+                                          start), row_group_size=ROW_GROUP_ROWS)
+
+    def seal(self, kind: str, run_id: int, channels: Sequence[str], n_samples: int) -> None:
+        """Rewrite a run's chunks, up to ``n_samples``, as one file, then remove the chunks."""
+        found = self.files(kind, run_id)
+        if found.sealed is not None:  # sealed before a crash could remove the chunks
+            for _, path in found.parts:
+                self.fs.rm(path)
+            return
+        if not found.parts:
+            return
+        with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}") as f, \
+                pq.ParquetWriter(f, _schema(channels),
+                                 **_options(channels, ZSTD_LEVEL_SEALED)) as writer:
+            pending: list[pa.Table] = []
+            rows = 0
+            for start, path in found.parts:
+                if start >= n_samples:
+                    break
+                table = self._read_table(path, None).slice(0, n_samples - start)
+                pending.append(table)
+                rows += table.num_rows
+                if rows >= ROW_GROUP_ROWS:
+                    whole = pa.concat_tables(pending)
+                    writer.write_table(whole.slice(0, ROW_GROUP_ROWS),
+                                       row_group_size=ROW_GROUP_ROWS)
+                    pending = [whole.slice(ROW_GROUP_ROWS)]
+                    rows -= ROW_GROUP_ROWS
+            if rows:
+                writer.write_table(pa.concat_tables(pending), row_group_size=ROW_GROUP_ROWS)
+        for _, path in found.parts:
+            self.fs.rm(path)
+
+    # -- reading -----------------------------------------------------------------------
+    def read(self, kind: str, run_id: int, n_samples: int, i0: int, i1: int, decimate: int,
+             channels: Sequence[str]) -> np.ndarray:
+        """Rows ``i0, i0 + decimate, … < min(i1, n_samples)`` of ``channels``, shape
+        (rows, len(channels)), float32; decodes only the row groups or chunks that overlap."""
+        i1 = min(i1, n_samples)
+        out: list[np.ndarray] = []
+        if i1 > i0:
+            for start, stop, read in self._blocks(kind, run_id, i0, i1):
+                lo, hi = max(i0, start), min(i1, stop)
+                first = i0 + -(-(lo - i0) // decimate) * decimate  # first kept index ≥ lo
+                if first < hi:
+                    block = read(list(channels))
+                    out.append(block[first - start:hi - start:decimate])
+        if not out:
+            return np.zeros((0, len(channels)), dtype=np.float32)
+        return np.concatenate(out)
+
+    def read_all(self, kind: str, run_id: int, n_samples: int,
+                 channels: Sequence[str]) -> np.ndarray:
+        return self.read(kind, run_id, n_samples, 0, n_samples, 1, channels)
+
+    def _blocks(self, kind: str, run_id: int, i0: int, i1: int) -> Iterator[Any]:
+        """(first index, end index, reader of columns) of each stored block overlapping
+        [i0, i1), in order."""
+        found = self.files(kind, run_id)
+        if found.sealed is not None:
+            pf = self._parquet(found.sealed)
+            start = 0
+            for k in range(pf.metadata.num_row_groups):
+                n = pf.metadata.row_group(k).num_rows
+                if start < i1 and start + n > i0:
+                    yield start, start + n, _group_reader(pf, k)
+                start += n
+            return
+        starts = [s for s, _ in found.parts]
+        first = max(0, bisect.bisect_right(starts, i0) - 1)
+        for start, path in found.parts[first:]:
+            if start >= i1:
+                break
+            pf = self._parquet(path)
+            yield start, start + pf.metadata.num_rows, _group_reader(pf, None)
+
+    def _parquet(self, path: str) -> pq.ParquetFile:
+        if self.local:
+            return pq.ParquetFile(path)
+        return pq.ParquetFile(self.fs.open(path, "rb"))
+
+    def _read_table(self, path: str, columns: list[str] | None) -> pa.Table:
+        return self._parquet(path).read(columns=columns)
+
+    def _create(self, path: str) -> Any:
+        """A file that appears at ``path`` only once written and closed."""
+        directory = path.rsplit("/", 1)[0]
+        self.fs.makedirs(directory, exist_ok=True)
+        if self.local:
+            return _AtomicLocalFile(path)
+        return self.fs.open(path, "wb")  # an object store's PUT is atomic
+
+
+class _AtomicLocalFile:
+    """Write to a hidden temporary name beside ``path``, then rename it into place."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        head, name = os.path.split(path)
+        self.tmp = os.path.join(head, f".{name}.{uuid.uuid4().hex}.tmp")
+        self.f = open(self.tmp, "wb")  # closed in __exit__
+
+    def __enter__(self) -> Any:
+        return self.f
+
+    def __exit__(self, exc_type: Any, *_: Any) -> None:
+        self.f.close()
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        else:
+            os.unlink(self.tmp)
+
+
+def _group_reader(pf: pq.ParquetFile, group: int | None) -> Any:
+    def read(columns: list[str]) -> np.ndarray:
+        table = pf.read(columns=columns) if group is None else \
+            pf.read_row_group(group, columns=columns)
+        if not columns:
+            return np.zeros((table.num_rows, 0), dtype=np.float32)
+        return np.column_stack([table.column(c).to_numpy() for c in columns]).astype(
+            np.float32, copy=False)
+    return read
+
+
+def _schema(channels: Sequence[str]) -> pa.Schema:
+    return pa.schema([(INDEX, pa.int64()), *((c, pa.float32()) for c in channels)])
+
+
+def _table(channels: Sequence[str], samples: np.ndarray, start_index: int) -> pa.Table:
+    data = np.asarray(samples, dtype=np.float32)
+    if data.ndim != 2 or data.shape[1] != len(channels):
+        raise ValueError(f"samples must have shape (n, {len(channels)}), got {data.shape}")
+    index = np.arange(start_index, start_index + data.shape[0], dtype=np.int64)
+    return pa.Table.from_arrays([pa.array(index), *(pa.array(data[:, k])
+                                                    for k in range(len(channels)))],
+                                schema=_schema(channels))
+
+
+def _options(channels: Sequence[str], level: int) -> dict[str, Any]:
+    return {"compression": "zstd", "compression_level": level, "use_dictionary": False,
+            "column_encoding": {INDEX: "DELTA_BINARY_PACKED",
+                                **dict.fromkeys(channels, "BYTE_STREAM_SPLIT")},
+            "write_statistics": [INDEX]}
+
+
+# -- where a process finds its store ---------------------------------------------------------
+def attach(factory: sessionmaker[Session], store: SeriesStore) -> None:
+    """Make ``store`` the series store of every session ``factory`` makes (``Session.info``)."""
+    factory.kw.setdefault("info", {})[INFO_KEY] = store
+
+
+def store_of(session_or_factory: Session | sessionmaker[Session]) -> SeriesStore:
+    """The store attached to a session's factory, else the one the settings name for its
+    database (``VSL_LAB_ARTIFACTS_URL``, or beside the SQLite file)."""
+    bind: Any
+    if isinstance(session_or_factory, Session):
+        info = session_or_factory.info
+        bind = session_or_factory.get_bind()
+    else:
+        info = session_or_factory.kw.get("info", {})
+        bind = session_or_factory.kw.get("bind")
+    store = info.get(INFO_KEY)
+    if isinstance(store, SeriesStore):
+        return store
+    from vsl_lab.settings import Settings
+
+    url = bind.engine.url.render_as_string(hide_password=False) if bind is not None else ""
+    store = SeriesStore(Settings().artifacts_url or default_url(url))
+    if not isinstance(session_or_factory, Session):
+        attach(session_or_factory, store)
+    return store
+
+
+def backup(store: SeriesStore, destination: str) -> tuple[int, int]:
+    """Copy every stored run to the directory ``destination`` (new); safe while runs are
+    being recorded (files are immutable once visible; what a seal removes during the copy is
+    found again in the sealed file). Returns (files, bytes)."""
+    dest = Path(destination)
+    if dest.exists():
+        raise FileExistsError(f"{dest} exists; choose a new directory")
+    dest.mkdir(parents=True)
+    copied: set[str] = set()
+    files = size = 0
+    for _ in range(10):  # until a listing finds nothing new
+        found = [str(p) for p in store.fs.glob(f"{store.root}/kind=*/run_id=*/*.parquet")]
+        new = [p for p in found if p not in copied]
+        if not new:
+            break
+        for path in new:
+            copied.add(path)
+            target = dest / path[len(store.root) + 1:]
+            target.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                store.fs.get_file(path, str(target))
+            except FileNotFoundError:  # sealed away meanwhile
+                continue
+            files += 1
+            size += target.stat().st_size
+    for sealed in dest.glob(f"kind=*/run_id=*/{SEALED}"):  # sealed during the copy
+        for part in sealed.parent.glob("part-*.parquet"):
+            files -= 1
+            size -= part.stat().st_size
+            part.unlink()
+    return files, size
+
+
+def backup_path(database_backup: str) -> str:
+    """Where ``vsl-lab db backup PATH`` puts the series: ``<PATH without suffix>.series``,
+    which is where a server pointed at the copy looks by default."""
+    return default_url(f"sqlite:///{database_backup}")
