@@ -47,6 +47,13 @@ async function signIn(token) {
   }
 }
 $("#signin-form").addEventListener("submit", (ev) => { ev.preventDefault(); signIn($("#token").value.trim()); });
+/* the server ends a revoked token's event stream (event: auth); the next connect gets a 401 */
+function signOut(message) {
+  state.token = null;
+  sessionStorage.removeItem("vsl_token");
+  $("#app").hidden = true; $("#nav").hidden = true; $("#signin").hidden = false;
+  $("#signin-error").textContent = message;
+}
 
 /* ---- rig panel ---------------------------------------------------------------------- */
 async function refreshRig() {
@@ -82,6 +89,7 @@ async function streamEvents() {
       const headers = { Authorization: `Bearer ${state.token}` };
       if (last) headers["Last-Event-ID"] = String(last);
       const r = await fetch(`${API}/events`, { headers });
+      if (r.status === 401) { signOut("Your token was revoked or is unknown: sign in again."); return; }
       const reader = r.body.getReader(); const dec = new TextDecoder(); let buf = "";
       for (;;) {
         const { value, done } = await reader.read();

@@ -105,3 +105,21 @@ def test_an_unconfirmed_estop_is_shown_in_red_with_use_the_hardware_stop(browser
     assert "not connected" in banner and "torque off" not in banner  # no claim that it stopped
     screenshot(page, "13-estop-unconfirmed")
     page.context.close()
+
+
+def test_a_revoked_token_signs_the_dashboard_out(browser, live_server):
+    """Finding 12 as a person sees it: the stream of a revoked token ends, and the page goes
+    back to the sign-in form saying why, instead of retrying forever."""
+    c = live_server.client()
+    made = c.post("/api/v1/tokens", json={"name": "short-lived", "role": "viewer"}).json()
+    page = sign_in(browser, live_server, made["token"])
+    try:
+        assert page.is_visible("#app")
+        assert c.delete(f"/api/v1/tokens/{made['id']}").status_code in (200, 204)
+        page.wait_for_selector("#signin:not([hidden])", timeout=15_000)
+        assert "revoked" in page.inner_text("#signin-error")
+        assert page.evaluate("sessionStorage.getItem('vsl_token')") is None
+        screenshot(page, "14-revoked-token-signed-out")
+    finally:
+        page.context.close()
+        c.close()
