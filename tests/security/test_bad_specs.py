@@ -2,6 +2,7 @@
 
 import json
 import sqlite3
+from pathlib import Path
 
 import pytest
 
@@ -53,10 +54,11 @@ RAW = [
 def _counts(settings):
     con = sqlite3.connect(settings.sqlite_path)
     try:
-        return tuple(con.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
-                     for t in ("queue_items", "runs", "run_chunks", "audit_log"))
+        rows = tuple(con.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
+                     for t in ("queue_items", "runs", "audit_log"))
     finally:
         con.close()
+    return (*rows, sorted(str(p) for p in Path(settings.series_url).rglob("*.parquet")))
 
 
 @pytest.mark.parametrize(("payload", "path"), CATALOGUE)

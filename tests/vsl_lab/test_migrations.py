@@ -17,9 +17,10 @@ def test_models_and_migrations_agree(tmp_path):
     with engine.connect() as conn:
         diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
     assert diff == []
-    assert set(inspect(engine).get_table_names()) >= {"queue_items", "runs", "run_chunks",
-                                                      "api_tokens", "audit_log", "events",
-                                                      "alembic_version"}
+    tables = set(inspect(engine).get_table_names())
+    assert tables >= {"queue_items", "runs", "api_tokens", "audit_log", "events",
+                      "alembic_version"}
+    assert "run_chunks" not in tables  # samples live in the artifact store (0003)
 
 
 def test_sqlite_pragmas(tmp_path):

@@ -12,7 +12,6 @@ from sqlalchemy import (
     ForeignKey,
     Index,
     Integer,
-    LargeBinary,
     String,
     Text,
 )
@@ -25,20 +24,31 @@ def utcnow() -> datetime:
 
 
 class UTCDateTime(TypeDecorator[datetime]):
-    """Stored as naive UTC (SQLite has no time zones), returned as aware UTC."""
+    """A UTC instant, returned as an aware UTC datetime.
+
+    SQLite has no time zones: there the value is stored as naive UTC. PostgreSQL's columns are
+    ``timestamptz``, and the value is bound with its zone, so the database's ``TimeZone``
+    setting never shifts it. A naive value given to a query means UTC.
+    """
 
     impl = DateTime(timezone=True)
     cache_ok = True
 
     def process_bind_param(self, value: datetime | None, dialect: Any) -> datetime | None:
-        if value is not None and value.tzinfo is not None:
-            value = value.astimezone(UTC).replace(tzinfo=None)
+        if value is None:
+            return None
+        value = (value.replace(tzinfo=UTC) if value.tzinfo is None
+                 else value.astimezone(UTC))
+        if dialect.name == "sqlite":
+            return value.replace(tzinfo=None)
         return value
 
     def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
-        if value is not None and value.tzinfo is None:
-            value = value.replace(tzinfo=UTC)
-        return value
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            return value.replace(tzinfo=UTC)
+        return value.astimezone(UTC)
 
 
 class Base(DeclarativeBase):
@@ -72,7 +82,8 @@ class QueueItem(Base):
 
 
 class Run(Base):
-    """A run on the rig: its spec, status, and summary metrics as real columns."""
+    """A run on the rig: its spec, status, and summary metrics as real columns. Its samples
+    are in the artifact store (``services.artifacts``), ``n_samples`` of them."""
 
     __tablename__ = "runs"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -120,18 +131,6 @@ class Run(Base):
     __table_args__ = (Index("ix_runs_kind_covering_hic15", "kind", "covering", "hic15"),
                       Index("ix_runs_kind_controller_psi", "kind", "controller",
                             "tip_deflection_rms_mm"))
-
-
-class RunChunk(Base):
-    """A block of consecutive samples of a run: zlib-compressed float32, shape (n, channels)."""
-
-    __tablename__ = "run_chunks"
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"),
-                                        primary_key=True)
-    seq: Mapped[int] = mapped_column(Integer, primary_key=True)
-    start_index: Mapped[int] = mapped_column(Integer)
-    n: Mapped[int] = mapped_column(Integer)
-    data: Mapped[bytes] = mapped_column(LargeBinary)
 
 
 class ApiToken(Base):

@@ -42,7 +42,7 @@ INDEX = "sample_index"
 SEALED = "run.parquet"
 PART_RE = re.compile(r"^part-(\d{12})\.parquet$")
 ROW_GROUP_ROWS = 65_536
-"""Rows per row group of a sealed file: the unit a range read decodes."""
+"""Rows per row group of a sealed file (by default): the unit a range read decodes."""
 ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 9
 """zstd levels: fast for the chunks written while a run goes, tighter for the sealed file."""
 INFO_KEY = "vsl_lab.series_store"
@@ -71,8 +71,9 @@ class SeriesStore:
     """Run series as Parquet under ``url`` (a local directory or any fsspec URL: ``file://``,
     ``s3://bucket/prefix``, ``memory://``)."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, row_group_rows: int = ROW_GROUP_ROWS) -> None:
         self.url = url
+        self.row_group_rows = row_group_rows
         fs, root = url_to_fs(url)
         self.fs: AbstractFileSystem = fs
         self.root = str(root).rstrip("/")
@@ -136,9 +137,10 @@ class SeriesStore:
         with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}") as f, \
                 pq.ParquetWriter(f, _schema(channels),
                                  **_options(channels, ZSTD_LEVEL_SEALED)) as writer:
-            for start in range(0, max(samples.shape[0], 1), ROW_GROUP_ROWS):
-                writer.write_table(_table(channels, samples[start:start + ROW_GROUP_ROWS],
-                                          start), row_group_size=ROW_GROUP_ROWS)
+            rows = self.row_group_rows
+            for start in range(0, max(samples.shape[0], 1), rows):
+                writer.write_table(_table(channels, samples[start:start + rows], start),
+                                   row_group_size=rows)
 
     def seal(self, kind: str, run_id: int, channels: Sequence[str], n_samples: int) -> None:
         """Rewrite a run's chunks, up to ``n_samples``, as one file, then remove the chunks."""
@@ -152,6 +154,7 @@ class SeriesStore:
         with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}") as f, \
                 pq.ParquetWriter(f, _schema(channels),
                                  **_options(channels, ZSTD_LEVEL_SEALED)) as writer:
+            group = self.row_group_rows
             pending: list[pa.Table] = []
             rows = 0
             for start, path in found.parts:
@@ -160,14 +163,13 @@ class SeriesStore:
                 table = self._read_table(path, None).slice(0, n_samples - start)
                 pending.append(table)
                 rows += table.num_rows
-                if rows >= ROW_GROUP_ROWS:
+                while rows >= group:
                     whole = pa.concat_tables(pending)
-                    writer.write_table(whole.slice(0, ROW_GROUP_ROWS),
-                                       row_group_size=ROW_GROUP_ROWS)
-                    pending = [whole.slice(ROW_GROUP_ROWS)]
-                    rows -= ROW_GROUP_ROWS
+                    writer.write_table(whole.slice(0, group), row_group_size=group)
+                    pending = [whole.slice(group)]
+                    rows -= group
             if rows:
-                writer.write_table(pa.concat_tables(pending), row_group_size=ROW_GROUP_ROWS)
+                writer.write_table(pa.concat_tables(pending), row_group_size=group)
         for _, path in found.parts:
             self.fs.rm(path)
 
@@ -348,3 +350,29 @@ def backup_path(database_backup: str) -> str:
     """Where ``vsl-lab db backup PATH`` puts the series: ``<PATH without suffix>.series``,
     which is where a server pointed at the copy looks by default."""
     return default_url(f"sqlite:///{database_backup}")
+
+
+def backup_beside(series_url: str, database_backup: str) -> str:
+    """``vsl-lab db backup PATH``'s part for the series: copy them to ``backup_path(PATH)``;
+    returns the line to print."""
+    dest = backup_path(database_backup)
+    files, size = backup(SeriesStore(series_url), dest)
+    return f"backed up the run series ({files} files, {size} bytes) to {dest}"
+
+
+def restore_beside(series_url: str, database_backup: str) -> str:
+    """``vsl-lab db restore PATH``'s part: replace the store's contents with the series
+    backed up beside ``PATH``; returns the line to print."""
+    source = Path(backup_path(database_backup))
+    if not source.is_dir():
+        return f"no run series beside the backup ({source}); the store is left as it was"
+    store = SeriesStore(series_url)
+    for kind, run_id in list(store.runs()):
+        store.delete_run(kind, run_id)
+    files = 0
+    for path in sorted(source.glob("kind=*/run_id=*/*.parquet")):
+        target = f"{store.root}/{path.relative_to(source).as_posix()}"
+        store.fs.makedirs(target.rsplit("/", 1)[0], exist_ok=True)
+        store.fs.put_file(str(path), target)
+        files += 1
+    return f"restored {files} run series files from {source} into {series_url}"
