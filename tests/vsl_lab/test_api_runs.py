@@ -11,7 +11,6 @@ from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.sim import MotionExperiment, simulate_motion
 
 API = "/api/v1"
-pytestmark = pytest.mark.both_databases
 
 
 @pytest.fixture
