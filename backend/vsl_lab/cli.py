@@ -1,4 +1,5 @@
-"""The ``vsl-lab`` command: serve, db upgrade, submit, queue, runs, export, token create."""
+"""The ``vsl-lab`` command: serve, api, worker, db upgrade/backup/restore, submit, queue, runs,
+export, token create."""
 
 from __future__ import annotations
 
@@ -22,21 +23,78 @@ def _client(args: argparse.Namespace) -> Any:
     return LabClient(args.url, token)
 
 
-def cmd_serve(args: argparse.Namespace) -> int:
+def _uvicorn(settings: Settings, app: Any, processes: int = 1) -> None:
     import uvicorn
 
+    # forwarded headers only from configured proxies (uvicorn would trust 127.0.0.1 by default)
+    proxies = [p.strip() for p in settings.forwarded_allow_ips.split(",") if p.strip()]
+    extra: dict[str, Any] = {}
+    if processes > 1:  # uvicorn's supervisor imports the app in each process
+        app, extra = "vsl_lab.api.app:create_api_app", {"factory": True, "workers": processes}
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
+                timeout_graceful_shutdown=30, proxy_headers=bool(proxies),
+                forwarded_allow_ips=proxies or None, **extra)
+
+
+def _logging(settings: Settings) -> None:
+    logging.basicConfig(level=settings.log_level.upper(),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
     from vsl_lab.api.app import create_app
 
     settings = Settings()
-    logging.basicConfig(level=settings.log_level.upper(),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    _logging(settings)
     app = create_app(settings)
     print(f"VSL Lab on http://{settings.host}:{settings.port} (API docs at /docs)", flush=True)
-    # forwarded headers only from configured proxies (uvicorn would trust 127.0.0.1 by default)
-    proxies = [p.strip() for p in settings.forwarded_allow_ips.split(",") if p.strip()]
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
-                timeout_graceful_shutdown=30, proxy_headers=bool(proxies),
-                forwarded_allow_ips=proxies or None)
+    _uvicorn(settings, app)
+    return 0
+
+
+def cmd_api(args: argparse.Namespace) -> int:
+    from vsl_lab.api.app import create_app
+
+    settings = Settings()
+    _logging(settings)
+    print(f"VSL Lab API on http://{settings.host}:{settings.port} (API docs at /docs), "
+          f"{args.processes} process(es), no worker: start 'vsl-lab worker' too", flush=True)
+    _uvicorn(settings, create_app(settings, role="api"), args.processes)
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from vsl_lab.lab import Lab
+    from vsl_lab.services.leases import RigTaken
+
+    overrides: dict[str, Any] = {"viewer_enabled": False}
+    if args.rig:
+        overrides["rig"] = args.rig
+    settings = Settings(**overrides)
+    _logging(settings)
+    lab = Lab(settings, role="worker")
+    try:
+        lab.start()
+    except RigTaken as exc:
+        lab.stop()
+        print(f"vsl-lab worker: {exc}", file=sys.stderr)
+        return 3
+    assert lab.worker is not None
+    print(f"VSL Lab worker {lab.worker.worker_id} on rig {settings.rig} "
+          f"(lease {settings.worker_lease_s:g} s)", flush=True)
+    done = threading.Event()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        done.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    while not done.wait(1.0):
+        pass
+    lab.stop()  # a running item is stopped safely and marked aborted
     return 0
 
 
@@ -53,12 +111,36 @@ def cmd_db_backup(args: argparse.Namespace) -> int:
     from vsl_lab.db.engine import backup
 
     settings = Settings()
-    pages = backup(settings.database_url, args.destination)
-    print(f"backed up {settings.database_url} to {args.destination} ({pages} pages, "
-          "integrity ok); restore by pointing VSL_LAB_DATABASE_URL at the copy")
+    from vsl_lab.db.engine import is_postgres
+
+    size = backup(settings.database_url, args.destination)
+    if is_postgres(settings.database_url):
+        print(f"backed up the PostgreSQL database to {args.destination} ({size} bytes, "
+              "pg_dump custom format); restore with 'vsl-lab db restore'")
+    else:
+        print(f"backed up {settings.database_url} to {args.destination} ({size} pages, "
+              "integrity ok); restore with 'vsl-lab db restore' or by pointing "
+              "VSL_LAB_DATABASE_URL at the copy")
     from vsl_lab.services.artifacts import backup_beside
 
     print(backup_beside(settings.series_url, args.destination))
+    return 0
+
+
+def cmd_db_restore(args: argparse.Namespace) -> int:
+    from vsl_lab.db.engine import restore
+    from vsl_lab.db.migrate import upgrade
+
+    settings = Settings()
+    if not args.yes:
+        sys.exit("restore replaces the database at VSL_LAB_DATABASE_URL: stop every server "
+                 "and worker, then run again with --yes")
+    restore(settings.database_url, args.source)
+    from vsl_lab.services.artifacts import restore_beside
+
+    print(restore_beside(settings.series_url, args.source))
+    upgrade(settings.database_url, artifacts_url=settings.series_url)  # e.g. an older backup
+    print(f"restored {args.source} into the database; start the server again")
     return 0
 
 
@@ -144,15 +226,29 @@ def cmd_export(args: argparse.Namespace) -> int:
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vsl-lab", description="VSL Lab: server, queue and runs.")
     sub = p.add_subparsers(dest="command", required=True)
-    sub.add_parser("serve", help="run the server (settings from VSL_LAB_* variables)"
-                   ).set_defaults(func=cmd_serve)
+    sub.add_parser("serve", help="run the server: API, one worker and the 3D viewer "
+                   "(settings from VSL_LAB_* variables)").set_defaults(func=cmd_serve)
+    api = sub.add_parser("api", help="run the API and dashboard only, no worker (any number "
+                         "of these on one database)")
+    api.add_argument("--processes", type=int, default=1,
+                     help="uvicorn worker processes on VSL_LAB_PORT (default 1)")
+    api.set_defaults(func=cmd_api)
+    wk = sub.add_parser("worker", help="claim and run queued items on a rig (several with "
+                        "--rig sim; exactly one per bridged rig)")
+    wk.add_argument("--rig", help="sim or bridge://host:port (default: $VSL_LAB_RIG)")
+    wk.set_defaults(func=cmd_worker)
     sub.add_parser("rig-emulator", add_help=False,
                    help="the device side of the bridge: vsl-lab rig-emulator --help")
     db = sub.add_parser("db", help="database maintenance").add_subparsers(dest="db", required=True)
     db.add_parser("upgrade", help="apply pending migrations").set_defaults(func=cmd_db_upgrade)
-    bk = db.add_parser("backup", help="online backup of the SQLite database to a new file")
+    bk = db.add_parser("backup", help="online backup to a new file (SQLite: a copy; "
+                       "PostgreSQL: pg_dump's custom format)")
     bk.add_argument("destination")
     bk.set_defaults(func=cmd_db_backup)
+    rs = db.add_parser("restore", help="replace the database with a backup (servers stopped)")
+    rs.add_argument("source")
+    rs.add_argument("--yes", action="store_true", help="yes, replace the database")
+    rs.set_defaults(func=cmd_db_restore)
     tok = sub.add_parser("token", help="tokens").add_subparsers(dest="token", required=True)
     create = tok.add_parser("create", help="create a token and print it once")
     create.add_argument("--role", choices=("viewer", "operator", "admin"), required=True)

@@ -1,19 +1,26 @@
-"""The running lab: database, event bus, rig, worker and viewer, wired from the settings."""
+"""The running lab: database, event bus, rig, worker and viewer, wired from the settings.
+
+One class for the three kinds of process (``Lab.role``): ``serve`` (the API, one worker and
+the 3D viewer: the default), ``api`` (the API and dashboard only; the rigs are the live
+workers', reached through the database) and ``worker`` (one worker and its rig, no API).
+"""
 
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
+import threading
+from typing import TYPE_CHECKING, Literal
 
 from sqlalchemy import Engine
 
 from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
-from vsl_lab.rig import Rig, SimulatedRig
-from vsl_lab.services import artifacts
+from vsl_lab.rig import Rig, RigLimits, SimulatedRig
+from vsl_lab.services import artifacts, leases
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.events import EventBus
+from vsl_lab.services.fleet import FleetRig
 from vsl_lab.services.validation import RunBounds
 from vsl_lab.services.worker import Worker, recover_interrupted
 from vsl_lab.settings import Settings
@@ -32,41 +39,85 @@ def make_rig(settings: Settings) -> Rig:
     return bridged_rig_from_settings(settings)  # needs the rig secret (ValueError otherwise)
 
 
-class Lab:
-    """Everything a request or the worker needs; created once per server process."""
+Role = Literal["serve", "api", "worker"]
+HOUSEKEEPING_S = 1.0
+"""How often every process recovers the items of dead workers [s]."""
 
-    def __init__(self, settings: Settings) -> None:
+
+class Lab:
+    """Everything a request or the worker needs; created once per process."""
+
+    def __init__(self, settings: Settings, role: Role = "serve") -> None:
         self.settings = settings
+        self.role: Role = role
         upgrade(settings.database_url, artifacts_url=settings.series_url)
         self.engine: Engine = make_engine(settings.database_url, settings.busy_timeout_ms,
                                           settings.sqlite_max_pages)
         self.factory = make_sessionmaker(self.engine)
         self.series = SeriesStore(settings.series_url)
         artifacts.attach(self.factory, self.series)  # where sinks and readers find it
-        interrupted = recover_interrupted(self.factory)
-        if interrupted:
-            log.warning("marked %d run(s) interrupted after an unclean stop", interrupted)
         self.bus = EventBus(self.factory)
-        self.rig = make_rig(settings)
+        interrupted = recover_interrupted(self.factory, bus=self.bus)
+        if interrupted:
+            log.warning("marked %d run(s) interrupted: their worker had stopped", interrupted)
         self.run_bounds = RunBounds(settings.max_run_duration_s, settings.max_samples_per_run,
                                     settings.max_submission_run_s)
-        self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds,
-                             settings.hic_max, self.run_bounds, settings.speed_margin)
+        self.rig: Rig
+        self.worker: Worker | None = None
+        """This process's worker (None in an ``api`` process)."""
+        if role == "api":
+            limits = SimulatedRig().limits if settings.rig == "sim" else RigLimits()
+            self.rig = FleetRig(self.factory, limits)
+        else:
+            self.rig = make_rig(settings)
+            self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds,
+                                 settings.hic_max, self.run_bounds, settings.speed_margin,
+                                 rig_name=settings.rig, exclusive_rig=settings.rig != "sim",
+                                 lease_s=settings.worker_lease_s,
+                                 estop_timeout_s=settings.estop_timeout_s)
         self.viewer: Viewer | None = None
-        self.bootstrap_secret = ensure_bootstrap_token(self.factory, settings.bootstrap_token)
+        self.bootstrap_secret = (ensure_bootstrap_token(self.factory, settings.bootstrap_token)
+                                 if role != "worker" else None)
         self.limiter = FailureLimiter(settings.signin_failures_per_minute, 60.0)
+        self._stopping = threading.Event()
+        self._housekeeper: threading.Thread | None = None
 
     def start(self) -> None:
-        if self.settings.viewer_enabled:
+        if self.worker is not None:
+            self.worker.register()  # a bridged rig already driven by a live worker: RigTaken
+        if self.settings.viewer_enabled and self.role == "serve":
             from vsl_lab.viewer import start_viewer
 
             self.viewer = start_viewer(self)
-            if self.viewer is not None:
+            if self.viewer is not None and self.worker is not None:
                 self.worker.observer = self.viewer.on_samples
-        self.worker.start()
+        if self.worker is not None:
+            self.worker.start()
+        self._housekeeper = threading.Thread(target=self._housekeeping, daemon=True,
+                                             name="vsl-lab-housekeeping")
+        self._housekeeper.start()
+
+    def _housekeeping(self) -> None:
+        """Recover the items of dead workers, whichever process notices first."""
+        rounds = 0
+        while not self._stopping.wait(HOUSEKEEPING_S):
+            try:
+                own = self.worker.worker_id if self.worker is not None else None
+                n = recover_interrupted(self.factory, exclude=own, bus=self.bus)
+                if n:
+                    log.warning("marked %d run(s) interrupted: their worker had stopped", n)
+                rounds += 1
+                if rounds % 3600 == 0:
+                    leases.forget_old(self.factory)
+            except Exception:  # a locked database, say: next round
+                log.debug("housekeeping failed", exc_info=True)
 
     def stop(self) -> None:
-        self.worker.stop()
+        self._stopping.set()
+        if self.worker is not None:
+            self.worker.stop()
+        if self._housekeeper is not None:
+            self._housekeeper.join(5.0)
         if self.viewer is not None:
             self.viewer.stop()
         self.rig.close()

@@ -52,7 +52,12 @@ class Settings(BaseSettings):
     """Most motion run time one submission (an item or a batch) may ask for [s]; the
     interlock simulates each spec, so this bounds the work of one request."""
     estop_timeout_s: float = Field(0.5, gt=0, le=10, allow_inf_nan=False)
-    """How long an e-stop waits for the rig's confirmation before it reports 503 [s]."""
+    """How long an e-stop waits for the rig's confirmation before it reports 503 [s]; an API
+    process without a worker waits this + 0.25 s for the workers' answers in the database."""
+    worker_lease_s: float = Field(10.0, ge=1, le=600, allow_inf_nan=False)
+    """A worker's lease [s], renewed every second (or lease/5): a worker silent for this long
+    is dead, and its running item is recovered as ``interrupted`` by any other process (at
+    once when its process is gone from the same host)."""
     bootstrap_token: str | None = None
     """If set and the database has no tokens, this becomes the first admin token (for CI and
     scripted deployments); otherwise one is generated and printed once."""

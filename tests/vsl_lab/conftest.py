@@ -1,4 +1,6 @@
-"""Fixtures: an in-process app on a temporary SQLite file, and a real server process."""
+"""Fixtures: an in-process app and real server processes, on a temporary SQLite file — and, in
+modules marked ``both_databases``, on a throwaway PostgreSQL server too (``tests/vsl_lab/pg.py``;
+each test gets its own database)."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
+from tests.vsl_lab.pg import PostgresServer
 from vsl_lab.api.app import create_app
 from vsl_lab.settings import Settings
 
@@ -27,9 +30,47 @@ def auth(token: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 
 
+DATABASES = ("sqlite", "postgresql")
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    """``database_url`` is SQLite, or both SQLite and PostgreSQL in modules (or tests) marked
+    ``both_databases``."""
+    if ("database_url" in metafunc.fixturenames
+            and metafunc.definition.get_closest_marker("both_databases") is not None):
+        metafunc.parametrize("database_kind", DATABASES, indirect=True)
+
+
+@pytest.fixture(scope="session")
+def postgres() -> Iterator[PostgresServer]:
+    """One throwaway PostgreSQL server for the session (TimeZone Asia/Kathmandu)."""
+    srv = PostgresServer()
+    srv.start()
+    yield srv
+    srv.stop()
+
+
 @pytest.fixture
-def settings(tmp_path: Path) -> Settings:
-    return Settings(database_url=f"sqlite:///{tmp_path / 'lab.sqlite3'}", viewer_enabled=False,
+def database_kind(request: pytest.FixtureRequest) -> str:
+    return str(getattr(request, "param", "sqlite"))
+
+
+@pytest.fixture
+def database_url(database_kind: str, tmp_path: Path,
+                 request: pytest.FixtureRequest) -> Iterator[str]:
+    """A fresh database: an SQLite file, or a new database on the session's PostgreSQL."""
+    if database_kind == "sqlite":
+        yield f"sqlite:///{tmp_path / 'lab.sqlite3'}"
+        return
+    pg: PostgresServer = request.getfixturevalue("postgres")
+    name = pg.create_database()
+    yield pg.url(name)
+    pg.drop_database(name)
+
+
+@pytest.fixture
+def settings(database_url: str) -> Settings:
+    return Settings(database_url=database_url, viewer_enabled=False,
                     bootstrap_token=ADMIN, chunk_seconds=0.25)
 
 
@@ -65,12 +106,16 @@ def free_port() -> int:
 
 
 class ServerProcess:
-    """``vsl-lab serve`` in a subprocess on a free port with its own database file."""
+    """``vsl-lab serve`` (or ``api``, or ``worker``: ``command``) in a subprocess on a free port
+    with its own database (a file path for SQLite, or a URL)."""
 
-    def __init__(self, db_path: Path, log_path: Path) -> None:
+    def __init__(self, db: Path | str, log_path: Path, command: str = "serve",
+                 args: tuple[str, ...] = ()) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.env = {**os.environ, "VSL_LAB_DATABASE_URL": f"sqlite:///{db_path}",
+        self.database_url = db if isinstance(db, str) else f"sqlite:///{db}"
+        self.command, self.args = command, args
+        self.env = {**os.environ, "VSL_LAB_DATABASE_URL": self.database_url,
                     "VSL_LAB_PORT": str(self.port), "VSL_LAB_VIEWER_ENABLED": "false",
                     "VSL_LAB_BOOTSTRAP_TOKEN": ADMIN, "VSL_LAB_LOG_LEVEL": "warning",
                     "VSL_LAB_RIG_SECRET": RIG_SECRET}
@@ -78,21 +123,31 @@ class ServerProcess:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self, timeout_s: float = 60.0) -> None:
+        offset = self.log_path.stat().st_size if self.log_path.exists() else 0
         log = self.log_path.open("ab")
-        self.proc = subprocess.Popen([sys.executable, "-m", "vsl_lab.cli", "serve"],
-                                     env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                     cwd=ROOT)
+        self.proc = subprocess.Popen([sys.executable, "-m", "vsl_lab.cli", self.command,
+                                      *self.args], env=self.env, stdout=log,
+                                     stderr=subprocess.STDOUT, cwd=ROOT)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"server exited: {self.log_path.read_text()[-2000:]}")
-            try:
-                if httpx.get(f"{self.url}/api/v1/health", timeout=1).status_code == 200:
+            if self.command == "worker":
+                if "VSL Lab worker " in self.log_path.read_text()[offset:]:
                     return
-            except httpx.HTTPError:
-                pass
+            else:
+                try:
+                    if httpx.get(f"{self.url}/api/v1/health", timeout=1).status_code == 200:
+                        return
+                except httpx.HTTPError:
+                    pass
             time.sleep(0.1)
         raise RuntimeError("server did not start")
+
+    @property
+    def pid(self) -> int:
+        assert self.proc is not None
+        return self.proc.pid
 
     def client(self) -> httpx.Client:
         return httpx.Client(base_url=self.url, headers=auth(ADMIN), timeout=30)
@@ -110,11 +165,12 @@ class ServerProcess:
                 self.proc.wait(30)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
+                self.proc.wait(10)
 
 
 @pytest.fixture
-def server(tmp_path: Path) -> Iterator[ServerProcess]:
-    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
+def server(tmp_path: Path, database_url: str) -> Iterator[ServerProcess]:
+    srv = ServerProcess(database_url, tmp_path / "server.log")
     srv.start()
     yield srv
     srv.stop()

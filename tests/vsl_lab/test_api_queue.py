@@ -7,6 +7,7 @@ from tests.vsl_lab.conftest import auth, make_token, wait_item
 from vsl.safety import SafetyModel
 
 API = "/api/v1"
+pytestmark = pytest.mark.both_databases
 
 
 def test_submit_runs_to_completion_and_stores_the_run(client):
@@ -175,8 +176,16 @@ def test_tokens_are_stored_hashed(client, settings):
     import hashlib
 
     secret = make_token(client, "operator")
-    files = [settings.sqlite_path, settings.sqlite_path.with_name("lab.sqlite3-wal")]
-    raw = b"".join(f.read_bytes() for f in files if f.exists())
+    if settings.sqlite_path is not None:  # the database's bytes on disk
+        files = [settings.sqlite_path, settings.sqlite_path.with_name("lab.sqlite3-wal")]
+        raw = b"".join(f.read_bytes() for f in files if f.exists())
+    else:  # PostgreSQL: every table as pg_dump writes it
+        import subprocess
+
+        from vsl_lab.db.engine import libpq_url, pg_tool
+
+        raw = subprocess.run([pg_tool("pg_dump"), "--data-only", libpq_url(
+            settings.database_url)], capture_output=True, check=True).stdout
     assert hashlib.sha256(secret.encode()).hexdigest().encode() in raw  # the hash is there
     assert secret.encode() not in raw  # the secret is not
 

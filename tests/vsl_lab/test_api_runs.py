@@ -11,6 +11,7 @@ from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.sim import MotionExperiment, simulate_motion
 
 API = "/api/v1"
+pytestmark = pytest.mark.both_databases
 
 
 @pytest.fixture

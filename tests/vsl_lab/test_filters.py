@@ -21,10 +21,13 @@ CHOICES = {"kind": ["motion", "impact"], "status": ["completed", "aborted", "fai
 NUMS = ["hic15", "peak_force_n", "tip_deflection_rms_mm", "impact_speed_m_s", "seed"]
 
 
-@pytest.fixture(scope="module")
-def db(tmp_path_factory):
-    path = tmp_path_factory.mktemp("f") / "f.sqlite3"
-    url = f"sqlite:///{path}"
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def db(tmp_path_factory, request):
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp_path_factory.mktemp('f') / 'f.sqlite3'}"
+    else:  # the session's throwaway server (tests/vsl_lab/pg.py), TimeZone Asia/Kathmandu
+        pg = request.getfixturevalue("postgres")
+        url = pg.url(pg.create_database())
     upgrade(url)
     factory = make_sessionmaker(make_engine(url))
     rng = random.Random(7)

@@ -6,10 +6,12 @@ import random
 import threading
 
 import httpx
+import pytest
 
 from tests.vsl_lab.conftest import ADMIN, auth
 
 API = "/api/v1"
+pytestmark = pytest.mark.both_databases
 
 
 def _at_once(url: str, calls: list[tuple[str, str, dict | None]]) -> list[httpx.Response]:

@@ -3,9 +3,12 @@
 import signal
 import time
 
+import pytest
+
 from tests.vsl_lab.conftest import wait_item
 
 API = "/api/v1"
+pytestmark = pytest.mark.both_databases
 
 
 def test_runs_survive_a_restart(server):

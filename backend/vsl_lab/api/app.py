@@ -19,7 +19,7 @@ import vsl_lab
 from vsl_lab.api.body_limit import BodyLimit
 from vsl_lab.api.routes import audit, events, plan, queue, rig, runs, tokens, viewer
 from vsl_lab.errors import LabError
-from vsl_lab.lab import Lab
+from vsl_lab.lab import Lab, Role
 from vsl_lab.schemas import ErrorBody, Health
 from vsl_lab.services.events import StreamSlots
 from vsl_lab.settings import Settings, get_settings
@@ -51,12 +51,14 @@ def _validation_errors(exc: RequestValidationError) -> list[dict[str, str]]:
     return out
 
 
-def create_app(settings: Settings | None = None, lab: Lab | None = None) -> FastAPI:
+def create_app(settings: Settings | None = None, lab: Lab | None = None,
+               role: Role = "serve") -> FastAPI:
+    """The app; ``role`` ``serve`` runs a worker in the process, ``api`` does not."""
     settings = settings or get_settings()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        the_lab = lab or Lab(settings)
+        the_lab = lab or Lab(settings, role)
         if the_lab.bootstrap_secret and not settings.bootstrap_token:
             print("\n  VSL Lab: no tokens yet, so an admin token was created. It is shown once:\n"
                   f"\n      {the_lab.bootstrap_secret}\n\n  Use it as 'Authorization: Bearer "
@@ -126,3 +128,8 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None) -> Fast
         def index() -> FileResponse:
             return FileResponse(STATIC / "index.html")
     return app
+
+
+def create_api_app() -> FastAPI:
+    """``vsl-lab api``'s app, for ``uvicorn --factory`` (several processes): no worker."""
+    return create_app(get_settings(), role="api")

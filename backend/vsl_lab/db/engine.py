@@ -1,5 +1,6 @@
 """Engine and sessions: SQLite in WAL mode, foreign keys on, a busy timeout, and write
-transactions that take the write lock when they begin."""
+transactions that take the write lock when they begin; or PostgreSQL through psycopg 3.
+Online backup and restore for both."""
 
 from __future__ import annotations
 
@@ -11,13 +12,29 @@ from sqlalchemy.orm import Session, SessionTransaction, SessionTransactionOrigin
 BUSY_TIMEOUT_MS = 10_000
 
 
+def normalize_url(url: str) -> str:
+    """``postgresql://`` and ``postgres://`` URLs use psycopg 3 (the driver VSL Lab ships)."""
+    for prefix in ("postgresql://", "postgres://"):
+        if url.startswith(prefix):
+            return "postgresql+psycopg://" + url[len(prefix):]
+    return url
+
+
+def is_postgres(url: str) -> bool:
+    return normalize_url(url).startswith("postgresql")
+
+
 def make_engine(url: str, busy_timeout_ms: int = BUSY_TIMEOUT_MS,
                 max_pages: int | None = None) -> Engine:
     """An engine for ``url``; for SQLite it creates the file's folder and sets the pragmas.
 
     ``max_pages`` caps the file's size (SQLite then answers "database or disk is full").
     """
+    url = normalize_url(url)
     kwargs: dict[str, Any] = {}
+    if is_postgres(url):
+        # the API's thread pool and the worker's threads share one pool per process
+        kwargs.update(pool_size=10, max_overflow=30, pool_pre_ping=True)
     if url.startswith("sqlite"):
         from pathlib import Path
 
@@ -73,13 +90,19 @@ def lock_table(session: Session, table: str) -> None:
 
 
 def backup(url: str, destination: str) -> int:
-    """Copy the SQLite database at ``url`` to ``destination`` with SQLite's online backup API
-    (consistent while the server runs); returns the number of pages copied."""
+    """Copy the database at ``url`` to the new file ``destination`` while the server runs.
+
+    SQLite: SQLite's online backup API, then an integrity check; returns the pages copied.
+    PostgreSQL: ``pg_dump --format=custom`` (one consistent snapshot); returns the bytes
+    written. Restore with :func:`restore` (``vsl-lab db restore``).
+    """
     import sqlite3
     from pathlib import Path
 
+    if is_postgres(url):
+        return _pg_dump(url, destination)
     if not url.startswith("sqlite:///"):
-        raise ValueError("backup needs an SQLite database URL (sqlite:///path)")
+        raise ValueError("backup needs an SQLite (sqlite:///path) or PostgreSQL URL")
     source_path = url[len("sqlite:///"):]
     if not Path(source_path).exists():
         raise FileNotFoundError(f"no database at {source_path}")
@@ -99,3 +122,89 @@ def backup(url: str, destination: str) -> int:
         dst.close()
         src.close()
     return pages
+
+
+def restore(url: str, source: str) -> None:
+    """Replace the database at ``url`` with the backup ``source`` (stop every server and worker
+    process first).
+
+    SQLite: the copy is checked, then written over the file (and its WAL) at ``url``.
+    PostgreSQL: ``pg_restore --clean --if-exists --single-transaction`` into the database at
+    ``url``, which must exist (e.g. ``createdb``); its objects are replaced.
+    """
+    import shutil
+    import sqlite3
+    from pathlib import Path
+
+    src = Path(source)
+    if not src.exists():
+        raise FileNotFoundError(f"no backup at {src}")
+    if is_postgres(url):
+        _pg_run("pg_restore", "--clean", "--if-exists", "--no-owner", "--single-transaction",
+                "--exit-on-error", "--dbname", libpq_url(url), str(src))
+        return
+    if not url.startswith("sqlite:///"):
+        raise ValueError("restore needs an SQLite (sqlite:///path) or PostgreSQL URL")
+    con = sqlite3.connect(str(src))
+    try:
+        if con.execute("PRAGMA integrity_check").fetchone()[0] != "ok":
+            raise RuntimeError(f"{src} failed its integrity check; not restored")
+    finally:
+        con.close()
+    target = Path(url[len("sqlite:///"):])
+    target.parent.mkdir(parents=True, exist_ok=True)
+    for suffix in ("-wal", "-shm"):
+        Path(f"{target}{suffix}").unlink(missing_ok=True)
+    tmp = target.with_name(target.name + ".restoring")
+    shutil.copyfile(src, tmp)
+    tmp.replace(target)
+
+
+def libpq_url(url: str) -> str:
+    """The URL as PostgreSQL's own tools take it (no SQLAlchemy driver name)."""
+    url = normalize_url(url)
+    return "postgresql://" + url.split("://", 1)[1]
+
+
+def pg_tool(name: str) -> str:
+    """``pg_dump``/``pg_restore``: ``$VSL_LAB_PG_BIN``, ``PATH``, or Debian's
+    ``/usr/lib/postgresql/<newest>/bin``."""
+    import glob
+    import os
+    import shutil
+
+    env = os.environ.get("VSL_LAB_PG_BIN")
+    candidates = [os.path.join(env, name)] if env else []
+    found = shutil.which(name)
+    if found:
+        candidates.append(found)
+    candidates += sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"), reverse=True)
+    for c in candidates:
+        if os.access(c, os.X_OK):
+            return c
+    raise FileNotFoundError(f"{name} not found: install PostgreSQL's client tools "
+                            "(Debian: postgresql-client) or set VSL_LAB_PG_BIN")
+
+
+def _pg_run(tool: str, *args: str) -> None:
+    import subprocess
+
+    out = subprocess.run([pg_tool(tool), *args], capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise RuntimeError(f"{tool} failed (exit {out.returncode}): {out.stderr.strip()}")
+
+
+def _pg_dump(url: str, destination: str) -> int:
+    from pathlib import Path
+
+    dest = Path(destination)
+    if dest.exists():
+        raise FileExistsError(f"{dest} exists; choose a new file")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(dest.name + ".partial")
+    try:
+        _pg_run("pg_dump", "--format=custom", "--no-owner", "--file", str(tmp), libpq_url(url))
+        tmp.replace(dest)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return dest.stat().st_size

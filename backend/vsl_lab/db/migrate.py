@@ -33,9 +33,45 @@ def alembic_config(url: str, artifacts_url: str | None = None) -> Config:
     return cfg
 
 
-def upgrade(url: str, revision: str = "head", artifacts_url: str | None = None) -> None:
-    """Bring the database at ``url`` to ``revision`` (creating the file if needed)."""
-    from vsl_lab.db.engine import make_engine
+MIGRATION_LOCK = 0x76736C6C6162
+"""PostgreSQL advisory lock key ("vsllab") held while migrating."""
 
-    make_engine(url).dispose()  # creates the folder of an SQLite file
-    command.upgrade(alembic_config(url, artifacts_url), revision)
+
+def upgrade(url: str, revision: str = "head", artifacts_url: str | None = None) -> None:
+    """Bring the database at ``url`` to ``revision`` (creating the file if needed).
+
+    Several processes may start at once: they migrate one after the other (an advisory lock
+    on PostgreSQL, a lock file beside an SQLite database), and the later ones find nothing
+    to do.
+    """
+    from sqlalchemy import text
+
+    from vsl_lab.db.engine import is_postgres, make_engine, normalize_url
+
+    url = normalize_url(url)
+    cfg = alembic_config(url, artifacts_url)
+    engine = make_engine(url)  # creates the folder of an SQLite file
+    try:
+        if is_postgres(url):
+            with engine.connect() as conn:
+                conn.execute(text("SELECT pg_advisory_lock(:k)"), {"k": MIGRATION_LOCK})
+                try:
+                    command.upgrade(cfg, revision)
+                finally:
+                    conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": MIGRATION_LOCK})
+                    conn.commit()
+            return
+        path = url.split("///", 1)[-1] if url.startswith("sqlite") else ""
+        if not path or path == ":memory:" or path.startswith("file:"):
+            command.upgrade(cfg, revision)
+            return
+        import fcntl
+
+        with open(f"{path}.migrate-lock", "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                command.upgrade(cfg, revision)
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+    finally:
+        engine.dispose()

@@ -24,20 +24,31 @@ def utcnow() -> datetime:
 
 
 class UTCDateTime(TypeDecorator[datetime]):
-    """Stored as naive UTC (SQLite has no time zones), returned as aware UTC."""
+    """A UTC instant, returned as an aware UTC datetime.
+
+    SQLite has no time zones: there the value is stored as naive UTC. PostgreSQL's columns are
+    ``timestamptz``, and the value is bound with its zone, so the database's ``TimeZone``
+    setting never shifts it. A naive value given to a query means UTC.
+    """
 
     impl = DateTime(timezone=True)
     cache_ok = True
 
     def process_bind_param(self, value: datetime | None, dialect: Any) -> datetime | None:
-        if value is not None and value.tzinfo is not None:
-            value = value.astimezone(UTC).replace(tzinfo=None)
+        if value is None:
+            return None
+        value = (value.replace(tzinfo=UTC) if value.tzinfo is None
+                 else value.astimezone(UTC))
+        if dialect.name == "sqlite":
+            return value.replace(tzinfo=None)
         return value
 
     def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
-        if value is not None and value.tzinfo is None:
-            value = value.replace(tzinfo=UTC)
-        return value
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            return value.replace(tzinfo=UTC)
+        return value.astimezone(UTC)
 
 
 class Base(DeclarativeBase):

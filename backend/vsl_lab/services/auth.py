@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import ApiToken, utcnow
 from vsl_lab.errors import Forbidden, Invalid, NotFound, TooManyRequests, Unauthorized
 
@@ -135,6 +136,7 @@ def revoke_token(session: Session, token_id: int) -> ApiToken:
 def ensure_bootstrap_token(factory: sessionmaker[Session], secret: str | None) -> str | None:
     """On an empty token table, create the first admin token; returns its secret if created."""
     with factory.begin() as session:
+        lock_table(session, ApiToken.__tablename__)  # API processes may start together
         if session.scalar(select(ApiToken.id).limit(1)) is not None:
             return None
         _, created = create_token(session, "admin", "admin", secret)

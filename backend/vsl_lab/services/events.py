@@ -1,9 +1,16 @@
-"""The events stream: persisted in SQLite so that a client can resume with Last-Event-ID."""
+"""The events stream: persisted in the database, so that every API process sees the events of
+every worker and a client can resume with Last-Event-ID.
+
+Event ids grow in commit order: on SQLite writes are serialised anyway, on PostgreSQL
+:meth:`EventBus.publish` locks the table, so that a reader that has seen id n never misses a
+smaller id committed later.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import json
+import math
 import re
 import threading
 import time
@@ -14,6 +21,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.concurrency import run_in_threadpool
 
+from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import Event
 from vsl_lab.errors import Invalid, LabError
 
@@ -27,24 +35,50 @@ _EVENT_ID = re.compile(r"[0-9]{1,19}")
 
 
 class EventBus:
-    """Publish events from any thread; readers poll :meth:`since` (cheap: an indexed range)."""
+    """Publish events from any thread of any process; readers poll :meth:`since`.
+
+    The newest id is read from the table at most every ``POLL_S`` per process, whatever the
+    number of open streams, and a stream reads rows only when there are new ones.
+    """
 
     def __init__(self, factory: sessionmaker[Session], progress_interval_s: float = 0.1) -> None:
         self.factory = factory
         self.progress_interval_s = progress_interval_s
         self._lock = threading.Lock()
+        self._refresh_lock = threading.Lock()
         self._last_progress: dict[int, float] = {}
-        with factory() as session:
-            self.latest_id = session.scalar(select(func.max(Event.id))) or 0
+        self._latest_id = 0
+        self._refreshed = -math.inf
+        self.refresh()
+
+    def refresh(self) -> int:
+        """Read the newest event id from the database (any process may have written it)."""
+        with self.factory() as session:
+            newest = session.scalar(select(func.max(Event.id))) or 0
+        with self._lock:
+            self._latest_id = max(self._latest_id, int(newest))
+            self._refreshed = time.monotonic()
+            return self._latest_id
+
+    @property
+    def latest_id(self) -> int:
+        """The newest event id, at most ``POLL_S`` old."""
+        if time.monotonic() - self._refreshed >= POLL_S and self._refresh_lock.acquire(False):
+            try:
+                return self.refresh()
+            finally:
+                self._refresh_lock.release()
+        return self._latest_id
 
     def publish(self, type_: str, data: dict[str, Any]) -> int:
         with self.factory.begin() as session:
+            lock_table(session, Event.__tablename__)
             event = Event(type=type_, data=data)
             session.add(event)
             session.flush()
             event_id = event.id
         with self._lock:
-            self.latest_id = max(self.latest_id, event_id)
+            self._latest_id = max(self._latest_id, event_id)
         return event_id
 
     def progress(self, item_id: int, data: dict[str, Any], final: bool = False) -> None:

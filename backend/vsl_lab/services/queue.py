@@ -61,11 +61,10 @@ def get(session: Session, item_id: int) -> QueueItem:
 
 
 def active(session: Session) -> list[QueueItem]:
-    """The running item (if any), then the queued ones in order."""
-    running = list(session.scalars(select(QueueItem).where(QueueItem.state == "running")))
+    """The running items (if any), then the queued ones in order."""
     queued = list(session.scalars(select(QueueItem).where(QueueItem.state == "queued")
                                   .order_by(QueueItem.position)))
-    return running + queued
+    return running(session) + queued
 
 
 def history(session: Session, limit: int, before_id: int | None) -> list[QueueItem]:
@@ -75,12 +74,52 @@ def history(session: Session, limit: int, before_id: int | None) -> list[QueueIt
     return list(session.scalars(q.order_by(QueueItem.id.desc()).limit(limit)))
 
 
-def _renumber(session: Session) -> None:
+def renumber(session: Session) -> None:
+    """Give the queued items the positions 1..N in their order (inside a write transaction)."""
     lock_table(session, QueueItem.__tablename__)
     queued = session.scalars(select(QueueItem).where(QueueItem.state == "queued")
                              .order_by(QueueItem.position, QueueItem.id))
     for i, item in enumerate(queued, start=1):
         item.position = i
+
+
+def claim_next(session: Session, worker_id: str) -> QueueItem | None:
+    """Take the first queued item for ``worker_id`` (inside a write transaction): it becomes
+    ``running`` and leaves the queue, whose positions close up.
+
+    Atomic whatever the number of workers: the transaction holds SQLite's write lock from its
+    start (``BEGIN IMMEDIATE``) or PostgreSQL's lock on the queue table, the row is read
+    ``FOR UPDATE SKIP LOCKED`` on PostgreSQL, and the change is a conditional ``UPDATE …
+    WHERE state = 'queued'`` that a second claimer could not match.
+    """
+    lock_table(session, QueueItem.__tablename__)
+    q = (select(QueueItem.id, QueueItem.position).where(QueueItem.state == "queued")
+         .order_by(QueueItem.position, QueueItem.id).limit(1))
+    if session.get_bind().dialect.name == "postgresql":
+        q = q.with_for_update(skip_locked=True)
+    head = session.execute(q).first()
+    if head is None:
+        return None
+    item_id, position = head
+    claimed = session.execute(
+        update(QueueItem).where(QueueItem.id == item_id, QueueItem.state == "queued")
+        .values(state="running", position=None, started_at=utcnow(), worker_id=worker_id)
+        .execution_options(synchronize_session=False))
+    if int(getattr(claimed, "rowcount", 0) or 0) != 1:
+        return None
+    session.execute(update(QueueItem).where(QueueItem.state == "queued",
+                                            QueueItem.position > (position or 0))
+                    .values(position=QueueItem.position - 1)
+                    .execution_options(synchronize_session=False))
+    item = session.get(QueueItem, item_id, populate_existing=True)
+    assert item is not None
+    return item
+
+
+def running(session: Session) -> list[QueueItem]:
+    """The running items (one per busy worker), oldest first."""
+    return list(session.scalars(select(QueueItem).where(QueueItem.state == "running")
+                                .order_by(QueueItem.started_at, QueueItem.id)))
 
 
 def cancel(factory: sessionmaker[Session], bus: EventBus, item_id: int, actor: str) -> QueueItem:
@@ -93,7 +132,7 @@ def cancel(factory: sessionmaker[Session], bus: EventBus, item_id: int, actor: s
                               else ""))
         item.state, item.position, item.finished_at = "cancelled", None, utcnow()
         session.flush()
-        _renumber(session)
+        renumber(session)
         audit.record(session, actor, "cancel", str(item_id))
     bus.publish("item", item_event(item))
     return item
@@ -140,6 +179,7 @@ def is_paused(session: Session) -> bool:
 
 def set_paused(factory: sessionmaker[Session], bus: EventBus, paused: bool, actor: str) -> None:
     with factory.begin() as session:
+        lock_table(session, KeyValue.__tablename__)  # two API processes may create it at once
         row = session.get(KeyValue, PAUSED_KEY)
         if row is None:
             session.add(KeyValue(key=PAUSED_KEY, value=paused))

@@ -1,7 +1,9 @@
 """E-STOP and reset: the rig first, then the record, so that nothing after the stop can fail it.
 
-An e-stop is sent to the rig before anything touches the database; it is reported as done only
-when the rig confirmed it within ``estop_timeout_s``. The queue is then held — in memory at once,
+An e-stop is sent to this process's rig before anything touches the database, and to every
+other live worker through the database; it is reported as done only when every rig confirmed
+it within ``estop_timeout_s`` (a worker elsewhere: its answer recorded in the database within
+``estop_timeout_s + fleet.ROUND_TRIP_S``). The queue is then held — in memory at once,
 and in the database when it can be written — until an operator resumes it explicitly; a reset
 clears the rig's e-stop but not the hold. Storage failures after the stop (a full disk, a locked
 database) are reported in the answer's notes, never as a failed e-stop.
@@ -14,7 +16,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from vsl_lab.rig.base import EstopResult
-from vsl_lab.services import audit, queue
+from vsl_lab.services import audit, fleet, leases, queue
 
 if TYPE_CHECKING:
     from vsl_lab.lab import Lab
@@ -23,13 +25,34 @@ log = logging.getLogger(__name__)
 
 
 def estop(lab: Lab, actor: str) -> tuple[EstopResult, list[str]]:
-    """Stop the rig now; returns the rig's confirmation and notes on what could not be stored."""
-    lab.worker.hold("e-stop: the queue stays paused until an operator resumes it")
-    result = lab.rig.estop(lab.settings.estop_timeout_s)
-    lab.worker.abort(f"e-stop by {actor}")
+    """Stop every rig now; returns whether each confirmed, and notes on what was not stored.
+
+    This process's own rig (``serve``, or a worker-less ``api`` has none) is stopped first,
+    before anything touches the database. Every other live worker gets the e-stop through the
+    database and answers there; the answer is confirmed only when every rig confirmed.
+    """
+    results: list[tuple[str, EstopResult]] = []
+    worker = lab.worker
+    if worker is not None:
+        worker.hold("e-stop: the queue stays paused until an operator resumes it")
+        local = lab.rig.estop(lab.settings.estop_timeout_s)
+        worker.abort(f"e-stop by {actor}")
+        results.append(("this server's rig", local))
+    notes: list[str] = []
+    try:
+        results += fleet.estop_workers(lab.factory, actor, lab.settings.estop_timeout_s,
+                                       exclude=worker.worker_id if worker else None)
+    except Exception as exc:
+        log.exception("the e-stop could not reach the other workers")
+        if worker is None:  # the database is the only way to the rigs
+            results.append(("the workers", EstopResult(
+                False, f"the e-stop could not reach the workers through the database: "
+                       f"{type(exc).__name__}: {exc}")))
+        else:
+            notes.append(f"reaching other workers failed: {type(exc).__name__}: {exc}")
+    result = fleet.combine(results)
     log.warning("e-stop by %s: %s (%s)", actor, "confirmed" if result.confirmed
                 else "NOT CONFIRMED by the rig", result.detail)
-    notes: list[str] = []
     _try(notes, "pausing the queue in the database",
          lambda: queue.set_paused(lab.factory, lab.bus, True, actor))
     _try(notes, "writing the audit log", lambda: _audit(lab, actor, "estop", result))
@@ -38,22 +61,75 @@ def estop(lab: Lab, actor: str) -> tuple[EstopResult, list[str]]:
     return result, notes
 
 
+RESET_WAIT_S = 5.0
+"""How long a reset waits for the other workers' answers [s]."""
+
+
 def reset(lab: Lab, actor: str) -> list[str]:
-    """Clear the rig's e-stop; the queue stays paused until resumed."""
-    lab.rig.reset()
+    """Clear the rigs' e-stop; the queue stays paused until resumed."""
     notes: list[str] = []
+    worker = lab.worker
+    if worker is not None:
+        lab.rig.reset()
+    _try(notes, "resetting the other workers' rigs", lambda: notes.extend(fleet.broadcast(
+        lab.factory, "reset", actor, exclude=worker.worker_id if worker else None,
+        wait_s=RESET_WAIT_S)))
     _try(notes, "writing the audit log", lambda: _audit(lab, actor, "reset", None))
     _try(notes, "publishing the event", lambda: lab.bus.publish(
         "rig", {"estopped": False, "by": actor}))
-    lab.worker.notify()
+    if worker is not None:
+        worker.notify()
     return notes
 
 
 def resume(lab: Lab, actor: str) -> None:
-    """Resume the queue (and release an e-stop's hold)."""
+    """Resume the queue (and release every worker's e-stop hold)."""
     queue.set_paused(lab.factory, lab.bus, False, actor)
-    lab.worker.release()
-    lab.worker.notify()
+    worker = lab.worker
+    if worker is not None:
+        worker.release()
+        worker.notify()
+    fleet.broadcast(lab.factory, "resume", actor, exclude=worker.worker_id if worker else None)
+
+
+def held(lab: Lab) -> str | None:
+    """Why the queue is held after an e-stop (this process's worker, or any live one)."""
+    if lab.worker is not None and lab.worker.held:
+        return lab.worker.held
+    try:
+        with lab.factory() as session:
+            for w in leases.live_workers(session):
+                reason = (w.status or {}).get("held")
+                if reason:
+                    return str(reason)
+    except Exception:
+        log.exception("could not read the workers' holds")
+    return None
+
+
+def abort(lab: Lab, actor: str, wait_s: float = 1.0) -> list[int]:
+    """Stop every running item with a jerk-limited stop (its own worker does, wherever it
+    runs); returns their ids (empty: nothing runs). Waits up to ``wait_s`` for the other
+    workers to acknowledge."""
+    reason = f"aborted by {actor}"
+    with lab.factory() as session:
+        items = [(it.id, it.worker_id) for it in queue.running(session)]
+    worker = lab.worker
+    ids: list[int] = []
+    sent: list[int] = []
+    for item_id, worker_id in items:
+        ids.append(item_id)
+        if worker is not None and worker.current_item_id == item_id:
+            worker.abort(reason)
+        elif worker_id is not None:
+            sent += leases.send(lab.factory, "abort", [worker_id], actor, item_id=item_id,
+                                reason=reason)
+    if worker is not None and not items and worker.current_item_id is not None:
+        ids.append(worker.current_item_id)  # claimed a moment ago
+        worker.abort(reason)
+    if sent:
+        leases.wait(lab.factory, sent, wait_s)
+    return ids
 
 
 def _audit(lab: Lab, actor: str, action: str, result: EstopResult | None) -> None:

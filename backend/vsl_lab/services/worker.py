@@ -1,9 +1,17 @@
-"""The queue worker: one thread, one item at a time on the rig, samples stored as they arrive."""
+"""The queue worker: one item at a time on its rig, samples stored as they arrive.
+
+Any number of workers (in any number of processes) may share one database: each claims items
+atomically (:func:`vsl_lab.services.queue.claim_next`), holds a lease renewed by a heartbeat
+(:mod:`vsl_lab.services.leases`), and obeys the commands (abort, e-stop, reset, resume) that
+any API process sends it through the database within ``COMMAND_POLL_S``.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
+import time
 from typing import Any
 
 from pydantic import TypeAdapter
@@ -11,10 +19,11 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 import vsl_lab
-from vsl_lab.db.models import QueueItem, Run, utcnow
+from vsl_lab.db.engine import lock_table
+from vsl_lab.db.models import FINISHED_STATES, Command, QueueItem, Run, utcnow
 from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import Rig, RunOutcome
-from vsl_lab.services import queue
+from vsl_lab.services import leases, queue
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
     DbRunSink,
@@ -38,12 +47,19 @@ METRIC_COLUMNS = ("hic15", "hic15_first_phase", "peak_force_n", "peak_head_accel
 
 
 class Worker:
-    """Runs queued items on the rig until stopped; ``abort()`` stops the running one safely."""
+    """Runs queued items on the rig until stopped; ``abort()`` stops the running one safely.
+
+    Two threads: the loop claims and runs items; the control thread obeys commands from the
+    database every ``leases.COMMAND_POLL_S`` and renews the worker's lease (and, with
+    ``exclusive_rig``, the rig's) every ``heartbeat_s``.
+    """
 
     def __init__(self, factory: sessionmaker[Session], rig: Rig, bus: EventBus,
                  chunk_seconds: float = 0.25, hic_max: float = 0.01,
                  bounds: RunBounds | None = None,
-                 speed_margin: float = DEFAULT_SPEED_MARGIN) -> None:
+                 speed_margin: float = DEFAULT_SPEED_MARGIN, *, rig_name: str = "sim",
+                 exclusive_rig: bool = False, lease_s: float = 10.0,
+                 estop_timeout_s: float = 0.5) -> None:
         self.factory, self.rig, self.bus = factory, rig, bus
         self.chunk_seconds = chunk_seconds
         self.hic_max = hic_max
@@ -51,18 +67,46 @@ class Worker:
         rig supervises the speed limit that follows from it."""
         self.bounds = bounds
         self.speed_margin = speed_margin
+        self.rig_name = rig_name
+        self.exclusive_rig = exclusive_rig
+        """A bridged rig has exactly one worker: this one holds its lease (see ``leases``)."""
+        self.lease_s = lease_s
+        self.heartbeat_s = min(1.0, lease_s / 5)
+        self.estop_timeout_s = estop_timeout_s
+        self.worker_id: str | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._abort = threading.Event()
         self._abort_reason: str | None = None
         self._thread: threading.Thread | None = None
+        self._control: threading.Thread | None = None
         self.current_item_id: int | None = None
         self._held: str | None = None
+        self._lost_rig = False
         self.observer: SampleObserver | None = None
 
+    def register(self) -> str:
+        """Make this worker known in the database (and take the rig's lease if exclusive;
+        ``leases.RigTaken`` if another live worker holds it)."""
+        if self.worker_id is None:
+            worker_id = leases.register(self.factory, self.rig_name, self.rig.status().mode,
+                                        self.lease_s)
+            if self.exclusive_rig:
+                try:
+                    leases.acquire_rig(self.factory, self.rig_name, worker_id, self.lease_s)
+                except leases.RigTaken:
+                    leases.retire(self.factory, worker_id)
+                    raise
+            self.worker_id = worker_id
+        return self.worker_id
+
     def start(self) -> None:
+        self.register()
         self._thread = threading.Thread(target=self._loop, name="vsl-lab-worker", daemon=True)
+        self._control = threading.Thread(target=self._control_loop, name="vsl-lab-control",
+                                         daemon=True)
         self._thread.start()
+        self._control.start()
 
     def notify(self) -> None:
         self._wake.set()
@@ -95,6 +139,23 @@ class Worker:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
+        if self._control is not None:
+            self._control.join(5.0)
+        if self.worker_id is not None:
+            try:
+                leases.retire(self.factory, self.worker_id)
+            except Exception:
+                log.exception("could not end the worker's lease (it expires by itself)")
+
+    def status(self) -> dict[str, Any]:
+        """What the heartbeat records: the rig's status and limits, the hold, the item."""
+        try:
+            rig = dataclasses.asdict(self.rig.status())
+        except Exception as exc:  # the status must not stop the heartbeat
+            rig = {"mode": self.rig_name, "connected": False, "busy": False, "estopped": False,
+                   "detail": f"status failed: {exc}"}
+        return {"rig": rig, "limits": dataclasses.asdict(self.rig.limits), "held": self._held,
+                "item_id": self.current_item_id}
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -109,14 +170,95 @@ class Worker:
                 continue
             self._execute(item_id)
 
+    def _control_loop(self) -> None:
+        next_beat = 0.0
+        failing = False
+        while not self._stop.is_set():
+            try:
+                self._obey_commands()
+                if time.monotonic() >= next_beat:
+                    next_beat = time.monotonic() + self.heartbeat_s
+                    self._heartbeat()
+                failing = False
+            except Exception:  # a locked or full database: keep going, the lease tells
+                if not failing:
+                    log.exception("the worker's control thread could not reach the database")
+                failing = True
+            self._stop.wait(leases.COMMAND_POLL_S)
+
+    def _heartbeat(self) -> None:
+        assert self.worker_id is not None
+        leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
+        if self.exclusive_rig and not leases.renew_rig(self.factory, self.rig_name,
+                                                       self.worker_id, self.lease_s):
+            if not self._lost_rig:
+                log.error("this worker lost the lease on the rig %s; it stops using it",
+                          self.rig_name)
+            self._lost_rig = True
+            self.abort("aborted: this worker lost the rig's lease")
+        item_id = self.current_item_id
+        if item_id is not None:
+            with self.factory() as session:
+                item = session.get(QueueItem, item_id)
+                ours = (item is not None and item.state == "running"
+                        and item.worker_id == self.worker_id)
+            if not ours and self.current_item_id == item_id:
+                log.error("item %s was recovered by another process (this worker's lease had "
+                          "expired); stopping it", item_id)
+                self.abort("aborted: the item was recovered by another process")
+
+    def _obey_commands(self) -> None:
+        assert self.worker_id is not None
+        with self.factory() as session:
+            commands = leases.pending(session, self.worker_id)
+        for cmd in commands:
+            result = self._obey(cmd)
+            leases.complete(self.factory, cmd.id, result)
+        if commands:
+            leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
+
+    def _obey(self, cmd: Command) -> dict[str, Any]:
+        who = cmd.actor
+        if cmd.action == "estop":
+            self.hold("e-stop: the queue stays paused until an operator resumes it")
+            result = self.rig.estop(self.estop_timeout_s)
+            self.abort(f"e-stop by {who}")
+            log.warning("e-stop by %s (via the database): %s (%s)", who,
+                        "confirmed" if result.confirmed else "NOT CONFIRMED by the rig",
+                        result.detail)
+            return {"confirmed": result.confirmed, "detail": result.detail}
+        if cmd.action == "abort":
+            if cmd.item_id is not None and cmd.item_id != self.current_item_id:
+                return {"aborted": False, "detail": f"item {cmd.item_id} is not running here"}
+            return {"aborted": self.abort(cmd.reason or f"aborted by {who}")}
+        if cmd.action == "reset":
+            try:
+                self.rig.reset()
+            except Exception as exc:
+                return {"reset": False, "detail": f"{type(exc).__name__}: {exc}"}
+            self.notify()
+            return {"reset": True}
+        if cmd.action == "resume":
+            self.release()
+            self.notify()
+            return {"resumed": True}
+        return {"detail": f"unknown command {cmd.action!r}"}
+
     def _claim(self) -> int | None:
-        if self._held is not None or not self.rig.ready():
+        if (self._held is not None or self._lost_rig or self.worker_id is None
+                or not self.rig.ready()):
             return None
+        with self.factory() as session:  # a read first: no write lock while idle
+            if queue.is_paused(session) or session.scalar(
+                    select(QueueItem.id).where(QueueItem.state == "queued").limit(1)) is None:
+                return None
         with self.factory.begin() as session:
             if queue.is_paused(session):
                 return None
-            item = session.scalar(select(QueueItem).where(QueueItem.state == "queued")
-                                  .order_by(QueueItem.position).limit(1))
+            if self.exclusive_rig and not leases.holds_rig(session, self.rig_name,
+                                                           self.worker_id):
+                return None
+            item = queue.claim_next(session, self.worker_id)
             if item is None:
                 return None
             spec = SPEC.validate_python(item.spec)
@@ -125,10 +267,8 @@ class Worker:
                       sample_rate_hz=0.0, **summary_columns(spec))
             session.add(run)
             session.flush()
-            item.state, item.position, item.started_at, item.run_id = (
-                "running", None, utcnow(), run.id)
+            item.run_id = run.id
             session.flush()
-            queue._renumber(session)
             self.current_item_id = item.id
             event = queue.item_event(item)
         self._abort.clear()
@@ -181,6 +321,10 @@ class Worker:
             run = session.get(Run, run_id)
             item = session.get(QueueItem, item_id)
             assert run is not None and item is not None
+            if item.state != "running" or item.worker_id != self.worker_id:
+                log.error("item %s is %s (worker %s) now; its end (%s) is not recorded",
+                          item_id, item.state, item.worker_id, outcome.status)
+                return
             run.status, run.error, run.finished_at = outcome.status, outcome.error, utcnow()
             run.metrics_extra, run.gaps = extra, outcome.gaps
             for name in METRIC_COLUMNS:
@@ -195,17 +339,47 @@ class Worker:
         self.bus.publish("item", event)
 
 
-def recover_interrupted(factory: sessionmaker[Session]) -> int:
-    """After a crash: mark running items and runs ``interrupted``; their samples stay."""
+def recover_interrupted(factory: sessionmaker[Session], exclude: str | None = None,
+                        bus: EventBus | None = None) -> int:
+    """Mark ``interrupted`` the running items (and their runs) of dead workers — stopped,
+    lease expired, or process gone from this host (``leases.is_dead``) — never those of a
+    live worker, nor of ``exclude`` (the caller's own). Their samples stay."""
+    with factory() as session:  # a read first: no write lock when nothing is running
+        owners = set(session.scalars(select(QueueItem.worker_id)
+                                     .where(QueueItem.state == "running")))
+        stuck = session.scalar(select(Run.id).join(QueueItem, QueueItem.run_id == Run.id)
+                               .where(Run.status == "running",
+                                      QueueItem.state.in_(FINISHED_STATES)).limit(1))
+    if not owners and stuck is None:
+        return 0
     with factory.begin() as session:
+        lock_table(session, QueueItem.__tablename__)
         items = list(session.scalars(select(QueueItem).where(QueueItem.state == "running")))
-        for item in items:
-            item.state, item.finished_at = "interrupted", utcnow()
-            item.error = "the server stopped while this ran; samples up to then are kept"
+        dead = leases.dead_worker_ids(session, {it.worker_id for it in items
+                                                if it.worker_id and it.worker_id != exclude})
+        recovered = [it for it in items
+                     if it.worker_id is None or it.worker_id in dead]
+        now = utcnow()
+        for item in recovered:
+            item.state, item.finished_at = "interrupted", now
+            item.error = ("the worker stopped while this ran (its lease expired or its "
+                          "process ended); samples up to then are kept")
             if item.run_id is not None:
                 run = session.get(Run, item.run_id)
-                if run is not None:
-                    run.status, run.error, run.finished_at = "interrupted", item.error, utcnow()
-        session.execute(update(Run).where(Run.status == "running")
-                        .values(status="interrupted", finished_at=utcnow()))
-        return len(items)
+                if run is not None and run.status == "running":
+                    run.status, run.error, run.finished_at = "interrupted", item.error, now
+        # runs left running by an item that ended anyway
+        finished_runs = select(QueueItem.run_id).where(QueueItem.state.in_(FINISHED_STATES),
+                                                       QueueItem.run_id.is_not(None))
+        session.execute(update(Run).where(Run.status == "running", Run.id.in_(finished_runs))
+                        .values(status="interrupted", finished_at=now)
+                        .execution_options(synchronize_session=False))
+        events = [queue.item_event(it) for it in recovered]
+    if events:
+        bus = bus or EventBus(factory)
+        for ev in events:
+            try:
+                bus.publish("item", ev)
+            except Exception:
+                log.exception("could not publish the recovery of item %s", ev["item_id"])
+    return len(recovered)

@@ -42,7 +42,7 @@ async def events(request: Request, lab: LabDep, who: Viewer,
                                                    description="close the stream after this")
                  ) -> StreamingResponse:
     resume = since if since is not None else service.parse_event_id(last_event_id)
-    start = lab.bus.latest_id if resume is None else resume
+    start = lab.bus.refresh() if resume is None else resume
     lifetime = min(max_seconds or math.inf, lab.settings.event_stream_max_s)
     release = request.app.state.streams.acquire()
     body = service.stream(lab.bus, start, lifetime, request.is_disconnected,

@@ -18,7 +18,8 @@ def _submit(lab: LabDep, who: Operator, specs: list, batch: bool) -> list[QueueI
     check_submission_size(specs, lab.run_bounds)
     items = queue.submit(lab.factory, lab.bus, specs, who.name, lab.rig.limits,
                          lab.settings.hic_max, batch=batch, bounds=lab.run_bounds)
-    lab.worker.notify()
+    if lab.worker is not None:  # other workers find it within their poll (0.25 s)
+        lab.worker.notify()
     return [QueueItemPublic.model_validate(it) for it in items]
 
 
@@ -62,9 +63,11 @@ def move_item(item_id: Id, body: MovePosition, lab: LabDep, who: Operator) -> Qu
 
 @router.get("", response_model=QueueState)
 def queue_state(lab: LabDep, session: SessionDep, _: Viewer) -> QueueState:
-    queued = sum(1 for it in queue.active(session) if it.state == "queued")
-    return QueueState(paused=queue.is_paused(session), running_item_id=lab.worker.current_item_id,
-                      queued=queued)
+    items = queue.active(session)
+    queued = sum(1 for it in items if it.state == "queued")
+    running = [it.id for it in items if it.state == "running"]
+    return QueueState(paused=queue.is_paused(session),
+                      running_item_id=running[0] if running else None, queued=queued)
 
 
 @router.post("/pause", response_model=Message)
@@ -81,12 +84,16 @@ def resume(lab: LabDep, who: Operator) -> Message:
 
 @router.post("/abort", response_model=Message)
 def abort(lab: LabDep, who: Operator) -> Message:
-    item_id = lab.worker.current_item_id
-    if not lab.worker.abort(f"aborted by {who.name}"):
+    """Stop every running item (one per busy worker, whichever process runs it) with a
+    jerk-limited stop; each run is kept as ``aborted``."""
+    ids = rig_control.abort(lab, who.name)
+    if not ids:
         raise Conflict("nothing is running")
     with lab.factory.begin() as session:
-        audit.record(session, who.name, "abort", str(item_id))
-    return Message(message=f"stopping item {item_id} with a jerk-limited stop")
+        audit.record(session, who.name, "abort", ",".join(map(str, ids)))
+    shown = ", ".join(map(str, ids))
+    return Message(message=f"stopping item{'s' if len(ids) > 1 else ''} {shown} with a "
+                           "jerk-limited stop")
 
 
 @router.post("/clear", response_model=Message)

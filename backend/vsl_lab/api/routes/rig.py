@@ -20,7 +20,7 @@ def _status(lab: LabDep, notes: list[str] | None = None) -> RigStatusPublic:
                            detail=s.detail, hic_max=lab.settings.hic_max,
                            velocity_limit_rad_s=velocity_limit_rad_s(lab.settings.hic_max,
                                                                      lab.rig.limits),
-                           queue_held=lab.worker.held, notes=notes or [])
+                           queue_held=rig_control.held(lab), notes=notes or [])
 
 
 @router.get("", response_model=RigStatusPublic)
