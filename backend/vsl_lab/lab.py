@@ -19,6 +19,7 @@ from vsl_lab.rig import Rig, RigLimits, SimulatedRig
 from vsl_lab.services import artifacts, leases
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
+from vsl_lab.services.compute import DaskCompute
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.fleet import FleetRig
 from vsl_lab.services.validation import RunBounds
@@ -81,6 +82,8 @@ class Lab:
         self.limiter = FailureLimiter(settings.signin_failures_per_minute, 60.0)
         self._stopping = threading.Event()
         self._housekeeper: threading.Thread | None = None
+        self.compute: DaskCompute | None = None
+        """The Dask cluster that runs simulated items (``VSL_LAB_COMPUTE``), once started."""
 
     def start(self) -> None:
         if self.worker is not None:
@@ -91,6 +94,9 @@ class Lab:
             self.viewer = start_viewer(self)
             if self.viewer is not None and self.worker is not None:
                 self.worker.observer = self.viewer.on_samples
+        if self.worker is not None and self.settings.compute and self.settings.rig == "sim":
+            self.compute = DaskCompute.from_settings(self.settings)
+            self.worker.compute = self.compute
         if self.worker is not None:
             self.worker.start()
         self._housekeeper = threading.Thread(target=self._housekeeping, daemon=True,
@@ -116,6 +122,8 @@ class Lab:
         self._stopping.set()
         if self.worker is not None:
             self.worker.stop()
+        if self.compute is not None and self.worker is not None:
+            self.compute.shutdown(self.worker)
         if self._housekeeper is not None:
             self._housekeeper.join(5.0)
         if self.viewer is not None:

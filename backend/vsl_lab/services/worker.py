@@ -12,7 +12,7 @@ import dataclasses
 import logging
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import TypeAdapter
 from sqlalchemy import select, update
@@ -38,6 +38,9 @@ from vsl_lab.services.validation import (
     speed_limit_for,
 )
 from vsl_lab.specs import ExperimentSpec, summary_columns
+
+if TYPE_CHECKING:
+    from vsl_lab.services.compute import DaskCompute
 
 log = logging.getLogger(__name__)
 SPEC = TypeAdapter(ExperimentSpec)
@@ -84,6 +87,8 @@ class Worker:
         self._held: str | None = None
         self._lost_rig = False
         self.observer: SampleObserver | None = None
+        self.compute: DaskCompute | None = None
+        """A Dask cluster for the simulated items (``services.compute``), if configured."""
 
     def register(self) -> str:
         """Make this worker known in the database (and take the rig's lease if exclusive;
@@ -159,6 +164,8 @@ class Worker:
 
     def _loop(self) -> None:
         while not self._stop.is_set():
+            if self.compute is not None and self.compute.step(self):
+                continue
             try:
                 item_id = self._claim()
             except Exception:  # a locked database, say: log and retry
