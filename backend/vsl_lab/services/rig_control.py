@@ -35,8 +35,8 @@ def estop(lab: Lab, actor: str) -> tuple[EstopResult, list[str]]:
     worker = lab.worker
     if worker is not None:
         worker.hold("e-stop: the queue stays paused until an operator resumes it")
+        worker.abort(f"e-stop by {actor}")  # a flag: the rig is told at once, next line
         local = lab.rig.estop(lab.settings.estop_timeout_s)
-        worker.abort(f"e-stop by {actor}")
         results.append(("this server's rig", local))
     notes: list[str] = []
     try:

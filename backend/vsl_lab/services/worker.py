@@ -228,8 +228,8 @@ class Worker:
         who = cmd.actor
         if cmd.action == "estop":
             self.hold("e-stop: the queue stays paused until an operator resumes it")
+            self.abort(f"e-stop by {who}")  # a flag: the rig is told at once, next line
             result = self.rig.estop(self.estop_timeout_s)
-            self.abort(f"e-stop by {who}")
             log.warning("e-stop by %s (via the database): %s (%s)", who,
                         "confirmed" if result.confirmed else "NOT CONFIRMED by the rig",
                         result.detail)
@@ -265,6 +265,8 @@ class Worker:
             if self.exclusive_rig and not leases.holds_rig(session, self.rig_name,
                                                            self.worker_id):
                 return None
+            self._abort.clear()  # before the item is ours: an abort from now on counts
+            self._abort_reason = None
             item = queue.claim_next(session, self.worker_id)
             if item is None:
                 return None
@@ -278,8 +280,6 @@ class Worker:
             session.flush()
             self.current_item_id = item.id
             event = queue.item_event(item)
-        self._abort.clear()
-        self._abort_reason = None
         self.bus.publish("item", event)
         return int(event["item_id"])
 
@@ -299,7 +299,10 @@ class Worker:
                          self.chunk_seconds)
         try:
             limit = speed_limit_for(spec, self.rig.limits, self.hic_max, self.speed_margin)
-            outcome = self.rig.run(spec, sink, self._abort.is_set, limit)
+            if self._abort.is_set():  # aborted (or e-stopped) between its claim and here
+                outcome = RunOutcome("aborted", {}, "aborted before it started")
+            else:
+                outcome = self.rig.run(spec, sink, self._abort.is_set, limit)
         except Exception as exc:
             log.exception("run %s failed", run_id)
             outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
