@@ -134,6 +134,10 @@ class SeriesStore:
                   samples: np.ndarray) -> None:
         """Store a whole run at once as its sealed file (replacing anything stored before)."""
         self.delete_run(kind, run_id)
+        self._write_sealed(kind, run_id, channels, samples)
+
+    def _write_sealed(self, kind: str, run_id: int, channels: Sequence[str],
+                      samples: np.ndarray) -> None:
         with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}") as f, \
                 pq.ParquetWriter(f, _schema(channels),
                                  **_options(channels, ZSTD_LEVEL_SEALED)) as writer:
@@ -142,9 +146,17 @@ class SeriesStore:
                 writer.write_table(_table(channels, samples[start:start + rows], start),
                                    row_group_size=rows)
 
-    def seal(self, kind: str, run_id: int, channels: Sequence[str], n_samples: int) -> None:
-        """Rewrite a run's chunks, up to ``n_samples``, as one file, then remove the chunks."""
+    def seal(self, kind: str, run_id: int, channels: Sequence[str], n_samples: int,
+             samples: np.ndarray | None = None) -> None:
+        """Rewrite a run's chunks, up to ``n_samples``, as one file, then remove the chunks.
+        ``samples``: the run's first ``n_samples`` rows, if the caller has them (nothing is
+        read back, and rows not yet stored as a chunk may be among them)."""
         found = self.files(kind, run_id)
+        if samples is not None and samples.shape[0] == n_samples:
+            self._write_sealed(kind, run_id, channels, samples)
+            for _, path in found.parts:
+                self.fs.rm(path)
+            return
         if found.sealed is not None:  # sealed before a crash could remove the chunks
             for _, path in found.parts:
                 self.fs.rm(path)
@@ -272,9 +284,9 @@ def _table(channels: Sequence[str], samples: np.ndarray, start_index: int) -> pa
     data = np.asarray(samples, dtype=np.float32)
     if data.ndim != 2 or data.shape[1] != len(channels):
         raise ValueError(f"samples must have shape (n, {len(channels)}), got {data.shape}")
+    columns = np.ascontiguousarray(data.T)  # one copy; each column then without one
     index = np.arange(start_index, start_index + data.shape[0], dtype=np.int64)
-    return pa.Table.from_arrays([pa.array(index), *(pa.array(data[:, k])
-                                                    for k in range(len(channels)))],
+    return pa.Table.from_arrays([pa.array(index), *(pa.array(col) for col in columns)],
                                 schema=_schema(channels))
 
 

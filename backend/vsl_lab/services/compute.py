@@ -3,16 +3,16 @@ each result is stored as it arrives.
 
 With ``VSL_LAB_COMPUTE=dask://host:port`` (a running scheduler) or ``local-dask`` (a cluster of
 ``VSL_LAB_COMPUTE_WORKERS`` processes that the server starts on 127.0.0.1), a worker whose rig
-is simulated hands the items at the head of the queue that need no pacing (``realtime`` false)
-to the cluster, up to two per cluster thread at a time, in queue order. Each task runs the very
+is simulated claims the items of the queue in order and hands them to the cluster, a few per
+task (``ITEMS_PER_TASK``) and up to ``ITEMS_PER_THREAD`` per cluster thread in flight. Each
+task runs, for each item, the interlock's check at start and then the very
 :class:`~vsl_lab.rig.simulated.SimulatedRig` the worker would (same plant, speed supervisor and
-metrics, so the same samples bit for bit), after the same interlock check at start. Where the
-store is reachable from the cluster (a ``local-dask`` cluster, or any non-local URL such as
-``s3://``) the task writes the run's sealed Parquet file itself and returns only its metrics;
-otherwise the samples travel back and the server writes them. A bridged rig, or an item paced
-in real time, still runs in the worker, one at a time. ``abort`` cancels every item on the
-cluster (each ends ``aborted``, without samples).
-"""
+metrics, so the same samples bit for bit). Where the store is reachable from the cluster (a
+``local-dask`` cluster, or any non-local URL such as ``s3://``) the task writes each run's
+sealed Parquet file itself and returns only its metrics; otherwise the samples travel back and
+the server writes them. An item paced in real time, or any item of a bridged rig, still runs
+on the worker's rig, one at a time. ``abort`` cancels every item on the cluster (each ends
+``aborted``, without samples)."""
 
 from __future__ import annotations
 
@@ -22,15 +22,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import TypeAdapter
-from sqlalchemy import select
 
 from vsl.params import RigParams
 from vsl_lab.db.models import QueueItem, Run
 from vsl_lab.errors import Invalid
-from vsl_lab.rig.base import RunOutcome, RunSink, SpeedLimit
+from vsl_lab.rig.base import RigLimits, RunOutcome, RunSink
 from vsl_lab.rig.simulated import SimulatedRig
 from vsl_lab.services import artifacts
-from vsl_lab.services.validation import check_spec, speed_limit_for
+from vsl_lab.services.validation import RunBounds, check_spec, speed_limit_for
 from vsl_lab.specs import ExperimentSpec
 
 if TYPE_CHECKING:
@@ -41,8 +40,12 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 SPEC: TypeAdapter[Any] = TypeAdapter(ExperimentSpec)
-TASKS_PER_THREAD = 2
-"""Items in flight per cluster thread: one computing, one queued behind it."""
+ITEMS_PER_THREAD = 8
+"""Items in flight per cluster thread: enough queued behind the running ones that the cluster
+keeps busy while the server stores results."""
+ITEMS_PER_TASK = 4
+"""Items one task runs (results come back, and are stored, a task at a time): fewer tasks
+mean less work for the scheduler and the server, which share its cores."""
 
 
 class _MemorySink(RunSink):
@@ -81,21 +84,47 @@ class ItemResult:
     samples: np.ndarray | None
 
 
-def simulate_item(spec: dict[str, Any], params: RigParams, limit: SpeedLimit,
-                  chunk_seconds: float, kind: str, run_id: int,
-                  store_url: str | None) -> ItemResult:
-    """Run one item on a simulated rig (in a cluster worker); store its series at
-    ``store_url`` if given, else return them."""
-    rig = SimulatedRig(params, chunk_seconds=chunk_seconds)
+@dataclass(frozen=True)
+class RigContext:
+    """What a cluster task needs to run items as the worker would."""
+
+    params: RigParams
+    limits: RigLimits
+    hic_max: float
+    bounds: RunBounds | None
+    speed_margin: float
+    chunk_seconds: float
+    store_url: str | None
+    """Where the task stores each run's series; None: it returns them."""
+
+
+def simulate_item(context: RigContext, spec: dict[str, Any], kind: str,
+                  run_id: int) -> ItemResult:
+    """Run one item on a simulated rig (in a cluster worker), after the interlock's check at
+    start; store its series at ``context.store_url`` if given, else return them."""
+    parsed = SPEC.validate_python(spec)
+    try:  # defence in depth, as in the worker
+        check_spec(parsed, context.limits, context.hic_max, bounds=context.bounds)
+    except Invalid as exc:
+        return ItemResult(RunOutcome("failed", {}, "refused at start by the safety interlock: "
+                                     f"{exc.message}"), (), 0.0, 0, None)
+    limit = speed_limit_for(parsed, context.limits, context.hic_max, context.speed_margin)
+    rig = SimulatedRig(context.params, chunk_seconds=context.chunk_seconds)
     sink = _MemorySink()
-    outcome = rig.run(SPEC.validate_python(spec), sink, lambda: False, limit)
+    outcome = rig.run(parsed, sink, lambda: False, limit)
     data = sink.samples()
     if not spec.get("store_series", True):
         return ItemResult(outcome, sink.channels, sink.sample_rate_hz, 0, None)
-    if store_url is not None and data.shape[0]:
-        artifacts.SeriesStore(store_url).write_run(kind, run_id, sink.channels, data)
+    if context.store_url is not None and data.shape[0]:
+        artifacts.SeriesStore(context.store_url).write_run(kind, run_id, sink.channels, data)
         return ItemResult(outcome, sink.channels, sink.sample_rate_hz, data.shape[0], None)
     return ItemResult(outcome, sink.channels, sink.sample_rate_hz, data.shape[0], data)
+
+
+def simulate_items(context: RigContext, items: list[tuple[dict[str, Any], str, int]]
+                   ) -> list[ItemResult]:
+    """:func:`simulate_item` for each (spec, kind, run id): one task, several items."""
+    return [simulate_item(context, *item) for item in items]
 
 
 @dataclass
@@ -119,9 +148,9 @@ class DaskCompute:
             self.client: Client = Client(self.cluster)
         else:
             self.client = Client(address)
-        self._inflight: dict[Future, _InFlight] = {}
+        self._inflight: dict[Future, list[_InFlight]] = {}
         self.completed = 0
-        """Items whose results came back from the cluster (whatever their outcome)."""
+        """Items handed to the cluster that have ended (whatever their outcome)."""
 
     @classmethod
     def from_settings(cls, settings: Settings) -> DaskCompute | None:
@@ -133,12 +162,12 @@ class DaskCompute:
 
     @property
     def capacity(self) -> int:
-        return TASKS_PER_THREAD * max(1, sum(self.client.nthreads().values()))
+        return ITEMS_PER_THREAD * max(1, sum(self.client.nthreads().values()))
 
     @property
     def in_flight(self) -> list[int]:
         """The ids of the items on the cluster now."""
-        return [f.item_id for f in self._inflight.values()]
+        return [it.item_id for items in self._inflight.values() for it in items]
 
     def shutdown(self, worker: Worker) -> None:
         """End what is still on the cluster (``aborted``), then close the client and cluster."""
@@ -168,26 +197,32 @@ class DaskCompute:
                       else worker._abort_reason or "aborted")
             self._cancel_all(worker, reason)
             return True
-        for future in [f for f in self._inflight if f.done()]:
-            self._store(worker, future, self._inflight.pop(future))
-        submitted, head = 0, self._head(worker)
-        while not stopping and len(self._inflight) < self.capacity and head == "ours":
-            item_id = worker._claim()
-            if item_id is None:  # paused, held, or taken by another worker
+        done = [f for f in self._inflight if f.done()]
+        if done:
+            self._store_all(worker, done)
+        submitted = 0
+        room = self.capacity - len(self.in_flight)
+        while not stopping and submitted < room and not worker._abort.is_set():
+            claimed: list[tuple[_InFlight, dict[str, Any]]] = []
+            while len(claimed) < min(ITEMS_PER_TASK, room - submitted):
+                item_id = worker._claim()
+                if item_id is None:  # empty, paused, held, or taken by another worker
+                    break
+                item, spec = self._load(worker, item_id)
+                if spec.get("realtime", False):  # paced in real time: the rig's own
+                    self._submit(worker, claimed)
+                    worker._execute(item_id)
+                    return True
+                claimed.append((item, spec))
+            self._submit(worker, claimed)
+            submitted += len(claimed)
+            if len(claimed) < ITEMS_PER_TASK:
                 break
-            if not self._submit(worker, item_id):  # claimed by a race: not ours after all
-                worker._execute(item_id)
-                return True
-            submitted += 1
-            head = self._head(worker)
         worker.current_item_id = self.in_flight[-1] if self._inflight else None
         if self._inflight:
-            if not submitted:
+            if not submitted and not done:
                 self._wait()
-            return True
-        if head == "local" and submitted == 0:
-            return False  # a paced item: the worker runs it
-        if not submitted:  # idle: wait as the worker's loop would
+        elif not submitted:  # idle: wait as the worker's loop would
             worker._wake.wait(0.25)
             worker._wake.clear()
         return True
@@ -202,44 +237,57 @@ class DaskCompute:
             pass
 
     @staticmethod
-    def _head(worker: Worker) -> str | None:
-        """The next queued item: ``ours`` (for the cluster), ``local`` (paced in real time, for
-        the worker's rig), or None (the queue is empty)."""
-        with worker.factory() as session:
-            spec = session.scalar(select(QueueItem.spec).where(QueueItem.state == "queued")
-                                  .order_by(QueueItem.position).limit(1))
-        if spec is None:
-            return None
-        return "local" if spec.get("realtime", False) else "ours"
-
-    def _submit(self, worker: Worker, item_id: int) -> bool:
+    def _load(worker: Worker, item_id: int) -> tuple[_InFlight, dict[str, Any]]:
         with worker.factory() as session:
             item = session.get(QueueItem, item_id)
             assert item is not None and item.run_id is not None
-            raw, run_id, kind = dict(item.spec), item.run_id, item.kind
-        if raw.get("realtime", False):
-            return False
-        spec = SPEC.validate_python(raw)
-        try:  # defence in depth, as in the worker
-            check_spec(spec, worker.rig.limits, worker.hic_max, bounds=worker.bounds)
-        except Invalid as exc:
-            worker._finish(item_id, run_id, RunOutcome(
-                "failed", {}, f"refused at start by the safety interlock: {exc.message}"))
-            return True
-        limit = speed_limit_for(spec, worker.rig.limits, worker.hic_max, worker.speed_margin)
+            return _InFlight(item_id, item.run_id, item.kind), dict(item.spec)
+
+    def _submit(self, worker: Worker, claimed: list[tuple[_InFlight, dict[str, Any]]]) -> None:
+        """Hand claimed items to the cluster as one task."""
+        if not claimed:
+            return
+        assert isinstance(worker.rig, SimulatedRig)
         store = artifacts.store_of(worker.factory)
         shared = self.cluster is not None or not store.local
-        assert isinstance(worker.rig, SimulatedRig)
-        future = self.client.submit(simulate_item, raw, worker.rig.params, limit,
-                                    worker.chunk_seconds, kind, run_id,
-                                    store.url if shared else None, pure=False)
-        self._inflight[future] = _InFlight(item_id, run_id, kind)
-        return True
+        context = RigContext(worker.rig.params, worker.rig.limits, worker.hic_max,
+                             worker.bounds, worker.speed_margin, worker.chunk_seconds,
+                             store.url if shared else None)
+        future = self.client.submit(simulate_items, context,
+                                    [(spec, it.kind, it.run_id) for it, spec in claimed],
+                                    pure=False)
+        self._inflight[future] = [it for it, _ in claimed]
 
-    def _store(self, worker: Worker, future: Future, item: _InFlight) -> None:
+    def _store_all(self, worker: Worker, done: list[Future]) -> None:
+        """Store the results of finished tasks (fetched together) and end their items."""
+        batches = [self._inflight.pop(f) for f in done]
         try:
-            result: ItemResult = future.result()
-            outcome = result.outcome
+            gathered: list[Any] = self.client.gather(done, errors="skip")
+        except Exception:
+            gathered = []
+        by_key = dict(zip([f.key for f in done if f.status == "finished"], gathered,
+                          strict=False))
+        for future, items in zip(done, batches, strict=True):
+            results = by_key.get(future.key)
+            if results is None:
+                try:
+                    future.result()  # the task's own error
+                    exc: BaseException = RuntimeError("the cluster returned no result")
+                except BaseException as error:
+                    exc = error
+                for item in items:
+                    self._end(worker, item, RunOutcome("failed", {},
+                                                       f"{type(exc).__name__}: {exc}"))
+                continue
+            for item, result in zip(items, results, strict=True):
+                self._store(worker, item, result)
+
+    def _store(self, worker: Worker, item: _InFlight, result: ItemResult) -> None:
+        outcome = result.outcome
+        try:
+            if result.n_samples == 0 and not result.channels:  # refused at start
+                self._end(worker, item, outcome)
+                return
             if result.samples is not None:
                 artifacts.store_of(worker.factory).write_run(item.kind, item.run_id,
                                                              result.channels, result.samples)
@@ -249,20 +297,20 @@ class DaskCompute:
                 run.channels, run.sample_rate_hz = list(result.channels), result.sample_rate_hz
                 run.n_samples = result.n_samples
         except Exception as exc:
-            log.exception("run %s failed on the cluster", item.run_id)
-            outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
-        self.completed += 1
-        self._finish(worker, item, outcome)
+            log.exception("run %s: storing its result failed", item.run_id)
+            outcome = RunOutcome("failed", outcome.metrics, f"storing samples failed: {exc}")
+        self._end(worker, item, outcome)
 
     def _cancel_all(self, worker: Worker, reason: str) -> None:
         self.client.cancel(list(self._inflight))
-        for item in self._inflight.values():
-            self._finish(worker, item, RunOutcome("aborted", {}, reason))
+        for items in self._inflight.values():
+            for item in items:
+                self._end(worker, item, RunOutcome("aborted", {}, reason))
         self._inflight.clear()
         worker.current_item_id = None
 
-    @staticmethod
-    def _finish(worker: Worker, item: _InFlight, outcome: RunOutcome) -> None:
+    def _end(self, worker: Worker, item: _InFlight, outcome: RunOutcome) -> None:
+        self.completed += 1
         for attempt in range(5):  # the final status must land, or recovery marks it
             try:
                 worker._finish(item.item_id, item.run_id, outcome)

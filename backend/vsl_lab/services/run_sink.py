@@ -17,6 +17,9 @@ from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.events import EventBus
 
 log = logging.getLogger(__name__)
+SEAL_FROM_MEMORY_VALUES = 8_000_000
+"""A run of up to this many values (samples × channels, 32 MB) is kept in memory as it is
+stored, so that sealing writes it without reading its chunks back."""
 SampleObserver = Callable[[int, list[str], np.ndarray, float, int], None]
 """(run id, channels, samples, sample rate [Hz], index of the first row) — e.g. the 3D view."""
 
@@ -54,6 +57,7 @@ class DbRunSink(RunSink):
         self.sample_rate_hz = 1.0
         self.kind = ""
         self.keep = True
+        self._stored: list[np.ndarray] | None = []
 
     def begin(self, channels: tuple[str, ...], sample_rate_hz: float,
               expected_samples: int) -> None:
@@ -92,14 +96,32 @@ class DbRunSink(RunSink):
         block = np.concatenate(self._pending)
         self._pending, self._pending_rows = [], 0
         self.store.write_part(self.kind, self.run_id, self.n, self.channels, block)
+        self._count(self.n + block.shape[0])
+        if self._stored is not None:
+            self._stored.append(block)
+            if self.n * self.n_channels > SEAL_FROM_MEMORY_VALUES:
+                self._stored = None  # too long: the seal reads the chunks back
+
+    def _count(self, n: int) -> None:
         with self.factory.begin() as session:
-            session.execute(update(Run).where(Run.id == self.run_id)
-                            .values(n_samples=self.n + block.shape[0]))
-        self.n += block.shape[0]
+            session.execute(update(Run).where(Run.id == self.run_id).values(n_samples=n))
+        self.n = n
 
     def flush(self) -> None:
-        """The run has ended: store what is pending, then seal the run's chunks into one
-        file (if sealing fails the chunks stay, and read the same)."""
+        """The run has ended: store what is pending and seal the run into one file (written
+        from memory when the run fits, the pending rows with it; else from its chunks). If
+        sealing fails, the chunks stay, and read the same."""
+        if self._stored is not None and (self._pending or self.n):
+            rows = self.n + self._pending_rows
+            try:
+                self.store.seal(self.kind, self.run_id, self.channels, rows,
+                                np.concatenate(self._stored + self._pending))
+            except Exception:
+                log.exception("run %s: sealing its series failed; storing chunks", self.run_id)
+            else:
+                self._pending, self._pending_rows, self._stored = [], 0, []
+                self._count(rows)
+                return
         self._store_pending()
         if self.n == 0:
             return

@@ -1,0 +1,153 @@
+"""Benchmark of sweeps on Dask, side by side: through the server (one worker vs a local Dask
+cluster of 2 workers) and the library call (a local process pool vs a Dask executor).
+
+Targets (issue 12): 2 000 impact simulations through the server ≥ 1.6× faster on Dask with 2
+workers than on one worker (2 cores); the library on a Dask executor ≥ 90 % of the throughput
+of ``simulate_many``/``simulate_impacts`` on their own process pool.
+
+Through the server: a real ``vsl-lab serve`` per configuration, each with a new database and
+series store; a warm-up batch, then the items are queued while the queue is paused (the
+interlock simulates each at submission; that time is printed apart), and timed from resume to
+the last stored run.
+
+Run:  python benchmarks/bench_dask.py [--items 2000] [--motion 200] [--skip-server]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[1]
+TOKEN = "vsl_bench_token_0123456789abcdef"
+API = "/api/v1"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Server:
+    def __init__(self, tmp: Path, **env: str) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        full = {**os.environ, "VSL_LAB_DATABASE_URL": f"sqlite:///{tmp / 'lab.sqlite3'}",
+                "VSL_LAB_PORT": str(self.port), "VSL_LAB_VIEWER_ENABLED": "false",
+                "VSL_LAB_BOOTSTRAP_TOKEN": TOKEN, "VSL_LAB_LOG_LEVEL": "warning", **env}
+        self.log = (tmp / "server.log").open("wb")
+        self.proc = subprocess.Popen([sys.executable, "-m", "vsl_lab.cli", "serve"], env=full,
+                                     stdout=self.log, stderr=subprocess.STDOUT, cwd=ROOT)
+        for _ in range(1200):
+            try:
+                if httpx.get(f"{self.url}{API}/health", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        raise RuntimeError("server did not start")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(120)
+        self.log.close()
+
+
+def _finished(c: httpx.Client) -> int:
+    r = c.get(f"{API}/runs", params={"filter": "status != 'running'", "limit": 1})
+    return int(r.json()["count"])
+
+
+def _run_items(c: httpx.Client, specs: list[dict], done_before: int) -> tuple[float, float]:
+    """Queue ``specs`` while paused, then resume: (submission s, run s)."""
+    c.post(f"{API}/queue/pause").raise_for_status()
+    t0 = time.perf_counter()
+    for start in range(0, len(specs), 1000):
+        c.post(f"{API}/queue/batch", json={"items": specs[start:start + 1000]}
+               ).raise_for_status()
+    t1 = time.perf_counter()
+    c.post(f"{API}/queue/resume").raise_for_status()
+    while _finished(c) < done_before + len(specs):
+        time.sleep(0.05)
+    return t1 - t0, time.perf_counter() - t1
+
+
+def bench_server(n_items: int) -> None:
+    specs = [{"kind": "impact", "seed": i, "impact_speed_m_s": round(0.1 + 0.4 * (i % 97) / 96,
+                                                                     4)} for i in range(n_items)]
+    configs = {"one worker (serve)": {},
+               "Dask, 2 local workers": {"VSL_LAB_COMPUTE": "local-dask",
+                                         "VSL_LAB_COMPUTE_WORKERS": "2"}}
+    rates = {}
+    print(f"{n_items} impact simulations through the server (runs/s from resume to the last "
+          "stored run)")
+    for label, env in configs.items():
+        with tempfile.TemporaryDirectory() as d:
+            srv = Server(Path(d), **env)
+            try:
+                with httpx.Client(base_url=srv.url, timeout=600,
+                                  headers={"Authorization": f"Bearer {TOKEN}"}) as c:
+                    _run_items(c, specs[:40], 0)  # warm-up: caches, cluster workers
+                    submit_s, run_s = _run_items(c, specs, 40)
+                    failed = c.get(f"{API}/runs", params={"filter": "status != 'completed'",
+                                                          "limit": 1}).json()["count"]
+            finally:
+                srv.stop()
+        rates[label] = n_items / run_s
+        print(f"  {label:24s} {rates[label]:7.1f} runs/s  ({run_s:6.1f} s; submission "
+              f"{submit_s:5.1f} s; not completed: {failed})")
+    one, dask = rates.values()
+    print(f"  speed-up on Dask: {dask / one:.2f}× (target ≥ 1.6×)")
+
+
+def bench_library(n_impacts: int, n_motion: int) -> None:
+    from distributed import Client, LocalCluster
+
+    from vsl import MotionExperiment, simulate_many
+    from vsl.impact import ImpactExperiment, simulate_impacts
+
+    impacts = [ImpactExperiment(seed=i, impact_speed_m_s=0.1 + 0.4 * (i % 97) / 96)
+               for i in range(n_impacts)]
+    motions = [MotionExperiment(controller="PDESODF", seed=i) for i in range(n_motion)]
+    print(f"\nthe library: runs/s on a local process pool ({os.cpu_count()} processes) vs a "
+          "Dask executor (LocalCluster, 2 workers × 1 thread)")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        executor = client.get_executor()
+        for label, fn, exps in (("simulate_impacts", simulate_impacts, impacts),
+                                ("simulate_many (motion)", simulate_many, motions)):
+            for metrics_only in (False, True):
+                rates = []
+                for kw in ({}, {"executor": executor}):
+                    fn(exps[:8], metrics_only=metrics_only, **kw)  # warm-up
+                    t0 = time.perf_counter()
+                    fn(exps, metrics_only=metrics_only, **kw)
+                    rates.append(len(exps) / (time.perf_counter() - t0))
+                what = f"{label}{', metrics only' if metrics_only else ''}"
+                print(f"  {what:38s} pool {rates[0]:7.1f}/s   Dask {rates[1]:7.1f}/s   "
+                      f"{100 * rates[1] / rates[0]:5.1f} % (target ≥ 90 %)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--items", type=int, default=2000)
+    ap.add_argument("--motion", type=int, default=200)
+    ap.add_argument("--skip-server", action="store_true")
+    ap.add_argument("--skip-library", action="store_true")
+    args = ap.parse_args()
+    if not args.skip_server:
+        bench_server(args.items)
+    if not args.skip_library:
+        bench_library(args.items, args.motion)
+
+
+if __name__ == "__main__":
+    main()
