@@ -69,9 +69,11 @@ def database_url(database_kind: str, tmp_path: Path,
 
 
 @pytest.fixture
-def settings(database_url: str) -> Settings:
+def settings(database_url: str, tmp_path: Path) -> Settings:
+    # the run series beside the SQLite file by default; for PostgreSQL in the test's folder
+    store = None if database_url.startswith("sqlite") else str(tmp_path / "series")
     return Settings(database_url=database_url, viewer_enabled=False,
-                    bootstrap_token=ADMIN, chunk_seconds=0.25)
+                    bootstrap_token=ADMIN, chunk_seconds=0.25, artifacts_url=store)
 
 
 @pytest.fixture
@@ -119,6 +121,8 @@ class ServerProcess:
                     "VSL_LAB_PORT": str(self.port), "VSL_LAB_VIEWER_ENABLED": "false",
                     "VSL_LAB_BOOTSTRAP_TOKEN": ADMIN, "VSL_LAB_LOG_LEVEL": "warning",
                     "VSL_LAB_RIG_SECRET": RIG_SECRET}
+        if not self.database_url.startswith("sqlite"):  # series beside the log, shared
+            self.env["VSL_LAB_ARTIFACTS_URL"] = str(log_path.parent / "series")
         self.log_path = log_path
         self.proc: subprocess.Popen[bytes] | None = None
 
