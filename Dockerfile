@@ -1,4 +1,5 @@
-# The VSL Lab image: the lab server and the rig emulator (two services in docker-compose.yml).
+# The VSL Lab image: the lab server, the rig emulator, and `vsl-lab api` / `vsl-lab worker` for
+# the `scale` profile (services in docker-compose.yml).
 # Browser libraries come from npm at build time (no CDN at run time).
 FROM node:20-slim AS web
 WORKDIR /web
@@ -16,7 +17,11 @@ COPY backend ./backend
 COPY alembic ./alembic
 COPY frontend_static ./frontend_static
 COPY --from=web /web/node_modules ./frontend_static/node_modules
-RUN pip install --no-cache-dir . && useradd --create-home lab && mkdir /data && chown lab /data
+# PostgreSQL's client tools: `vsl-lab db backup`/`restore` run pg_dump/pg_restore
+RUN apt-get update && apt-get install -y --no-install-recommends postgresql-client \
+    && rm -rf /var/lib/apt/lists/*
+RUN pip install --no-cache-dir . && useradd --create-home lab && mkdir /data /series \
+    && chown lab /data /series
 USER lab
 EXPOSE 8000 8080 7700
 # The rig link's shared secret is mounted at run time (docker-compose secret), never copied in.

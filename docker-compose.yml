@@ -4,6 +4,14 @@
 # Then http://127.0.0.1:8000/docs (API), http://127.0.0.1:8080 (3D view). Those two ports bind
 # to localhost; the rig port is not published at all: only the lab reaches it, on the internal
 # network `rig-link`.
+#
+# Profile `scale`: PostgreSQL, the API (`vsl-lab api`, 2 processes) and simulated workers
+# (`vsl-lab worker --rig sim`, 2 replicas) on one database, the run series on a shared volume.
+# Make the database's password first, then start those services (not the SQLite `lab`):
+#   mkdir -p secrets && python3 -c "import secrets; print(secrets.token_hex(24))" > secrets/pg_password
+#   docker compose --profile scale up -d postgres api worker     # API on http://127.0.0.1:8001
+#   docker compose --profile scale up -d --scale worker=4 worker # more workers
+# Backups: docker compose exec api vsl-lab db backup /series/backups/lab.dump
 services:
   rig:
     build: .
@@ -51,14 +59,89 @@ services:
       retries: 3
     restart: unless-stopped
 
+  postgres:
+    profiles: [scale]
+    image: postgres:15  # the major version of the image's pg_dump (Debian bookworm's client)
+    environment:
+      POSTGRES_USER: "lab"
+      POSTGRES_DB: "vsl_lab"
+      POSTGRES_PASSWORD_FILE: "/run/secrets/pg_password"
+    expose:
+      - "5432"
+    networks: [db-link]
+    secrets: [pg_password]
+    volumes:
+      - pg-data:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD", "pg_isready", "-U", "lab", "-d", "vsl_lab"]
+      interval: 5s
+      timeout: 5s
+      retries: 10
+    restart: unless-stopped
+
+  api:
+    profiles: [scale]
+    build: .
+    # libpq reads PGPASSWORD, so the password is in neither the URL nor the environment file
+    command: ["sh", "-c", "export PGPASSWORD=\"$$(cat /run/secrets/pg_password)\" && vsl-lab db upgrade && exec vsl-lab api --processes 2"]
+    environment:
+      VSL_LAB_DATABASE_URL: "postgresql://lab@postgres:5432/vsl_lab"
+      VSL_LAB_ARTIFACTS_URL: "/series"
+      VSL_LAB_HOST: "0.0.0.0"
+      VSL_LAB_PORT: "8000"
+      VSL_LAB_HIC_MAX: "0.01"
+    ports:
+      - "127.0.0.1:8001:8000"
+    networks: [default, db-link]
+    secrets: [pg_password]
+    volumes:
+      - series:/series
+    depends_on:
+      postgres:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "python", "-c",
+             "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/v1/health', timeout=3)"]
+      interval: 15s
+      timeout: 5s
+      retries: 3
+    restart: unless-stopped
+
+  worker:
+    profiles: [scale]
+    build: .
+    command: ["sh", "-c", "export PGPASSWORD=\"$$(cat /run/secrets/pg_password)\" && vsl-lab db upgrade && exec vsl-lab worker --rig sim"]
+    environment:
+      VSL_LAB_DATABASE_URL: "postgresql://lab@postgres:5432/vsl_lab"
+      VSL_LAB_ARTIFACTS_URL: "/series"
+      VSL_LAB_HIC_MAX: "0.01"
+      VSL_LAB_WORKER_LEASE_S: "10"
+    deploy:
+      replicas: 2  # each with its own simulated rig; a bridged rig gets exactly one worker
+    networks: [db-link]
+    secrets: [pg_password]
+    volumes:
+      - series:/series
+    depends_on:
+      postgres:
+        condition: service_healthy
+    stop_grace_period: 30s  # a running item is stopped safely and marked aborted
+    restart: unless-stopped
+
 networks:
   default: {}
   rig-link:
     internal: true  # no route out, no published ports: the rig link only
+  db-link:
+    internal: true  # PostgreSQL is reached by the API and the workers only
 
 secrets:
   rig_secret:
     file: ./secrets/rig_secret
+  pg_password:
+    file: ./secrets/pg_password
 
 volumes:
   lab-data: {}
+  pg-data: {}
+  series: {}

@@ -19,10 +19,14 @@ def _option(argv, name):
     return argv[argv.index(name) + 1]
 
 
+DEFAULT = {k: v for k, v in COMPOSE["services"].items() if not v.get("profiles")}
+SCALE = {k: v for k, v in COMPOSE["services"].items() if "scale" in v.get("profiles", [])}
+
+
 def test_two_services_and_a_named_volume():
-    assert set(COMPOSE["services"]) == {"lab", "rig"}
+    assert set(DEFAULT) == {"lab", "rig"}  # what a plain `docker compose up` starts
     assert "lab-data" in COMPOSE["volumes"]
-    for service in COMPOSE["services"].values():
+    for service in DEFAULT.values():
         assert service["healthcheck"]["test"][0] == "CMD"
         assert service["build"] == "."
 
@@ -31,6 +35,9 @@ def test_ports_bind_to_localhost_only_and_the_rig_port_is_not_published():
     for service in COMPOSE["services"].values():
         for mapping in service.get("ports", []):
             assert mapping.startswith("127.0.0.1:"), mapping
+    published = [p.split(":")[1] for s in COMPOSE["services"].values()
+                 for p in s.get("ports", [])]
+    assert len(published) == len(set(published))  # both profiles can run side by side
     rig = COMPOSE["services"]["rig"]
     assert "ports" not in rig  # not even on localhost: any local process could reach it
     # the rig is only on networks marked internal; the lab joins one of them
@@ -101,3 +108,58 @@ def test_dockerfile_installs_the_project_and_finds_its_migrations():
     assert "npm ci" in text and "COPY --from=web /web/node_modules" in text
     ignored = (ROOT / ".dockerignore").read_text().split()
     assert {".venv", "data", "frontend_static/node_modules"} <= set(ignored)
+
+
+def _argv(service):
+    """The ``vsl-lab`` command lines of a service (after its shell preamble)."""
+    cmd = service["command"]
+    parts = cmd[-1].split("&&") if cmd[:2] == ["sh", "-c"] else [" ".join(cmd)]
+    return [p.split()[1:] if p.split()[0] == "exec" else p.split() for p in parts
+            if "vsl-lab" in p]
+
+
+def test_the_scale_profile_runs_postgres_the_api_and_several_workers(monkeypatch):
+    assert set(SCALE) == {"postgres", "api", "worker"}
+    pg, api, worker = SCALE["postgres"], SCALE["api"], SCALE["worker"]
+    assert pg["image"].startswith("postgres:") and "ports" not in pg
+    assert pg["healthcheck"]["test"][:2] == ["CMD", "pg_isready"]
+    assert pg["environment"]["POSTGRES_PASSWORD_FILE"] == "/run/secrets/pg_password"
+    assert "POSTGRES_PASSWORD" not in pg["environment"]
+    networks = COMPOSE["networks"]
+    assert all(networks[n].get("internal") is True for n in pg["networks"])
+    assert worker["deploy"]["replicas"] >= 2
+    for service, sub in ((api, "api"), (worker, "worker")):
+        assert service["depends_on"]["postgres"]["condition"] == "service_healthy"
+        assert set(pg["networks"]) & set(service["networks"])
+        assert "pg_password" in service["secrets"]
+        assert "PGPASSWORD=" in service["command"][-1]  # read from the secret at start
+        env = service["environment"]
+        assert "@" in env["VSL_LAB_DATABASE_URL"] and ":" not in env[
+            "VSL_LAB_DATABASE_URL"].split("//")[1].split("@")[0]  # no password in the URL
+        for key, value in env.items():
+            monkeypatch.setenv(key, value)
+        settings = Settings()
+        assert settings.database_url.startswith("postgresql://")
+        assert settings.database_url.split("@")[1].startswith("postgres:5432/")
+        # the series are on one volume, mounted where VSL_LAB_ARTIFACTS_URL says, for all
+        assert f"series:{env['VSL_LAB_ARTIFACTS_URL']}" in service["volumes"]
+        commands = _argv(service)
+        for argv in commands:
+            assert argv[0] == "vsl-lab"
+            parser().parse_args(argv[1:])  # real subcommands and options
+        assert commands[-1][1] == sub
+        for key in env:
+            monkeypatch.delenv(key)
+    assert _argv(worker)[-1][-2:] == ["--rig", "sim"]  # a bridged rig would get one worker
+    assert _argv(api)[-1][-2:] == ["--processes", "2"]
+    assert int(api["ports"][0].split(":")[-1]) == int(api["environment"]["VSL_LAB_PORT"])
+    assert "pg_password" in COMPOSE["secrets"]
+    top = COMPOSE["secrets"]["pg_password"]["file"].removeprefix("./").split("/")[0]
+    assert f"{top}/" in (ROOT / ".gitignore").read_text().split()
+
+
+def test_the_image_has_the_postgres_client_for_backups():
+    text = (ROOT / "Dockerfile").read_text()
+    assert "postgresql-client" in text
+    image = SCALE["postgres"]["image"]
+    assert image == "postgres:15"  # pg_dump refuses a newer server than itself

@@ -50,7 +50,9 @@ class PostgresServer:
     def __init__(self) -> None:
         self.bin_dir = Path(find_bin("initdb")).resolve().parent
         self.port = _free_port()
-        self.root = Path(tempfile.mkdtemp(prefix="vsl-lab-pg-"))
+        # as root the server runs as postgres, which must reach the folder: under /tmp
+        self.root = Path(tempfile.mkdtemp(prefix="vsl-lab-pg-",
+                                          dir="/tmp" if os.geteuid() == 0 else None))
         self.data = self.root / "data"
         self.log = self.root / "server.log"
         self.as_user: list[str] = []
