@@ -7,6 +7,7 @@ import json
 from datetime import UTC, datetime
 
 import numpy as np
+import pytest
 import sqlalchemy as sa
 from alembic import command
 from fastapi.testclient import TestClient
@@ -62,8 +63,9 @@ def _old_database(url: str) -> dict[int, np.ndarray]:
     return stored
 
 
-def test_0003_moves_old_blobs_to_parquet_and_back(tmp_path):
-    url = f"sqlite:///{tmp_path / 'old.sqlite3'}"
+@pytest.mark.both_databases
+def test_0003_moves_old_blobs_to_parquet_and_back(database_url, tmp_path):
+    url = database_url
     series_dir = tmp_path / "moved.series"
     want = _old_database(url)
     cfg = alembic_config(url, str(series_dir))

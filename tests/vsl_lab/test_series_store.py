@@ -3,11 +3,11 @@ per run, bit-exact against the core, metrics-only items, the README's one-liners
 
 from __future__ import annotations
 
-import sqlite3
 from pathlib import Path
 
 import numpy as np
 import pytest
+import sqlalchemy as sa
 
 from tests.vsl_lab.conftest import ADMIN, auth, wait_item
 from vsl import simulate_impact, simulate_motion
@@ -25,6 +25,7 @@ def _run(client, spec: dict) -> dict:
     return client.get(f"{API}/runs/{done['run_id']}").json()
 
 
+@pytest.mark.both_databases
 def test_samples_go_to_one_parquet_file_per_run_not_to_sql(client, settings):
     motion = _run(client, {"kind": "motion", "seed": 4})
     impact = _run(client, {"kind": "impact", "seed": 5})
@@ -38,14 +39,14 @@ def test_samples_go_to_one_parquet_file_per_run_not_to_sql(client, settings):
         got = store.read_all(run["kind"], run["id"], run["n_samples"], list(names))
         np.testing.assert_array_equal(got.view(np.uint32),
                                       ref.astype(np.float32).view(np.uint32))
-    con = sqlite3.connect(settings.sqlite_path)
+    engine = sa.create_engine(settings.database_url)
     try:
-        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+        assert "run_chunks" not in sa.inspect(engine).get_table_names()
     finally:
-        con.close()
-    assert "run_chunks" not in tables
+        engine.dispose()
 
 
+@pytest.mark.both_databases
 def test_a_metrics_only_item_keeps_its_metrics_and_no_samples(client, settings):
     run = _run(client, {"kind": "impact", "seed": 6, "store_series": False})
     ref = simulate_impact(ImpactExperiment(seed=6))
@@ -57,6 +58,7 @@ def test_a_metrics_only_item_keeps_its_metrics_and_no_samples(client, settings):
     assert series["t_s"] == [] and series["channels"]["contact_force_n"] == []
 
 
+@pytest.mark.both_databases
 def test_the_readme_one_liners_open_every_run(client, settings):
     """The README's pandas and DuckDB lines, on this database's store."""
     duckdb = pytest.importorskip("duckdb")
