@@ -12,6 +12,11 @@
 #   docker compose --profile scale up -d postgres api worker     # API on http://127.0.0.1:8001
 #   docker compose --profile scale up -d --scale worker=4 worker # more workers
 # Backups: docker compose exec api vsl-lab db backup /series/backups/lab.dump
+#
+# Profile `dask` (with `scale`): a Dask scheduler, Dask workers (2 replicas × 2 processes) and a
+# lab worker `sweeper` that runs the simulated items of the queue on that cluster
+# (VSL_LAB_COMPUTE), storing each result as it arrives:
+#   docker compose --profile scale --profile dask up -d postgres api dask-scheduler dask-worker sweeper
 services:
   rig:
     build: .
@@ -128,12 +133,55 @@ services:
     stop_grace_period: 30s  # a running item is stopped safely and marked aborted
     restart: unless-stopped
 
+  dask-scheduler:
+    profiles: [dask]
+    build: .
+    command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
+    expose:
+      - "8786"
+    networks: [dask-link]
+    restart: unless-stopped
+
+  dask-worker:
+    profiles: [dask]
+    build: .
+    command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "2", "--nthreads", "1",
+              "--no-dashboard"]
+    deploy:
+      replicas: 2
+    networks: [dask-link]
+    depends_on: [dask-scheduler]
+    restart: unless-stopped
+
+  sweeper:
+    profiles: [dask]
+    build: .
+    command: ["sh", "-c", "export PGPASSWORD=\"$$(cat /run/secrets/pg_password)\" && vsl-lab db upgrade && exec vsl-lab worker --rig sim"]
+    environment:
+      VSL_LAB_DATABASE_URL: "postgresql://lab@postgres:5432/vsl_lab"
+      VSL_LAB_ARTIFACTS_URL: "/series"
+      VSL_LAB_COMPUTE: "dask://dask-scheduler:8786"
+      VSL_LAB_HIC_MAX: "0.01"
+    networks: [db-link, dask-link]
+    secrets: [pg_password]
+    volumes:
+      - series:/series
+    depends_on:
+      postgres:
+        condition: service_healthy
+      dask-scheduler:
+        condition: service_started
+    stop_grace_period: 30s
+    restart: unless-stopped
+
 networks:
   default: {}
   rig-link:
     internal: true  # no route out, no published ports: the rig link only
   db-link:
     internal: true  # PostgreSQL is reached by the API and the workers only
+  dask-link:
+    internal: true  # the Dask scheduler and workers, reached by the sweeper only
 
 secrets:
   rig_secret:
