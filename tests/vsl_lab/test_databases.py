@@ -103,3 +103,16 @@ def test_backup_and_restore_bring_back_every_run_and_its_series(
         again = c.post(f"{API}/queue/items", json={"kind": "impact"}).json()
         assert again["id"] > max(ids)  # the sequences came back with the rows
         assert wait_item(c, again["id"])["state"] == "completed"
+
+
+def test_a_large_batch_is_accepted_and_audited_on_both(client: TestClient) -> None:
+    """PostgreSQL enforces VARCHAR lengths (SQLite does not): a batch of 150 once hit the audit
+    target's 64 characters there and answered 500."""
+    client.post(f"{API}/queue/pause")
+    r = client.post(f"{API}/queue/batch", json={"items": [{"kind": "impact", "seed": s}
+                                                          for s in range(150)]})
+    assert r.status_code == 201, r.text
+    ids = [it["id"] for it in r.json()["items"]]
+    submit = next(e for e in client.get(f"{API}/audit").json()["items"]
+                  if e["action"] == "submit")
+    assert submit["target"] == f"{ids[0]}-{ids[-1]}" and submit["detail"]["count"] == 150

@@ -46,8 +46,10 @@ def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec
                            submitted_by=actor) for i, spec in enumerate(specs)]
         session.add_all(items)
         session.flush()
-        audit.record(session, actor, "submit", ",".join(str(it.id) for it in items),
-                     batch_id=batch_id, count=len(items))
+        ids = [it.id for it in items]
+        target = (",".join(map(str, ids)) if len(ids) <= 3 or ids != list(
+            range(ids[0], ids[-1] + 1)) else f"{ids[0]}-{ids[-1]}")
+        audit.record(session, actor, "submit", target, batch_id=batch_id, count=len(items))
     for it in items:
         bus.publish("item", item_event(it))
     return items
