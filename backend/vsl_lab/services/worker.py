@@ -220,9 +220,9 @@ class Worker:
             commands = leases.pending(session, self.worker_id)
         for cmd in commands:
             result = self._obey(cmd)
-            leases.complete(self.factory, cmd.id, result)
-        if commands:
+            # the status first, so that whoever sees the answer also sees e.g. the e-stop
             leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
+            leases.complete(self.factory, cmd.id, result)
 
     def _obey(self, cmd: Command) -> dict[str, Any]:
         who = cmd.actor
