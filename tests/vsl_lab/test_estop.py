@@ -104,3 +104,45 @@ def test_estop_over_http_on_a_real_server(server: ServerProcess) -> None:
         assert r.status_code == 200
         assert "stopped" in " ".join(r.json()["notes"])
         assert httpx.get(f"{server.url}{API}/rig", headers=auth(ADMIN)).json()["estopped"]
+
+
+def test_estop_does_not_wait_for_the_shared_threadpool(settings: Settings) -> None:
+    """Found by an attacker: a viewer's slow reads filled the request threadpool and an e-stop
+    waited 5–9 s behind them. With every thread of the shared pool taken, an e-stop still
+    answers (and a plain read, which needs that pool, does not)."""
+    import asyncio
+
+    import anyio.to_thread
+
+    from vsl_lab.lab import Lab
+
+    lab = Lab(settings)
+    lab.start()
+    app = create_app(settings, lab=lab)
+
+    async def scenario() -> tuple[int, bool]:
+        limiter = anyio.to_thread.current_default_thread_limiter()
+        borrowers = [object() for _ in range(int(limiter.total_tokens))]
+        for b in borrowers:
+            await limiter.acquire_on_behalf_of(b)
+        try:
+            transport = httpx.ASGITransport(app=app)
+            async with httpx.AsyncClient(transport=transport, base_url="http://lab",
+                                         headers=auth(ADMIN)) as c:
+                stop = await asyncio.wait_for(c.post(f"{API}/rig/estop"), timeout=30)
+                try:
+                    await asyncio.wait_for(c.get(f"{API}/rig"), timeout=1.0)
+                    read_blocked = False
+                except TimeoutError:
+                    read_blocked = True
+            return stop.status_code, read_blocked
+        finally:
+            for b in borrowers:
+                limiter.release_on_behalf_of(b)
+
+    try:
+        status, read_blocked = asyncio.run(scenario())
+    finally:
+        lab.stop()
+    assert read_blocked  # the pool really was full
+    assert status == 200

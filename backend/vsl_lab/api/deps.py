@@ -29,22 +29,27 @@ def get_session(lab: LabDep) -> Iterator[Session]:
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
+def authorize(lab: Lab, request: Request, authorization: str | None, role: str) -> Principal:
+    """The caller's principal if its token is valid and has at least ``role``."""
+    try:  # first: a valid token is never refused by the sign-in limiter
+        principal = authenticate(lab.factory, authorization)
+    except Unauthorized:
+        if authorization and authorization.strip():  # a token was tried, and was wrong
+            # the TCP peer, or the proxy's X-Forwarded-For if VSL_LAB_FORWARDED_ALLOW_IPS
+            client = request.client.host if request.client else "unknown"
+            lab.limiter.check(client)
+            lab.limiter.failed(client)
+        raise
+    principal.require(role)
+    return principal
+
+
 def caller(role: str) -> Callable[..., Principal]:
     """A dependency that authenticates the bearer token and requires at least ``role``."""
 
     def dependency(request: Request, lab: LabDep,
                    authorization: Annotated[str | None, Header()] = None) -> Principal:
-        try:  # first: a valid token is never refused by the sign-in limiter
-            principal = authenticate(lab.factory, authorization)
-        except Unauthorized:
-            if authorization and authorization.strip():  # a token was tried, and was wrong
-                # the TCP peer, or the proxy's X-Forwarded-For if VSL_LAB_FORWARDED_ALLOW_IPS
-                client = request.client.host if request.client else "unknown"
-                lab.limiter.check(client)
-                lab.limiter.failed(client)
-            raise
-        principal.require(role)
-        return principal
+        return authorize(lab, request, authorization, role)
 
     return dependency
 

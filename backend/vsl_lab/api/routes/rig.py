@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+import asyncio
+from concurrent.futures import ThreadPoolExecutor
+from typing import Annotated
 
-from vsl_lab.api.deps import LabDep, Operator, Viewer
+from fastapi import APIRouter, Header, Request
+
+from vsl_lab.api.deps import LabDep, Operator, Viewer, authorize
 from vsl_lab.errors import Unavailable
+from vsl_lab.lab import Lab
 from vsl_lab.schemas import ErrorBody, Message, RigStatusPublic
 from vsl_lab.services import rig_control
 from vsl_lab.services.validation import velocity_limit_rad_s
@@ -28,12 +33,25 @@ def status(lab: LabDep, _: Viewer) -> RigStatusPublic:
     return _status(lab)
 
 
+ESTOP_POOL = ThreadPoolExecutor(max_workers=4, thread_name_prefix="vsl-lab-estop")
+"""E-STOPs run on threads of their own: the shared request threadpool may be full of slow
+reads (a viewer downloading large series, say), and an e-stop must not wait behind them."""
+
+
 @router.post("/estop", response_model=RigStatusPublic,
              responses={503: {"model": ErrorBody, "description": "the rig did not confirm"}})
-def estop(lab: LabDep, who: Operator) -> RigStatusPublic:
+async def estop(request: Request,
+                authorization: Annotated[str | None, Header()] = None) -> RigStatusPublic:
     """Stop the rig now (torque off). 200 only when the rig confirmed the stop within
     ``VSL_LAB_ESTOP_TIMEOUT_S``; otherwise 503: use the hardware stop. The queue stays paused
-    until an operator resumes it."""
+    until an operator resumes it. Needs the operator role."""
+    lab = request.app.state.lab
+    loop = asyncio.get_running_loop()
+    return await loop.run_in_executor(ESTOP_POOL, _estop, lab, request, authorization)
+
+
+def _estop(lab: Lab, request: Request, authorization: str | None) -> RigStatusPublic:
+    who = authorize(lab, request, authorization, "operator")
     result, notes = rig_control.estop(lab, who.name)
     if not result.confirmed:
         raise Unavailable(
