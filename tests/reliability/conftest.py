@@ -1,3 +1,9 @@
 """The in-process app fixtures of tests/vsl_lab, shared here."""
 
-from tests.vsl_lab.conftest import client, settings  # noqa: F401
+from tests.vsl_lab.conftest import (  # noqa: F401
+    client,
+    database_kind,
+    database_url,
+    postgres,
+    settings,
+)

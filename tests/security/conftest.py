@@ -11,7 +11,14 @@ from pathlib import Path
 
 import pytest
 
-from tests.vsl_lab.conftest import ServerProcess, client, settings  # noqa: F401
+from tests.vsl_lab.conftest import (  # noqa: F401
+    ServerProcess,
+    client,
+    database_kind,
+    database_url,
+    postgres,
+    settings,
+)
 
 
 @pytest.fixture

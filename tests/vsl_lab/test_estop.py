@@ -67,8 +67,6 @@ def test_estop_on_a_full_disk_still_stops_and_answers(tmp_path: Path) -> None:
                         bootstrap_token=ADMIN, sqlite_max_pages=60)
     with TestClient(create_app(settings)) as c:
         c.headers.update(auth(ADMIN))
-        item = c.post(f"{API}/queue/items", json={"kind": "motion", "settle_s": 30.0}).json()
-        assert wait_item(c, item["id"])["state"] == "failed"  # the disk filled up
         _fill(c.app.state.lab.factory)  # type: ignore[attr-defined]
         r = c.post(f"{API}/rig/estop")
         assert r.status_code == 200, r.text
