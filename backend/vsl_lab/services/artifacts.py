@@ -43,8 +43,9 @@ SEALED = "run.parquet"
 PART_RE = re.compile(r"^part-(\d{12})\.parquet$")
 ROW_GROUP_ROWS = 65_536
 """Rows per row group of a sealed file (by default): the unit a range read decodes."""
-ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 9
-"""zstd levels: fast for the chunks written while a run goes, tighter for the sealed file."""
+ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 6
+"""zstd levels: fast for the chunks written while a run goes, tighter for the sealed file (9
+and above make it no smaller, only slower)."""
 INFO_KEY = "vsl_lab.series_store"
 
 

@@ -17,6 +17,7 @@ on the worker's rig, one at a time. ``abort`` cancels every item on the cluster 
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -43,6 +44,7 @@ SPEC: TypeAdapter[Any] = TypeAdapter(ExperimentSpec)
 ITEMS_PER_THREAD = 8
 """Items in flight per cluster thread: enough queued behind the running ones that the cluster
 keeps busy while the server stores results."""
+THREADS_REFRESH_S = 5.0
 ITEMS_PER_TASK = 4
 """Items one task runs (results come back, and are stored, a task at a time): fewer tasks
 mean less work for the scheduler and the server, which share its cores."""
@@ -151,6 +153,7 @@ class DaskCompute:
         self._inflight: dict[Future, list[_InFlight]] = {}
         self.completed = 0
         """Items handed to the cluster that have ended (whatever their outcome)."""
+        self._threads, self._threads_at = 1, -float("inf")
 
     @classmethod
     def from_settings(cls, settings: Settings) -> DaskCompute | None:
@@ -162,7 +165,13 @@ class DaskCompute:
 
     @property
     def capacity(self) -> int:
-        return ITEMS_PER_THREAD * max(1, sum(self.client.nthreads().values()))
+        """Items in flight at most: ``ITEMS_PER_THREAD`` per cluster thread (asked of the
+        scheduler at most every ``THREADS_REFRESH_S``, as workers come and go)."""
+        now = time.monotonic()
+        if now - self._threads_at > THREADS_REFRESH_S:
+            self._threads = max(1, sum(self.client.nthreads().values()))
+            self._threads_at = now
+        return ITEMS_PER_THREAD * self._threads
 
     @property
     def in_flight(self) -> list[int]:
