@@ -101,9 +101,11 @@ class MotionSpec(_Spec):
 
 
 class ContactSpec(_Spec):
-    stiffness: float = Field(gt=0, le=1e10)
-    exponent: float = Field(ge=1, le=3)
-    restitution: float = Field(gt=0, le=1)
+    """A Hunt–Crossley contact law F = k δ^n (1 + λ δ̇) (``vsl.contact.ContactLaw``)."""
+
+    stiffness: float = Field(ge=1, le=1e10, description="k [N/m^n], in [1, 1e10]")
+    exponent: float = Field(ge=1, le=3, description="n [-], in [1, 3]")
+    restitution: float = Field(ge=0.05, le=1, description="e [-], in [0.05, 1]")
 
 
 class ImpactSpec(_Spec):

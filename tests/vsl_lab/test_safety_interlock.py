@@ -185,3 +185,60 @@ def test_one_submission_cannot_ask_for_hours_of_simulation(client: TestClient) -
     assert r.status_code == 422, r.text
     assert r.json()["errors"][0]["path"] == "items" and "split" in r.json()["message"]
     assert client.get(f"{API}/queue/items").json()["count"] == before
+
+
+def test_a_stiff_link_is_allowed_less_speed(client: TestClient) -> None:
+    """Found by an attacker: eq. (62) was evaluated at the rig's softest link for every spec;
+    a constant 3900 N/m link at VC = 1.03 predicted 1.0429 rad/s, above eq. (62) at 3900 N/m."""
+    from vsl.safety import SafetyModel
+
+    stiff = SafetyModel().velocity_limit_rad_s(0.01, 3900.0)
+    assert stiff < LIMIT
+    body = _refused(client, {"kind": "motion", "stiffness_mode": "constant",
+                             "k_constant_n_per_m": 3900.0, "v_max_rad_s": 1.03})
+    assert f"{stiff:.4f}" in body["message"]
+    ok = client.post(f"{API}/queue/items", json={"kind": "motion", "stiffness_mode": "constant",
+                                                  "k_constant_n_per_m": 3900.0,
+                                                  "v_max_rad_s": 1.0})
+    assert ok.status_code == 201, ok.text
+    run = client.get(f"{API}/runs/{wait_item(client, ok.json()['id'])['run_id']}").json()
+    assert run["peak_speed_rad_s"] <= stiff
+
+
+def test_a_bad_item_refuses_a_batch_before_any_simulation(client: TestClient) -> None:
+    """Found by an attacker: the interlock simulated 55 long items before reaching the bad
+    last one (5 s of CPU for a refusal). The cheap checks of every item come first now."""
+    from vsl_lab.services import validation
+
+    before = validation._interlock.cache_info().misses
+    items = [{"kind": "motion", "seed": 1000 + i, "settle_s": 5.0} for i in range(30)]
+    r = client.post(f"{API}/queue/batch", json={"items": [*items, {"kind": "motion",
+                                                                   "v_max_rad_s": 5.0}]})
+    assert r.status_code == 422 and r.json()["errors"][0]["path"] == "items.30.v_max_rad_s"
+    assert validation._interlock.cache_info().misses == before  # nothing was simulated
+
+
+@pytest.mark.parametrize("contact", [
+    {"stiffness": 5e-324, "exponent": 1, "restitution": 5e-324},
+    {"stiffness": 1e6, "exponent": 1.5, "restitution": 1e-10},
+    {"stiffness": 0.5, "exponent": 1.5, "restitution": 0.5},
+])
+def test_impact_contacts_the_simulator_cannot_run_are_refused(client: TestClient,
+                                                              contact: dict) -> None:
+    body = _refused(client, {"kind": "impact", "contact": contact})
+    assert body["errors"][0]["path"].startswith("contact."), body
+
+
+def test_an_impact_run_records_its_peak_speeds(client: TestClient) -> None:
+    """The limit of an impact test covers its approach; the rebound after the contact (torque
+    cut at the force threshold) is recorded, so that nothing above the limit goes unseen."""
+    item = client.post(f"{API}/queue/items", json={"kind": "impact", "link_mode": "CSL"}).json()
+    run = client.get(f"{API}/runs/{wait_item(client, item['id'])['run_id']}").json()
+    extra = run["metrics_extra"]
+    assert run["peak_speed_rad_s"] is not None
+    assert extra["approach_peak_speed_rad_s"] <= extra["speed_limit_rad_s"]
+    assert run["peak_speed_rad_s"] >= extra["approach_peak_speed_rad_s"]
+    series = client.get(f"{API}/runs/{run['id']}/series",
+                        params={"channels": "q1_dot_rad_s", "decimate": 1}).json()
+    assert max(abs(v) for v in series["channels"]["q1_dot_rad_s"]) == pytest.approx(
+        run["peak_speed_rad_s"], rel=1e-6)

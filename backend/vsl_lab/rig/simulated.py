@@ -185,11 +185,21 @@ class SimulatedRig(Rig):
         self._p = float(pressure_from_link_stiffness(min(max(self._k, k_lo), k_hi),
                                                      self.params.pressure_max_pa))
         window = hic(result.head_accel_g, fs)
+        before = result.t < 0.0  # the record's approach, before the first contact
+        hub = np.abs(np.asarray(result.q1_dot_rad_s, dtype=np.float64))
         return RunOutcome("completed", {
             "hic15": m.hic15, "hic15_first_phase": m.hic15_first_phase,
             "peak_force_n": m.peak_force_n, "peak_head_accel_g": m.peak_head_accel_g,
             "duration_s": float(result.data.shape[0] / fs),
+            # over the whole record, the rebound after the contact included (the torque is
+            # cut at the force threshold: that speed is the collision's, not the motor's)
+            "peak_speed_rad_s": float(np.max(hub)),
             "extra": {"impact_speed_measured_m_s": m.impact_speed_m_s,
+                      "approach_peak_speed_rad_s": (float(np.max(hub[before]))
+                                                    if np.any(before) else None),
+                      "speed_limit_rad_s": limit.hub_rad_s,
+                      "peak_tip_speed_m_s": float(np.max(np.abs(np.asarray(
+                          result.tip_speed_m_s, dtype=np.float64)))),
                       "k_link_n_per_m": m.k_link_n_per_m,
                       "phases_s": [list(p) for p in m.phases_s],
                       "first_phase_duration_s": m.first_phase_duration_s,

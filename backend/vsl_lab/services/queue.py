@@ -19,7 +19,7 @@ from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RigLimits
 from vsl_lab.services import audit
 from vsl_lab.services.events import EventBus
-from vsl_lab.services.validation import RunBounds, check_spec
+from vsl_lab.services.validation import RunBounds, check_specs
 from vsl_lab.specs import ImpactSpec, MotionSpec
 
 PAUSED_KEY = "queue_paused"
@@ -34,8 +34,7 @@ def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec
            actor: str, limits: RigLimits, hic_max: float, batch: bool = False,
            bounds: RunBounds | None = None) -> list[QueueItem]:
     """Validate every spec, then append them all in one transaction (all or nothing)."""
-    for i, spec in enumerate(specs):
-        check_spec(spec, limits, hic_max, prefix=f"items.{i}." if batch else "", bounds=bounds)
+    check_specs(specs, limits, hic_max, batch, bounds)
     batch_id = str(uuid.uuid4()) if batch else None
     with factory.begin() as session:
         lock_table(session, QueueItem.__tablename__)

@@ -18,7 +18,7 @@ from functools import lru_cache
 
 from vsl import InvalidParameter
 from vsl.control import ControllerGains
-from vsl.impact import ImpactExperiment
+from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.params import RigParams
 from vsl.planning import plan_rest_to_rest
 from vsl.safety import SafetyModel
@@ -63,20 +63,46 @@ def velocity_limit_rad_s(hic_max: float, limits: RigLimits) -> float:
     return SafetyModel().velocity_limit_rad_s(hic_max, limits.k_min_n_per_m)
 
 
+def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float) -> float:
+    """VC of eq. (62) at the stiffness the link has when the spec moves fastest: its constant
+    stiffness, or (scheduled, eq. 88) its K_min, never below the rig's K_min nor what eq. (18)
+    can reach at 0 Pa. A stiffer link is allowed less speed than the rig's headline limit."""
+    if spec.stiffness_mode == "constant":
+        k = spec.k_constant_n_per_m
+    else:
+        k = max(spec.k_min_n_per_m, limits.k_min_n_per_m,
+                float(link_stiffness_from_pressure(0.0)))
+    return SafetyModel().velocity_limit_rad_s(hic_max, k)
+
+
 def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
                     margin: float = DEFAULT_SPEED_MARGIN,
                     params: RigParams | None = None) -> SpeedLimit:
-    """The limit the rig supervises for ``spec``: eq. (62) for motions, the planned cruise
-    speed plus the allowance for impact tests."""
+    """The limit the rig supervises for ``spec``: eq. (62) at the spec's stiffness for motions,
+    the planned cruise speed plus the allowance for impact tests (their approach; after the
+    contact the torque is cut and the rebound is the collision's)."""
     if isinstance(spec, ImpactSpec):
         radius = (params or RigParams()).total_length_m
         return SpeedLimit(spec.impact_speed_m_s / radius * (1 + IMPACT_SPEED_ALLOWANCE), margin)
-    return SpeedLimit(velocity_limit_rad_s(hic_max, limits), margin)
+    return SpeedLimit(motion_limit_rad_s(spec, limits, hic_max), margin)
+
+
+def check_specs(specs: list[MotionSpec | ImpactSpec], limits: RigLimits, hic_max: float,
+                batch: bool = False, bounds: RunBounds | None = None) -> None:
+    """:func:`check_spec` for a submission: first the cheap checks of every item, then the
+    interlock's simulations, so that a bad item refuses a batch before any work is done."""
+    prefixes = [f"items.{i}." if batch else "" for i in range(len(specs))]
+    for spec, prefix in zip(specs, prefixes, strict=True):
+        check_spec(spec, limits, hic_max, prefix, bounds, simulate=False)
+    for spec, prefix in zip(specs, prefixes, strict=True):
+        _check_interlock(spec, limits, hic_max, prefix)
 
 
 def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
-               prefix: str = "", bounds: RunBounds | None = None) -> None:
-    """Raise :class:`Invalid` (422) naming the field if the rig must not run ``spec``."""
+               prefix: str = "", bounds: RunBounds | None = None,
+               simulate: bool = True) -> None:
+    """Raise :class:`Invalid` (422) naming the field if the rig must not run ``spec``
+    (``simulate=False``: everything but the interlock's simulation)."""
     errors: list[dict[str, str]] = []
     lo, hi = limits.k_min_n_per_m, limits.k_max_n_per_m
     for name in ("k_min_n_per_m", "k_max_n_per_m", "k_constant_n_per_m"):
@@ -86,12 +112,12 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
                            "message": f"{name} must be within the rig's range [{lo:g}, {hi:g}] "
                                       f"N/m, got {value:g}"})
     if isinstance(spec, MotionSpec):
-        limit = velocity_limit_rad_s(hic_max, limits)
+        limit = motion_limit_rad_s(spec, limits, hic_max)
         if spec.v_max_rad_s > limit:
             errors.append({"path": f"{prefix}v_max_rad_s",
                            "message": f"v_max_rad_s = {spec.v_max_rad_s:g} rad/s exceeds the "
                                       f"HIC-derived limit {limit:.4f} rad/s (eq. 62, HIC_max = "
-                                      f"{hic_max:g}, K_min = {lo:g} N/m)"})
+                                      f"{hic_max:g}, at this run's stiffness)"})
         errors += _size_errors(spec, bounds or RunBounds(), prefix)
     if isinstance(spec, ImpactSpec) and spec.impact_speed_m_s > limits.max_impact_speed_m_s:
         errors.append({"path": f"{prefix}impact_speed_m_s",
@@ -104,6 +130,12 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
     except Invalid as exc:
         raise Invalid(exc.message, [{"path": f"{prefix}{e['path']}", "message": e["message"]}
                                     for e in exc.errors]) from exc
+    if simulate:
+        _check_interlock(spec, limits, hic_max, prefix)
+
+
+def _check_interlock(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
+                     prefix: str) -> None:
     problem = interlock(spec, speed_limit_for(spec, limits, hic_max).hub_rad_s)
     if problem is not None:
         path, message = problem
@@ -149,6 +181,12 @@ def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
     core = to_core(spec)
     params = RigParams()
     motion = core.motion_experiment(params) if isinstance(core, ImpactExperiment) else core
+    if isinstance(core, ImpactExperiment):
+        try:  # the whole impact, contact included, must be one the simulator can run
+            simulate_impact(core, params)
+        except (FloatingPointError, ValueError, ZeroDivisionError) as exc:
+            field = "contact" if spec.contact is not None else "impact_speed_m_s"  # type: ignore[union-attr]
+            return field, f"the simulator cannot run this impact ({exc}); change {field}"
     unstable = _unstable(motion)
     if unstable is not None:
         return "gains", unstable
