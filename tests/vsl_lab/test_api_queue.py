@@ -5,6 +5,7 @@ import pytest
 
 from tests.vsl_lab.conftest import auth, make_token, wait_item
 from vsl.safety import SafetyModel
+from vsl.stiffness import link_stiffness_from_pressure
 
 API = "/api/v1"
 pytestmark = pytest.mark.both_databases
@@ -22,7 +23,8 @@ def test_submit_runs_to_completion_and_stores_the_run(client):
 
 
 def test_the_interlock_refuses_a_motion_above_the_hic_limit_with_both_numbers(client):
-    limit = SafetyModel().velocity_limit_rad_s(0.01, 140.0)
+    # eq. (62) at the link's stiffness at speed: K_min, but no softer than eq. (18) reaches
+    limit = SafetyModel().velocity_limit_rad_s(0.01, float(link_stiffness_from_pressure(0.0)))
     r = client.post(f"{API}/queue/items", json={"kind": "motion", "v_max_rad_s": 2.0})
     assert r.status_code == 422
     body = r.json()
