@@ -291,3 +291,27 @@ def test_the_emulator_rejects_a_start_without_a_valid_speed_limit_and_supervises
     finally:
         client.close()
         emu.stop()
+
+
+def test_the_emulator_caps_a_clients_speed_limit_with_its_own(tmp_path):
+    """Found by an attacker holding the secret: a start with speed_limit {hub: 100, margin:
+    0.5} ran at 1.95 rad/s, 1.9× eq. (62). The device supervises a motion at no more than its
+    own eq. (62) limit (``--hic-max``, at its K_min) with at most a 10 % margin."""
+    emu = Emulator(tmp_path / "e.log")
+    emu.start()
+    client = RawClient(emu.port)
+    try:
+        assert client.authenticate()["type"] == "welcome"
+        client.start_heartbeats()
+        client.send({"type": "start", "run_id": "greedy",
+                     "spec": {"kind": "motion", "controller": "PD", "v_max_rad_s": 2.0,
+                              "a_max_rad_s2": 50, "j_max_rad_s3": 500,
+                              "target_angle_rad": 3.0, "settle_s": 0.2},
+                     "speed_limit": {"hub_rad_s": 100.0, "margin": 0.5}})
+        assert client.read_until("started")["run_id"] == "greedy"
+        finished = client.read_until("finished", 60)
+        assert finished["status"] == "failed", finished
+        assert "speed supervisor" in finished["error"] and "1.0435" in finished["error"]
+    finally:
+        client.close()
+        emu.stop()

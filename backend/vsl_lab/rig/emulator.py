@@ -22,6 +22,7 @@ from typing import Any
 from pydantic import TypeAdapter, ValidationError
 
 from vsl.params import RigParams
+from vsl.safety import SafetyModel
 from vsl_lab.rig.auth import (
     HANDSHAKE_TIMEOUT_S,
     SECRET_ENV,
@@ -46,6 +47,10 @@ from vsl_lab.rig.simulated import SimulatedRig
 from vsl_lab.specs import ExperimentSpec, ImpactSpec, MotionSpec
 
 log = logging.getLogger("vsl_lab.rig_emulator")
+DEVICE_MAX_MARGIN = 0.1
+"""The largest speed margin this device supervises with, whatever a client asks for [-]."""
+IMPACT_SPEED_ALLOWANCE = 0.05
+"""As the lab's: an impact approach may exceed its planned cruise speed by this fraction."""
 SPEC = TypeAdapter(ExperimentSpec)
 MAX_PENDING_HANDSHAKES = 16
 """Connections still in the handshake; beyond this the oldest one is closed [-]."""
@@ -61,13 +66,18 @@ class RigEmulator:
     def __init__(self, host: str = "127.0.0.1", port: int = 7700, *, secret: bytes,
                  speed: float = 1.0, watchdog_s: float = 0.2, limits: RigLimits | None = None,
                  v_max_rad_s: float = 2.0, drop_every: int = 0,
-                 client_silence_s: float = CLIENT_SILENCE_S) -> None:
+                 client_silence_s: float = CLIENT_SILENCE_S, hic_max: float = 0.01,
+                 max_margin: float = DEVICE_MAX_MARGIN) -> None:
         if not secret:
             raise ValueError("the rig emulator needs a shared secret")
         self.host, self.port, self.speed, self.watchdog_s = host, port, speed, watchdog_s
         self._secret = secret
         self.limits = limits or RigLimits()
         self.v_max_rad_s = v_max_rad_s
+        self.hic_max, self.max_margin = hic_max, max_margin
+        """The device's own HIC_max and margin: whatever limit a client sends, a motion is
+        supervised at no more than eq. (62) for this HIC_max at this rig's K_min (an impact test
+        at its planned speed, ≤ this rig's own impact speed limit), with at most this margin."""
         self.drop_every = drop_every
         self.client_silence_s = max(client_silence_s, watchdog_s)
         self.rig_id = f"vsl-emulator-{uuid.uuid4().hex[:8]}"
@@ -226,6 +236,15 @@ class RigEmulator:
                                 "detail": detail})
         self._try_send(writer, {"type": "status", **self._status()})
 
+    def _own_cap_rad_s(self, spec: MotionSpec | ImpactSpec) -> float:
+        """The fastest this device lets ``spec`` move, whatever the client says [rad/s]."""
+        if isinstance(spec, ImpactSpec):
+            radius = self.sim.params.total_length_m
+            return min(spec.impact_speed_m_s, self.limits.max_impact_speed_m_s) / radius * (
+                1 + IMPACT_SPEED_ALLOWANCE)
+        own = SafetyModel().velocity_limit_rad_s(self.hic_max, self.limits.k_min_n_per_m)
+        return min(self.v_max_rad_s, own)
+
     def _start(self, message: dict[str, Any], writer: FrameWriter) -> None:
         run_id = str(message.get("run_id", ""))[:64]
         try:
@@ -234,7 +253,9 @@ class RigEmulator:
             writer.send({"type": "rejected", "run_id": run_id,
                          "reason": f"invalid spec: {exc.errors()[0]['msg']}"})
             return
-        limit = parse_speed_limit(message.get("speed_limit"), self.v_max_rad_s)
+        limit = parse_speed_limit(message.get("speed_limit"), self._own_cap_rad_s(spec))
+        if isinstance(limit, SpeedLimit):
+            limit = SpeedLimit(limit.hub_rad_s, min(limit.margin, self.max_margin))
         reason = limit if isinstance(limit, str) else check_limits(spec, self.limits,
                                                                     self.v_max_rad_s)
         if reason is None and self._running():
@@ -337,6 +358,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--watchdog-ms", type=float, default=200.0,
                    help="stop the arm when the client is silent this long")
     p.add_argument("--v-max-rad-s", type=float, default=2.0, help="this rig's own speed limit")
+    p.add_argument("--hic-max", type=float, default=0.01,
+                   help="this rig's own HIC_max: motions are supervised at no more than eq. (62) "
+                        "for it, whatever limit the client sends")
     p.add_argument("--drop-every", type=int, default=0,
                    help="fault injection: lose every N-th samples frame")
     p.add_argument("--secret-file", metavar="PATH", default=None,
@@ -347,8 +371,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)
-    if args.speed <= 0 or args.watchdog_ms <= 0:
-        p.error("--speed and --watchdog-ms must be > 0")
+    if args.speed <= 0 or args.watchdog_ms <= 0 or not args.hic_max > 0:
+        p.error("--speed, --watchdog-ms and --hic-max must be > 0")
     file = args.secret_file or os.environ.get(SECRET_FILE_ENV)
     try:
         secret = load_secret(None if args.secret_file else os.environ.get(SECRET_ENV), file,
@@ -358,5 +382,6 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     RigEmulator(args.host, args.port, secret=secret, speed=args.speed,
                 watchdog_s=args.watchdog_ms / 1000, v_max_rad_s=args.v_max_rad_s,
+                hic_max=args.hic_max,
                 drop_every=args.drop_every).serve_forever()
     return 0
