@@ -95,3 +95,27 @@ def test_backup_covers_database_and_series_and_the_copy_serves_them(client, sett
         c.headers.update(auth(ADMIN))
         after = c.get(f"{API}/runs/{run['id']}/series", params={"format": "npz"}).content
     assert after == before
+
+
+def test_restore_puts_back_the_series_of_the_backup(settings, tmp_path, monkeypatch):
+    from fastapi.testclient import TestClient
+
+    from vsl_lab.api.app import create_app
+    from vsl_lab.cli import main
+
+    monkeypatch.setenv("VSL_LAB_DATABASE_URL", settings.database_url)
+    backup = tmp_path / "backups" / "b.sqlite3"
+    with TestClient(create_app(settings)) as c:
+        c.headers.update(auth(ADMIN))
+        kept = _run(c, {"kind": "impact", "seed": 9})
+        before = c.get(f"{API}/runs/{kept['id']}/series", params={"format": "npz"}).content
+        assert main(["db", "backup", str(backup)]) == 0
+        later = _run(c, {"kind": "motion", "seed": 10})  # after the backup: not in it
+    assert main(["db", "restore", str(backup), "--yes"]) == 0  # with the server stopped
+    store = SeriesStore(settings.series_url)
+    assert sorted(store.runs()) == [("impact", kept["id"])]
+    assert store.files("motion", later["id"]).sealed is None
+    with TestClient(create_app(settings)) as c:
+        c.headers.update(auth(ADMIN))
+        after = c.get(f"{API}/runs/{kept['id']}/series", params={"format": "npz"}).content
+    assert after == before
