@@ -52,7 +52,10 @@ class Supervision(NamedTuple):
     tip_radius_m: float
     """Joint axis to tip [m], to turn the tip's deflection rate into an angular speed."""
     torque_on: bool
-    """False: the motor applies no torque (the controller still runs)."""
+    """False: the controller's torque is cut; the drive only brakes the hub (see below)."""
+    brake_nms_per_rad: float
+    """With the torque cut, the drive's dynamic braking τ = −b q̇1 (saturated at the torque
+    limit) [N·m·s/rad]; 0 leaves the hub free."""
 
 
 PLANT_STATE = np.dtype([("q1", np.float64), ("q2", np.float64), ("qd1", np.float64),
@@ -160,6 +163,7 @@ def run_motion(plant, ctl_cfg, ctl_state, state, ref, p_cmd, gauge_noise, out, s
     tau_max = plant.torque_limit_nm
     tau_dist = plant.disturbance_torque_nm
     trip, radius, torque_on = sup.trip_rad_s, sup.tip_radius_m, sup.torque_on
+    brake = sup.brake_nms_per_rad
     s = state[0]
     q1, q2, w1, w2, p = s.q1, s.q2, s.qd1, s.qd2, s.pressure_pa
     if lag <= 0.0:
@@ -177,7 +181,9 @@ def run_motion(plant, ctl_cfg, ctl_state, state, ref, p_cmd, gauge_noise, out, s
         rf = ref[i]
         tau = controller_step(ctl_cfg, ctl_state, q1_m, q2_m, k_now,
                               rf.q_rad, rf.qd_rad_s, rf.qdd_rad_s2)
-        tau = min(max(tau, -tau_max), tau_max) if torque_on else 0.0
+        if not torque_on:
+            tau = -brake * w1  # dynamic braking of the drive
+        tau = min(max(tau, -tau_max), tau_max)
         r = out[i]
         r.q1_rad, r.q1_ref_rad, r.q1_dot_rad_s, r.q1_dot_ref_rad_s = q1, rf.q_rad, w1, rf.qd_rad_s
         r.q2_rad, r.tip_deflection_m, r.torque_nm, r.k_link_n_per_m = q2, tip, tau, k_now

@@ -15,7 +15,17 @@ exceeds the trip speed it
 2. cuts the motor torque if the arm does not slow down: when during the stop the speed exceeds
    ``torque_off_factor`` × the larger of the speed at the trip and the trip speed, or when the
    arm still moves faster than ``rest_fraction`` × the trip speed once the stop's reference has
-   ended.
+   ended. With the torque cut the drive only brakes the hub (dynamic braking).
+
+What it can and cannot bound (seeded cases, the paper's gains, payload and hub inertia ±50 %
+of the model, friction, model mismatch and AC/JC across the API's ranges): with VC up to the
+limit the peak stayed within 12 % of the limit in 60 of 60 cases; with VC up to 1.6 rad/s
+(what the submission interlock refuses) within 15 % in 84 of 100, up to 1.3× where a fast
+acceleration (AC 10–45 rad/s²) carries the arm to the torque-cut threshold, and up to 2.0× where
+a cut releases a wound link. An *unstable* controller stores more: released, it whipped the hub
+to 4.2 rad/s and the tip to 2.6 rad/s in the worst case an attacker found, whatever the drive
+does. Hence layer 1 refuses unstable loops and overspeeding plans, and a real rig needs its
+hardware brake: this supervisor is a last line, not a speed controller.
 
 The supervisor reads the simulated plant's velocities (an ideal tachometer and strain-gauge
 rate); a real rig supervises its own measured velocities the same way (docs/rig-protocol.md).
@@ -55,6 +65,15 @@ class SpeedSupervisor:
     rest_fraction: float = 0.05
     """Once the stop's reference is at rest, a speed above this × the trip speed cuts the
     torque: the arm did not come to rest [-]."""
+    dynamic_braking: bool = True
+    """With the torque cut, the drive brakes the hub, τ = −b q̇1 with b = τ_max / trip speed
+    (full torque at the trip speed, saturated above), as a servo drive's dynamic braking does;
+    False leaves the hub free. Braking halves the hub's whip when a wound-up link is released
+    (7.2 → 4.2 rad/s in the worst case found); the payload's own rebound it cannot remove."""
+
+    def brake_nms_per_rad(self, params: RigParams) -> float:
+        """b of the dynamic braking [N·m·s/rad] (0 without it)."""
+        return params.motor_torque_limit_nm / self.trip_rad_s if self.dynamic_braking else 0.0
 
     def __post_init__(self) -> None:
         check_positive("trip_rad_s", self.trip_rad_s)
@@ -120,6 +139,8 @@ class MotionStepper:
         self._ctl = new_controller_state()
         self._trip_rad_s = supervisor.trip_rad_s if supervisor else 0.0
         self._torque_on = True
+        self._brake_nms_per_rad = (supervisor.brake_nms_per_rad(self.params)
+                                   if supervisor else 0.0)
         self._i = 0  # next row of the current reference
         self.samples_done = 0
         self.stopping = False
@@ -173,7 +194,8 @@ class MotionStepper:
         filled = 0
         while filled < out.shape[0] and not self.finished:
             end = min(self._i + out.shape[0] - filled, self._ref.shape[0])
-            sup = sk.Supervision(self._trip_rad_s, self.params.total_length_m, self._torque_on)
+            sup = sk.Supervision(self._trip_rad_s, self.params.total_length_m, self._torque_on,
+                                 self._brake_nms_per_rad)
             done = sk.run_motion(self.setup.plant_config, self.setup.controller_config,
                                  self._ctl, self._x, self._ref[self._i:end],
                                  self._p_cmd[self._i:end], self._noise[self._i:end],

@@ -9,7 +9,7 @@ import pytest
 
 from vsl.control import ControllerGains
 from vsl.params import RigParams
-from vsl.sim import CHANNELS, MotionExperiment, simulate_motion
+from vsl.sim import CHANNELS, Imperfections, MotionExperiment, simulate_motion
 from vsl.stepper import MotionStepper, SpeedSupervisor, peak_speeds
 
 QD1 = CHANNELS.index("q1_dot_rad_s")
@@ -78,10 +78,47 @@ def test_unstable_gains_cut_the_torque() -> None:
     got = st.run_to_end()
     assert st.trip is not None and st.trip.torque_off_t_s is not None
     cut = round(st.trip.torque_off_t_s * exp.control_rate_hz)
-    assert np.all(got[cut:, TAU] == 0.0)
-    assert np.any(got[:cut, TAU] != 0.0)
+    # from the cut on, only the drive's dynamic braking acts: τ = −b q̇1, saturated
+    b = SpeedSupervisor(TRIP).brake_nms_per_rad(RigParams())
+    tau_max = RigParams().motor_torque_limit_nm
+    np.testing.assert_array_equal(got[cut:, TAU], np.clip(-b * got[cut:, QD1], -tau_max, tau_max))
+    assert np.all(got[cut:, TAU] * got[cut:, QD1] <= 0.0)  # it only takes energy out
     assert st.trip.t_s < st.trip.torque_off_t_s
     assert np.all(np.isfinite(got))
+    free = MotionStepper(exp, supervisor=SpeedSupervisor(TRIP, dynamic_braking=False))
+    unbraked = free.run_to_end()
+    assert np.all(unbraked[cut:, TAU] == 0.0)
+    assert np.max(np.abs(got[:, QD1])) < np.max(np.abs(unbraked[:, QD1]))  # braking helps
+
+
+def test_on_a_plant_unlike_the_model_the_supervisor_holds_the_speed() -> None:
+    """Layer 2 for when layer 1's model is wrong: true payload and hub inertia ±50 % of the
+    model, friction, mismatch and AC/JC across the API's ranges, the paper's gains, VC up to the
+    limit: the run never goes 15 % past the limit and ends at rest."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(11)
+    limit = TRIP / 1.05
+    for _ in range(12):
+        imp = Imperfections(coulomb_friction_nm=rng.uniform(0, 0.2),
+                            viscous_friction_nms_per_rad=rng.uniform(0, 0.1),
+                            nominal_payload_scale=rng.uniform(0.5, 2),
+                            nominal_inertia_scale=rng.uniform(0.5, 2),
+                            pressure_lag_s=rng.uniform(0, 1))
+        exp = MotionExperiment(controller=str(rng.choice(["PD", "PDESO", "PDESODF"])),
+                               v_max_rad_s=rng.uniform(0.95, 1.04),
+                               a_max_rad_s2=rng.uniform(0.5, 50),
+                               j_max_rad_s3=rng.uniform(0.5, 500),
+                               target_angle_rad=rng.uniform(-6, 6), settle_s=0.3,
+                               imperfections=imp)
+        plant = replace(RigParams(), payload_mass_kg=0.08 * rng.uniform(0.5, 1.5),
+                        motor_inertia_kg_m2=0.00227 * rng.uniform(0.5, 1.5))
+        st = MotionStepper(exp, plant, SpeedSupervisor(TRIP))
+        got = st.run_to_end()
+        tip = got[:, QD1] + np.gradient(got[:, TIP], 1 / exp.control_rate_hz) / 0.31
+        assert max(np.max(np.abs(got[:, QD1])), np.max(np.abs(tip))) < 1.15 * limit
+        if st.trip is not None:  # a stopped run ends at rest
+            assert abs(got[-1, QD1]) < 0.05 * TRIP
 
 
 def test_requested_stop_is_jerk_limited_and_ends_at_rest() -> None:
