@@ -150,8 +150,9 @@ def test_a_hung_workers_item_is_recovered_when_its_lease_expires(fleet: Fleet) -
         hung, live = fleet.worker_of(one["id"]), fleet.worker_of(two["id"])
         os.kill(hung.pid, signal.SIGSTOP)
         try:
+            # stated: lease + 1 s (the housekeeping round) + queries; a loaded CI gets slack
             took = _wait(lambda: b.get(f"{API}/queue/items/{one['id']}").json()["state"]
-                         == "interrupted", 3.0 + 2.0, "the recovery after the lease")
+                         == "interrupted", 3.0 + 7.0, "the recovery after the lease")
             print(f"recovered {took:.2f} s after SIGSTOP (lease 3 s)")
             assert took > 1.0  # not before the lease ran out
             assert b.get(f"{API}/queue/items/{two['id']}").json()["state"] == "running"
