@@ -29,6 +29,9 @@ def _assert_a_prefix_of_the_simulation(c, run: dict) -> None:
     """What was stored before the kill is exactly the first samples of the same run simulated
     in one call (the simulated rig is deterministic, and chunking changes no bit)."""
     n = run["n_samples"]
+    if n == 0 and not run["channels"]:  # killed before its first sample (an impact computes
+        assert c.get(f"{API}/runs/{run['id']}/series").json()["t_s"] == []  # its record first)
+        return
     got = c.get(f"{API}/runs/{run['id']}/series",
                 params={"channels": "q1_rad", "decimate": 1}).json()
     assert len(got["t_s"]) == n

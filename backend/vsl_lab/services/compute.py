@@ -188,8 +188,9 @@ class DaskCompute:
 
     # -- one turn of the worker's loop -----------------------------------------------
     def step(self, worker: Worker) -> bool:
-        """Store what finished, hand more items to the cluster, and wait a little for results;
-        False when there is nothing for the cluster, so the worker goes on as usual."""
+        """One turn of the worker's loop: store what finished, hand the next items to the
+        cluster (running a paced one on the rig), and wait a little for results; False (the
+        worker goes on as usual) when the rig is not simulated."""
         if not isinstance(worker.rig, SimulatedRig):
             return False
         try:
@@ -262,9 +263,16 @@ class DaskCompute:
         context = RigContext(worker.rig.params, worker.rig.limits, worker.hic_max,
                              worker.bounds, worker.speed_margin, worker.chunk_seconds,
                              store.url if shared else None)
-        future = self.client.submit(simulate_items, context,
-                                    [(spec, it.kind, it.run_id) for it, spec in claimed],
-                                    pure=False)
+        try:
+            future = self.client.submit(simulate_items, context,
+                                        [(spec, it.kind, it.run_id) for it, spec in claimed],
+                                        pure=False)
+        except Exception as exc:  # claimed, so they must end: failed, with the reason
+            log.exception("the cluster did not take a task")
+            for it, _ in claimed:
+                self._end(worker, it, RunOutcome(
+                    "failed", {}, f"the Dask cluster did not take it: {type(exc).__name__}: {exc}"))
+            return
         self._inflight[future] = [it for it, _ in claimed]
 
     def _store_all(self, worker: Worker, done: list[Future]) -> None:
