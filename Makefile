@@ -36,6 +36,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_safety.py
 	$(BIN)/python benchmarks/bench_server.py
 	$(BIN)/python benchmarks/bench_dashboard.py
+	$(BIN)/python benchmarks/bench_store.py
+	$(BIN)/python benchmarks/bench_dask.py
 
 experiments: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py --sensitivity
