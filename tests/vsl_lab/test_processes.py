@@ -135,8 +135,15 @@ def test_a_killed_workers_item_is_recovered_and_the_other_run_goes_on(fleet: Fle
         assert run["status"] == "interrupted" and run["n_samples"] > 0
         alive = a.get(f"{API}/queue/items/{two['id']}").json()
         assert alive["state"] == "running"  # the live worker's run is untouched
-        a.post(f"{API}/queue/abort")  # no need to wait 18 s for it
-        assert wait_item(a, two["id"])["state"] == "aborted"
+        # a graceful stop (SIGTERM) of the other: its run is stopped safely, its lease ended
+        assert survivor.proc is not None
+        survivor.proc.send_signal(signal.SIGTERM)
+        assert survivor.proc.wait(60) == 0
+        ended = a.get(f"{API}/queue/items/{two['id']}").json()
+        assert ended["state"] == "aborted" and "shut down" in ended["error"]
+    with fleet.db()() as s:
+        lease = s.scalar(select(WorkerLease).where(WorkerLease.pid == survivor.pid))
+        assert lease is not None and lease.stopped_at is not None
 
 
 @pytest.mark.parametrize("fleet", [3.0], indirect=True)
