@@ -294,3 +294,28 @@ def test_a_bridged_rig_gets_exactly_one_worker(tmp_path: Path, database_url: str
     finally:
         for p in (first, second, third):
             p.stop()
+
+
+def test_serve_shares_the_queue_with_extra_workers_and_its_estop_reaches_them(
+        tmp_path: Path, database_url: str) -> None:
+    serve = ServerProcess(database_url, tmp_path / "serve.log")
+    extra = ServerProcess(database_url, tmp_path / "extra.log", "worker", ("--rig", "sim"))
+    serve.start()
+    extra.start()
+    try:
+        with serve.client() as c:
+            items = [c.post(f"{API}/queue/items", json=LONG_MOTION).json() for _ in range(2)]
+            for it in items:  # one on serve's own worker, one on the extra worker
+                wait_item(c, it["id"], states=("running",))
+            r = c.post(f"{API}/rig/estop")
+            assert r.status_code == 200, r.text  # its own rig and the extra worker's
+            for it in items:
+                assert wait_item(c, it["id"], timeout_s=10)["state"] == "aborted"
+        with make_sessionmaker(make_engine(database_url))() as s:
+            stops = list(s.scalars(select(Command).where(Command.action == "estop")))
+            owners = set(s.scalars(select(QueueItem.worker_id)))
+        assert len(stops) == 1 and stops[0].result["confirmed"] is True
+        assert len(owners) == 2
+    finally:
+        extra.stop()
+        serve.stop()
