@@ -315,9 +315,13 @@ def test_two_clients_controls_are_independent(srv, runs):
     a.click("Load run")
     b.set("run id", runs["motion"])
     b.click("Load run")
+    # a's impact replay shows the head, b's motion replay does not (each browser its own);
+    # under load the run id is recorded a moment before the head's visibility, so wait for both
     nodes = eventually(lambda: (n := _client_nodes(srv))[ida]["run"] == runs["impact"]
-                       and n[idb]["run"] == runs["motion"] and n, what="both replays")
-    assert nodes[ida]["/head/skull"]["visible"] and not nodes[idb]["/head/skull"]["visible"]
+                       and n[idb]["run"] == runs["motion"]
+                       and n[ida]["/head/skull"]["visible"]
+                       and not n[idb]["/head/skull"]["visible"] and n,
+                       what="both replays, the head only in a's")
     b_payload = nodes[idb]["/arm/payload"]["position"]
     a_payload = nodes[ida]["/arm/payload"]["position"]
     eventually(lambda: _has_run_data(b.received()) and "replay t" in b.texts(), what="b's replay")
