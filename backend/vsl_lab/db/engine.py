@@ -42,6 +42,11 @@ def make_engine(url: str, busy_timeout_ms: int = BUSY_TIMEOUT_MS,
         if path and path != ":memory:":
             Path(path).parent.mkdir(parents=True, exist_ok=True)
         kwargs["connect_args"] = {"check_same_thread": False, "timeout": busy_timeout_ms / 1000}
+        # as many connections as the API's thread pool (40) plus the worker, the event streams
+        # and the lease and command threads can hold at once: a request must wait for the
+        # database's lock, never for a pooled connection (50 clients exhausted the default 15
+        # and got 500s after 30 s). WAL readers do not block each other; connections are cheap.
+        kwargs.update(pool_size=10, max_overflow=70)
     engine = create_engine(url, **kwargs)
     if url.startswith("sqlite"):
         @event.listens_for(engine, "connect")
