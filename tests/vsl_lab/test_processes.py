@@ -157,9 +157,11 @@ def test_a_hung_workers_item_is_recovered_when_its_lease_expires(fleet: Fleet) -
         hung, live = fleet.worker_of(one["id"]), fleet.worker_of(two["id"])
         os.kill(hung.pid, signal.SIGSTOP)
         try:
-            # stated: lease + 1 s (the housekeeping round) + queries; a loaded CI gets slack
+            # stated: lease + 1 s (the housekeeping round) + queries; if the worker stopped
+            # inside a transaction, PostgreSQL frees its locks 5 s later (engine.py's
+            # idle_in_transaction_session_timeout); a loaded CI gets slack on top
             took = _wait(lambda: b.get(f"{API}/queue/items/{one['id']}").json()["state"]
-                         == "interrupted", 3.0 + 7.0, "the recovery after the lease")
+                         == "interrupted", 3.0 + 12.0, "the recovery after the lease")
             print(f"recovered {took:.2f} s after SIGSTOP (lease 3 s)")
             assert took > 1.0  # not before the lease ran out
             assert b.get(f"{API}/queue/items/{two['id']}").json()["state"] == "running"

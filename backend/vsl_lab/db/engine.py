@@ -35,6 +35,10 @@ def make_engine(url: str, busy_timeout_ms: int = BUSY_TIMEOUT_MS,
     if is_postgres(url):
         # the API's thread pool and the worker's threads share one pool per process
         kwargs.update(pool_size=10, max_overflow=30, pool_pre_ping=True)
+        # a process that hangs (SIGSTOP, a debugger) inside a transaction would hold its locks
+        # on the queue forever and stall every other process: the server ends such a session
+        # after 5 s idle in its transaction (ours last milliseconds), which frees the locks
+        kwargs["connect_args"] = {"options": "-c idle_in_transaction_session_timeout=5000"}
     if url.startswith("sqlite"):
         from pathlib import Path
 
