@@ -195,22 +195,44 @@ def cmd_queue(args: argparse.Namespace) -> int:
     return 0
 
 
-COLUMNS = ("id", "status", "kind", "controller", "covering", "link_mode", "impact_speed_m_s",
-           "hic15", "peak_force_n", "tip_deflection_rms_mm", "tracking_error_max_rad")
+DEFAULT_COLUMNS = ("id", "status", "kind", "controller", "covering", "link_mode",
+                   "impact_speed_m_s", "hic15", "peak_force_n", "tip_deflection_rms_mm",
+                   "tracking_error_max_rad")
+
+
+def run_columns(spec: str) -> tuple[str, ...]:
+    """The columns ``vsl-lab runs --columns`` names: ``default``, ``all`` (every parameter and
+    metric of the registry) or a comma-separated list of registry names."""
+    from vsl_lab import registry
+
+    known = ("id", "status", "kind", *registry.PARAMETER_NAMES, *registry.METRIC_NAMES)
+    if spec == "default":
+        return DEFAULT_COLUMNS
+    if spec == "all":
+        return known
+    chosen = tuple(c.strip() for c in spec.split(",") if c.strip())
+    unknown = [c for c in chosen if c not in known]
+    if unknown or not chosen:
+        raise ValueError(f"unknown columns {unknown}; choose from default, all, or "
+                         f"{', '.join(known)}")
+    return chosen
 
 
 def cmd_runs(args: argparse.Namespace) -> int:
+    columns = run_columns(args.columns)
     with _client(args) as lab:
-        rows = list(lab.runs(args.filter, args.sort, limit=args.limit))
-    print("  ".join(f"{c:>14}" for c in COLUMNS))
+        rows, total = lab.runs_page(args.filter, args.sort, limit=args.limit)
+    width = max(14, *(len(c) for c in columns)) if len(columns) <= 12 else 14
+    print("  ".join(f"{c:>{width}}" for c in columns))
     for r in rows:
         cells = []
-        for c in COLUMNS:
+        for c in columns:
             v = r.get(c)
             text = "-" if v is None else str(v)
-            cells.append(f"{v:>14.4g}" if isinstance(v, float) else f"{text:>14}")
+            cells.append(f"{v:>{width}.4g}" if isinstance(v, float) else f"{text:>{width}}")
         print("  ".join(cells))
-    print(f"{len(rows)} run(s)")
+    shown = f"; showing the first {len(rows)} (--limit)" if len(rows) < total else ""
+    print(f"{total} run(s) match{shown}")
     return 0
 
 
@@ -269,7 +291,10 @@ def parser() -> argparse.ArgumentParser:
     r = remote("runs", "list runs with the filter language")
     r.add_argument("--filter", default="", help="e.g. \"kind = 'impact' and hic15 < 0.01\"")
     r.add_argument("--sort", default="-id")
-    r.add_argument("--limit", type=int, default=50)
+    r.add_argument("--limit", type=int, default=50, help="rows to show (default 50)")
+    r.add_argument("--columns", default="default",
+                   help="'default', 'all' (every parameter and metric) or a comma-separated "
+                        "list, e.g. id,controller,tip_deflection_rms_mm")
     r.set_defaults(func=cmd_runs)
     e = remote("export", "download a run's time series")
     e.add_argument("run_id", type=int)

@@ -109,6 +109,13 @@ class LabClient:
             if not cursor:
                 return
 
+    def runs_page(self, filter: str = "", sort: str = "-id", limit: int = 50
+                  ) -> tuple[list[dict[str, Any]], int]:
+        """The first ``limit`` runs matching ``filter`` (up to 1000) and how many match in all."""
+        page = self._call("GET", "/runs", params={"filter": filter, "sort": sort,
+                                                  "limit": limit}).json()
+        return page["items"], int(page["count"])
+
     def series(self, run_id: int, channels: list[str] | None = None,
                t_start: float | None = None, t_end: float | None = None,
                decimate: int = 1) -> tuple[np.ndarray, dict[str, np.ndarray]]:

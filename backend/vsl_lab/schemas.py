@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from vsl_lab import registry
 
 
 class _Public(BaseModel):
@@ -44,44 +46,40 @@ class MovePosition(BaseModel):
     position: int = Field(ge=1, description="New place in the queue, 1 = next")
 
 
-class RunPublic(_Public):
-    id: int
-    status: str
-    kind: str
-    spec: dict[str, Any]
-    rig_mode: str
-    software_version: str
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
-    error: str | None
-    channels: list[str]
-    sample_rate_hz: float
-    n_samples: int
-    gaps: list[Any]
-    tags: list[str]
-    note: str | None
-    controller: str | None
-    stiffness_mode: str | None
-    link_mode: str | None
-    covering: str | None
-    target_angle_rad: float | None
-    v_max_rad_s: float | None
-    a_max_rad_s2: float | None
-    j_max_rad_s3: float | None
-    impact_speed_m_s: float | None
-    seed: int | None
-    duration_s: float | None
-    hic15: float | None
-    hic15_first_phase: float | None
-    peak_force_n: float | None
-    peak_head_accel_g: float | None
-    tip_deflection_rms_mm: float | None
-    tracking_error_rms_rad: float | None
-    tracking_error_max_rad: float | None
-    peak_speed_rad_s: float | None
-    peak_torque_nm: float | None
-    metrics_extra: dict[str, Any]
+_PARAM_TYPES: dict[str, Any] = {"number": float, "integer": int, "enum": str, "string": str}
+
+
+def _unit(unit: str) -> str:
+    return f" [{unit}]" if unit else ""
+
+
+def _run_model() -> type[BaseModel]:
+    """The run as the API shows it; its parameter and metric fields come from the registry."""
+    fields: dict[str, Any] = {
+        "id": (int, ...), "status": (str, ...), "kind": (str, ...),
+        "spec": (dict[str, Any], ...), "rig_mode": (str, ...), "software_version": (str, ...),
+        "created_at": (datetime, ...), "started_at": (datetime | None, ...),
+        "finished_at": (datetime | None, ...), "error": (str | None, ...),
+        "channels": (list[str], ...), "sample_rate_hz": (float, ...), "n_samples": (int, ...),
+        "gaps": (list[Any], ...), "tags": (list[str], ...), "note": (str | None, ...)}
+    for p in registry.PARAMETERS:
+        fields[p.name] = (_PARAM_TYPES[p.type] | None,
+                          Field(description=f"{p.label}{_unit(p.unit)}"))
+    for m in registry.METRICS:
+        fields[m.name] = (float | None, Field(description=f"{m.label}{_unit(m.unit)}: "
+                                                          f"{m.description}"))
+    fields["metrics_extra"] = (dict[str, Any], Field(
+        description="metrics that are not columns (contact phases, torque cut time, …)"))
+    model: type[BaseModel] = create_model("RunPublic", __base__=_Public, **fields)
+    model.__doc__ = "A run: its spec, status, parameters and metrics (see GET /registry)."
+    return model
+
+
+if TYPE_CHECKING:
+    class RunPublic(_Public):
+        """Typed as a plain model; the fields are built by :func:`_run_model`."""
+else:
+    RunPublic = _run_model()
 
 
 class RunList(BaseModel):
@@ -159,6 +157,36 @@ class Health(BaseModel):
 class FieldError(BaseModel):
     path: str = Field(description="Dotted path of the invalid field, e.g. items.0.v_max_rad_s")
     message: str
+
+
+class MetricPublic(BaseModel):
+    name: str
+    label: str
+    unit: str = Field(description="as printed on an axis; '' for a dimensionless figure")
+    kinds: list[str] = Field(description="the experiment kinds that produce it")
+    description: str
+
+
+class ParameterPublic(BaseModel):
+    name: str
+    label: str
+    unit: str
+    kinds: list[str]
+    type: Literal["number", "integer", "enum", "string"]
+    values: list[str] | None = Field(description="the allowed words of an enum, else null")
+
+
+class StatesPublic(BaseModel):
+    queue: list[str] = Field(description="a queue item's states")
+    run: list[str] = Field(description="a run's statuses")
+
+
+class RegistryPublic(BaseModel):
+    """Every run metric and spec parameter, with labels and units (``vsl_lab.registry``)."""
+
+    metrics: list[MetricPublic]
+    parameters: list[ParameterPublic]
+    states: StatesPublic
 
 
 class ErrorBody(BaseModel):

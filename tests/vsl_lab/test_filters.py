@@ -11,7 +11,7 @@ from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.db.models import Run
 from vsl_lab.errors import Invalid
-from vsl_lab.filters import FIELDS, NUMERIC
+from vsl_lab.filters import ENUMS, FIELDS, NUMERIC
 from vsl_lab.services.runs import list_runs
 
 OPS = ["=", "!=", "<", "<=", ">", ">="]
@@ -127,7 +127,11 @@ def test_cursor_pages_cover_everything_once_in_a_stable_order(db, sort):
         "kind < null",
         "hic15 == 3",
         "kind = 'a'' OR ''1''=''1'",  # a quoted value, treated as a value
-        "(kind = 'motion')",
+        "(kind = 'motion'",
+        "kind = 'motion')",
+        "kind in ()",
+        "kind in ('motion', null)",
+        "kind = 'a'' or ''1''=''1' or kind < 'x'",
         "tag > 'x'",
         "created_at > 'yesterday'",
     ],
@@ -149,7 +153,9 @@ def test_every_field_is_accepted(db):
     factory, _ = db
     with factory() as s:
         for name in FIELDS:
-            value = "1" if name in NUMERIC else ("'2026-01-01'" if name.endswith("_at") else "'x'")
+            value = "1" if name in NUMERIC else ("'2026-01-01'" if name.endswith("_at") else
+                                                 f"'{ENUMS[name][0]}'" if name in ENUMS
+                                                 else "'x'")
             rows, count, cursor = list_runs(s, f"{name} != {value}", name, 5, None)
             assert len(rows) == min(5, count)
             assert (cursor is None) == (count <= 5)

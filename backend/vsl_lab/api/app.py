@@ -17,7 +17,17 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import vsl_lab
 from vsl_lab.api.body_limit import BodyLimit
-from vsl_lab.api.routes import audit, events, plan, queue, rig, runs, tokens, viewer
+from vsl_lab.api.routes import (
+    audit,
+    events,
+    plan,
+    queue,
+    registry,
+    rig,
+    runs,
+    tokens,
+    viewer,
+)
 from vsl_lab.errors import LabError
 from vsl_lab.lab import Lab, Role
 from vsl_lab.schemas import ErrorBody, Health
@@ -116,7 +126,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
     def health() -> Health:
         return Health(status="ok", version=vsl_lab.__version__)
 
-    for module in (queue, runs, rig, events, tokens, plan, viewer, audit):
+    for module in (queue, runs, rig, events, tokens, plan, viewer, audit, registry):
         app.include_router(module.router, prefix=API, responses=ERRORS)
     uplot = STATIC / "node_modules" / "uplot" / "dist"
     if uplot.exists():
