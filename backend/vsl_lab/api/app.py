@@ -25,6 +25,7 @@ from vsl_lab.api.routes import (
     registry,
     rig,
     runs,
+    sweeps,
     tokens,
     viewer,
 )
@@ -126,7 +127,8 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
     def health() -> Health:
         return Health(status="ok", version=vsl_lab.__version__)
 
-    for module in (queue, runs, rig, events, tokens, plan, viewer, audit, registry):
+    for module in (queue, runs, rig, events, tokens, plan, viewer, audit, registry,
+                   sweeps):
         app.include_router(module.router, prefix=API, responses=ERRORS)
     uplot = STATIC / "node_modules" / "uplot" / "dist"
     if uplot.exists():
