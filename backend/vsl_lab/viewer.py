@@ -1,14 +1,20 @@
 """The 3D view (viser): the arm drawn from the PRBM geometry, the dummy head, live and replay.
 
-It is a display. It binds to 127.0.0.1 unless configured, holds no database session (stored
-runs come through a loader function the lab gives it), and offers no control that moves the rig.
+It is a display. It binds to 127.0.0.1 unless configured, holds no database session of a
+request (stored runs come through a loader function the lab gives it, ended runs through the
+events stream), and offers no control that moves the rig.
 
 Every browser that connects gets the arm at rest and a ticket field, nothing else: no run data
 and no live state. A ticket (``POST /api/v1/viewer/ticket``, single use, short-lived) makes that
 browser's connection authorised for the token it was issued to. Each authorised browser gets its
-own scene (client-scoped nodes that shadow the shared ones) and its own controls (run id, time
-slider, play/pause, deflection exaggeration, follow live), so no browser changes what another
-sees. The token is re-checked while the connection lasts; a revoked token signs the browser out.
+own scene (client-scoped nodes that shadow the shared ones) and its own controls
+(:mod:`vsl_lab.viewer_client`), so no browser changes what another sees. The token is re-checked
+while the connection lasts; a revoked token signs the browser out.
+
+The API moves a browser's replay (``POST /api/v1/viewer/replay``, :meth:`Viewer.set_replay`);
+a command for every browser also opens in a browser that signs in within ``PENDING_S``, so
+"open in 3D" on the dashboard works before the 3D page has connected. A run that ends while a
+browser follows live, without having been watched live (it was not paced), is replayed there.
 """
 
 from __future__ import annotations
@@ -22,12 +28,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from vsl.params import RigParams
-from vsl_lab.services.auth import Principal
-from vsl_lab.services.tickets import TICKET_LENGTH, TICKET_PREFIX, TicketBook, TicketRefused
+from vsl_lab.errors import Conflict, NotFound
+from vsl_lab.services.tickets import TicketBook
+from vsl_lab.viewer_client import ClientView
+from vsl_lab.viewer_replay import Replay
 from vsl_lab.viewer_scene import ArmScene, stiffness_color
 
 if TYPE_CHECKING:
     from vsl_lab.lab import Lab
+    from vsl_lab.services.events import EventBus
 
 __all__ = ["ArmScene", "ClientView", "Viewer", "start_viewer", "stiffness_color"]
 log = logging.getLogger(__name__)
@@ -37,216 +46,41 @@ TokenCheck = Callable[[int], bool]
 """token id → whether the token is still valid (not revoked)."""
 FRAME_HZ = 60.0
 RECHECK_S = 1.0
-SIGN_IN = ("This view shows runs only to someone the lab's API has authorised. Open the "
-           "dashboard's **3D view** page, copy the ticket shown there and paste it here.")
+EVENTS_POLL_S = 0.2
+PENDING_S = 120.0
+"""How long a replay command for every browser waits for browsers that sign in later [s]."""
+AUTO_SPEED = {"impact": 0.05, "motion": 1.0}
+"""Speed of the automatic replay of an ended run (an impact's record is a fraction of a s)."""
 SHARED_LABEL = "VSL Lab: paste a ticket from the dashboard to see runs"
-
-
-class ClientView:
-    """One browser's connection: signed out (ticket field) or signed in (its own scene)."""
-
-    def __init__(self, viewer: Viewer, client: Any) -> None:
-        self.viewer, self.client = viewer, client
-        self.principal: Principal | None = None
-        self.scene: ArmScene | None = None
-        self.replay: tuple[dict[str, Any], np.ndarray, dict[str, np.ndarray]] | None = None
-        self.replay_run_id: int | None = None
-        self.playing = False
-        self.plots: list[Any] = []
-        self.lock = threading.RLock()
-        self._gui: list[Any] = []
-        self._tried = ""
-        self._show_sign_in("")
-
-    # -- signing in and out -------------------------------------------------------------
-    def _show_sign_in(self, message: str) -> None:
-        gui = self.client.gui
-        folder = gui.add_folder("Sign in")
-        with folder:
-            self.note = gui.add_markdown(SIGN_IN + (f"\n\n**{message}**" if message else ""))
-            self.ticket = gui.add_text("ticket", initial_value="")
-            self.open = gui.add_button("Open")
-        self._gui = [folder]
-        self.open.on_click(lambda _: self.redeem(str(self.ticket.value)))
-        self.ticket.on_update(lambda _: self._pasted(str(self.ticket.value)))
-
-    def _pasted(self, value: str) -> None:
-        """A whole ticket pasted opens the view at once (no need to press Open)."""
-        if value.strip().startswith(TICKET_PREFIX) and len(value.strip()) == TICKET_LENGTH:
-            self.redeem(value)
-
-    def redeem(self, secret: str) -> bool:
-        with self.lock:
-            if self.principal is not None:
-                return True
-            secret = secret.strip()
-            if not secret or secret == self._tried:  # Open overtook the value, or Open after
-                return False  # a paste: the first answer stands
-            self._tried = secret
-            try:
-                principal = self.viewer.tickets.redeem(secret)
-                if not self.viewer.token_valid(principal.token_id):
-                    raise TicketRefused("the token this ticket was issued to was revoked")
-            except TicketRefused as exc:
-                self.note.content = f"{SIGN_IN}\n\n**Refused: {exc}**"
-                self.ticket.value = ""
-                return False
-            self.principal = principal
-            for handle in self._gui:
-                handle.remove()
-            self._build_controls()
-            return True
-
-    def sign_out(self, reason: str) -> None:
-        with self.lock:
-            if self.principal is None:
-                return
-            self.principal = None
-            self.replay, self.replay_run_id, self.playing = None, None, False
-            for handle in [*self.plots, *self._gui]:
-                handle.remove()
-            self.plots = []
-            if self.scene is not None:
-                self.scene.remove()  # the shared scene (arm at rest) shows again
-                self.scene = None
-            self._show_sign_in(reason)
-
-    def _build_controls(self) -> None:
-        assert self.principal is not None
-        gui = self.client.gui
-        self.scene = ArmScene(self.client, self.viewer.params)
-        folder = gui.add_folder("Replay")
-        with folder:
-            self.run_id = gui.add_number("run id", initial_value=0, min=0, step=1)
-            self.load = gui.add_button("Load run")
-            self.slider = gui.add_slider("time [s]", min=0.0, max=1.0, step=0.001,
-                                         initial_value=0.0)
-            self.play = gui.add_button("Play / pause")
-        self.follow = gui.add_checkbox("follow live", initial_value=True)
-        self.exag = gui.add_slider("deflection × ", min=1.0, max=200.0, step=1.0,
-                                   initial_value=self.scene.exaggeration)
-        self.status = gui.add_markdown(f"Signed in as {self.principal.name} "
-                                       f"({self.principal.role}). Live: waiting for a run")
-        self._gui = [folder, self.follow, self.exag, self.status]
-        self.load.on_click(lambda _: self.load_run(int(self.run_id.value)))
-        self.play.on_click(lambda _: self._toggle())
-        self.slider.on_update(lambda _: self.show_replay(float(self.slider.value)))
-        self.exag.on_update(lambda _: self._set_exaggeration(float(self.exag.value)))
-
-    def _set_exaggeration(self, value: float) -> None:
-        if self.scene is not None:
-            self.scene.exaggeration = value
-            self.show_replay(float(self.slider.value))
-
-    # -- live ---------------------------------------------------------------------------
-    def draw_live(self, live: dict[str, Any], frame: int) -> None:
-        with self.lock:
-            if self.scene is None or not self.follow.value:
-                return
-            self.viewer.draw(self.scene, live["channels"], live["row"],
-                             f"run {live['run_id']} (live) t = {live['t']:.2f} s")
-            if frame % 30 == 1:
-                self.status.content = f"Live: run {live['run_id']}"
-
-    def tick(self, period: float) -> None:
-        with self.lock:
-            if not self.playing or self.replay is None or self.scene is None:
-                return
-            t = float(self.slider.value) + period
-            if t >= self.slider.max:
-                t, self.playing = float(self.slider.max), False
-            self.slider.value = t
-        self.show_replay(t)
-
-    # -- replay -------------------------------------------------------------------------
-    def load_run(self, run_id: int) -> bool:
-        with self.lock:
-            if self.principal is None or self.scene is None:
-                return False
-            if not self.viewer.token_valid(self.principal.token_id):
-                self.sign_out("your token was revoked; sign in again")
-                return False
-            try:
-                run, t, data = self.viewer.loader(run_id)
-            except Exception as exc:  # an unknown id, say: show it, do not raise
-                self.status.content = f"Replay: cannot load run {run_id}: {exc}"
-                return False
-            self.replay, self.replay_run_id, self.playing = (run, t, data), run_id, False
-            self.follow.value = False  # a loaded run stays on screen during a live run
-            self.slider.min, self.slider.max = float(t[0]), float(t[-1])
-            self.slider.value = float(t[0])
-            if run["kind"] == "impact" and "q1_rad" in data:
-                force = data["contact_force_n"]
-                first = int(np.argmax(force > 0)) if np.any(force > 0) else 0
-                self.scene.show_head(float(data["q1_rad"][first]))
-            else:
-                self.scene.show_head(None)
-            self._plots(run, t, data)
-            self.status.content = f"Replay: run {run_id} ({run['kind']}), {len(t)} samples"
-            self.show_replay(float(t[0]))
-            return True
-
-    def _plots(self, run: dict[str, Any], t: np.ndarray, data: dict[str, np.ndarray]) -> None:
-        for handle in self.plots:
-            handle.remove()
-        self.plots = []
-        gui = self.client.gui
-        step = max(1, len(t) // 2000)
-        if "tip_deflection_m" in data:
-            psi = run.get("tip_deflection_rms_mm")
-            title = "tip deflection [mm]" + (f", ψ = {psi:.3f} mm" if psi else "")
-            self.plots.append(gui.add_uplot(
-                data=(t[::step], data["tip_deflection_m"][::step] * 1e3),
-                series=({"label": "t [s]"}, {"label": "δ_t [mm]", "stroke": "blue"}),
-                title=title, aspect=2.0, scales={"x": {"time": False}}))
-        if "head_accel_m_s2" in data:
-            hic15 = run.get("hic15")
-            title = "head acceleration [g]" + (f", HIC15 = {hic15:.3g}" if hic15 else "")
-            self.plots.append(gui.add_uplot(
-                data=(t[::step], np.abs(data["head_accel_m_s2"][::step]) / 9.8),
-                series=({"label": "t [s]"}, {"label": "a [g]", "stroke": "red"}),
-                title=title, aspect=2.0, scales={"x": {"time": False}}))
-
-    def show_replay(self, t_s: float) -> None:
-        with self.lock:
-            if self.replay is None or self.scene is None:
-                return
-            _, t, data = self.replay
-            i = int(np.clip(np.searchsorted(t, t_s), 0, len(t) - 1))
-            channels = list(data)
-            row = np.array([data[c][i] for c in channels])
-            self.viewer.draw(self.scene, channels, row, f"replay t = {t[i]:.3f} s")
-
-    def _toggle(self) -> None:
-        self.playing = not self.playing
-
-    def describe(self) -> dict[str, Any]:
-        return {"client_id": int(self.client.client_id), "authorised": self.principal is not None,
-                "replay_run_id": self.replay_run_id,
-                "nodes": self.scene.describe() if self.scene is not None else []}
 
 
 class Viewer:
     """The viser server: a shared scene at rest, and one ``ClientView`` per browser."""
 
     def __init__(self, server: Any, loader: Loader, tickets: TicketBook | None = None,
-                 token_valid: TokenCheck | None = None, params: RigParams | None = None) -> None:
+                 token_valid: TokenCheck | None = None, params: RigParams | None = None,
+                 events: EventBus | None = None) -> None:
         self.server = server
         self.loader = loader
         self.tickets = tickets or TicketBook()
         self.token_valid: TokenCheck = token_valid or (lambda _: True)
         self.params = params or RigParams()
+        self.events = events
+        self._last_event = events.latest_id if events is not None else 0
         self.scene = ArmScene(server, self.params, label=SHARED_LABEL)  # what anyone sees
-        try:  # look at the arm from above and in front
-            server.initial_camera.position = (0.15, -0.55, 0.55)
-            server.initial_camera.look_at = (0.1, 0.1, 0.0)
+        position, look_at = self.scene.aim()
+        try:
+            server.initial_camera.position = tuple(position)
+            server.initial_camera.look_at = tuple(look_at)
         except AttributeError:  # older viser
             pass
         self._live: dict[str, Any] | None = None
         self._lock = threading.Lock()
         self._clients: dict[int, ClientView] = {}
+        self._pending: tuple[dict[str, Any], float] | None = None
         self._stop = threading.Event()
         self.frames_sent = 0
+        self.auto_replays = 0
         self.last_latency_s: float | None = None
         server.on_client_connect(self._connect)
         server.on_client_disconnect(self._disconnect)
@@ -266,11 +100,70 @@ class Viewer:
         with self._lock:
             return list(self._clients.values())
 
-    def draw(self, scene: ArmScene, channels: list[str], row: np.ndarray, label: str) -> None:
-        v = dict(zip(channels, (float(x) for x in row), strict=False))
+    def authorised(self) -> list[ClientView]:
+        return [v for v in self.clients() if v.principal is not None]
+
+    def draw(self, scene: ArmScene, v: dict[str, float], label: str) -> None:
         scene.update(v.get("q1_rad", 0.0), v.get("q2_rad", 0.0),
                      v.get("k_link_n_per_m", self.params.k_link_max_n_per_m),
                      v.get("head_position_m", 0.0), v.get("contact_force_n", 0.0), label)
+
+    # -- the replay API ------------------------------------------------------------------
+    def open_run(self, run_id: int) -> Replay:
+        """A replay of a stored run (``NotFound`` for an unknown id)."""
+        run, t, data = self.loader(run_id)
+        if len(t) == 0:
+            raise Conflict(f"run {run_id} has no stored samples to replay (its status is "
+                           f"{run.get('status')!r}; metrics-only runs keep none)")
+        return Replay(run, t, data, float(run["sample_rate_hz"] or 1.0))
+
+    def set_replay(self, run_id: int, t_s: float, speed: float, playing: bool,
+                   client_id: int | None) -> list[dict[str, Any]]:
+        """Show ``run_id`` at ``t_s`` in one browser (or every authorised one, and in those
+        that sign in within ``PENDING_S``); the states of the browsers it reached."""
+        views = self.authorised()
+        if client_id is not None:
+            views = [v for v in views if int(v.client.client_id) == client_id]
+            if not views:
+                known = sorted(int(v.client.client_id) for v in self.authorised())
+                raise NotFound(f"no signed-in 3D-view browser with client_id {client_id}; "
+                               f"signed in now: {known or 'none'} (GET /api/v1/viewer/replay)")
+        first = self.open_run(run_id)
+        command = {"run_id": run_id, "t_s": t_s, "speed": speed, "playing": playing}
+        if client_id is None:
+            with self._lock:
+                self._pending = (command, time.monotonic())
+        for view in views:
+            shown = view.replay
+            same = shown is not None and shown.run_id == run_id
+            view.set_state(None if same else self._copy(first), t_s, speed, playing)
+        return [v.state() for v in views]
+
+    @staticmethod
+    def _copy(replay: Replay) -> Replay:
+        """The same run (arrays shared) on a clock of its own."""
+        return Replay(replay.run, replay.t, replay.data, replay.sample_rate_hz)
+
+    def replay_states(self) -> list[dict[str, Any]]:
+        return [v.state() for v in self.authorised()]
+
+    def pending(self) -> dict[str, Any] | None:
+        with self._lock:
+            if self._pending is None or time.monotonic() - self._pending[1] > PENDING_S:
+                return None
+            return dict(self._pending[0])
+
+    def signed_in(self, view: ClientView) -> None:
+        """A browser has just signed in: open the latest command for every browser."""
+        command = self.pending()
+        if command is None:
+            return
+        try:
+            view.set_state(self.open_run(command["run_id"]), command["t_s"],
+                           command["speed"], command["playing"])
+        except Exception:  # the run was deleted meanwhile, say
+            log.warning("could not open run %s in a new browser", command["run_id"],
+                        exc_info=True)
 
     # -- live ----------------------------------------------------------------------------
     def on_samples(self, run_id: int, channels: list[str], samples: np.ndarray,
@@ -281,10 +174,50 @@ class Viewer:
                           "t": (start_index + samples.shape[0] - 1) / sample_rate_hz,
                           "received": time.monotonic(), "drawn": False}
 
+    def _ended_runs(self) -> list[int]:
+        """Runs that ended (completed or aborted) since the last look, from the events."""
+        if self.events is None:
+            return []
+        ended = []
+        for event in self.events.since(self._last_event):
+            self._last_event = max(self._last_event, int(event.id))
+            data = event.data or {}
+            if (event.type == "item" and data.get("run_id") is not None
+                    and data.get("state") in ("completed", "aborted")):
+                ended.append(int(data["run_id"]))
+        return ended
+
+    def replay_ended(self, run_id: int) -> int:
+        """Replay an ended run in each browser that follows live and did not watch it live;
+        how many browsers it was opened in."""
+        views = [v for v in self.authorised()
+                 if v.scene is not None and v.follow.value and not v.watched_live(run_id)]
+        if not views:
+            return 0
+        try:
+            replay = self.open_run(run_id)
+        except Exception:  # a run without samples (metrics only), say
+            log.info("run %s ended; nothing to replay", run_id, exc_info=True)
+            return 0
+        speed = AUTO_SPEED.get(str(replay.run["kind"]), 1.0)
+        took = replay.duration_s * 1e3
+        note = (f"Run {run_id} ({replay.run['kind']}) ended before it could be watched live "
+                f"(its {took:.0f} ms record was computed, not paced in real time): replaying "
+                f"it now at ×{speed:g}. Tick **follow live** to watch the next run.")
+        for view in views:
+            replay_i = self._copy(replay)
+            replay_i.set_speed(speed)
+            replay_i.play(True)
+            view.open_replay(replay_i, note)
+            view.follow.value = True  # keep following: the next run takes over the view
+        self.auto_replays += 1
+        return len(views)
+
     def _loop(self) -> None:
         period = 1.0 / FRAME_HZ
         deadline = time.monotonic()
         next_check = deadline + RECHECK_S
+        next_events = deadline + EVENTS_POLL_S
         while True:  # frames on a fixed 60 Hz grid, whatever drawing takes
             deadline += period
             if self._stop.wait(max(0.0, deadline - time.monotonic())):
@@ -297,24 +230,35 @@ class Viewer:
                     live = None
                 else:
                     live["drawn"] = True
-            views = [v for v in self.clients() if v.principal is not None]
+            views = self.authorised()
             if live is not None:
                 self.frames_sent += 1
             for view in views:
                 try:
                     if live is not None:
-                        view.draw_live(live, self.frames_sent)
+                        view.draw_live(live)
                     view.tick(period)
                 except Exception:  # a browser that just left: its handles are gone
                     log.debug("viewer client %s", view.client.client_id, exc_info=True)
             if live is not None:
                 self.last_latency_s = time.monotonic() - live["received"]
+            if time.monotonic() >= next_events:
+                next_events = time.monotonic() + EVENTS_POLL_S
+                self._poll_events()
             if time.monotonic() >= next_check:
                 next_check = time.monotonic() + RECHECK_S
                 for view in views:
                     assert view.principal is not None
                     if not self.token_valid(view.principal.token_id):
                         view.sign_out("your token was revoked; sign in again")
+
+    def _poll_events(self) -> None:
+        try:
+            ended = self._ended_runs()
+            if ended:  # a sweep ends many: the latest is the one worth showing
+                self.replay_ended(ended[-1])
+        except Exception:
+            log.warning("the viewer could not read the events", exc_info=True)
 
     def describe(self) -> dict[str, Any]:
         return {"nodes": self.scene.describe(), "clients": [v.describe() for v in self.clients()]}
@@ -371,6 +315,6 @@ def start_viewer(lab: Lab) -> Viewer | None:
             return row is not None and row.revoked_at is None
 
     tickets = TicketBook(lab.settings.viewer_ticket_ttl_s)
-    viewer = Viewer(server, loader, tickets, token_valid)
+    viewer = Viewer(server, loader, tickets, token_valid, events=lab.bus)
     log.info("3D viewer on http://%s:%d", lab.settings.viewer_host, server.get_port())
     return viewer

@@ -121,19 +121,27 @@ def test_replay_of_an_impact_shows_the_head_and_follows_the_slider(lab):
     assert view.load_run(done.run_id)
     scene = view.scene
     assert scene.head.visible and scene.neck.visible
-    assert len(view.plots) == 2  # tip deflection and head acceleration (uPlot in viser)
-    _, t, data = view.replay
+    assert len(view.plots) == 3  # tip deflection, head acceleration, force (uPlot in viser)
+    replay = view.replay
+    t, data = replay.t, replay.data
     k = int(np.argmax(data["contact_force_n"]))
-    view.slider.value = float(t[k])
-    view.show_replay(float(t[k]))
+    view.set_state(None, float(t[k]), 1.0, False)
+    assert replay.index == k
     assert scene.force.visible and scene.contact.visible
-    # the payload sits where the PRBM puts the tip (exaggerated deflection)
+    # with a head the tip is drawn where the PRBM puts it (the bend exaggerated behind it)
     p = RigParams()
-    q1, q2 = data["q1_rad"][k], data["q2_rad"][k] * scene.exaggeration
+    q1, q2 = data["q1_rad"][k], data["q2_rad"][k]
     c = p.payload_radius_m + (1 - p.prb_gamma) * p.flexible_length_m
     d = p.prb_gamma * p.flexible_length_m
-    expected = [c * math.cos(q1) + d * math.cos(q1 + q2), c * math.sin(q1) + d * math.sin(q1 + q2)]
-    np.testing.assert_allclose(scene.payload.position[:2], expected, atol=1e-9)
+    true = np.array([c * math.cos(q1) + d * math.cos(q1 + q2),
+                     c * math.sin(q1) + d * math.sin(q1 + q2)])
+    # on the true tip's bearing, at the radius of the exaggerated bend |c + d e^{i N q2}|
+    radius = abs(c + d * np.exp(1j * q2 * scene.exaggeration))
+    bearing = math.atan2(true[1], true[0])
+    np.testing.assert_allclose(scene.payload.position[:2],
+                               [radius * math.cos(bearing), radius * math.sin(bearing)],
+                               atol=1e-9)
+    assert np.linalg.norm(np.array(scene.payload.position[:2]) - true) < 5e-4
     assert not view.load_run(99999)  # an unknown run is reported, not raised
     ws.close()
 

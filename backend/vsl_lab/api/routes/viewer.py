@@ -5,10 +5,12 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from vsl_lab.api.deps import LabDep, Viewer
 from vsl_lab.errors import Conflict
+from vsl_lab.viewer import PENDING_S
+from vsl_lab.viewer_replay import SPEED_MAX, SPEED_MIN
 
 router = APIRouter(prefix="/viewer", tags=["viewer"])
 
@@ -28,12 +30,18 @@ class SceneNode(BaseModel):
     name: str
     visible: bool
     position: list[float] = Field(description="[m]")
+    text: str | None = Field(None, description="a label's text")
+    points: list[list[float]] | None = Field(
+        None, description="the force arrow: [tail, head] [m]; its length stands for force_n")
+    force_n: float | None = Field(None, description="the force the arrow stands for [N]")
 
 
 class ViewerClient(BaseModel):
     client_id: int
     authorised: bool
     replay_run_id: int | None
+    camera: dict[str, list[float]] | None = Field(
+        None, description="where the view aimed this browser's camera: position, look_at [m]")
     nodes: list[SceneNode] = Field(description="its own scene; empty until authorised")
 
 
@@ -71,3 +79,58 @@ def scene(lab: LabDep, _: Viewer) -> SceneNodes:
     if lab.viewer is None:
         return SceneNodes(nodes=[], clients=[])
     return SceneNodes.model_validate(lab.viewer.describe())
+
+
+class ReplayCommand(BaseModel):
+    """What a browser's 3D view shows: a run at a time, playing or paused, at a speed."""
+
+    model_config = ConfigDict(extra="forbid")
+    run_id: int = Field(ge=1, le=2**62, description="the stored run to show")
+    t_s: float = Field(allow_inf_nan=False, ge=-1e6, le=1e6,
+                       description="time on the run's clock [s], as its series and plots "
+                                   "count it (an impact's record starts before the contact, "
+                                   "t < 0); the nearest sample is shown, clamped to the record")
+    speed: float = Field(1.0, ge=SPEED_MIN, le=SPEED_MAX,
+                         description="replay time per wall-clock time [-]: 0.01 (slow motion) "
+                                     "to 2")
+    playing: bool = False
+    client_id: int | None = Field(None, ge=0, le=2**62,
+                                  description="one browser (from GET); null: every signed-in "
+                                              "browser, and those that sign in within "
+                                              f"{PENDING_S:g} s")
+
+
+class ReplayState(BaseModel):
+    client_id: int
+    run_id: int | None
+    t_s: float = Field(description="the shown time [s] = sample_index / sample_rate_hz")
+    speed: float
+    playing: bool
+    duration_s: float | None = Field(description="the record's length [s] (None: no run)")
+    sample_index: int | None = None
+    sample_rate_hz: float | None = None
+
+
+class ReplayStates(BaseModel):
+    clients: list[ReplayState] = Field(description="every signed-in 3D-view browser")
+
+
+def _viewer(lab: Any) -> Any:
+    if lab.viewer is None:
+        raise Conflict("the 3D viewer is disabled on this server (VSL_LAB_VIEWER_ENABLED)")
+    return lab.viewer
+
+
+@router.get("/replay", response_model=ReplayStates)
+def replay_state(lab: LabDep, _: Viewer) -> ReplayStates:
+    """What each signed-in 3D-view browser shows (its run, time, speed, play/pause); moving
+    the time in the 3D view's own controls changes it, so plots can follow."""
+    return ReplayStates.model_validate({"clients": _viewer(lab).replay_states()})
+
+
+@router.post("/replay", response_model=ReplayStates)
+def replay(lab: LabDep, _: Viewer, body: ReplayCommand) -> ReplayStates:
+    """Show a run at ``t_s`` in one browser (``client_id``) or in every signed-in browser."""
+    states = _viewer(lab).set_replay(body.run_id, body.t_s, body.speed, body.playing,
+                                     body.client_id)
+    return ReplayStates.model_validate({"clients": states})

@@ -1,0 +1,339 @@
+"""One browser's connection to the 3D view: signed out (a ticket field) or signed in (its own
+scene, live view and replay controls).
+
+The replay's clock is a :class:`vsl_lab.viewer_replay.Replay`; the GUI (time slider, ±1 sample,
+play/pause, speed) and the API (``POST /api/v1/viewer/replay``) both move it, and
+``GET /api/v1/viewer/replay`` reads it, so the dashboard's plots can follow the 3D view.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from vsl_lab.services.auth import Principal
+from vsl_lab.services.tickets import TICKET_LENGTH, TICKET_PREFIX, TicketRefused
+from vsl_lab.viewer_head import ARROW_SCALE, head_angle_rad
+from vsl_lab.viewer_replay import SPEED_MAX, SPEED_MIN, Replay
+from vsl_lab.viewer_scene import ArmScene
+
+if TYPE_CHECKING:
+    from vsl_lab.viewer import Viewer
+
+SIGN_IN = ("This view shows runs only to someone the lab's API has authorised. Open the "
+           "dashboard's **3D view** page, copy the ticket shown there and paste it here.")
+SPEED_PRESETS = {"1/100": 0.01, "1/10": 0.1, "1/2": 0.5, "1": 1.0, "2": 2.0}
+LIVE_FRAMES_WATCHED = 10
+"""Live frames of a run a browser must have drawn to count as having watched it live."""
+FAST_RUN_NOTE = ("Runs that are not paced in real time finish in milliseconds, too fast to "
+                 "watch live: each one is replayed here as soon as it ends.")
+
+
+def head_angle_of(channels: dict[str, float], scene: ArmScene) -> float | None:
+    """θ_h of an impact sample (None for a motion run, which has no head)."""
+    if "penetration_m" not in channels or "head_position_m" not in channels:
+        return None
+    return head_angle_rad(scene.p, channels.get("q1_rad", 0.0), channels.get("q2_rad", 0.0),
+                          channels["head_position_m"], channels["penetration_m"])
+
+
+class ClientView:
+    """One browser's connection: signed out (ticket field) or signed in (its own scene)."""
+
+    def __init__(self, viewer: Viewer, client: Any) -> None:
+        self.viewer, self.client = viewer, client
+        self.principal: Principal | None = None
+        self.scene: ArmScene | None = None
+        self.replay: Replay | None = None
+        self.plots: list[Any] = []
+        self.lock = threading.RLock()
+        self._gui: list[Any] = []
+        self._tried = ""
+        self.live_run_id: int | None = None
+        self.live_frames = 0
+        self.aim: tuple[list[float], list[float]] | None = None
+        self._show_sign_in("")
+
+    @property
+    def replay_run_id(self) -> int | None:
+        return self.replay.run_id if self.replay is not None else None
+
+    # -- signing in and out -------------------------------------------------------------
+    def _show_sign_in(self, message: str) -> None:
+        gui = self.client.gui
+        folder = gui.add_folder("Sign in")
+        with folder:
+            self.note = gui.add_markdown(SIGN_IN + (f"\n\n**{message}**" if message else ""))
+            self.ticket = gui.add_text("ticket", initial_value="")
+            self.open = gui.add_button("Open")
+        self._gui = [folder]
+        self.open.on_click(lambda _: self.redeem(str(self.ticket.value)))
+        self.ticket.on_update(lambda _: self._pasted(str(self.ticket.value)))
+
+    def _pasted(self, value: str) -> None:
+        """A whole ticket pasted opens the view at once (no need to press Open)."""
+        if value.strip().startswith(TICKET_PREFIX) and len(value.strip()) == TICKET_LENGTH:
+            self.redeem(value)
+
+    def redeem(self, secret: str) -> bool:
+        with self.lock:
+            if self.principal is not None:
+                return True
+            secret = secret.strip()
+            if not secret or secret == self._tried:  # Open overtook the value, or Open after
+                return False  # a paste: the first answer stands
+            self._tried = secret
+            try:
+                principal = self.viewer.tickets.redeem(secret)
+                if not self.viewer.token_valid(principal.token_id):
+                    raise TicketRefused("the token this ticket was issued to was revoked")
+            except TicketRefused as exc:
+                self.note.content = f"{SIGN_IN}\n\n**Refused: {exc}**"
+                self.ticket.value = ""
+                return False
+            self.principal = principal
+            for handle in self._gui:
+                handle.remove()
+            self._build_controls()
+        self.viewer.signed_in(self)
+        return True
+
+    def sign_out(self, reason: str) -> None:
+        with self.lock:
+            if self.principal is None:
+                return
+            self.principal = None
+            self.replay = None
+            for handle in [*self.plots, *self._gui]:
+                handle.remove()
+            self.plots = []
+            if self.scene is not None:
+                self.scene.remove()  # the shared scene (arm at rest) shows again
+                self.scene = None
+            self._show_sign_in(reason)
+
+    def _build_controls(self) -> None:
+        assert self.principal is not None
+        gui = self.client.gui
+        self.scene = ArmScene(self.client, self.viewer.params)
+        folder = gui.add_folder("Replay")
+        with folder:
+            self.run_id = gui.add_number("run id", initial_value=0, min=0, step=1)
+            self.load = gui.add_button("Load run")
+            self.slider = gui.add_slider("time [s]", min=0.0, max=1.0, step=0.001,
+                                         initial_value=0.0)
+            self.steps = gui.add_button_group("step", ("−1 sample", "+1 sample"))
+            self.play = gui.add_button("Play / pause")
+            self.speed = gui.add_number("speed ×", initial_value=1.0, min=SPEED_MIN,
+                                        max=SPEED_MAX, step=0.01)
+            self.presets = gui.add_button_group("speed", tuple(SPEED_PRESETS))
+            self.clock = gui.add_markdown("No run loaded.")
+        self.follow = gui.add_checkbox("follow live", initial_value=True)
+        self.exag = gui.add_slider("deflection × ", min=1.0, max=200.0, step=1.0,
+                                   initial_value=self.scene.exaggeration)
+        self.status = gui.add_markdown(f"Signed in as {self.principal.name} "
+                                       f"({self.principal.role}). Live: waiting for a run")
+        self.legend = gui.add_markdown(f"{FAST_RUN_NOTE}\n\nThe link's deflection is drawn "
+                                       f"×N (the slider); {ARROW_SCALE}.")
+        self._gui = [folder, self.follow, self.exag, self.status, self.legend]
+        self.load.on_click(lambda _: self.load_run(int(self.run_id.value)))
+        self.play.on_click(lambda _: self.set_playing(None))
+        self.slider.on_update(self._slid)
+        self.steps.on_click(lambda e: self.step(-1 if e.target.value.startswith("−") else 1))
+        self.speed.on_update(self._speed_typed)
+        self.presets.on_click(lambda e: self.set_speed(SPEED_PRESETS[str(e.target.value)]))
+        self.exag.on_update(lambda _: self._set_exaggeration(float(self.exag.value)))
+        self._frame()
+
+    def _frame(self) -> None:
+        """Aim this browser's camera at the arm (and the head, if shown)."""
+        if self.scene is None:
+            return
+        position, look_at = self.scene.aim()
+        self.aim = ([float(x) for x in position], [float(x) for x in look_at])
+        try:
+            self.client.camera.position = tuple(position)
+            self.client.camera.look_at = tuple(look_at)
+        except (AssertionError, ValueError):  # the browser has not reported its camera yet
+            pass
+
+    def _set_exaggeration(self, value: float) -> None:
+        with self.lock:
+            if self.scene is not None:
+                self.scene.set_exaggeration(value)
+                self.show()
+
+    # -- live ---------------------------------------------------------------------------
+    def draw_live(self, live: dict[str, Any]) -> None:
+        with self.lock:
+            if self.scene is None or not self.follow.value:
+                return
+            values = dict(zip(live["channels"], (float(x) for x in live["row"]), strict=False))
+            if live["run_id"] != self.live_run_id:
+                self.live_run_id, self.live_frames = live["run_id"], 0
+                self.replay = None
+                self._set_plots([])
+                self.scene.show_head(head_angle_of(values, self.scene))
+                self._frame()
+                self.status.content = f"Live: run {live['run_id']}"
+            self.live_frames += 1
+            self.viewer.draw(self.scene, values,
+                             f"run {live['run_id']} (live) t = {live['t']:.4f} s")
+
+    def watched_live(self, run_id: int) -> bool:
+        return self.live_run_id == run_id and self.live_frames >= LIVE_FRAMES_WATCHED
+
+    def tick(self, period: float) -> None:
+        with self.lock:
+            if self.replay is not None and self.scene is not None and self.replay.advance(period):
+                self.show()
+
+    # -- replay -------------------------------------------------------------------------
+    def load_run(self, run_id: int) -> bool:
+        """Load a stored run from the GUI (errors are shown, not raised)."""
+        try:
+            loaded = self.viewer.loader(run_id)
+        except Exception as exc:  # an unknown id, say: show it, do not raise
+            with self.lock:
+                if self.principal is not None:
+                    self.status.content = f"Replay: cannot load run {run_id}: {exc}"
+            return False
+        return self.open_replay(Replay(loaded[0], loaded[1], loaded[2],
+                                       float(loaded[0]["sample_rate_hz"] or 1.0)))
+
+    def open_replay(self, replay: Replay, note: str = "") -> bool:
+        with self.lock:
+            if self.principal is None or self.scene is None:
+                return False
+            if not self.viewer.token_valid(self.principal.token_id):
+                self.sign_out("your token was revoked; sign in again")
+                return False
+            self.replay = replay
+            self.follow.value = False  # a loaded run stays on screen during a live run
+            self.run_id.value = replay.run_id
+            rate = replay.sample_rate_hz
+            self.slider.min, self.slider.max = replay.t_first_s, replay.t_last_s
+            self.slider.step = 1.0 / rate
+            self.scene.show_head(self._head_angle(replay))
+            self._frame()
+            self._plots(replay)
+            self.status.content = note or (f"Replay: run {replay.run_id} "
+                                           f"({replay.run['kind']}), {replay.n} samples")
+            self.show()
+            return True
+
+    def _head_angle(self, replay: Replay) -> float | None:
+        if replay.run["kind"] != "impact" or self.scene is None:
+            return None
+        return head_angle_of({c: float(v[0]) for c, v in replay.data.items()}, self.scene)
+
+    def set_state(self, replay: Replay | None, t_s: float, speed: float, playing: bool) -> None:
+        """The API's replay command: ``replay`` (a newly loaded run) or the one shown."""
+        with self.lock:
+            if replay is not None and not self.open_replay(replay):
+                return
+            if self.replay is None:
+                return
+            self.replay.set_speed(speed)
+            self.replay.seek(t_s)
+            self.replay.play(playing)
+            self.speed.value = speed
+            self.show()
+
+    def _slid(self, event: Any) -> None:
+        if event.client is None:  # our own update of the slider, not the user's
+            return
+        with self.lock:
+            if self.replay is not None:
+                self.replay.seek(float(self.slider.value))
+                self.show()
+
+    def step(self, samples: int) -> None:
+        with self.lock:
+            if self.replay is not None:
+                self.replay.step(samples)
+                self.show()
+
+    def set_playing(self, playing: bool | None) -> None:
+        """Play, pause, or toggle (None)."""
+        with self.lock:
+            if self.replay is not None:
+                self.replay.play(not self.replay.playing if playing is None else playing)
+                self.show()
+
+    def set_speed(self, speed: float) -> None:
+        with self.lock:
+            self.speed.value = speed
+            if self.replay is not None:
+                self.replay.set_speed(speed)
+                self.show()
+
+    def _speed_typed(self, event: Any) -> None:
+        if event.client is not None:
+            self.set_speed(min(SPEED_MAX, max(SPEED_MIN, float(self.speed.value))))
+
+    def _set_plots(self, plots: list[Any]) -> None:
+        for handle in self.plots:
+            handle.remove()
+        self.plots = plots
+
+    def _plots(self, replay: Replay) -> None:
+        run, t, data = replay.run, replay.t, replay.data
+        gui = self.client.gui
+        step = max(1, len(t) // 2000)
+        plots = []
+        x_axis = {"label": "t [s]", "value": "{v} s"}
+        scales = {"x": {"time": False}}
+        if "tip_deflection_m" in data:
+            psi = run.get("tip_deflection_rms_mm")
+            title = "tip deflection [mm]" + (f", ψ = {psi:.3f} mm" if psi else "")
+            plots.append(gui.add_uplot(
+                data=(t[::step], data["tip_deflection_m"][::step] * 1e3),
+                series=(x_axis, {"label": "δ_t [mm]", "stroke": "blue"}),
+                title=title, aspect=2.0, scales=scales))
+        if "head_accel_m_s2" in data:
+            hic15 = run.get("hic15")
+            title = "head acceleration [g]" + (f", HIC15 = {hic15:.3g}" if hic15 else "")
+            plots.append(gui.add_uplot(
+                data=(t[::step], np.abs(data["head_accel_m_s2"][::step]) / 9.8),
+                series=(x_axis, {"label": "a [g]", "stroke": "red"}),
+                title=title, aspect=2.0, scales=scales))
+        if "contact_force_n" in data:
+            plots.append(gui.add_uplot(
+                data=(t[::step], data["contact_force_n"][::step]),
+                series=(x_axis, {"label": "F [N]", "stroke": "darkred"}),
+                title=f"contact force [N], peak {run.get('peak_force_n') or 0:.3g} N",
+                aspect=2.0, scales=scales))
+        self._set_plots(plots)
+
+    def show(self) -> None:
+        """Draw the replay's shown sample and its clock."""
+        with self.lock:
+            if self.replay is None or self.scene is None:
+                return
+            r = self.replay
+            self.slider.value = r.t_s
+            self.clock.content = (
+                f"t = {r.t_s:.6f} s · sample {r.sample_index} "
+                f"({r.index + 1} of {r.n}, {r.sample_rate_hz:g} Hz) · speed ×{r.speed:g} · "
+                + ("playing" if r.playing else "paused"))
+            self.viewer.draw(self.scene, r.row(), f"run {r.run_id} replay t = {r.t_s:.6f} s")
+
+    def state(self) -> dict[str, Any]:
+        """The replay's state as ``GET /api/v1/viewer/replay`` reports it."""
+        with self.lock:
+            base = {"client_id": int(self.client.client_id), "run_id": None, "t_s": 0.0,
+                    "speed": float(self.speed.value) if self.scene is not None else 1.0,
+                    "playing": False, "duration_s": None}
+            return base | (self.replay.state() if self.replay is not None else {})
+
+    def describe(self) -> dict[str, Any]:
+        with self.lock:
+            return {"client_id": int(self.client.client_id),
+                    "authorised": self.principal is not None,
+                    "replay_run_id": self.replay_run_id,
+                    "camera": ({"position": self.aim[0], "look_at": self.aim[1]}
+                               if self.aim is not None else None),
+                    "nodes": self.scene.describe() if self.scene is not None else []}
