@@ -144,6 +144,38 @@ def cmd_db_restore(args: argparse.Namespace) -> int:
     return 0
 
 
+def database_problem(url: str) -> str | None:
+    """Why ``url`` is not a database that a server uses (None when it is): it must exist and
+    be migrated to this version's schema, as a server leaves it on its first start."""
+    import sqlalchemy as sa
+    from alembic.runtime.migration import MigrationContext
+    from alembic.script import ScriptDirectory
+
+    from vsl_lab.db.engine import normalize_url
+    from vsl_lab.db.migrate import alembic_config
+
+    url = normalize_url(url)
+    path = url.split("///", 1)[1] if url.startswith("sqlite") and "///" in url else None
+    if path is not None and (path in ("", ":memory:") or not Path(path).is_file()):
+        return f"no database file {path or '(in memory)'}"
+    heads = set(ScriptDirectory.from_config(alembic_config(url)).get_heads())
+    engine = sa.create_engine(url)
+    try:
+        with engine.connect() as conn:
+            current = set(MigrationContext.configure(conn).get_current_heads())
+    except sa.exc.SQLAlchemyError as exc:
+        reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+        return f"cannot open the database ({reason})"
+    finally:
+        engine.dispose()
+    if not current:
+        return "the database has no VSL Lab schema (no server has used it)"
+    if current != heads:
+        return (f"the database's schema is at {', '.join(sorted(current))}, not this version's "
+                f"{', '.join(sorted(heads))} (run 'vsl-lab db upgrade')")
+    return None
+
+
 def cmd_token_create(args: argparse.Namespace) -> int:
     from vsl_lab.db.engine import make_engine, make_sessionmaker
     from vsl_lab.db.migrate import upgrade
@@ -151,13 +183,24 @@ def cmd_token_create(args: argparse.Namespace) -> int:
     from vsl_lab.services.auth import create_token
 
     settings = Settings()
-    upgrade(settings.database_url)
+    if args.create:
+        upgrade(settings.database_url)
+    else:
+        problem = database_problem(settings.database_url)
+        if problem is not None:
+            print(f"vsl-lab token create: {problem}: {settings.database_url} "
+                  "(VSL_LAB_DATABASE_URL). Give the URL the server uses, or start the server "
+                  "once, or pass --create to make this database.", file=sys.stderr)
+            return 2
     engine = make_engine(settings.database_url)
     with make_sessionmaker(engine).begin() as session:
         row, secret = create_token(session, args.name or args.role, args.role)
         audit.record(session, "cli", "token_create", str(row.id), role=args.role)
+        name, token_id = row.name, row.id
     engine.dispose()
     print(secret)
+    print(f"created {args.role} token {name!r} (id {token_id}) in {settings.database_url}; "
+          "servers on this database accept it", file=sys.stderr)
     return 0
 
 
@@ -275,6 +318,9 @@ def parser() -> argparse.ArgumentParser:
     create = tok.add_parser("create", help="create a token and print it once")
     create.add_argument("--role", choices=("viewer", "operator", "admin"), required=True)
     create.add_argument("--name", help="a label for the token (default: the role)")
+    create.add_argument("--create", action="store_true",
+                        help="create and migrate the database if it does not exist yet "
+                             "(by default it must be one a server has used)")
     create.set_defaults(func=cmd_token_create)
 
     def remote(name: str, help_: str) -> argparse.ArgumentParser:
@@ -304,17 +350,39 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+VALUE_OPTIONS = ("--sort", "--filter")
+"""Options whose value may start with '-' (``--sort -hic15``)."""
+
+
+def _joined_values(argv: list[str]) -> list[str]:
+    """``--sort -hic15`` as ``--sort=-hic15``: argparse would read ``-hic15`` as an option."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in VALUE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-"):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["rig-emulator"]:  # its own options, parsed by the emulator
         from vsl_lab.rig.emulator import main as emulator_main
 
         return emulator_main(argv[1:])
-    args = parser().parse_args(argv)
+    args = parser().parse_args(_joined_values(argv))
     try:
         return int(args.func(args))
     except Exception as exc:  # show a user's error as one line, not a traceback
-        from vsl_lab.client import LabError
+        from vsl_lab.client import LabError, ServerUnreachable
+
+        if isinstance(exc, ServerUnreachable):
+            print(f"vsl-lab: {exc}", file=sys.stderr)
+            return 3
 
         if isinstance(exc, LabError | FileNotFoundError | FileExistsError |
                       json.JSONDecodeError | ValueError):

@@ -27,13 +27,18 @@ class LabError(RuntimeError):
         self.status, self.message, self.errors = status, message, errors
 
 
+class ServerUnreachable(ConnectionError):
+    """The server did not answer (not running, wrong URL, or the network)."""
+
+
 class LabClient:
     """Talks to a VSL Lab server at ``url`` with a bearer ``token``."""
 
     def __init__(self, url: str = "http://127.0.0.1:8000", token: str | None = None,
                  timeout_s: float = 30.0) -> None:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
-        self._http = httpx.Client(base_url=url.rstrip("/") + "/api/v1", headers=headers,
+        self.url = url.rstrip("/")
+        self._http = httpx.Client(base_url=self.url + "/api/v1", headers=headers,
                                   timeout=timeout_s)
 
     def close(self) -> None:
@@ -46,7 +51,13 @@ class LabClient:
         self.close()
 
     def _call(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
-        response = self._http.request(method, path, **kwargs)
+        try:
+            response = self._http.request(method, path, **kwargs)
+        except httpx.TransportError as exc:
+            reason = str(exc) or type(exc).__name__
+            raise ServerUnreachable(f"cannot reach the VSL Lab server at {self.url} ({reason}); "
+                                    "is it running? (vsl-lab serve; or set VSL_LAB_URL / --url)"
+                                    ) from exc
         if response.status_code >= 400:
             try:
                 body = response.json()

@@ -61,6 +61,10 @@ class Settings(BaseSettings):
     bootstrap_token: str | None = None
     """If set and the database has no tokens, this becomes the first admin token (for CI and
     scripted deployments); otherwise one is generated and printed once."""
+    admin_token_file: Path | None = None
+    """Where the generated first admin token is written (owner-only, mode 0600). Default:
+    ``<name>.admin-token`` beside the SQLite file (``./data/vsl_lab.admin-token``), or
+    ``./data/admin-token`` for other databases."""
     cors_origins: list[str] = []
     """Allowed CORS origins; none by default (closed)."""
     max_request_bytes: int = Field(1_000_000, ge=1024)
@@ -125,6 +129,16 @@ class Settings(BaseSettings):
         from vsl_lab.services.artifacts import default_url
 
         return self.artifacts_url or default_url(self.database_url)
+
+    @property
+    def admin_token_path(self) -> Path:
+        """The file of the first admin token (``admin_token_file`` or its default)."""
+        if self.admin_token_file is not None:
+            return self.admin_token_file
+        db = self.sqlite_path
+        if db is not None and str(db) != ":memory:" and not str(db).startswith("file:"):
+            return db.with_name(db.stem + ".admin-token")
+        return Path("data") / "admin-token"
 
     @property
     def sqlite_path(self) -> Path | None:

@@ -62,6 +62,33 @@ def _validation_errors(exc: RequestValidationError) -> list[dict[str, str]]:
     return out
 
 
+def write_secret_file(path: Path, secret: str) -> None:
+    """Write ``secret`` to ``path`` readable by its owner only (0600, even if it existed)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+    try:
+        os.fchmod(fd, 0o600)
+        os.write(fd, (secret + "\n").encode())
+    finally:
+        os.close(fd)
+
+
+def announce_admin_token(secret: str, settings: Settings) -> None:
+    """Print the generated first admin token in a block of its own, and write it to a file."""
+    path = settings.admin_token_path
+    try:
+        write_secret_file(path, secret)
+        saved = f"It is also in {path.resolve()} (readable by you only)."
+    except OSError as exc:
+        saved = f"It could NOT be written to {path} ({exc.strerror}): copy it now."
+    bar = "=" * 78
+    print(f"\n{bar}\n  VSL Lab: the first ADMIN TOKEN (no tokens existed, so one was made):\n\n"
+          f"      {secret}\n\n  {saved}\n  Sign in at http://{settings.host}:{settings.port}/ "
+          "with it; make tokens for others with\n  'vsl-lab token create --role operator "
+          "--name alice'. It is shown only this once.\n"
+          f"{bar}\n", flush=True)
+
+
 def create_app(settings: Settings | None = None, lab: Lab | None = None,
                role: Role = "serve") -> FastAPI:
     """The app; ``role`` ``serve`` runs a worker in the process, ``api`` does not."""
@@ -71,10 +98,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         the_lab = lab or Lab(settings, role)
         if the_lab.bootstrap_secret and not settings.bootstrap_token:
-            print("\n  VSL Lab: no tokens yet, so an admin token was created. It is shown once:\n"
-                  f"\n      {the_lab.bootstrap_secret}\n\n  Use it as 'Authorization: Bearer "
-                  "<token>'; make more with 'vsl-lab token create --role operator'.\n",
-                  flush=True)
+            announce_admin_token(the_lab.bootstrap_secret, settings)
         app.state.lab = the_lab
         the_lab.start()
         try:
