@@ -13,22 +13,30 @@ $(STAMP): pyproject.toml frontend_static/package-lock.json
 	npm ci --prefix frontend_static --no-audit --no-fund --loglevel=error
 	touch $(STAMP)
 
+# ESLint (a devDependency in the dashboard's lock file) for `make lint` and `make test`.
+ESLINT := frontend_static/node_modules/.bin/eslint
+$(ESLINT): frontend_static/package-lock.json
+	npm ci --prefix frontend_static --no-audit --no-fund --loglevel=error
+	touch $(ESLINT)
+
 # The lab server on 127.0.0.1:8000 (API docs at /docs), the 3D viewer on 127.0.0.1:8080.
 serve: $(STAMP)
 	$(BIN)/vsl-lab db upgrade
 	$(BIN)/vsl-lab serve
 
-test: $(STAMP)
+test: $(STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
+	npm --prefix frontend_static run lint
 	$(BIN)/python -m pytest -q -m "not slow"
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
-lint: $(STAMP)
+lint: $(STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
+	npm --prefix frontend_static run lint
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_sim.py

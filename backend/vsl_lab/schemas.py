@@ -61,7 +61,9 @@ def _run_model() -> type[BaseModel]:
         "created_at": (datetime, ...), "started_at": (datetime | None, ...),
         "finished_at": (datetime | None, ...), "error": (str | None, ...),
         "channels": (list[str], ...), "sample_rate_hz": (float, ...), "n_samples": (int, ...),
-        "gaps": (list[Any], ...), "tags": (list[str], ...), "note": (str | None, ...)}
+        "gaps": (list[Any], ...), "tags": (list[str], ...), "note": (str | None, ...),
+        "queue_item_id": (int | None, Field(None, description="the queue item that made it "
+                                                              "(in GET /runs/{id} and compare)"))}
     for p in registry.PARAMETERS:
         fields[p.name] = (_PARAM_TYPES[p.type] | None,
                           Field(description=f"{p.label}{_unit(p.unit)}"))

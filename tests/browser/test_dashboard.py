@@ -76,10 +76,10 @@ def test_submit_watch_and_inspect_a_motion_run(page, live_server):
         page.evaluate("Object.keys(window.vsl.plots)"))
     assert "t [s]" in page.inner_text("#run-plots")
 
-    page.goto(live_server.url + f"/#/compare/{run_id}")
+    page.goto(live_server.url + f"/#/compare?ids={run_id}")
     page.wait_for_function("window.vsl && window.vsl.ready === true")
-    psi = page.evaluate("Array.from(window.vsl.plots.psi.data[1])")
-    assert math.isclose(psi[1], run["tip_deflection_rms_mm"], rel_tol=1e-9)  # PDESO's mean
+    psi = page.evaluate("Array.from(window.vsl.plots['cmp-psi'].data[1])")
+    assert math.isclose(psi[0], run["tip_deflection_rms_mm"], rel_tol=1e-9)  # the one run
     assert page.locator("#compare-table td", has_text=str(run_id)).count() >= 1
     screenshot(page, "04-compare")
 

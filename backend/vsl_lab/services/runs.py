@@ -15,7 +15,7 @@ from sqlalchemy import ColumnElement, and_, func, literal, select, tuple_
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab import filters
-from vsl_lab.db.models import Run
+from vsl_lab.db.models import QueueItem, Run
 from vsl_lab.errors import Invalid, NotFound
 from vsl_lab.services import artifacts, audit
 
@@ -132,15 +132,41 @@ def get_run(session: Session, run_id: int) -> Run:
     return run
 
 
-def compare(session: Session, ids: list[int]) -> list[Run]:
-    if not 1 <= len(ids) <= 100 or any(not 1 <= i <= 2**62 for i in ids):
-        raise Invalid("give 1 to 100 run ids (each ≥ 1) to compare",
-                      [{"path": "ids", "message": "1 to 100 ids"}])
+COMPARE_MAX = 500
+"""Most runs one compare takes (ids or a filter's matches)."""
+
+
+def compare(session: Session, ids: list[int] | None = None, filter_text: str | None = None,
+            sort: str = "id") -> list[Run]:
+    """The runs to compare: exactly these ids (in their order), or every run a filter matches
+    (sorted by ``sort``); never more than :data:`COMPARE_MAX`."""
+    if (ids is None) == (filter_text is None):
+        raise Invalid("give either ids (e.g. ids=1,2,3) or a filter (e.g. filter=kind = 'impact')",
+                      [{"path": "ids", "message": "ids or filter, not both and not neither"}])
+    if filter_text is not None:
+        rows, count, _ = list_runs(session, filter_text, sort, COMPARE_MAX, None)
+        if count > COMPARE_MAX:
+            raise Invalid(f"the filter matches {count} runs; compare takes at most {COMPARE_MAX}: "
+                          "narrow the filter", [{"path": "filter", "message": "narrower filter"}])
+        return rows
+    assert ids is not None
+    if not 1 <= len(ids) <= COMPARE_MAX or any(not 1 <= i <= 2**62 for i in ids):
+        raise Invalid(f"give 1 to {COMPARE_MAX} run ids (each ≥ 1) to compare",
+                      [{"path": "ids", "message": f"1 to {COMPARE_MAX} ids"}])
     runs = {r.id: r for r in session.scalars(select(Run).where(Run.id.in_(ids)))}
     missing = [i for i in ids if i not in runs]
     if missing:
         raise NotFound(f"no runs with ids {missing}")
-    return [runs[i] for i in ids]
+    return [runs[i] for i in dict.fromkeys(ids)]
+
+
+def queue_items_of(session: Session, run_ids: list[int]) -> dict[int, int]:
+    """The queue item that produced each run (run id → item id), for the runs that have one."""
+    if not run_ids:
+        return {}
+    rows = session.execute(select(QueueItem.run_id, QueueItem.id)
+                           .where(QueueItem.run_id.in_(run_ids)))
+    return {int(r): int(i) for r, i in rows if r is not None}
 
 
 def annotate(factory: sessionmaker[Session], run_id: int, tags: list[str] | None,

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from fastapi import APIRouter, Query, Response
+from sqlalchemy.orm import Session
 
 from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.errors import Invalid
@@ -28,19 +29,32 @@ def list_runs(session: SessionDep, _: Viewer,
 
 @router.get("/compare", response_model=list[RunPublic])
 def compare(session: SessionDep, _: Viewer,
-            ids: str = Query(..., max_length=1000, description="comma-separated run ids")
-            ) -> list[RunPublic]:
-    try:
-        id_list = [int(x) for x in ids.split(",") if x.strip()]
-    except ValueError as exc:
-        raise Invalid("ids must be comma-separated integers, e.g. 1,2,3",
-                      [{"path": "ids", "message": "comma-separated integers"}]) from exc
-    return [RunPublic.model_validate(r) for r in runs.compare(session, id_list)]
+            ids: str | None = Query(None, max_length=10_000,
+                                    description="comma-separated run ids, e.g. 1,2,3"),
+            filter: str | None = Query(None, max_length=2000,
+                                       description="instead of ids: every run it matches "
+                                                   f"(at most {runs.COMPARE_MAX})"),
+            sort: str = Query("id", description="order of a filter's runs")) -> list[RunPublic]:
+    """The runs the user chose, each with its queue item: by ids, or by a filter."""
+    id_list = None
+    if ids is not None:
+        try:
+            id_list = [int(x) for x in ids.split(",") if x.strip()]
+        except ValueError as exc:
+            raise Invalid("ids must be comma-separated integers, e.g. 1,2,3",
+                          [{"path": "ids", "message": "comma-separated integers"}]) from exc
+    return _with_items(session, runs.compare(session, id_list, filter, sort))
+
+
+def _with_items(session: Session, rows: list[Any]) -> list[RunPublic]:
+    items = runs.queue_items_of(session, [r.id for r in rows])
+    return [RunPublic.model_validate(r).model_copy(update={"queue_item_id": items.get(r.id)})
+            for r in rows]
 
 
 @router.get("/{run_id}", response_model=RunPublic)
 def get_run(run_id: Id, session: SessionDep, _: Viewer) -> RunPublic:
-    return RunPublic.model_validate(runs.get_run(session, run_id))
+    return _with_items(session, [runs.get_run(session, run_id)])[0]
 
 
 @router.patch("/{run_id}", response_model=RunPublic)

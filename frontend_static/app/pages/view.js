@@ -2,13 +2,15 @@
    into it (the viewer shows runs and the live state only to a browser the API has authorised).
    A fresh ticket is fetched before the shown one expires, while the page is open. */
 
-const $ = (sel) => document.querySelector(sel);
+import { api, post } from "../api.js";
+import { $ } from "../dom.js";
+
 let renewal = null;
 
 async function newTicket() {
   clearTimeout(renewal);
   try {
-    const t = await window.vsl.api("/viewer/ticket", { method: "POST" });
+    const t = await post("/viewer/ticket");
     $("#view-ticket-code").textContent = t.ticket;
     $("#view-ticket-ttl").textContent = String(Math.round(t.expires_in_s));
     $("#view-ticket-state").textContent = "";
@@ -24,19 +26,19 @@ async function newTicket() {
 }
 
 export async function showView() {
-  const v = await window.vsl.api("/viewer");
+  const v = await api("/viewer");
   if (!v.enabled) { $("#view-note").textContent = "The 3D viewer is disabled on this server."; return; }
   $("#view-note").textContent = `viser at ${v.url} (display only; it cannot move the rig)`;
   if ($("#viewer").src !== v.url + "/") $("#viewer").src = v.url;
   await newTicket();
 }
 
-$("#view-ticket-new").addEventListener("click", newTicket);
-$("#view-ticket-copy").addEventListener("click", async () => {
-  try {
-    await navigator.clipboard.writeText($("#view-ticket-code").textContent);
-    $("#view-ticket-state").textContent = "copied";
-  } catch { $("#view-ticket-state").textContent = "select the ticket and copy it"; }
-});
-window.vsl.showView = showView;
-if (window.vsl.page === "view") showView();
+export function initView() {
+  $("#view-ticket-new").addEventListener("click", newTicket);
+  $("#view-ticket-copy").addEventListener("click", async () => {
+    try {
+      await navigator.clipboard.writeText($("#view-ticket-code").textContent);
+      $("#view-ticket-state").textContent = "copied";
+    } catch { $("#view-ticket-state").textContent = "select the ticket and copy it"; }
+  });
+}

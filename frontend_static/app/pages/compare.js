@@ -1,0 +1,82 @@
+/* Compare the runs the user chose: #/compare?ids=1,2,3 (from the runs table's checkboxes) or
+   #/compare?filter=… (every run it matches); the address can be shared. */
+
+import { api, reason } from "../api.js";
+import { $, fill, fmt, h } from "../dom.js";
+import { label, registry } from "../registry.js";
+import { MAX_OVERLAID, metricPlot, overlays } from "./compare_plots.js";
+
+function query(params) {
+  if (params.get("ids")) return { ids: params.get("ids") };
+  if (params.has("filter")) return { filter: params.get("filter") };
+  return null;
+}
+
+function runsTable(runs) {
+  const has = (f) => runs.some((r) => r[f.name] !== null && r[f.name] !== undefined);
+  const cols = [...registry.parameters, ...registry.metrics].filter(has);
+  return [h("tr", {}, h("th", {}, "run"), h("th", {}, "kind"), h("th", {}, "status"), cols.map((f) => h("th", {}, label(f.name)))),
+    runs.map((r) => h("tr", { dataset: { id: r.id } }, h("td", {}, h("a", { href: `#/run/${r.id}` }, String(r.id))), h("td", {}, r.kind),
+      h("td", {}, r.status), cols.map((f) => h("td", {}, typeof r[f.name] === "number" ? fmt(r[f.name]) : (r[f.name] ?? "–")))))];
+}
+
+function chooser(c, runs) {
+  const opt = (f) => h("option", { value: f.name }, label(f.name));
+  const ySel = h("select", { name: "y" }, registry.metrics.map(opt));
+  const xSel = h("select", { name: "x" }, registry.parameters.map(opt));
+  const bySel = h("select", { name: "by" }, h("option", { value: "" }, "no grouping"),
+    registry.parameters.filter((p) => p.type === "enum").map(opt));
+  const out = h("div", { class: "custom-plot" });
+  const draw = () => {
+    fill(out);
+    const ok = metricPlot(out, "cmp-custom", runs, { y: ySel.value, x: xSel.value, by: bySel.value ? [bySel.value] : [] });
+    if (!ok) out.append(h("p", { class: "hint" }, "None of these runs has both values."));
+  };
+  for (const s of [ySel, xSel, bySel]) s.addEventListener("change", draw);
+  c.append(h("h3", {}, "Your plot"), h("p", { class: "chooser" }, "plot ", ySel, " against ", xSel, " grouped by ", bySel), out);
+}
+
+export async function showCompare(params) {
+  window.vsl.ready = false;
+  window.vsl.plots = {};
+  const c = fill($("#compare-plots"));
+  fill($("#compare-table"));
+  const q = query(params);
+  $("#compare-filter").value = q && q.filter !== undefined ? q.filter : "";
+  if (!q) {
+    $("#compare-note").textContent = "Select runs in the Runs table and press Compare, or give a filter above.";
+    window.vsl.ready = true;
+    return;
+  }
+  let runs;
+  try { runs = await api(`/runs/compare?${new URLSearchParams(q)}`); } catch (e) {
+    $("#compare-note").textContent = `Nothing to compare: ${reason(e)}`;
+    window.vsl.ready = true;
+    return;
+  }
+  window.vsl.compared = runs;
+  const motions = runs.filter((r) => r.kind === "motion"), impacts = runs.filter((r) => r.kind === "impact");
+  $("#compare-note").textContent = `${runs.length} run${runs.length === 1 ? "" : "s"} (${motions.length} motion, ${impacts.length} impact) ` +
+    (q.ids ? `selected: ${runs.map((r) => r.id).join(", ")}` : `matching the filter ${q.filter || "(none: every run)"}`) +
+    (runs.length > MAX_OVERLAID ? `; the time series of the first ${MAX_OVERLAID} are overlaid` : "");
+  fill($("#compare-table"), runsTable(runs));
+  const series = h("div", { class: "compare-series" });
+  const metrics = h("div", { class: "compare-metrics" });
+  c.append(h("h3", {}, "Time series"), series, h("h3", {}, "Metrics against parameters"), metrics);
+  if (motions.length) metricPlot(metrics, "cmp-psi", motions, { y: "tip_deflection_rms_mm", x: "controller", title: "tip deflection RMS ψ per controller" });
+  if (impacts.length) {
+    const by = ["link_mode", "covering"];
+    metricPlot(metrics, "cmp-hic", impacts, { y: "hic15", x: "impact_speed_m_s", by, title: "HIC15 against impact speed, by link mode and covering" });
+    metricPlot(metrics, "cmp-peakforce", impacts, { y: "peak_force_n", x: "impact_speed_m_s", by, title: "peak contact force against impact speed, by link mode and covering" });
+  }
+  chooser(c, runs);
+  try { await overlays(series, runs); } catch (e) { series.append(h("p", { class: "error" }, `time series: ${reason(e)}`)); }
+  window.vsl.ready = true;
+}
+
+export function initCompare() {
+  $("#compare-form").addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    location.hash = `#/compare?filter=${encodeURIComponent($("#compare-filter").value)}`;
+  });
+}

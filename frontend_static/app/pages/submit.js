@@ -1,0 +1,105 @@
+/* New experiment: the motion and impact forms (prefilled with the paper's values, the planned
+   duration and the safe velocity limit before submitting), and the sweep form (a batch). */
+
+import { post } from "../api.js";
+import { $, $$, fill, h } from "../dom.js";
+
+/** The spec of a form: dotted names nest (gains.kp), degrees become radians. */
+export function readForm(form) {
+  const spec = { kind: form.dataset.kind };
+  for (const el of form.elements) {
+    if (!el.name) continue;
+    let value = el.type === "checkbox" ? el.checked : el.value;
+    if (el.type === "number") value = el.value === "" ? null : Number(el.value);
+    let name = el.name;
+    if (name === "target_angle_deg") { name = "target_angle_rad"; value = value === null ? null : (value * Math.PI) / 180; }
+    const parts = name.split(".");
+    let obj = spec;
+    while (parts.length > 1) { const p = parts.shift(); obj = obj[p] = obj[p] || {}; }
+    obj[parts[0]] = value;
+  }
+  return spec;
+}
+
+/** The API's (or the form's own) errors next to the fields they name. */
+export function showErrors(form, err) {
+  for (const el of $$(".field-error", form)) el.remove();
+  for (const el of $$(".invalid", form)) el.classList.remove("invalid");
+  $(".form-error", form).textContent = err ? err.message : "";
+  if (!err) return;
+  for (const e of err.errors || []) {
+    const path = e.path.replace(/^items\.\d+\./, "").replace("target_angle_rad", "target_angle_deg");
+    const input = $(`[name="${path}"]`, form);
+    if (!input) continue;
+    input.classList.add("invalid");
+    input.after(h("span", { class: "field-error" }, e.message));
+  }
+}
+
+async function previewMotion() {
+  const s = readForm($("#form-motion"));
+  try {
+    const p = await post("/plan", { target_angle_rad: s.target_angle_rad, v_max_rad_s: s.v_max_rad_s,
+      a_max_rad_s2: s.a_max_rad_s2, j_max_rad_s3: s.j_max_rad_s3 });
+    $("#motion-preview").textContent = `planned duration ${p.duration_s.toFixed(3)} s (profile ${p.profile}); ` +
+      `safe velocity limit ${p.velocity_limit_rad_s.toFixed(3)} rad/s` +
+      (p.within_limit ? "" : " — VC exceeds it: the server will refuse this");
+  } catch (e) { $("#motion-preview").textContent = e.message; }
+}
+
+const decimals = (x) => { const s = String(x); return s.includes(".") ? s.split(".")[1].length : 0; };
+
+/** The sweep's values, rounded to the precision of its ends (0.1→0.5 in 5 gives 0.3, not
+    0.30000000000000004); a field error for an empty field or fewer than one step. */
+export function sweepValues(sw) {
+  const errors = [];
+  for (const k of ["from", "to", "steps"]) if (sw[k] === null || Number.isNaN(sw[k])) errors.push({ path: k, message: "give a number" });
+  if (!sw.field) errors.push({ path: "field", message: "name the spec field to sweep, e.g. impact_speed_m_s" });
+  if (!errors.length && (!Number.isInteger(sw.steps) || sw.steps < 1)) errors.push({ path: "steps", message: `steps must be a whole number ≥ 1, got ${sw.steps}` });
+  if (!errors.length && sw.steps > 1 && sw.from === sw.to) errors.push({ path: "to", message: "to equals from: give two different ends, or 1 step" });
+  if (errors.length) return { errors };
+  const n = sw.steps;
+  const ends = Math.max(decimals(sw.from), decimals(sw.to));
+  const digits = Math.min(12, ends + Math.ceil(Math.log10(Math.max(1, n - 1))) + 1);
+  const values = [];
+  for (let i = 0; i < n; i++) {
+    const v = n === 1 ? sw.from : sw.from + ((sw.to - sw.from) * i) / (n - 1);
+    values.push(Number(v.toFixed(digits)));
+  }
+  return { values };
+}
+
+async function submit(form) {
+  let items;
+  if (form.dataset.kind === "sweep") {
+    const sw = readForm(form);
+    const { values, errors } = sweepValues(sw);
+    if (errors) throw Object.assign(new Error("fix the sweep's fields"), { errors });
+    const base = readForm($(`#form-${sw.base}`));
+    items = (await post("/queue/batch", { items: values.map((v) => ({ ...base, [sw.field]: v })) })).items;
+  } else {
+    items = [await post("/queue/items", readForm(form))];
+  }
+  showErrors(form, null);
+  fill($("#submitted"), "queued item(s) ",
+    items.map((it, i) => [i ? ", " : "", h("a", { href: `#/queue?item=${it.id}` }, String(it.id))]),
+    window.vsl.queuePaused ? " — the queue is paused: they wait until an operator resumes it" : "");
+}
+
+export function initSubmit() {
+  for (const tab of $$(".tab")) {
+    tab.addEventListener("click", () => {
+      for (const t of $$(".tab")) t.classList.toggle("active", t === tab);
+      for (const f of $$("form.spec")) f.hidden = f.dataset.kind !== tab.dataset.form;
+    });
+  }
+  $("#form-motion").addEventListener("input", previewMotion);
+  for (const form of $$("form.spec")) {
+    form.addEventListener("submit", async (ev) => {
+      ev.preventDefault();
+      try { await submit(form); } catch (e) { showErrors(form, e); }
+    });
+  }
+}
+
+export function showSubmit() { previewMotion(); }
