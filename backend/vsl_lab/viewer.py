@@ -78,6 +78,7 @@ class Viewer:
         self._lock = threading.Lock()
         self._clients: dict[int, ClientView] = {}
         self._pending: tuple[dict[str, Any], float] | None = None
+        self._ended: set[int] = set()
         self._stop = threading.Event()
         self.frames_sent = 0
         self.auto_replays = 0
@@ -101,7 +102,7 @@ class Viewer:
             return list(self._clients.values())
 
     def authorised(self) -> list[ClientView]:
-        return [v for v in self.clients() if v.principal is not None]
+        return [v for v in self.clients() if v.principal is not None and v.scene is not None]
 
     def draw(self, scene: ArmScene, v: dict[str, float], label: str) -> None:
         scene.update(v.get("q1_rad", 0.0), v.get("q2_rad", 0.0),
@@ -185,6 +186,8 @@ class Viewer:
             if (event.type == "item" and data.get("run_id") is not None
                     and data.get("state") in ("completed", "aborted")):
                 ended.append(int(data["run_id"]))
+        with self._lock:  # a live block of an ended run, drawn late, must not hide its replay
+            self._ended = (self._ended | set(ended)) if len(self._ended) < 1000 else set(ended)
         return ended
 
     def replay_ended(self, run_id: int) -> int:
@@ -208,8 +211,7 @@ class Viewer:
             replay_i = self._copy(replay)
             replay_i.set_speed(speed)
             replay_i.play(True)
-            view.open_replay(replay_i, note)
-            view.follow.value = True  # keep following: the next run takes over the view
+            view.open_replay(replay_i, note, follow=True)  # the next live run takes over
         self.auto_replays += 1
         return len(views)
 
@@ -226,7 +228,7 @@ class Viewer:
                 deadline = time.monotonic()  # fell behind: skip, do not burst
             with self._lock:
                 live = self._live
-                if live is None or live["drawn"]:
+                if live is None or live["drawn"] or live["run_id"] in self._ended:
                     live = None
                 else:
                     live["drawn"] = True

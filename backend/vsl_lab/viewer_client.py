@@ -117,7 +117,7 @@ class ClientView:
     def _build_controls(self) -> None:
         assert self.principal is not None
         gui = self.client.gui
-        self.scene = ArmScene(self.client, self.viewer.params)
+        scene = ArmScene(self.client, self.viewer.params)
         folder = gui.add_folder("Replay")
         with folder:
             self.run_id = gui.add_number("run id", initial_value=0, min=0, step=1)
@@ -132,7 +132,7 @@ class ClientView:
             self.clock = gui.add_markdown("No run loaded.")
         self.follow = gui.add_checkbox("follow live", initial_value=True)
         self.exag = gui.add_slider("deflection × ", min=1.0, max=200.0, step=1.0,
-                                   initial_value=self.scene.exaggeration)
+                                   initial_value=scene.exaggeration)
         self.status = gui.add_markdown(f"Signed in as {self.principal.name} "
                                        f"({self.principal.role}). Live: waiting for a run")
         self.legend = gui.add_markdown(f"{FAST_RUN_NOTE}\n\nThe link's deflection is drawn "
@@ -145,6 +145,7 @@ class ClientView:
         self.speed.on_update(self._speed_typed)
         self.presets.on_click(lambda e: self.set_speed(SPEED_PRESETS[str(e.target.value)]))
         self.exag.on_update(lambda _: self._set_exaggeration(float(self.exag.value)))
+        self.scene = scene  # last: a scene means the controls are all there
         self._frame()
 
     def _frame(self) -> None:
@@ -170,6 +171,8 @@ class ClientView:
         with self.lock:
             if self.scene is None or not self.follow.value:
                 return
+            if self.replay is not None and self.replay.run_id == live["run_id"]:
+                return  # that run has ended and is replayed here already
             values = dict(zip(live["channels"], (float(x) for x in live["row"]), strict=False))
             if live["run_id"] != self.live_run_id:
                 self.live_run_id, self.live_frames = live["run_id"], 0
@@ -203,7 +206,8 @@ class ClientView:
         return self.open_replay(Replay(loaded[0], loaded[1], loaded[2],
                                        float(loaded[0]["sample_rate_hz"] or 1.0)))
 
-    def open_replay(self, replay: Replay, note: str = "") -> bool:
+    def open_replay(self, replay: Replay, note: str = "", follow: bool = False) -> bool:
+        """Show ``replay``; ``follow``: keep following live (the next live run takes over)."""
         with self.lock:
             if self.principal is None or self.scene is None:
                 return False
@@ -211,7 +215,7 @@ class ClientView:
                 self.sign_out("your token was revoked; sign in again")
                 return False
             self.replay = replay
-            self.follow.value = False  # a loaded run stays on screen during a live run
+            self.follow.value = follow  # by default a loaded run stays on during a live run
             self.run_id.value = replay.run_id
             rate = replay.sample_rate_hz
             self.slider.min, self.slider.max = replay.t_first_s, replay.t_last_s

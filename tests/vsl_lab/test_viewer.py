@@ -256,9 +256,8 @@ def test_a_ticket_admits_one_client_to_runs_and_the_live_state_once(srv, runs):
     assert "Signed in as viewer-" in ws.texts()
     ws.set("run id", runs["impact"])
     ws.click("Load run")
-    plots = eventually(lambda: [m for m in ws.received() if m["type"] == "GuiUplotMessage"],
-                       what="the run's plots")
-    assert any("HIC15" in str(m["props"].get("title")) for m in plots)
+    eventually(lambda: any("HIC15" in str(m["props"].get("title")) for m in ws.received()
+                           if m["type"] == "GuiUplotMessage"), what="the run's HIC15 plot")
     ws.set("follow live", True)
     mark = ws.mark()
     live = LiveRun(srv)
