@@ -34,6 +34,10 @@ function chooser(c, runs) {
   };
   for (const s of [ySel, xSel, bySel]) s.addEventListener("change", draw);
   c.append(h("h3", {}, "Your plot"), h("p", { class: "chooser" }, "plot ", ySel, " against ", xSel, " grouped by ", bySel), out);
+  const has = (name) => runs.some((r) => r[name] !== null && r[name] !== undefined);
+  ySel.value = (registry.metrics.find((m) => has(m.name)) || registry.metrics[0]).name;
+  xSel.value = (registry.parameters.find((p) => p.type !== "enum" && has(p.name)) || registry.parameters[0]).name;
+  draw();
 }
 
 export async function showCompare(params) {

@@ -16,17 +16,8 @@ export function specSummary(spec) {
     .join(" · ");
 }
 
-/** Queue `spec` again (the item's own when null): POST …/resubmit, or as a new item on a server
-    without that route. */
-async function resubmit(it, spec) {
-  try {
-    return await api(`/queue/items/${it.id}/resubmit`, { method: "POST", ...(spec ? { json: spec } : {}) });
-  } catch (e) {
-    const noRoute = e.status === 405 || (e.status === 404 && /^not found$/i.test(e.message));
-    if (!noRoute) throw e;
-    return post("/queue/items", spec || it.spec);
-  }
-}
+/** Queue the item's spec again, or `spec` (an edited one) instead. */
+const resubmit = (it, spec) => post(`/queue/items/${it.id}/resubmit`, spec || undefined);
 
 function editor(it) {
   const text = h("textarea", { class: "spec-json", rows: 14, cols: 70, spellcheck: "false" }, JSON.stringify(it.spec, null, 2));

@@ -50,6 +50,7 @@ export async function showRun(id) {
   $("#run-actions").hidden = false;
   $("#run-csv").onclick = () => downloadCsv(id);
   fill($("#run-3d"), linkButton(run));
+  $("#run-viewer").hidden = true;
   if (!s.t_s.length) fill(c, h("p", {}, "This run has no stored samples."));
   else if (run.kind === "motion") motionPlots(c, run, s);
   else impactPlots(c, run, s);

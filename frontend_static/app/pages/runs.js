@@ -61,6 +61,18 @@ export async function loadRuns(reset = true) {
   fill($("#runs-table thead"), h("tr", {}, [...fixed, ...cols].map(header)));
   fill($("#runs-table tbody"), page.items.map((r) => row(r, cols)));
   showSelection();
+  const item = cols.find((c) => c.name === "queue_item");
+  if (item && page.items.length) await fillItems(page.items, item);
+}
+
+/** The queue item column: a list of runs does not carry it, compare does (one query). */
+async function fillItems(rows, col) {
+  let withItems;
+  try { withItems = await api(`/runs/compare?ids=${rows.map((r) => r.id).join(",")}`); } catch { return; }
+  for (const r of withItems) {
+    const td = $(`#runs-table tr[data-id="${r.id}"] td.queue_item`);
+    if (td) fill(td, col.cell(r));
+  }
 }
 
 function chooser() {
@@ -93,7 +105,10 @@ export function initRuns() {
     location.hash = `#/compare?filter=${encodeURIComponent($("#runs-filter").value)}`;
   });
   $("#runs-clear-selection").addEventListener("click", () => { state.selected.clear(); loadRuns(false); });
-  on("item", (d) => { if (d.state !== "queued" && d.state !== "running" && !$("#page-runs").hidden && state.page === 0) loadRuns(false); });
+  on("item", (d) => {
+    const editing = document.activeElement && document.activeElement.closest("#runs-table");
+    if (!["queued", "running"].includes(d.state) && !$("#page-runs").hidden && state.page === 0 && !editing) loadRuns(false);
+  });
 }
 
 export function showRuns() {

@@ -28,7 +28,7 @@ export function showErrors(form, err) {
   $(".form-error", form).textContent = err ? err.message : "";
   if (!err) return;
   for (const e of err.errors || []) {
-    const path = e.path.replace(/^items\.\d+\./, "").replace("target_angle_rad", "target_angle_deg");
+    const path = e.path.replace(/^(items\.\d+|base)\./, "").replace("target_angle_rad", "target_angle_deg");
     const input = $(`[name="${path}"]`, form);
     if (!input) continue;
     input.classList.add("invalid");
@@ -47,36 +47,29 @@ async function previewMotion() {
   } catch (e) { $("#motion-preview").textContent = e.message; }
 }
 
-const decimals = (x) => { const s = String(x); return s.includes(".") ? s.split(".")[1].length : 0; };
+/** The sweep as the server expands it (POST /sweeps/expand): values and validated specs. */
+function expandSweep(form) {
+  const sw = readForm(form);
+  return post("/sweeps/expand", { base: readForm($(`#form-${sw.base}`)), field: sw.field, start: sw.start,
+    stop: sw.stop, step: sw.step });
+}
 
-/** The sweep's values, rounded to the precision of its ends (0.1→0.5 in 5 gives 0.3, not
-    0.30000000000000004); a field error for an empty field or fewer than one step. */
-export function sweepValues(sw) {
-  const errors = [];
-  for (const k of ["from", "to", "steps"]) if (sw[k] === null || Number.isNaN(sw[k])) errors.push({ path: k, message: "give a number" });
-  if (!sw.field) errors.push({ path: "field", message: "name the spec field to sweep, e.g. impact_speed_m_s" });
-  if (!errors.length && (!Number.isInteger(sw.steps) || sw.steps < 1)) errors.push({ path: "steps", message: `steps must be a whole number ≥ 1, got ${sw.steps}` });
-  if (!errors.length && sw.steps > 1 && sw.from === sw.to) errors.push({ path: "to", message: "to equals from: give two different ends, or 1 step" });
-  if (errors.length) return { errors };
-  const n = sw.steps;
-  const ends = Math.max(decimals(sw.from), decimals(sw.to));
-  const digits = Math.min(12, ends + Math.ceil(Math.log10(Math.max(1, n - 1))) + 1);
-  const values = [];
-  for (let i = 0; i < n; i++) {
-    const v = n === 1 ? sw.from : sw.from + ((sw.to - sw.from) * i) / (n - 1);
-    values.push(Number(v.toFixed(digits)));
+async function previewSweep() {
+  const form = $("#form-sweep");
+  try {
+    const x = await expandSweep(form);
+    showErrors(form, null);
+    $("#sweep-preview").textContent = `${x.count} item${x.count === 1 ? "" : "s"}: ${x.field} = ${x.values.join(", ")}`;
+  } catch (e) {
+    $("#sweep-preview").textContent = "";
+    showErrors(form, e);
   }
-  return { values };
 }
 
 async function submit(form) {
   let items;
   if (form.dataset.kind === "sweep") {
-    const sw = readForm(form);
-    const { values, errors } = sweepValues(sw);
-    if (errors) throw Object.assign(new Error("fix the sweep's fields"), { errors });
-    const base = readForm($(`#form-${sw.base}`));
-    items = (await post("/queue/batch", { items: values.map((v) => ({ ...base, [sw.field]: v })) })).items;
+    items = (await post("/queue/batch", { items: (await expandSweep(form)).items })).items;
   } else {
     items = [await post("/queue/items", readForm(form))];
   }
@@ -94,6 +87,7 @@ export function initSubmit() {
     });
   }
   $("#form-motion").addEventListener("input", previewMotion);
+  $("#form-sweep").addEventListener("change", previewSweep);
   for (const form of $$("form.spec")) {
     form.addEventListener("submit", async (ev) => {
       ev.preventDefault();
