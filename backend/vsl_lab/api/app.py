@@ -11,7 +11,8 @@ from pathlib import Path
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -107,7 +108,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
             the_lab.stop()
 
     app = FastAPI(title="VSL Lab", version=vsl_lab.__version__, lifespan=lifespan,
-                  docs_url="/docs", openapi_url=f"{API}/openapi.json",
+                  docs_url=None, redoc_url=None, openapi_url=f"{API}/openapi.json",
                   description="Experiments on a variable-stiffness-link arm: queue, runs, rig.")
     if lab is not None:  # available before the lifespan runs (e.g. to ASGI test clients)
         app.state.lab = lab
@@ -154,6 +155,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
     for module in (queue, runs, rig, events, tokens, plan, viewer, audit, registry,
                    sweeps):
         app.include_router(module.router, prefix=API, responses=ERRORS)
+    _offline_docs(app)
     uplot = STATIC / "node_modules" / "uplot" / "dist"
     if uplot.exists():
         app.mount("/vendor/uplot", StaticFiles(directory=uplot), name="uplot")
@@ -164,6 +166,31 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
         def index() -> FileResponse:
             return FileResponse(STATIC / "index.html")
     return app
+
+
+SWAGGER_UI = STATIC / "node_modules" / "swagger-ui-dist"
+"""Swagger UI's files, from npm (``frontend_static/package.json``), served at /vendor/swagger-ui."""
+
+
+def _offline_docs(app: FastAPI) -> None:
+    """``/docs``: Swagger UI from this server's own files, never from a CDN."""
+    if SWAGGER_UI.is_dir():
+        app.mount("/vendor/swagger-ui", StaticFiles(directory=SWAGGER_UI), name="swagger-ui")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        if not (SWAGGER_UI / "swagger-ui-bundle.js").is_file():
+            return HTMLResponse(status_code=503, content=(
+                "<!DOCTYPE html><title>VSL Lab API docs</title><p>Swagger UI's files are not "
+                "installed: run <code>npm ci --prefix frontend_static</code> (<code>make "
+                f"serve</code> does). The OpenAPI document is at <a href='{API}/openapi.json'>"
+                f"{API}/openapi.json</a>.</p>"))
+        return get_swagger_ui_html(
+            openapi_url=f"{API}/openapi.json", title="VSL Lab API",
+            swagger_js_url="/vendor/swagger-ui/swagger-ui-bundle.js",
+            swagger_css_url="/vendor/swagger-ui/swagger-ui.css",
+            swagger_favicon_url="/vendor/swagger-ui/favicon-32x32.png",
+            swagger_ui_parameters={"validatorUrl": None, "persistAuthorization": True})
 
 
 def create_api_app() -> FastAPI:
