@@ -11,8 +11,10 @@ metrics, so the same samples bit for bit). Where the store is reachable from the
 ``local-dask`` cluster, or any non-local URL such as ``s3://``) the task writes each run's
 sealed Parquet file itself and returns only its metrics; otherwise the samples travel back and
 the server writes them. An item paced in real time, or any item of a bridged rig, still runs
-on the worker's rig, one at a time. ``abort`` cancels every item on the cluster (each ends
-``aborted``, without samples)."""
+on the worker's rig, one at a time. The worker's public surface (``Worker.claim``,
+``execute``, ``finish_many``) does the claiming and recording; an aborted item (each claim has
+its own flag) ends ``aborted`` at once, without samples: its task is cancelled when all of its
+items are aborted, else what the task returns for it is dropped."""
 
 from __future__ import annotations
 
@@ -25,18 +27,18 @@ import numpy as np
 from pydantic import TypeAdapter
 
 from vsl.params import RigParams
-from vsl_lab.db.models import QueueItem, Run
 from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import RigLimits, RunOutcome, RunSink
 from vsl_lab.rig.simulated import SimulatedRig
 from vsl_lab.services import artifacts
 from vsl_lab.services.validation import RunBounds, check_spec, speed_limit_for
+from vsl_lab.services.worker import Series
 from vsl_lab.specs import ExperimentSpec
 
 if TYPE_CHECKING:
     from distributed import Client, Future, LocalCluster
 
-    from vsl_lab.services.worker import Worker
+    from vsl_lab.services.worker import Claim, Worker
     from vsl_lab.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -129,13 +131,6 @@ def simulate_items(context: RigContext, items: list[tuple[dict[str, Any], str, i
     return [simulate_item(context, *item) for item in items]
 
 
-@dataclass
-class _InFlight:
-    item_id: int
-    run_id: int
-    kind: str
-
-
 class DaskCompute:
     """A Dask client (and, for ``local-dask``, its cluster) that runs simulated items."""
 
@@ -150,7 +145,9 @@ class DaskCompute:
             self.client: Client = Client(self.cluster)
         else:
             self.client = Client(address)
-        self._inflight: dict[Future, list[_InFlight]] = {}
+        self._inflight: dict[Future, list[Claim]] = {}
+        self._ended: set[int] = set()
+        """Items on the cluster already ended (aborted) whose task has not come back."""
         self.completed = 0
         """Items handed to the cluster that have ended (whatever their outcome)."""
         self._threads, self._threads_at = 1, -float("inf")
@@ -176,12 +173,13 @@ class DaskCompute:
     @property
     def in_flight(self) -> list[int]:
         """The ids of the items on the cluster now."""
-        return [it.item_id for items in self._inflight.values() for it in items]
+        return [c.item_id for claims in self._inflight.values() for c in claims]
 
     def shutdown(self, worker: Worker) -> None:
         """End what is still on the cluster (``aborted``), then close the client and cluster."""
         if self._inflight:
-            self._cancel_all(worker, "aborted: the server shut down")
+            self._end_aborted(worker, [f for f in self._inflight],
+                              "aborted: the server shut down")
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
@@ -197,45 +195,71 @@ class DaskCompute:
             return self._step(worker)
         except Exception:  # the cluster or the database failed: log, and let the loop go on
             log.exception("the Dask compute step failed")
-            worker._stop.wait(0.5)
+            time.sleep(0.5)
             return bool(self._inflight)
 
     def _step(self, worker: Worker) -> bool:
-        stopping = worker._stop.is_set()
-        if self._inflight and (worker._abort.is_set() or stopping):
-            reason = ("aborted: the server shut down" if stopping
-                      else worker._abort_reason or "aborted")
-            self._cancel_all(worker, reason)
-            return True
+        if self._inflight:
+            self._obey_aborts(worker)
         done = [f for f in self._inflight if f.done()]
         if done:
             self._store_all(worker, done)
         submitted = 0
         room = self.capacity - len(self.in_flight)
-        while not stopping and submitted < room and not worker._abort.is_set():
-            claimed: list[tuple[_InFlight, dict[str, Any]]] = []
-            while len(claimed) < min(ITEMS_PER_TASK, room - submitted):
-                item_id = worker._claim()
-                if item_id is None:  # empty, paused, held, or taken by another worker
-                    break
-                item, spec = self._load(worker, item_id)
-                if spec.get("realtime", False):  # paced in real time: the rig's own
-                    self._submit(worker, claimed)
-                    worker._execute(item_id)
-                    return True
-                claimed.append((item, spec))
+        while not worker.stopping and submitted < room:
+            claimed = worker.claim(min(ITEMS_PER_TASK, room - submitted))
+            if any(c.spec.get("realtime", False) for c in claimed):
+                self._run_in_order(worker, claimed)  # paced ones on the rig, in queue order
+                return True
             self._submit(worker, claimed)
             submitted += len(claimed)
             if len(claimed) < ITEMS_PER_TASK:
                 break
-        worker.current_item_id = self.in_flight[-1] if self._inflight else None
         if self._inflight:
             if not submitted and not done:
                 self._wait()
         elif not submitted:  # idle: wait as the worker's loop would
-            worker._wake.wait(0.25)
-            worker._wake.clear()
+            worker.idle()
         return True
+
+    def _run_in_order(self, worker: Worker, claimed: list[Claim]) -> None:
+        """Items paced in real time run on the worker's rig (one at a time, as any rig
+        runs them); the others go to the cluster, those after a paced one once it ended."""
+        pending: list[Claim] = []
+        for claim in claimed:
+            if claim.spec.get("realtime", False):
+                self._submit(worker, pending)
+                pending = []
+                worker.execute(claim)
+            else:
+                pending.append(claim)
+        self._submit(worker, pending)
+
+    def _obey_aborts(self, worker: Worker) -> None:
+        """End the aborted claims on the cluster at once (``aborted``, without samples):
+        a task whose items are all aborted is cancelled, and what a task still returns for
+        an aborted item is dropped (``_store_all``)."""
+        aborted = [f for f, claims in self._inflight.items()
+                   if any(c.aborted for c in claims)]
+        if aborted:
+            self._end_aborted(worker, aborted, None)
+
+    def _end_aborted(self, worker: Worker, futures: list[Future], reason: str | None) -> None:
+        for future in futures:
+            claims = self._inflight[future]
+            if reason is not None:
+                for c in claims:
+                    c.abort(reason)
+            for c in claims:
+                if c.aborted and c.item_id not in self._ended:
+                    self._ended.add(c.item_id)
+                    self._end(worker, c, RunOutcome("aborted", {}, c.abort_reason or "aborted"))
+            if all(c.aborted for c in claims):
+                future.cancel()
+                del self._inflight[future]
+                self._ended.difference_update(c.item_id for c in claims)
+                for c in claims:
+                    self._drop_series(worker, c)
 
     def _wait(self) -> None:
         """Until one item on the cluster is done, or 0.1 s."""
@@ -246,14 +270,7 @@ class DaskCompute:
         except TimeoutError:
             pass
 
-    @staticmethod
-    def _load(worker: Worker, item_id: int) -> tuple[_InFlight, dict[str, Any]]:
-        with worker.factory() as session:
-            item = session.get(QueueItem, item_id)
-            assert item is not None and item.run_id is not None
-            return _InFlight(item_id, item.run_id, item.kind), dict(item.spec)
-
-    def _submit(self, worker: Worker, claimed: list[tuple[_InFlight, dict[str, Any]]]) -> None:
+    def _submit(self, worker: Worker, claimed: list[Claim]) -> None:
         """Hand claimed items to the cluster as one task."""
         if not claimed:
             return
@@ -265,15 +282,15 @@ class DaskCompute:
                              store.url if shared else None)
         try:
             future = self.client.submit(simulate_items, context,
-                                        [(spec, it.kind, it.run_id) for it, spec in claimed],
+                                        [(c.spec, c.kind, c.run_id) for c in claimed],
                                         pure=False)
         except Exception as exc:  # claimed, so they must end: failed, with the reason
             log.exception("the cluster did not take a task")
-            for it, _ in claimed:
-                self._end(worker, it, RunOutcome(
+            for c in claimed:
+                self._end(worker, c, RunOutcome(
                     "failed", {}, f"the Dask cluster did not take it: {type(exc).__name__}: {exc}"))
             return
-        self._inflight[future] = [it for it, _ in claimed]
+        self._inflight[future] = list(claimed)
 
     def _store_all(self, worker: Worker, done: list[Future]) -> None:
         """Store the results of finished tasks (fetched together) and end their items."""
@@ -284,7 +301,7 @@ class DaskCompute:
             gathered = []
         by_key = dict(zip([f.key for f in done if f.status == "finished"], gathered,
                           strict=False))
-        for future, items in zip(done, batches, strict=True):
+        for future, claims in zip(done, batches, strict=True):
             results = by_key.get(future.key)
             if results is None:
                 try:
@@ -292,47 +309,49 @@ class DaskCompute:
                     exc: BaseException = RuntimeError("the cluster returned no result")
                 except BaseException as error:
                     exc = error
-                for item in items:
-                    self._end(worker, item, RunOutcome("failed", {},
-                                                       f"{type(exc).__name__}: {exc}"))
-                continue
-            for item, result in zip(items, results, strict=True):
-                self._store(worker, item, result)
+                results = [ItemResult(RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}"),
+                                      (), 0.0, 0, None)] * len(claims)
+            ended = [(c, r) for c, r in zip(claims, results, strict=True)
+                     if c.item_id not in self._ended]
+            for c in claims:
+                if c.item_id in self._ended:  # aborted while it ran: its result is dropped
+                    self._ended.discard(c.item_id)
+                    self._drop_series(worker, c)
+            if ended:
+                self._store(worker, ended)
 
-    def _store(self, worker: Worker, item: _InFlight, result: ItemResult) -> None:
-        outcome = result.outcome
+    def _store(self, worker: Worker, results: list[tuple[Claim, ItemResult]]) -> None:
+        """Store each result's samples (if they came back) and end the items: one
+        transaction for the records of the whole task."""
+        outcomes: list[tuple[Claim, RunOutcome, ItemResult | None]] = []
+        store = artifacts.store_of(worker.factory)
+        for claim, result in results:
+            outcome = result.outcome
+            kept: ItemResult | None = result
+            if result.n_samples == 0 and not result.channels:  # refused at start, or failed
+                kept = None
+            elif result.samples is not None and claim.run_id is not None:
+                try:
+                    store.write_run(claim.kind, claim.run_id, result.channels, result.samples)
+                except Exception as exc:
+                    log.exception("run %s: storing its samples failed", claim.run_id)
+                    outcome, kept = RunOutcome("failed", outcome.metrics,
+                                               f"storing samples failed: {exc}"), None
+            outcomes.append((claim, outcome, kept))
+        worker.finish_many([(c, o, None if r is None else Series(
+            tuple(r.channels), r.sample_rate_hz, r.n_samples)) for c, o, r in outcomes])
+        self.completed += len(outcomes)
+
+    def _drop_series(self, worker: Worker, claim: Claim) -> None:
+        """Remove what a dropped task may have stored for an aborted item."""
+        if claim.run_id is None or not claim.spec.get("store_series", True):
+            return
         try:
-            if result.n_samples == 0 and not result.channels:  # refused at start
-                self._end(worker, item, outcome)
-                return
-            if result.samples is not None:
-                artifacts.store_of(worker.factory).write_run(item.kind, item.run_id,
-                                                             result.channels, result.samples)
-            with worker.factory.begin() as session:
-                run = session.get(Run, item.run_id)
-                assert run is not None
-                run.channels, run.sample_rate_hz = list(result.channels), result.sample_rate_hz
-                run.n_samples = result.n_samples
-        except Exception as exc:
-            log.exception("run %s: storing its result failed", item.run_id)
-            outcome = RunOutcome("failed", outcome.metrics, f"storing samples failed: {exc}")
-        self._end(worker, item, outcome)
+            artifacts.store_of(worker.factory).delete_run(claim.kind, claim.run_id)
+        except Exception:  # the sweep (artifacts.sweep_orphans) removes it later
+            log.exception("run %s: could not remove the series of an aborted item",
+                          claim.run_id)
 
-    def _cancel_all(self, worker: Worker, reason: str) -> None:
-        self.client.cancel(list(self._inflight))
-        for items in self._inflight.values():
-            for item in items:
-                self._end(worker, item, RunOutcome("aborted", {}, reason))
-        self._inflight.clear()
-        worker.current_item_id = None
-
-    def _end(self, worker: Worker, item: _InFlight, outcome: RunOutcome) -> None:
+    def _end(self, worker: Worker, claim: Claim, outcome: RunOutcome) -> None:
         self.completed += 1
-        for attempt in range(5):  # the final status must land, or recovery marks it
-            try:
-                worker._finish(item.item_id, item.run_id, outcome)
-                return
-            except Exception as exc:
-                log.exception("run %s: storing its end failed (attempt %d)", item.run_id,
-                              attempt + 1)
-                outcome = RunOutcome("failed", {}, f"storing the run failed: {exc}")
+        worker.finish(claim, outcome)

@@ -1,8 +1,12 @@
 """The persistent FIFO queue: submit, cancel, move, pause, clear; each change one transaction.
 
-Queued items hold the positions 1..N without gaps or repeats, also under concurrent calls:
-every change is a write transaction (``factory.begin()``), which on SQLite holds the write
-lock from its start (``db.engine.make_sessionmaker``) and elsewhere locks the queue table.
+Queued items hold consecutive positions k+1..k+N without gaps or repeats, also under concurrent
+calls: every change is a write transaction (``factory.begin()``), which on SQLite holds the
+write lock from its start (``db.engine.make_sessionmaker``) and elsewhere locks the queue table.
+A claim takes the head and touches only its row (k grows by one), so claiming costs the same
+whatever the queue's length; a cancel or a move renumbers the queue 1..N (k = 0). What the API
+shows as an item's position is its place in the queue, 1 = next: the stored position − k
+(:func:`offset`, :func:`place`). Positions are NULL exactly when an item is not queued.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import uuid
 from typing import Any
 
+from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -20,19 +25,38 @@ from vsl_lab.rig.base import RigLimits
 from vsl_lab.services import audit
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.validation import RunBounds, check_specs
-from vsl_lab.specs import ImpactSpec, MotionSpec
+from vsl_lab.specs import ExperimentSpec, ImpactSpec, MotionSpec
 
 PAUSED_KEY = "queue_paused"
+SPEC_ADAPTER: TypeAdapter[MotionSpec | ImpactSpec] = TypeAdapter(ExperimentSpec)
 
 
-def item_event(item: QueueItem) -> dict[str, Any]:
-    return {"item_id": item.id, "state": item.state, "position": item.position,
-            "run_id": item.run_id, "kind": item.kind, "error": item.error}
+def item_event(item: QueueItem, offset: int = 0) -> dict[str, Any]:
+    """The ``item`` event of an item (``offset``: the queue's, see :func:`offset`)."""
+    return {"item_id": item.id, "state": item.state, "position": place(item, offset),
+            "run_id": item.run_id, "kind": item.kind, "error": item.error,
+            "progress": item.progress}
+
+
+def offset(session: Session) -> int:
+    """k: the stored position of the queue's head, less one (0 when the queue is empty)."""
+    head = session.scalar(select(func.min(QueueItem.position))
+                          .where(QueueItem.position.is_not(None),
+                                 QueueItem.state == "queued"))
+    return int(head) - 1 if head is not None else 0
+
+
+def place(item: QueueItem, offset: int) -> int | None:
+    """The item's place in the queue (1 = next), None when it is not queued."""
+    if item.state != "queued" or item.position is None:
+        return None
+    return item.position - offset
 
 
 def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec | ImpactSpec],
            actor: str, limits: RigLimits, hic_max: float, batch: bool = False,
-           bounds: RunBounds | None = None) -> list[QueueItem]:
+           bounds: RunBounds | None = None, audit_action: str = "submit",
+           audit_extra: dict[str, Any] | None = None) -> list[QueueItem]:
     """Validate every spec, then append them all in one transaction (all or nothing)."""
     check_specs(specs, limits, hic_max, batch, bounds)
     batch_id = str(uuid.uuid4()) if batch else None
@@ -45,13 +69,38 @@ def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec
                            submitted_by=actor) for i, spec in enumerate(specs)]
         session.add_all(items)
         session.flush()
+        k = offset(session)
         ids = [it.id for it in items]
         target = (",".join(map(str, ids)) if len(ids) <= 3 or ids != list(
             range(ids[0], ids[-1] + 1)) else f"{ids[0]}-{ids[-1]}")
-        audit.record(session, actor, "submit", target, batch_id=batch_id, count=len(items))
+        audit.record(session, actor, audit_action, target, batch_id=batch_id, count=len(items),
+                     **(audit_extra or {}))
     for it in items:
-        bus.publish("item", item_event(it))
+        bus.publish("item", item_event(it, k))
     return items
+
+
+def resubmit(factory: sessionmaker[Session], bus: EventBus, item_id: int,
+             spec: MotionSpec | ImpactSpec | None, actor: str, limits: RigLimits,
+             hic_max: float, bounds: RunBounds | None = None) -> QueueItem:
+    """Queue a new item with the spec of item ``item_id`` (any state), or with ``spec`` (an
+    edited copy); checked by the interlock as any submission. The audit log records the
+    source item."""
+    if spec is None:
+        with factory() as session:
+            source = get(session, item_id)
+            try:
+                spec = SPEC_ADAPTER.validate_python(source.spec)
+            except ValidationError as exc:
+                raise Conflict(f"item {item_id}'s spec is not valid any more "
+                               f"({exc.errors()[0]['msg']}); resubmit it with an edited spec"
+                               ) from exc
+    else:
+        with factory() as session:
+            get(session, item_id)  # 404 for an unknown item
+    (item,) = submit(factory, bus, [spec], actor, limits, hic_max, bounds=bounds,
+                     audit_action="resubmit", audit_extra={"source_item_id": item_id})
+    return item
 
 
 def get(session: Session, item_id: int) -> QueueItem:
@@ -84,37 +133,36 @@ def renumber(session: Session) -> None:
         item.position = i
 
 
-def claim_next(session: Session, worker_id: str) -> QueueItem | None:
-    """Take the first queued item for ``worker_id`` (inside a write transaction): it becomes
-    ``running`` and leaves the queue, whose positions close up.
+def claim_next(session: Session, worker_id: str, limit: int = 1) -> list[QueueItem]:
+    """Take the first ``limit`` queued items, in order, for ``worker_id`` (inside a write
+    transaction): they become ``running`` and leave the queue. Only their rows change (the
+    rest keep their positions; see the module's docstring), so a claim costs the same at any
+    queue length.
 
     Atomic whatever the number of workers: the transaction holds SQLite's write lock from its
-    start (``BEGIN IMMEDIATE``) or PostgreSQL's lock on the queue table, the row is read
+    start (``BEGIN IMMEDIATE``) or PostgreSQL's lock on the queue table, the rows are read
     ``FOR UPDATE SKIP LOCKED`` on PostgreSQL, and the change is a conditional ``UPDATE …
-    WHERE state = 'queued'`` that a second claimer could not match.
+    WHERE state = 'queued'``: an item a second claimer took is not among those returned.
     """
     lock_table(session, QueueItem.__tablename__)
-    q = (select(QueueItem.id, QueueItem.position).where(QueueItem.state == "queued")
-         .order_by(QueueItem.position, QueueItem.id).limit(1))
+    q = (select(QueueItem.id).where(QueueItem.position.is_not(None),
+                                    QueueItem.state == "queued")
+         .order_by(QueueItem.position, QueueItem.id).limit(limit))
     if session.get_bind().dialect.name == "postgresql":
         q = q.with_for_update(skip_locked=True)
-    head = session.execute(q).first()
-    if head is None:
-        return None
-    item_id, position = head
-    claimed = session.execute(
-        update(QueueItem).where(QueueItem.id == item_id, QueueItem.state == "queued")
-        .values(state="running", position=None, started_at=utcnow(), worker_id=worker_id)
-        .execution_options(synchronize_session=False))
-    if int(getattr(claimed, "rowcount", 0) or 0) != 1:
-        return None
-    session.execute(update(QueueItem).where(QueueItem.state == "queued",
-                                            QueueItem.position > (position or 0))
-                    .values(position=QueueItem.position - 1)
+    ids = list(session.scalars(q))
+    if not ids:
+        return []
+    session.execute(update(QueueItem)
+                    .where(QueueItem.id.in_(ids), QueueItem.state == "queued")
+                    .values(state="running", position=None, started_at=utcnow(),
+                            worker_id=worker_id)
                     .execution_options(synchronize_session=False))
-    item = session.get(QueueItem, item_id, populate_existing=True)
-    assert item is not None
-    return item
+    items = list(session.scalars(
+        select(QueueItem).where(QueueItem.id.in_(ids), QueueItem.state == "running",
+                                QueueItem.worker_id == worker_id)
+        .execution_options(populate_existing=True)))
+    return sorted(items, key=lambda it: ids.index(it.id))
 
 
 def running(session: Session) -> list[QueueItem]:

@@ -43,7 +43,8 @@ class DbRunSink(RunSink):
 
     def __init__(self, factory: sessionmaker[Session], bus: EventBus, item_id: int,
                  run_id: int, observer: SampleObserver | None = None,
-                 chunk_seconds: float = 0.25, store: SeriesStore | None = None) -> None:
+                 chunk_seconds: float = 0.25, store: SeriesStore | None = None,
+                 on_progress: Callable[[], object] | None = None) -> None:
         self.factory, self.bus, self.item_id, self.run_id = factory, bus, item_id, run_id
         self.observer = observer
         self.chunk_seconds = chunk_seconds
@@ -58,6 +59,8 @@ class DbRunSink(RunSink):
         self.kind = ""
         self.keep = True
         self._stored: list[np.ndarray] | None = []
+        self._on_progress = on_progress
+        """Called at the first progress report (the worker's compiling notice ends there)."""
 
     def begin(self, channels: tuple[str, ...], sample_rate_hz: float,
               expected_samples: int) -> None:
@@ -131,5 +134,9 @@ class DbRunSink(RunSink):
             log.exception("run %s: sealing its series failed; its chunks are kept", self.run_id)
 
     def progress(self, fraction: float, live: dict[str, float]) -> None:
+        if self._on_progress is not None:
+            self._on_progress()
+            self._on_progress = None
         self.bus.progress(self.item_id, {"run_id": self.run_id,
-                                         "percent": round(100 * fraction, 1), "live": live})
+                                         "percent": round(100 * fraction, 1), "live": live,
+                                         "stage": "running"})

@@ -4,6 +4,12 @@ Any number of workers (in any number of processes) may share one database: each 
 atomically (:func:`vsl_lab.services.queue.claim_next`), holds a lease renewed by a heartbeat
 (:mod:`vsl_lab.services.leases`), and obeys the commands (abort, e-stop, reset, resume) that
 any API process sends it through the database within ``COMMAND_POLL_S``.
+
+The public surface, which the Dask path (``services.compute``) uses as the loop does:
+:meth:`Worker.claim` (items become :class:`Claim` objects, each with its own abort flag, known
+to :meth:`Worker.abort` from the moment the claim commits), :meth:`Worker.execute` (one claim
+on the rig), :meth:`Worker.finish` (record how a claim ended), :attr:`Worker.stopping` and
+:meth:`Worker.idle`. A new kind of queued job is one entry of :attr:`Worker.handlers`.
 """
 
 from __future__ import annotations
@@ -12,19 +18,20 @@ import dataclasses
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from pydantic import TypeAdapter
-from sqlalchemy import select, update
+from pydantic import TypeAdapter, ValidationError
+from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 import vsl_lab
-from vsl_lab.db.engine import lock_table
-from vsl_lab.db.models import FINISHED_STATES, Command, QueueItem, Run, utcnow
+from vsl_lab.db.models import Command, QueueItem, Run, utcnow
 from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import Rig, RunOutcome
-from vsl_lab.services import leases, queue
+from vsl_lab.services import artifacts, leases, queue, series_sweep
 from vsl_lab.services.events import EventBus
+from vsl_lab.services.recovery import recover_interrupted  # noqa: F401 - re-exported
 from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
     DbRunSink,
     SampleObserver,
@@ -47,6 +54,53 @@ SPEC = TypeAdapter(ExperimentSpec)
 METRIC_COLUMNS = ("hic15", "hic15_first_phase", "peak_force_n", "peak_head_accel_g",
                   "tip_deflection_rms_mm", "tracking_error_rms_rad", "tracking_error_max_rad",
                   "peak_speed_rad_s", "peak_torque_nm", "duration_s")
+SWEEP_FIRST_S, SWEEP_EVERY_S = 60.0, 6 * 3600.0
+"""When a worker first looks for orphaned series files after its start, and then how often
+(``services.series_sweep``; several workers sweeping at once is harmless) [s]."""
+COMPILING_AFTER_S = 0.5
+"""The first item of a kind in a process: if no progress came this long after it started, a
+progress event says the simulator is being compiled (numba, once per process and kind)."""
+COMPILING_MESSAGE = ("compiling the simulator (first run of this kind since the worker "
+                     "started; up to a minute after an update, then cached)")
+
+
+@dataclasses.dataclass
+class Claim:
+    """A queue item this worker claimed: running, with its run, until :meth:`Worker.finish`.
+
+    Each claim has its own abort flag, so an abort meant for one item is never cleared by
+    claiming another, and one that arrives between the claim and the start is obeyed
+    (the item ends ``aborted`` before the rig moves)."""
+
+    item_id: int
+    run_id: int | None
+    kind: str
+    spec: dict[str, Any]
+    abort_reason: str | None = None
+    _aborted: threading.Event = dataclasses.field(default_factory=threading.Event, repr=False)
+
+    @property
+    def aborted(self) -> bool:
+        """True once an abort (or e-stop, or shutdown) was asked for this item."""
+        return self._aborted.is_set()
+
+    def abort(self, reason: str) -> None:
+        if not self._aborted.is_set():
+            self.abort_reason = reason
+        self._aborted.set()
+
+
+@dataclasses.dataclass(frozen=True)
+class Series:
+    """What the database records of a run's stored samples."""
+
+    channels: tuple[str, ...]
+    sample_rate_hz: float
+    n_samples: int
+
+
+Handler = Callable[["Worker", Claim], RunOutcome]
+"""Runs one claimed item to its end (the worker records the outcome)."""
 
 
 class Worker:
@@ -79,16 +133,19 @@ class Worker:
         self.worker_id: str | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self._abort = threading.Event()
-        self._abort_reason: str | None = None
         self._thread: threading.Thread | None = None
         self._control: threading.Thread | None = None
-        self.current_item_id: int | None = None
+        self._claims: dict[int, Claim] = {}
+        self._claims_lock = threading.Lock()
         self._held: str | None = None
         self._lost_rig = False
+        self._warm_kinds: set[str] = set()
         self.observer: SampleObserver | None = None
         self.compute: DaskCompute | None = None
         """A Dask cluster for the simulated items (``services.compute``), if configured."""
+        self.handlers: dict[str, Handler] = {}
+        """Queued jobs that are not an experiment on the rig, by kind: each runs a claim to
+        its end; any other kind runs on the rig (:meth:`run_on_rig`)."""
 
     def register(self) -> str:
         """Make this worker known in the database (and take the rig's lease if exclusive;
@@ -110,11 +167,24 @@ class Worker:
         self._thread = threading.Thread(target=self._loop, name="vsl-lab-worker", daemon=True)
         self._control = threading.Thread(target=self._control_loop, name="vsl-lab-control",
                                          daemon=True)
+        self._sweeper = threading.Thread(target=self._sweep_loop, name="vsl-lab-sweep",
+                                         daemon=True)
         self._thread.start()
         self._control.start()
+        self._sweeper.start()
 
     def notify(self) -> None:
         self._wake.set()
+
+    def idle(self, timeout_s: float = 0.25) -> None:
+        """Wait until :meth:`notify` (an item was submitted here) or ``timeout_s``."""
+        self._wake.wait(timeout_s)
+        self._wake.clear()
+
+    @property
+    def stopping(self) -> bool:
+        """True once :meth:`stop` was called."""
+        return self._stop.is_set()
 
     def hold(self, reason: str) -> None:
         """Start nothing new until :meth:`release` (an e-stop's hold, kept in memory so that
@@ -129,13 +199,28 @@ class Worker:
         """Why the worker holds the queue (None: it does not)."""
         return self._held
 
-    def abort(self, reason: str = "aborted") -> bool:
-        """Ask the running item to stop safely; False if nothing is running."""
-        if self.current_item_id is None:
-            return False
-        self._abort_reason = reason
-        self._abort.set()
-        return True
+    # -- the items this worker holds ----------------------------------------------------
+    @property
+    def claims(self) -> list[Claim]:
+        """The items claimed and not yet finished, oldest first."""
+        with self._claims_lock:
+            return list(self._claims.values())
+
+    @property
+    def current_item_id(self) -> int | None:
+        """The oldest item this worker runs (None: it runs nothing)."""
+        claims = self.claims
+        return claims[0].item_id if claims else None
+
+    def abort(self, reason: str = "aborted", item_id: int | None = None) -> bool:
+        """Ask the item ``item_id`` (None: every item this worker holds) to stop safely;
+        False if it holds no such item."""
+        with self._claims_lock:
+            targets = [c for c in self._claims.values()
+                       if item_id is None or c.item_id == item_id]
+            for claim in targets:
+                claim.abort(reason)
+        return bool(targets)
 
     def stop(self, timeout_s: float = 30.0) -> None:
         """Stop the worker; a running item is stopped safely and marked aborted."""
@@ -162,27 +247,27 @@ class Worker:
         return {"rig": rig, "limits": dataclasses.asdict(self.rig.limits), "held": self._held,
                 "item_id": self.current_item_id}
 
+    # -- the two threads ------------------------------------------------------------------
     def _loop(self) -> None:
         while not self._stop.is_set():
             if self.compute is not None and self.compute.step(self):
                 continue
             try:
-                item_id = self._claim()
+                claimed = self.claim()
             except Exception:  # a locked database, say: log and retry
                 log.exception("could not claim the next queue item")
-                item_id = None
-            if item_id is None:
-                self._wake.wait(0.25)
-                self._wake.clear()
+                claimed = []
+            if not claimed:
+                self.idle()
                 continue
-            self._execute(item_id)
+            self.execute(claimed[0])
 
     def _control_loop(self) -> None:
         next_beat = 0.0
         failing = False
         while not self._stop.is_set():
             try:
-                self._obey_commands()
+                self.obey_commands()
                 if time.monotonic() >= next_beat:
                     next_beat = time.monotonic() + self.heartbeat_s
                     self._heartbeat()
@@ -192,6 +277,15 @@ class Worker:
                     log.exception("the worker's control thread could not reach the database")
                 failing = True
             self._stop.wait(leases.COMMAND_POLL_S)
+
+    def _sweep_loop(self) -> None:
+        wait_s = SWEEP_FIRST_S
+        while not self._stop.wait(wait_s):
+            wait_s = SWEEP_EVERY_S
+            try:
+                series_sweep.sweep(artifacts.store_of(self.factory), self.factory)
+            except Exception:  # the store or the database is away: try again next time
+                log.exception("the sweep for orphaned series files failed")
 
     def _heartbeat(self) -> None:
         assert self.worker_id is not None
@@ -203,18 +297,21 @@ class Worker:
                           self.rig_name)
             self._lost_rig = True
             self.abort("aborted: this worker lost the rig's lease")
-        item_id = self.current_item_id
-        if item_id is not None:
+        ids = [c.item_id for c in self.claims]
+        if ids:
             with self.factory() as session:
-                item = session.get(QueueItem, item_id)
-                ours = (item is not None and item.state == "running"
-                        and item.worker_id == self.worker_id)
-            if not ours and self.current_item_id == item_id:
-                log.error("item %s was recovered by another process (this worker's lease had "
-                          "expired); stopping it", item_id)
-                self.abort("aborted: the item was recovered by another process")
+                ours = set(session.scalars(select(QueueItem.id).where(
+                    QueueItem.id.in_(ids), QueueItem.state == "running",
+                    QueueItem.worker_id == self.worker_id)))
+            for item_id in ids:
+                if item_id not in ours and self.abort(
+                        "aborted: the item was recovered by another process", item_id):
+                    log.error("item %s was recovered by another process (this worker's lease "
+                              "had expired); stopping it", item_id)
 
-    def _obey_commands(self) -> None:
+    def obey_commands(self) -> None:
+        """Carry out the commands other processes sent this worker (the control thread does,
+        every ``leases.COMMAND_POLL_S``)."""
         assert self.worker_id is not None
         with self.factory() as session:
             commands = leases.pending(session, self.worker_id)
@@ -235,9 +332,9 @@ class Worker:
                         result.detail)
             return {"confirmed": result.confirmed, "detail": result.detail}
         if cmd.action == "abort":
-            if cmd.item_id is not None and cmd.item_id != self.current_item_id:
-                return {"aborted": False, "detail": f"item {cmd.item_id} is not running here"}
-            return {"aborted": self.abort(cmd.reason or f"aborted by {who}")}
+            if self.abort(cmd.reason or f"aborted by {who}", cmd.item_id):
+                return {"aborted": True}
+            return {"aborted": False, "detail": f"item {cmd.item_id} is not running here"}
         if cmd.action == "reset":
             try:
                 self.rig.reset()
@@ -251,145 +348,182 @@ class Worker:
             return {"resumed": True}
         return {"detail": f"unknown command {cmd.action!r}"}
 
-    def _claim(self) -> int | None:
+    # -- claim, execute, finish -----------------------------------------------------------
+    def claim(self, limit: int = 1) -> list[Claim]:
+        """Claim up to ``limit`` queued items in order, in one transaction, each with a new
+        run; empty when the queue is empty or paused, the worker held, or the rig not ready.
+        Each claim is known to :meth:`abort` before the claim commits."""
         if (self._held is not None or self._lost_rig or self.worker_id is None
-                or not self.rig.ready()):
-            return None
+                or self._stop.is_set() or not self.rig.ready()):
+            return []
         with self.factory() as session:  # a read first: no write lock while idle
             if queue.is_paused(session) or session.scalar(
                     select(QueueItem.id).where(QueueItem.state == "queued").limit(1)) is None:
-                return None
-        with self.factory.begin() as session:
-            if queue.is_paused(session):
-                return None
-            if self.exclusive_rig and not leases.holds_rig(session, self.rig_name,
-                                                           self.worker_id):
-                return None
-            self._abort.clear()  # before the item is ours: an abort from now on counts
-            self._abort_reason = None
-            item = queue.claim_next(session, self.worker_id)
-            if item is None:
-                return None
-            spec = SPEC.validate_python(item.spec)
-            run = Run(status="running", spec=item.spec, rig_mode=self.rig.status().mode,
-                      software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
-                      sample_rate_hz=0.0, **summary_columns(spec))
-            session.add(run)
-            session.flush()
-            item.run_id = run.id
-            session.flush()
-            self.current_item_id = item.id
-            event = queue.item_event(item)
-        self.bus.publish("item", event)
-        return int(event["item_id"])
+                return []
+        claims: list[Claim] = []
+        try:
+            with self.factory.begin() as session:
+                if queue.is_paused(session):
+                    return []
+                if self.exclusive_rig and not leases.holds_rig(session, self.rig_name,
+                                                               self.worker_id):
+                    return []
+                items = queue.claim_next(session, self.worker_id, limit)
+                mode = self.rig.status().mode
+                for item in items:
+                    item.run_id = self._new_run(session, item, mode)
+                session.flush()
+                claims = [Claim(it.id, it.run_id, it.kind, dict(it.spec)) for it in items]
+                events = [queue.item_event(it) for it in items]
+                with self._claims_lock:  # before the commit: an abort from now on counts
+                    self._claims.update((c.item_id, c) for c in claims)
+        except BaseException:
+            self._forget(claims)
+            raise
+        for event in events:
+            self.bus.publish("item", event)
+        return claims
 
-    def _execute(self, item_id: int) -> None:
-        with self.factory() as session:
-            item = session.get(QueueItem, item_id)
-            assert item is not None and item.run_id is not None
-            spec, run_id = SPEC.validate_python(item.spec), item.run_id
+    def _new_run(self, session: Session, item: QueueItem, rig_mode: str) -> int | None:
+        """The run record of an experiment (None for a job that is no experiment)."""
+        try:
+            spec = SPEC.validate_python(item.spec)
+        except ValidationError:
+            if item.kind in self.handlers:
+                return None
+            raise
+        run = Run(status="running", spec=item.spec, rig_mode=rig_mode,
+                  software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
+                  sample_rate_hz=0.0, **summary_columns(spec))
+        session.add(run)
+        session.flush()
+        return run.id
+
+    def _forget(self, claims: list[Claim]) -> None:
+        with self._claims_lock:
+            for c in claims:
+                self._claims.pop(c.item_id, None)
+
+    def execute(self, claim: Claim) -> None:
+        """Run a claimed item to its end and record how it ended."""
+        handler = self.handlers.get(claim.kind, Worker.run_on_rig)
+        try:
+            outcome = handler(self, claim)
+        except Exception as exc:
+            log.exception("item %s failed", claim.item_id)
+            outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
+        self.finish(claim, outcome)
+
+    def run_on_rig(self, claim: Claim) -> RunOutcome:
+        """The handler of experiments: the interlock's check at start, then the rig."""
+        assert claim.run_id is not None
+        spec = SPEC.validate_python(claim.spec)
+        compiling = self._compiling_notice(claim)
         try:  # defence in depth: the queue may be older than the rules
             check_spec(spec, self.rig.limits, self.hic_max, bounds=self.bounds)
         except Invalid as exc:
-            self._finish(item_id, run_id, RunOutcome(
-                "failed", {}, f"refused at start by the safety interlock: {exc.message}"))
-            self.current_item_id = None
-            return
-        sink = DbRunSink(self.factory, self.bus, item_id, run_id, self.observer,
-                         self.chunk_seconds)
+            compiling.cancel()
+            return RunOutcome("failed", {},
+                              f"refused at start by the safety interlock: {exc.message}")
+        sink = DbRunSink(self.factory, self.bus, claim.item_id, claim.run_id, self.observer,
+                         self.chunk_seconds, on_progress=compiling.cancel)
         try:
             limit = speed_limit_for(spec, self.rig.limits, self.hic_max, self.speed_margin)
-            if self._abort.is_set():  # aborted (or e-stopped) between its claim and here
+            if claim.aborted:  # aborted (or e-stopped) between its claim and here
                 outcome = RunOutcome("aborted", {}, "aborted before it started")
             else:
-                outcome = self.rig.run(spec, sink, self._abort.is_set, limit)
+                outcome = self.rig.run(spec, sink, lambda: claim.aborted, limit)
         except Exception as exc:
-            log.exception("run %s failed", run_id)
+            log.exception("run %s failed", claim.run_id)
             outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
+        finally:
+            compiling.cancel()
+        self._warm_kinds.add(claim.kind)
         try:
             sink.flush()
         except Exception as exc:
-            log.exception("run %s: the last samples could not be stored", run_id)
+            log.exception("run %s: the last samples could not be stored", claim.run_id)
             outcome = RunOutcome("failed", outcome.metrics, f"storing samples failed: {exc}")
-        if outcome.status == "aborted" and self._abort_reason and outcome.error and \
+        if outcome.status == "aborted" and claim.abort_reason and outcome.error and \
                 outcome.error.startswith("aborted"):
-            outcome.error = self._abort_reason
-        for attempt in range(5):  # the final status must land, or a restart marks it
-            try:
-                self._finish(item_id, run_id, outcome)
-                break
-            except Exception as exc:
-                log.exception("run %s: storing its end failed (attempt %d)", run_id, attempt + 1)
-                outcome = RunOutcome("failed", {}, f"storing the run failed: {exc}")
-                self._stop.wait(0.5 * (attempt + 1))
-        self.current_item_id = None
+            outcome.error = (claim.abort_reason if outcome.error != "aborted before it started"
+                             else f"{claim.abort_reason} (before it started)")
+        return outcome
 
-    def _finish(self, item_id: int, run_id: int, outcome: RunOutcome) -> None:
-        metrics = dict(outcome.metrics)
-        extra: dict[str, Any] = metrics.pop("extra", {})
+    def _compiling_notice(self, claim: Claim) -> threading.Timer:
+        """A timer that, unless cancelled by the run's first progress, publishes that the
+        simulator is compiling (the first item of each kind in this process only)."""
+        def notice() -> None:
+            try:
+                self.bus.progress(claim.item_id, {
+                    "run_id": claim.run_id, "percent": 0.0, "live": {}, "stage": "compiling",
+                    "message": COMPILING_MESSAGE}, final=True)
+            except Exception:
+                log.exception("could not publish the compiling notice")
+
+        timer = threading.Timer(COMPILING_AFTER_S, notice)
+        timer.daemon = True
+        if claim.kind not in self._warm_kinds:
+            timer.start()
+        return timer
+
+    def finish(self, claim: Claim, outcome: RunOutcome, series: Series | None = None) -> None:
+        """Record how a claimed item ended (``series``: its samples' description, when the
+        run's series were stored elsewhere, e.g. by a cluster task); the claim is then no
+        longer this worker's."""
+        self.finish_many([(claim, outcome, series)])
+
+    def finish_many(self, ends: list[tuple[Claim, RunOutcome, Series | None]]) -> None:
+        """:meth:`finish` for several claims, in one transaction (retried, as the final
+        status must land or a restart marks it interrupted; after five failures each claim
+        ends ``failed`` on its own)."""
+        try:
+            for attempt in range(5):
+                try:
+                    self._record_ends(ends)
+                    return
+                except Exception as exc:
+                    log.exception("items %s: storing their end failed (attempt %d)",
+                                  [c.item_id for c, _, _ in ends], attempt + 1)
+                    ends = [(c, RunOutcome("failed", {}, f"storing the run failed: {exc}"),
+                             None) for c, _, _ in ends]
+                    self._stop.wait(0.5 * (attempt + 1))
+        finally:
+            self._forget([c for c, _, _ in ends])
+
+    def _record_ends(self, ends: list[tuple[Claim, RunOutcome, Series | None]]) -> None:
+        events = []
         with self.factory.begin() as session:
-            run = session.get(Run, run_id)
-            item = session.get(QueueItem, item_id)
-            assert run is not None and item is not None
-            if item.state != "running" or item.worker_id != self.worker_id:
-                log.error("item %s is %s (worker %s) now; its end (%s) is not recorded",
-                          item_id, item.state, item.worker_id, outcome.status)
-                return
+            for claim, outcome, series in ends:
+                event = self._record_end(session, claim, outcome, series)
+                if event is not None:
+                    events.append((claim, event))
+        for claim, event in events:
+            self.bus.progress(claim.item_id, {"run_id": claim.run_id, "percent": 100.0,
+                                              "live": {}, "stage": "ended"}, final=True)
+            self.bus.publish("item", event)
+
+    def _record_end(self, session: Session, claim: Claim, outcome: RunOutcome,
+                    series: Series | None) -> dict[str, Any] | None:
+        item = session.get(QueueItem, claim.item_id)
+        assert item is not None
+        if item.state != "running" or item.worker_id != self.worker_id:
+            log.error("item %s is %s (worker %s) now; its end (%s) is not recorded",
+                      claim.item_id, item.state, item.worker_id, outcome.status)
+            return None
+        run = session.get(Run, claim.run_id) if claim.run_id is not None else None
+        if run is not None:
+            metrics = dict(outcome.metrics)
+            extra: dict[str, Any] = metrics.pop("extra", {})
             run.status, run.error, run.finished_at = outcome.status, outcome.error, utcnow()
             run.metrics_extra, run.gaps = extra, outcome.gaps
+            if series is not None:
+                run.channels, run.sample_rate_hz = list(series.channels), series.sample_rate_hz
+                run.n_samples = series.n_samples
             for name in METRIC_COLUMNS:
                 if name in metrics and metrics[name] is not None:
                     setattr(run, name, float(metrics[name]))
-            item.state, item.error, item.finished_at = outcome.status, outcome.error, utcnow()
-            if outcome.status == "completed":
-                item.progress = 1.0
-            event = queue.item_event(item)
-        self.bus.progress(item_id, {"run_id": run_id, "percent": 100.0, "live": {}},
-                          final=True)
-        self.bus.publish("item", event)
-
-
-def recover_interrupted(factory: sessionmaker[Session], exclude: str | None = None,
-                        bus: EventBus | None = None) -> int:
-    """Mark ``interrupted`` the running items (and their runs) of dead workers — stopped,
-    lease expired, or process gone from this host (``leases.is_dead``) — never those of a
-    live worker, nor of ``exclude`` (the caller's own). Their samples stay."""
-    with factory() as session:  # a read first: no write lock when nothing is running
-        owners = set(session.scalars(select(QueueItem.worker_id)
-                                     .where(QueueItem.state == "running")))
-        stuck = session.scalar(select(Run.id).join(QueueItem, QueueItem.run_id == Run.id)
-                               .where(Run.status == "running",
-                                      QueueItem.state.in_(FINISHED_STATES)).limit(1))
-    if not owners and stuck is None:
-        return 0
-    with factory.begin() as session:
-        lock_table(session, QueueItem.__tablename__)
-        items = list(session.scalars(select(QueueItem).where(QueueItem.state == "running")))
-        dead = leases.dead_worker_ids(session, {it.worker_id for it in items
-                                                if it.worker_id and it.worker_id != exclude})
-        recovered = [it for it in items
-                     if it.worker_id is None or it.worker_id in dead]
-        now = utcnow()
-        for item in recovered:
-            item.state, item.finished_at = "interrupted", now
-            item.error = ("the worker stopped while this ran (its lease expired or its "
-                          "process ended); samples up to then are kept")
-            if item.run_id is not None:
-                run = session.get(Run, item.run_id)
-                if run is not None and run.status == "running":
-                    run.status, run.error, run.finished_at = "interrupted", item.error, now
-        # runs left running by an item that ended anyway
-        finished_runs = select(QueueItem.run_id).where(QueueItem.state.in_(FINISHED_STATES),
-                                                       QueueItem.run_id.is_not(None))
-        session.execute(update(Run).where(Run.status == "running", Run.id.in_(finished_runs))
-                        .values(status="interrupted", finished_at=now)
-                        .execution_options(synchronize_session=False))
-        events = [queue.item_event(it) for it in recovered]
-    if events:
-        bus = bus or EventBus(factory)
-        for ev in events:
-            try:
-                bus.publish("item", ev)
-            except Exception:
-                log.exception("could not publish the recovery of item %s", ev["item_id"])
-    return len(recovered)
+        item.state, item.error, item.finished_at = outcome.status, outcome.error, utcnow()
+        if outcome.status == "completed":
+            item.progress = 1.0
+        return queue.item_event(item)

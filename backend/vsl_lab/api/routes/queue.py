@@ -1,10 +1,15 @@
-"""Queue: submit (one or a batch), list, get, cancel, move, pause, resume, abort, clear, history."""
+"""Queue: submit (one or a batch), list, get, cancel, move, resubmit, pause, resume, abort,
+clear, history."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Query, status
+from typing import Annotated
+
+from fastapi import APIRouter, Body, Query, status
+from sqlalchemy.orm import Session
 
 from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
+from vsl_lab.db.models import QueueItem
 from vsl_lab.errors import Conflict
 from vsl_lab.schemas import Message, MovePosition, QueueItemList, QueueItemPublic, QueueState
 from vsl_lab.services import audit, queue, rig_control
@@ -14,13 +19,25 @@ from vsl_lab.specs import BatchSpec, ExperimentSpec
 router = APIRouter(prefix="/queue", tags=["queue"])
 
 
+def _public(item: QueueItem, offset: int) -> QueueItemPublic:
+    """The item as the API shows it: ``position`` is its place in the queue, 1 = next."""
+    return QueueItemPublic.model_validate(item).model_copy(
+        update={"position": queue.place(item, offset)})
+
+
+def _one(session: Session, item: QueueItem) -> QueueItemPublic:
+    return _public(item, queue.offset(session))
+
+
 def _submit(lab: LabDep, who: Operator, specs: list, batch: bool) -> list[QueueItemPublic]:
     check_submission_size(specs, lab.run_bounds)
     items = queue.submit(lab.factory, lab.bus, specs, who.name, lab.rig.limits,
                          lab.settings.hic_max, batch=batch, bounds=lab.run_bounds)
     if lab.worker is not None:  # other workers find it within their poll (0.25 s)
         lab.worker.notify()
-    return [QueueItemPublic.model_validate(it) for it in items]
+    with lab.factory() as session:
+        k = queue.offset(session)
+    return [_public(it, k) for it in items]
 
 
 @router.post("/items", response_model=QueueItemPublic, status_code=status.HTTP_201_CREATED)
@@ -41,24 +58,43 @@ def submit_batch(batch: BatchSpec, lab: LabDep, who: Operator) -> QueueItemList:
 
 @router.get("/items", response_model=QueueItemList)
 def list_items(session: SessionDep, _: Viewer) -> QueueItemList:
-    items = [QueueItemPublic.model_validate(it) for it in queue.active(session)]
+    k = queue.offset(session)
+    items = [_public(it, k) for it in queue.active(session)]
     return QueueItemList(items=items, count=len(items))
 
 
 @router.get("/items/{item_id}", response_model=QueueItemPublic)
 def get_item(item_id: Id, session: SessionDep, _: Viewer) -> QueueItemPublic:
-    return QueueItemPublic.model_validate(queue.get(session, item_id))
+    return _one(session, queue.get(session, item_id))
 
 
 @router.post("/items/{item_id}/cancel", response_model=QueueItemPublic)
 def cancel_item(item_id: Id, lab: LabDep, who: Operator) -> QueueItemPublic:
-    return QueueItemPublic.model_validate(queue.cancel(lab.factory, lab.bus, item_id, who.name))
+    return _public(queue.cancel(lab.factory, lab.bus, item_id, who.name), 0)
 
 
 @router.post("/items/{item_id}/move", response_model=QueueItemPublic)
 def move_item(item_id: Id, body: MovePosition, lab: LabDep, who: Operator) -> QueueItemPublic:
-    return QueueItemPublic.model_validate(
-        queue.move(lab.factory, lab.bus, item_id, body.position, who.name))
+    """Move a queued item to ``position`` (1 = next; up or down; past the end = last)."""
+    return _public(queue.move(lab.factory, lab.bus, item_id, body.position, who.name), 0)
+
+
+@router.post("/items/{item_id}/resubmit", response_model=QueueItemPublic,
+             status_code=status.HTTP_201_CREATED)
+def resubmit_item(item_id: Id, lab: LabDep, who: Operator,
+                  spec: Annotated[ExperimentSpec | None, Body(
+                      description="An edited spec; without a body the item's own spec")] = None,
+                  ) -> QueueItemPublic:
+    """Queue a new item with this item's spec (any state), or with an edited one: checked by
+    the interlock as any submission (422 naming the field), appended at the end."""
+    if spec is not None:
+        check_submission_size([spec], lab.run_bounds)
+    item = queue.resubmit(lab.factory, lab.bus, item_id, spec, who.name, lab.rig.limits,
+                          lab.settings.hic_max, bounds=lab.run_bounds)
+    if lab.worker is not None:
+        lab.worker.notify()
+    with lab.factory() as session:
+        return _one(session, item)
 
 
 @router.get("", response_model=QueueState)
@@ -105,5 +141,5 @@ def clear(lab: LabDep, who: Operator) -> Message:
 @router.get("/history", response_model=QueueItemList)
 def history(session: SessionDep, _: Viewer, limit: int = Query(50, ge=1, le=1000),
             before_id: int | None = Query(None, ge=1, le=2**62)) -> QueueItemList:
-    items = [QueueItemPublic.model_validate(it) for it in queue.history(session, limit, before_id)]
+    items = [_public(it, 0) for it in queue.history(session, limit, before_id)]
     return QueueItemList(items=items, count=len(items))
