@@ -2,43 +2,55 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+SERVE_STAMP := $(VENV)/.installed-serve
+TEST_STAMP := $(VENV)/.installed-test
+NPM_CI := npm ci --prefix frontend_static --ignore-scripts --no-audit --no-fund --loglevel=error
 
 .PHONY: serve test test-slow lint bench experiments clean
 
-$(STAMP): pyproject.toml frontend_static/package-lock.json
+# What serving needs: the package with its run-time dependencies, and the dashboard's browser
+# libraries (npm's dependencies, not the devDependencies such as ESLint).
+$(SERVE_STAMP): pyproject.toml frontend_static/package-lock.json
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e .
+	$(NPM_CI) --omit=dev
+	touch $(SERVE_STAMP)
+
+# What the tests, lint, benchmarks and experiments need besides: the test extras and ESLint.
+$(TEST_STAMP): pyproject.toml frontend_static/package-lock.json
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
-	npm ci --prefix frontend_static --no-audit --no-fund --loglevel=error
-	touch $(STAMP)
+	$(NPM_CI)
+	touch $(TEST_STAMP) $(SERVE_STAMP)
 
 # ESLint (a devDependency in the dashboard's lock file) for `make lint` and `make test`.
 ESLINT := frontend_static/node_modules/.bin/eslint
 $(ESLINT): frontend_static/package-lock.json
-	npm ci --prefix frontend_static --no-audit --no-fund --loglevel=error
+	$(NPM_CI)
 	touch $(ESLINT)
 
 # The lab server on 127.0.0.1:8000 (API docs at /docs), the 3D viewer on 127.0.0.1:8080.
-serve: $(STAMP)
+serve: $(SERVE_STAMP)
 	$(BIN)/vsl-lab db upgrade
 	$(BIN)/vsl-lab serve
 
-test: $(STAMP) $(ESLINT)
+test: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
 	npm --prefix frontend_static run lint
 	$(BIN)/python -m pytest -q -m "not slow"
 
-test-slow: $(STAMP)
+test-slow: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
-lint: $(STAMP) $(ESLINT)
+lint: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
 	npm --prefix frontend_static run lint
 
-bench: $(STAMP)
+bench: $(TEST_STAMP)
 	$(BIN)/python benchmarks/bench_sim.py
 	$(BIN)/python benchmarks/bench_planning.py
 	$(BIN)/python benchmarks/bench_safety.py
@@ -47,7 +59,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_store.py
 	$(BIN)/python benchmarks/bench_dask.py
 
-experiments: $(STAMP)
+experiments: $(TEST_STAMP)
 	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py --sensitivity
 	MPLBACKEND=Agg $(BIN)/python experiments/02_impact_test.py --calibrate --fit --sensitivity
 
