@@ -42,6 +42,12 @@ class PlantConfig(NamedTuple):
     disturbance_torque_nm: float
     coeffs: ModelCoefficients
     """The true model of the plant."""
+    encoder_offset_rad: float = 0.0
+    """Where the encoder's counts sit: it reads round((q1 − offset)/step)·step + offset [rad]
+    (identification draws it at random to see the effect of the encoder's resolution)."""
+    gauge_replay: bool = False
+    """False: the strain gauges read the plant's tip deflection plus ``gauge_noise``; True:
+    ``gauge_noise`` *is* the reading (identification replays a recorded measurement)."""
 
 
 class Supervision(NamedTuple):
@@ -159,11 +165,12 @@ def run_motion(plant, ctl_cfg, ctl_state, state, ref, p_cmd, gauge_noise, out, s
     lag = plant.pressure_lag_s
     decay_mid = np.exp(-0.5 * h / lag) if lag > 0.0 else 0.0
     decay_end = decay_mid * decay_mid
-    enc = plant.encoder_step_rad
+    enc, enc_off = plant.encoder_step_rad, plant.encoder_offset_rad
     tau_max = plant.torque_limit_nm
     tau_dist = plant.disturbance_torque_nm
     trip, radius, torque_on = sup.trip_rad_s, sup.tip_radius_m, sup.torque_on
     brake = sup.brake_nms_per_rad
+    replay = plant.gauge_replay
     s = state[0]
     q1, q2, w1, w2, p = s.q1, s.q2, s.qd1, s.qd2, s.pressure_pa
     if lag <= 0.0:
@@ -175,9 +182,10 @@ def run_motion(plant, ctl_cfg, ctl_state, state, ref, p_cmd, gauge_noise, out, s
                            or abs(tip_angular_speed(gl, radius, q2, w1, w2)) > trip):
             done = i
             break
-        q1_m = np.round(q1 / enc) * enc if enc > 0.0 else q1
+        q1_m = np.round((q1 - enc_off) / enc) * enc + enc_off if enc > 0.0 else q1
         tip = gl * np.tan(q2)
-        q2_m = np.arctan((tip + gauge_noise[i]) / gl)  # eq. (17)
+        tip_m = gauge_noise[i] if replay else tip + gauge_noise[i]
+        q2_m = np.arctan(tip_m / gl)  # eq. (17)
         rf = ref[i]
         tau = controller_step(ctl_cfg, ctl_state, q1_m, q2_m, k_now,
                               rf.q_rad, rf.qd_rad_s, rf.qdd_rad_s2)

@@ -29,6 +29,7 @@ from vsl.control import (
     ControllerKind,
     controller_config,
 )
+from vsl.excitation import Excitation, ExcitationProfile, excitation_profile
 from vsl.model import model_coefficients
 from vsl.params import RigParams
 from vsl.planning import Trajectory, plan_rest_to_rest
@@ -37,6 +38,9 @@ from vsl.stiffness import (
     pressure_from_link_stiffness,
     scheduled_link_stiffness,
 )
+
+Reference = Trajectory | ExcitationProfile
+"""What a motion run follows: a planned rest-to-rest move or a sampled excitation."""
 
 CHANNELS: tuple[str, ...] = tuple(sk.MOTION_RECORD.names or ())
 """Names (with units) of the recorded channels, in the order of ``MotionResult.data`` columns."""
@@ -126,8 +130,16 @@ class MotionExperiment:
     imperfections: Imperfections = field(default_factory=Imperfections)
     seed: int = 0
     """Seed of the sensor noise."""
+    excitation: Excitation | None = None
+    """An identification reference (:mod:`vsl.excitation`) instead of the rest-to-rest move
+    to ``target_angle_rad``; it holds its own constant stiffnesses, so ``stiffness_mode`` and
+    the K values are then unused. VC, AC and JC bound it as they bound the move."""
 
     def __post_init__(self) -> None:
+        if self.excitation is not None and not isinstance(self.excitation, Excitation):
+            raise InvalidParameter(
+                "excitation", f"excitation must be an Excitation or None, "
+                f"got {type(self.excitation).__name__}")
         if self.controller not in CONTROLLER_KINDS:
             raise InvalidParameter(
                 "controller",
@@ -184,10 +196,14 @@ class MotionResult:
     """
 
     experiment: MotionExperiment
-    trajectory: Trajectory
+    trajectory: Reference
     sample_rate_hz: float
     data: NDArray[np.float32]
     metrics: MotionMetrics
+    controller_params: RigParams | None = None
+    """The model the controller was built on, before the experiment's nominal-error factors
+    (``None``: the plant's own parameters, as :func:`simulate_motion` does by default).
+    :func:`vsl.identify.identify` keeps this controller while it varies the plant."""
 
     @property
     def t(self) -> NDArray[np.float64]:
@@ -227,35 +243,38 @@ def pressure_schedule(
     Targets outside eq. (18)'s reachable range (below K_L(0 Pa) ≈ 165.5 N/m, e.g. Table 1's
     K_min = 140 N/m) are clipped to it: the regulator cannot go below 0 Pa.
     """
-    if exp.stiffness_mode == "constant":
+    if exp.excitation is not None:  # a stop during an excitation holds its stiffest level
+        k_target = np.full_like(speed_rad_s, max(exp.excitation.stiffness_levels_n_per_m))
+    elif exp.stiffness_mode == "constant":
         k_target = np.full_like(speed_rad_s, exp.k_constant_n_per_m)
     else:
         k_target = np.asarray(scheduled_link_stiffness(
             speed_rad_s, exp.v_max_rad_s, exp.k_min_n_per_m, exp.k_max_n_per_m))
-    k_lo = float(link_stiffness_from_pressure(0.0))
-    k_hi = float(link_stiffness_from_pressure(params.pressure_max_pa))
-    clipped = np.clip(k_target, k_lo, k_hi)
-    return np.asarray(pressure_from_link_stiffness(clipped, params.pressure_max_pa))
+    return _stiffness_to_pressure(k_target, params)
 
 
 def simulate_motion(experiment: MotionExperiment | None = None,
-                    params: RigParams | None = None) -> MotionResult:
+                    params: RigParams | None = None, *,
+                    controller_params: RigParams | None = None) -> MotionResult:
     """Simulate one motion test on the plant ``params`` (default: the paper's rig).
 
-    The controller believes ``params`` scaled by the experiment's nominal-error factors.
+    The controller believes ``controller_params`` (default: ``params``) scaled by the
+    experiment's nominal-error factors; pass the lab's model here to simulate a rig whose true
+    parameters differ from what its controller was built on.
     """
     exp = MotionExperiment() if experiment is None else experiment
     params = RigParams() if params is None else params
-    traj, out = simulate_motion_samples(exp, params)
+    ctl = params if controller_params is None else controller_params
+    traj, out = simulate_motion_samples(exp, params, controller_params=ctl)
     return MotionResult(exp, traj, exp.control_rate_hz, out.astype(np.float32),
-                        motion_metrics(out, traj))
+                        motion_metrics(out, traj), controller_params=ctl)
 
 
 @dataclass(frozen=True)
 class MotionSetup:
     """Everything the compiled loop needs for a run (see :func:`prepare_motion`)."""
 
-    trajectory: Trajectory
+    trajectory: Reference
     reference: NDArray[np.void]
     """One ``_sim_kernel.REFERENCE`` row per cycle: planned position [rad], velocity [rad/s],
     acceleration [rad/s²]."""
@@ -267,42 +286,81 @@ class MotionSetup:
     """The regulator's pressure at t = 0 (the arm rests at q = 0)."""
 
 
-def prepare_motion(exp: MotionExperiment, params: RigParams) -> MotionSetup:
-    """Plan the move and build the reference, pressure command, noise and configurations."""
+def _stiffness_to_pressure(k_target: NDArray[np.float64],
+                           params: RigParams) -> NDArray[np.float64]:
+    """Eq. (18) inverted, with the targets clipped to what the regulator reaches."""
+    k_lo = float(link_stiffness_from_pressure(0.0))
+    k_hi = float(link_stiffness_from_pressure(params.pressure_max_pa))
+    return np.asarray(pressure_from_link_stiffness(np.clip(k_target, k_lo, k_hi),
+                                                   params.pressure_max_pa))
+
+
+def gauge_noise(exp: MotionExperiment, n: int) -> NDArray[np.float64]:
+    """The strain gauges' noise [m] over the first ``n`` cycles of a run (seeded by the run)."""
+    sd = exp.imperfections.strain_gauge_noise_m
+    if sd <= 0:
+        return np.zeros(n)
+    return np.random.default_rng(exp.seed).normal(0.0, sd, n)
+
+
+def prepare_motion(exp: MotionExperiment, params: RigParams,
+                   controller_params: RigParams | None = None,
+                   tip_measurement_m: NDArray[np.float64] | None = None) -> MotionSetup:
+    """Plan the move (or sample the excitation) and build the reference, pressure command,
+    noise and configurations. The controller is built on ``controller_params`` (default:
+    ``params``) scaled by the experiment's nominal-error factors. ``tip_measurement_m`` (one
+    value per cycle) replaces what the strain gauges read: the controller sees the recorded
+    measurement instead of the plant's deflection plus noise."""
     imp = exp.imperfections
-    traj = plan_rest_to_rest(exp.target_angle_rad, exp.v_max_rad_s, exp.a_max_rad_s2,
-                             exp.j_max_rad_s3)
     rate = exp.control_rate_hz
-    n = math.ceil((traj.duration_s + exp.settle_s) * rate) + 1
-    t = np.arange(n) / rate
-    pos, vel, acc, _ = traj.sample(t)
-    p_cmd = pressure_schedule(vel, exp, params)
-    rng = np.random.default_rng(exp.seed)
-    noise = rng.normal(0.0, imp.strain_gauge_noise_m, n) if imp.strain_gauge_noise_m > 0 \
-        else np.zeros(n)
-    nominal = params.with_nominal_errors(imp.nominal_payload_scale, imp.nominal_inertia_scale)
+    traj: Reference
+    if exp.excitation is not None:
+        traj = excitation_profile(exp.excitation, exp.v_max_rad_s, exp.a_max_rad_s2,
+                                  exp.j_max_rad_s3, rate, exp.settle_s)
+        pos, vel, acc = traj.position_rad, traj.velocity_rad_s, traj.acceleration_rad_s2
+        n = pos.size
+        p_cmd = _stiffness_to_pressure(traj.stiffness_n_per_m, params)
+    else:
+        traj = plan_rest_to_rest(exp.target_angle_rad, exp.v_max_rad_s, exp.a_max_rad_s2,
+                                 exp.j_max_rad_s3)
+        n = math.ceil((traj.duration_s + exp.settle_s) * rate) + 1
+        pos, vel, acc, _ = traj.sample(np.arange(n) / rate)
+        p_cmd = pressure_schedule(vel, exp, params)
+    plant = plant_config(exp, params)
+    if tip_measurement_m is None:
+        noise = gauge_noise(exp, n)
+    else:
+        noise = np.ascontiguousarray(tip_measurement_m, dtype=np.float64)
+        if noise.shape != (n,):
+            raise InvalidParameter("tip_measurement_m", f"tip_measurement_m needs {n} values "
+                                   f"(one per cycle), got shape {noise.shape}")
+        plant = plant._replace(gauge_replay=True)
+    believed = params if controller_params is None else controller_params
+    nominal = believed.with_nominal_errors(imp.nominal_payload_scale, imp.nominal_inertia_scale)
     return MotionSetup(
         trajectory=traj,
         reference=sk.new_reference(pos, vel, acc),
         pressure_command_pa=p_cmd,
         gauge_noise_m=noise,
         controller_config=controller_config(exp.controller, exp.gains, nominal, rate),
-        plant_config=plant_config(exp, params),
+        plant_config=plant,
         initial_pressure_pa=float(p_cmd[0]),
     )
 
 
 def simulate_motion_samples(
-    exp: MotionExperiment, params: RigParams
-) -> tuple[Trajectory, NDArray[np.float64]]:
-    """The planned trajectory and the float64 samples (columns :data:`CHANNELS`) of a run."""
+    exp: MotionExperiment, params: RigParams, *, controller_params: RigParams | None = None,
+    tip_measurement_m: NDArray[np.float64] | None = None,
+) -> tuple[Reference, NDArray[np.float64]]:
+    """The planned reference and the float64 samples (columns :data:`CHANNELS`) of a run."""
     from vsl.stepper import MotionStepper  # the stepper builds on this module
 
-    stepper = MotionStepper(exp, params)
+    stepper = MotionStepper(exp, params, controller_params=controller_params,
+                            tip_measurement_m=tip_measurement_m)
     return stepper.trajectory, stepper.run_to_end()
 
 
-def motion_metrics(out: NDArray[np.float64], traj: Trajectory) -> MotionMetrics:
+def motion_metrics(out: NDArray[np.float64], traj: Reference) -> MotionMetrics:
     """Metrics of recorded samples (columns :data:`CHANNELS`) of a run planned as ``traj``."""
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the simulation diverged (non-finite state); "

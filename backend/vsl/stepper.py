@@ -114,6 +114,12 @@ class MotionStepper:
         The plant (default: the paper's rig).
     supervisor : SpeedSupervisor, optional
         Run-time speed supervision (none by default).
+    controller_params : RigParams, optional
+        The model the controller is built on, before the experiment's nominal-error factors
+        (default: ``params``): a rig whose true parameters differ from its controller's.
+    tip_measurement_m : array, optional
+        What the strain gauges read at each planned cycle [m], replayed into the controller
+        instead of the plant's deflection plus noise (see ``vsl.identify``).
 
     Examples
     --------
@@ -123,11 +129,15 @@ class MotionStepper:
     """
 
     def __init__(self, experiment: MotionExperiment, params: RigParams | None = None,
-                 supervisor: SpeedSupervisor | None = None) -> None:
+                 supervisor: SpeedSupervisor | None = None, *,
+                 controller_params: RigParams | None = None,
+                 tip_measurement_m: FloatArray | None = None) -> None:
         self.experiment = experiment
         self.params = RigParams() if params is None else params
+        self.controller_params = self.params if controller_params is None else controller_params
         self.supervisor = supervisor
-        setup = prepare_motion(experiment, self.params)
+        setup = prepare_motion(experiment, self.params, self.controller_params,
+                               tip_measurement_m)
         self.setup = setup
         self.trajectory = setup.trajectory
         self.sample_rate_hz = experiment.control_rate_hz
@@ -241,9 +251,16 @@ class MotionStepper:
         self._ref = sk.new_reference(pos, vel, acc)
         sched = replace(exp, v_max_rad_s=max(exp.v_max_rad_s, 1e-9))
         self._p_cmd = np.asarray(pressure_schedule(vel, sched, self.params))
-        self._noise = np.zeros(n)
+        self._noise = self._gauges_off(n)
         self._i = 0
         self.stopping = True
+
+    def _gauges_off(self, n: int) -> FloatArray:
+        """Noise-free gauges for ``n`` cycles of a stop or hold (a replayed reading ends)."""
+        if self.setup.plant_config.gauge_replay:
+            self.setup = replace(self.setup, plant_config=self.setup.plant_config._replace(
+                gauge_replay=False))
+        return np.zeros(n)
 
     def _on_trip(self) -> None:
         sup = self.supervisor
@@ -279,7 +296,7 @@ class MotionStepper:
         q = float(self._x[0]["q1"])
         self._ref = sk.new_reference(np.full(n, q), np.zeros(n), np.zeros(n))
         self._p_cmd = np.full(n, float(self._p_cmd[-1]))
-        self._noise = np.zeros(n)
+        self._noise = self._gauges_off(n)
         self._i = 0
         self._coast_rows += n
 

@@ -1,0 +1,465 @@
+"""Identify the rig's parameters from its recorded runs (beyond the paper).
+
+:func:`identify` re-simulates every run's commands (the same reference, stiffness schedule and
+controller, the controller still built on the model it ran with) on a candidate plant and
+minimises, with ``scipy.optimize.least_squares``, the misfit of the measured channels: hub angle
+and velocity, motor torque and tip deflection. Each channel is weighted by the inverse of its
+noise level, estimated from the residuals themselves (a first fit weights by the signal's
+spread, a second by the first fit's residual RMS per channel), so that no channel's units
+decide the result.
+
+Standard errors come from the Jacobian at the solution with a heteroscedasticity-and-
+autocorrelation-consistent (Newey–West, Bartlett kernel) covariance, because the residuals of a
+closed-loop run are not white: the sensor noise the controller saw on the rig drives the arm
+for a few hundred samples. A parameter the runs cannot determine — its column of the Jacobian
+vanishes, or it lies in the Jacobian's numerical null space with others — is reported as not
+identifiable (with the reason), never returned as a confident number.
+
+The re-simulated controller reads the run's *recorded* tip deflection (the strain-gauge signal
+the rig's controller read), so the noise the controller fed back on the rig is fed back the same
+way, instead of leaving a bias the errors would not cover; its encoder is ideal (the recorded
+hub angle carries the encoder's steps). The controller on the rig read
+the encoder's steps, which the ideal encoder of the fit cannot reproduce: that systematic
+error is estimated by a linearised parametric bootstrap (the runs re-simulated with the
+encoder's counts at random offsets) and added to the covariance.
+
+Runs stopped by the speed supervisor cannot be re-simulated (their reference
+changed during the run) and are refused.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from vsl._validate import InvalidParameter
+from vsl.params import RigParams
+from vsl.sim import CHANNELS, Imperfections, MotionResult
+from vsl.stepper import MotionStepper
+
+FloatArray = NDArray[np.float64]
+
+DEFAULT_FIT: tuple[str, ...] = ("coulomb_friction_nm", "viscous_friction_nms_per_rad",
+                                "payload_mass_kg", "link_damping_nms_per_rad")
+"""The parameters :func:`identify` fits unless told otherwise."""
+
+MEASURED_CHANNELS: tuple[str, ...] = ("q1_rad", "q1_dot_rad_s", "torque_nm", "tip_deflection_m")
+"""The channels a rig measures and the fit compares."""
+
+CONTROLLER_FIELDS = ("nominal_payload_scale", "nominal_inertia_scale")
+"""Imperfections that describe the controller's belief, fixed by each run."""
+SENSOR_FIELDS = ("encoder_counts_per_rev", "strain_gauge_noise_m")
+"""Imperfections that describe the sensors; the re-simulation's are ideal."""
+
+_ZERO_SCALES = {
+    "coulomb_friction_nm": 0.01, "viscous_friction_nms_per_rad": 0.005,
+    "link_damping_nms_per_rad": 0.005, "disturbance_torque_nm": 0.01,
+    "payload_inertia_kg_m2": 1e-5, "link_mass_kg": 0.05, "link_inertia_kg_m2": 1e-5,
+    "hub_radius_m": 0.05, "pressure_lag_s": 0.02,
+}
+"""Step scale of a parameter whose starting value is 0 (its relative scale is undefined)."""
+
+
+def _owner(name: str) -> str:
+    if name in {f.name for f in fields(RigParams)}:
+        return "params"
+    if name in {f.name for f in fields(Imperfections)}:
+        return "imperfections"
+    known = sorted({f.name for f in fields(RigParams)} | {f.name for f in fields(Imperfections)}
+                   - set(SENSOR_FIELDS))
+    raise InvalidParameter("fit", f"unknown parameter {name!r}; fit may name any of {known}")
+
+
+@dataclass(frozen=True)
+class Identification:
+    """The result of :func:`identify`."""
+
+    fit: tuple[str, ...]
+    """The parameters asked for, in order."""
+    params: RigParams
+    """The starting ``RigParams`` with the identified values in place."""
+    imperfections: Imperfections
+    """The starting ``Imperfections`` with the identified values in place."""
+    estimates: dict[str, float]
+    """Identified value of each identifiable name (SI units of the field)."""
+    stderr: dict[str, float]
+    """Standard error of each identifiable name (same units)."""
+    initial: dict[str, float]
+    """Each name's starting value."""
+    not_identifiable: dict[str, str]
+    """Names the runs cannot determine, with the reason; they keep their starting values."""
+    residual_rms: dict[str, float]
+    """RMS of measured − model per channel after the fit (channel units)."""
+    initial_residual_rms: dict[str, float]
+    """The same with the starting parameters."""
+    correlation: list[list[float]]
+    """Correlation matrix of the estimates (order of ``estimates``)."""
+    n_runs: int
+    n_samples: int
+    """Samples per channel over all runs."""
+    evaluations: int
+    """Simulations of the whole set of runs."""
+    success: bool
+    message: str
+    channels: tuple[str, ...] = MEASURED_CHANNELS
+    weights: dict[str, float] = field(default_factory=dict)
+    """Noise level per channel the second fit weighted by (1/σ) [channel units]."""
+
+    def summary(self) -> str:
+        """A plain-text table of estimates, standard errors and residuals."""
+        lines = [f"{'parameter':34s} {'start':>12s} {'estimate':>12s} {'stderr':>10s}"]
+        for name in self.fit:
+            if name in self.estimates:
+                lines.append(f"{name:34s} {self.initial[name]:12.5g} "
+                             f"{self.estimates[name]:12.5g} {self.stderr[name]:10.2g}")
+            else:
+                lines.append(f"{name:34s} {self.initial[name]:12.5g}  not identifiable: "
+                             f"{self.not_identifiable[name]}")
+        lines.append("channel residual RMS (before → after):")
+        for c in self.channels:
+            lines.append(f"  {c:24s} {self.initial_residual_rms[c]:.4g} → "
+                         f"{self.residual_rms[c]:.4g}")
+        return "\n".join(lines)
+
+
+@dataclass
+class _Problem:
+    runs: list[MotionResult]
+    names: list[str]
+    params: RigParams
+    imperfections: Imperfections
+    channels: tuple[str, ...]
+    start: FloatArray
+    scale: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    measured: list[FloatArray]
+    progress: Callable[[int, float], None] | None
+    evaluations: int = 0
+
+    def models(self, theta: FloatArray) -> tuple[RigParams, Imperfections]:
+        pv: dict[str, Any] = {}
+        iv: dict[str, Any] = {}
+        for name, value in zip(self.names, theta, strict=True):
+            (pv if _owner(name) == "params" else iv)[name] = float(value)
+        return replace(self.params, **pv), replace(self.imperfections, **iv)
+
+    def simulate(self, theta: FloatArray,
+                 encoder_offsets: Sequence[float] | None = None) -> list[FloatArray] | None:
+        """Model channels of every run for parameters ``theta`` (None: invalid or diverged).
+
+        The controller reads an ideal encoder, unless ``encoder_offsets`` (one per run) ask for
+        each run's own encoder with its counts shifted by the offset [rad].
+        """
+        self.evaluations += 1
+        try:
+            p, imp = self.models(theta)
+        except InvalidParameter:
+            return None
+        cols = [CHANNELS.index(c) for c in self.channels]
+        out = []
+        for i, run in enumerate(self.runs):
+            run_imp = replace(imp, encoder_counts_per_rev=0, strain_gauge_noise_m=0.0,
+                              **{f: getattr(run.experiment.imperfections, f)
+                                 for f in CONTROLLER_FIELDS})
+            exp = replace(run.experiment, imperfections=run_imp)
+            ctl = self.params if run.controller_params is None else run.controller_params
+            tip = np.asarray(run.data[:, CHANNELS.index("tip_deflection_m")], dtype=np.float64)
+            stepper = MotionStepper(exp, p, controller_params=ctl, tip_measurement_m=tip)
+            counts = run.experiment.imperfections.encoder_counts_per_rev
+            if encoder_offsets is not None and counts > 0:
+                cfg = stepper.setup.plant_config._replace(
+                    encoder_step_rad=2 * math.pi / counts, encoder_offset_rad=encoder_offsets[i])
+                stepper.setup = replace(stepper.setup, plant_config=cfg)
+            data = stepper.run_to_end()
+            if data.shape[0] != run.data.shape[0] or not np.all(np.isfinite(data)):
+                return None
+            out.append(data[:, cols])
+        return out
+
+    def encoder_covariance(self, theta: FloatArray, jac: FloatArray, sigma: FloatArray,
+                           free: list[int], replicates: int, seed: int) -> FloatArray:
+        """Covariance the encoder's resolution adds to the estimates, by a linearised
+        parametric bootstrap: re-simulate at ``theta`` with the runs' encoders at random count
+        offsets, and map each change of the residuals through the Jacobian's pseudo-inverse."""
+        clean = self.simulate(theta)
+        steps = [2 * math.pi / r.experiment.imperfections.encoder_counts_per_rev
+                 if r.experiment.imperfections.encoder_counts_per_rev > 0 else 0.0
+                 for r in self.runs]
+        if clean is None or not any(steps):
+            return np.zeros((len(free), len(free)))
+        rng = np.random.default_rng(seed)
+        pinv = np.linalg.pinv(jac)
+        deltas = []
+        for _ in range(replicates):
+            dithered = self.simulate(theta, [rng.uniform(0.0, st) for st in steps])
+            if dithered is None:
+                continue
+            r = np.concatenate([((d - c) / sigma).ravel()
+                                for d, c in zip(dithered, clean, strict=True)])
+            deltas.append(pinv @ r)
+        if not deltas:
+            return np.zeros((len(free), len(free)))
+        d = np.asarray(deltas)
+        return np.asarray(d.T @ d / d.shape[0])
+
+    def residuals(self, theta: FloatArray, sigma: FloatArray) -> FloatArray:
+        sim = self.simulate(theta)
+        parts = []
+        for i, meas in enumerate(self.measured):
+            model = sim[i] if sim is not None else meas + 1e3 * sigma  # a wall, not a crash
+            parts.append(((model - meas) / sigma).ravel())
+        r = np.concatenate(parts)
+        if self.progress is not None:
+            self.progress(self.evaluations, 0.5 * float(r @ r))
+        return r
+
+    def channel_rms(self, theta: FloatArray) -> FloatArray:
+        sim = self.simulate(theta)
+        if sim is None:
+            return np.full(len(self.channels), math.inf)
+        sq = sum(np.sum((s - m) ** 2, axis=0) for s, m in zip(sim, self.measured, strict=True))
+        n = sum(m.shape[0] for m in self.measured)
+        return np.asarray(np.sqrt(sq / n))
+
+
+def _start_value(name: str, params: RigParams, imperfections: Imperfections) -> float:
+    if name == "link_inertia_kg_m2":
+        return params.link_inertia
+    obj: Any = params if _owner(name) == "params" else imperfections
+    kind = str({f.name: f.type for f in fields(obj)}[name])
+    if "float" not in kind:
+        raise InvalidParameter("fit", f"{name} is not a continuous parameter ({kind}); "
+                               "it cannot be fitted")
+    return float(getattr(obj, name))
+
+
+def _bounds(name: str) -> tuple[float, float]:
+    if name == "prb_gamma":
+        return 1e-3, 1.0
+    if name == "disturbance_torque_nm":
+        return -math.inf, math.inf
+    if name in ("link_mass_kg", "payload_inertia_kg_m2", "link_damping_nms_per_rad",
+                "hub_radius_m", "link_inertia_kg_m2", "coulomb_friction_nm",
+                "viscous_friction_nms_per_rad", "pressure_lag_s"):
+        return 0.0, math.inf
+    return 1e-9, math.inf  # strictly positive fields
+
+
+def _hac_covariance(jac: FloatArray, res: FloatArray, blocks: list[tuple[int, int]],
+                    n_channels: int) -> tuple[FloatArray, FloatArray]:
+    """Newey–West covariance of least-squares estimates with autocorrelated residuals.
+
+    ``blocks`` are the row ranges of the runs; rows are time-major (all channels of a sample
+    together). Returns the covariance and the bread JᵀJ.
+    """
+    p = jac.shape[1]
+    bread = jac.T @ jac
+    meat = np.zeros((p, p))
+    for a, b in blocks:
+        t = (b - a) // n_channels
+        g = np.einsum("tcp,tc->tp", jac[a:b].reshape(t, n_channels, p),
+                      res[a:b].reshape(t, n_channels))
+        gc = g - g.mean(axis=0)
+        spec = np.fft.rfft(gc, n=2 * t, axis=0)
+        acov = np.fft.irfft(spec * spec.conj(), axis=0)[:t]
+        rho = acov / np.maximum(acov[0], 1e-300)
+        # bandwidth by Sokal's automatic window: the smallest M with M ≥ 3 τ(M), τ the
+        # integrated autocorrelation time of the scores (oscillating correlations cancel in it)
+        tau = 1.0 + 2.0 * np.cumsum(rho[1:t // 4], axis=0)
+        ok = np.arange(1, tau.shape[0] + 1)[:, None] >= 3.0 * tau
+        window = [int(np.argmax(ok[:, j])) + 1 if ok[:, j].any() else t // 4
+                  for j in range(p)]
+        lags = min(t // 4, 2 * max(window))
+        meat += g.T @ g
+        for lag in range(1, lags + 1):
+            w = 1.0 - lag / (lags + 1.0)
+            c = g[lag:].T @ g[:-lag]
+            meat += w * (c + c.T)
+    inv = np.linalg.pinv(bread)
+    return inv @ meat @ inv, bread
+
+
+def _null_space_names(jac: FloatArray, names: list[str]) -> dict[str, str]:
+    """Names whose Jacobian column vanishes or that lie in its numerical null space."""
+    norms = np.linalg.norm(jac, axis=0)
+    out: dict[str, str] = {}
+    top = float(np.max(norms)) if norms.size else 0.0
+    for name, nrm in zip(names, norms, strict=True):
+        if not nrm > 1e-9 * top or top == 0.0:
+            out[name] = "it does not change any measured channel of these runs"
+    keep = [i for i, n in enumerate(names) if n not in out]
+    if len(keep) > 1:
+        unit = jac[:, keep] / norms[keep]
+        _, sv, vt = np.linalg.svd(unit, full_matrices=False)
+        for s, v in zip(sv, vt, strict=True):
+            if s < 1e-6 * sv[0]:
+                involved = [names[keep[i]] for i in np.nonzero(np.abs(v) > 0.2)[0]]
+                for n in involved:
+                    others = [o for o in involved if o != n]
+                    out.setdefault(n, "these runs only determine a combination of it with "
+                                   + ", ".join(others))
+    return out
+
+
+def identify(
+    runs: Sequence[MotionResult],
+    fit: Sequence[str] = DEFAULT_FIT,
+    params: RigParams | None = None,
+    imperfections: Imperfections | None = None,
+    *,
+    channels: Sequence[str] = MEASURED_CHANNELS,
+    max_evaluations: int = 400,
+    encoder_replicates: int = 12,
+    progress: Callable[[int, float], None] | None = None,
+) -> Identification:
+    """Fit the plant parameters named in ``fit`` to recorded motion (or excitation) runs.
+
+    Parameters
+    ----------
+    runs : sequence of MotionResult
+        Recorded runs; each run's experiment (reference, controller, gains, nominal-error
+        factors) and ``controller_params`` (the model its controller was built on; ``None``:
+        ``params``) are kept as they were.
+    fit : sequence of str
+        Fields of :class:`RigParams` or :class:`Imperfections` to identify.
+    params, imperfections : optional
+        The starting model (default: the nominal rig); fields not fitted stay as given.
+    channels : sequence of str
+        Recorded channels to match (default: hub angle, hub velocity, torque, tip deflection).
+    max_evaluations : int
+        Bound on simulations of the whole set per stage of the fit.
+    encoder_replicates : int
+        Re-simulations with the encoders at random count offsets that estimate what the
+        encoder's resolution adds to the standard errors (0: none; see the module doc).
+    progress : callable, optional
+        Called as ``progress(evaluations, cost)`` after every simulation of the set.
+    """
+    params = RigParams() if params is None else params
+    imperfections = Imperfections() if imperfections is None else imperfections
+    runs = list(runs)
+    if not runs:
+        raise InvalidParameter("runs", "identify needs at least one recorded run")
+    for i, run in enumerate(runs):
+        if not isinstance(run, MotionResult):
+            raise InvalidParameter("runs", f"runs[{i}] must be a MotionResult, "
+                                   f"got {type(run).__name__}")
+    names = list(dict.fromkeys(fit))
+    if not names:
+        raise InvalidParameter("fit", "fit must name at least one parameter")
+    for name in names:
+        if name in SENSOR_FIELDS:
+            raise InvalidParameter("fit", f"{name} describes a sensor, not the plant; "
+                                   "it cannot be fitted from the recorded channels")
+        _owner(name)
+    chans = tuple(channels)
+    for c in chans:
+        if c not in CHANNELS:
+            raise InvalidParameter("channels", f"unknown channel {c!r}; one of {CHANNELS}")
+    cols = [CHANNELS.index(c) for c in chans]
+    measured = [np.asarray(r.data, dtype=np.float64)[:, cols] for r in runs]
+    start = np.array([_start_value(n, params, imperfections) for n in names])
+    scale = np.array([abs(v) if v != 0 else _ZERO_SCALES.get(n, 1.0)
+                      for n, v in zip(names, start, strict=True)])
+    lo, hi = np.array([_bounds(n) for n in names]).T
+    prob = _Problem(runs, names, params, imperfections, chans, start, scale, lo, hi, measured,
+                    progress)
+    first = prob.simulate(start)
+    if first is None:
+        raise InvalidParameter("runs", "the starting model diverges or the runs do not match "
+                               "their experiments (a run stopped by the supervisor cannot be "
+                               "re-simulated)")
+    initial_rms = prob.channel_rms(start)
+
+    # Which names can these runs determine? (Jacobian at the start, columns by relative step.)
+    spread = np.sqrt(np.mean(np.concatenate(measured) ** 2, axis=0)
+                     - np.mean(np.concatenate(measured), axis=0) ** 2)
+    sigma = np.maximum(spread, 1e-12)
+    base = np.concatenate([((s - m) / sigma).ravel() for s, m in zip(first, measured,
+                                                                    strict=True)])
+    jac0 = np.empty((base.size, len(names)))
+    for i in range(len(names)):
+        th = start.copy()
+        th[i] = start[i] + 1e-3 * scale[i] if start[i] + 1e-3 * scale[i] <= hi[i] \
+            else start[i] - 1e-3 * scale[i]
+        sim = prob.simulate(th)
+        pert = base if sim is None else np.concatenate(
+            [((s - m) / sigma).ravel() for s, m in zip(sim, measured, strict=True)])
+        jac0[:, i] = (pert - base) / (th[i] - start[i])
+    not_ident = _null_space_names(jac0, names)
+    free = [i for i, n in enumerate(names) if n not in not_ident]
+
+    theta = start.copy()
+    result: Any = None
+    if free:
+        for stage in range(2):
+            if stage == 1:  # weight each channel by its own residual level (ML, unknown σ)
+                sigma = np.maximum(prob.channel_rms(theta), 1e-9 * np.maximum(spread, 1e-12))
+
+            def fun(x: FloatArray, sig: FloatArray = sigma) -> FloatArray:
+                th = theta_at(x)
+                return prob.residuals(th, sig)
+
+            base_theta = theta.copy()
+
+            def theta_at(x: FloatArray, base_theta: FloatArray = base_theta) -> FloatArray:
+                th = base_theta.copy()
+                th[free] = base_theta[free] + scale[free] * x
+                return th
+
+            x_lo = (lo[free] - base_theta[free]) / scale[free]
+            x_hi = (hi[free] - base_theta[free]) / scale[free]
+            result = least_squares(fun, np.zeros(len(free)), bounds=(x_lo, x_hi),
+                                   method="trf", diff_step=1e-4, x_scale=1.0,
+                                   max_nfev=max_evaluations, xtol=1e-10, ftol=1e-10,
+                                   gtol=1e-10)
+            theta = theta_at(result.x)
+        jac = result.jac / scale[free]  # d(residual)/dθ
+        cov, _ = _hac_covariance(jac, result.fun, _blocks(measured), len(chans))
+        cov = cov + prob.encoder_covariance(theta, jac, sigma, free, encoder_replicates, seed=0)
+        late = _null_space_names(jac, [names[i] for i in free])
+        not_ident.update(late)
+    else:
+        cov = np.zeros((0, 0))
+    final_rms = prob.channel_rms(theta)
+    p_fit, i_fit = prob.models(theta)
+    keep = [k for k, i in enumerate(free) if names[i] not in not_ident]
+    # Names found unidentifiable only at the solution keep their starting values.
+    restore = {names[i]: float(start[i]) for i in free if names[i] in not_ident}
+    if restore:
+        th = theta.copy()
+        for k, n in enumerate(names):
+            if n in restore:
+                th[k] = start[k]
+        p_fit, i_fit = prob.models(th)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) if cov.size else np.zeros(0)
+    est = {names[free[k]]: float(theta[free[k]]) for k in keep}
+    err = {names[free[k]]: float(std[k]) for k in keep}
+    sub = cov[np.ix_(keep, keep)] if keep else np.zeros((0, 0))
+    d = np.sqrt(np.clip(np.diag(sub), 1e-300, None))
+    corr = (sub / np.outer(d, d)).tolist() if keep else []
+    return Identification(
+        fit=tuple(names), params=p_fit, imperfections=i_fit, estimates=est, stderr=err,
+        initial={n: float(v) for n, v in zip(names, start, strict=True)},
+        not_identifiable={n: not_ident[n] for n in names if n in not_ident},
+        residual_rms=dict(zip(chans, map(float, final_rms), strict=True)),
+        initial_residual_rms=dict(zip(chans, map(float, initial_rms), strict=True)),
+        correlation=corr, n_runs=len(runs), n_samples=sum(m.shape[0] for m in measured),
+        evaluations=prob.evaluations,
+        success=bool(result.success) if result is not None else False,
+        message=str(result.message) if result is not None else "nothing identifiable to fit",
+        channels=chans, weights=dict(zip(chans, map(float, sigma), strict=True)))
+
+
+def _blocks(measured: list[FloatArray]) -> list[tuple[int, int]]:
+    out, a = [], 0
+    for m in measured:
+        out.append((a, a + m.size))
+        a += m.size
+    return out
