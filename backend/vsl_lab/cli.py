@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from vsl_lab import registry
 from vsl_lab.settings import Settings
 
 
@@ -222,8 +223,8 @@ def cmd_submit(args: argparse.Namespace) -> int:
 
                 run = lab.wait(it["id"], progress=show)
             print(f"run {run['id']}: {run['status']}  " + "  ".join(
-                f"{k}={run[k]:.4g}" for k in ("tracking_error_max_rad", "tip_deflection_rms_mm",
-                                              "hic15", "peak_force_n") if run.get(k) is not None))
+                f"{m.name}={run[m.name]:.4g}" for m in registry.METRICS
+                if run["kind"] in m.kinds and run.get(m.name) is not None))
     return 0
 
 
@@ -246,8 +247,6 @@ DEFAULT_COLUMNS = ("id", "status", "kind", "controller", "covering", "link_mode"
 def run_columns(spec: str) -> tuple[str, ...]:
     """The columns ``vsl-lab runs --columns`` names: ``default``, ``all`` (every parameter and
     metric of the registry) or a comma-separated list of registry names."""
-    from vsl_lab import registry
-
     known = ("id", "status", "kind", *registry.PARAMETER_NAMES, *registry.METRIC_NAMES)
     if spec == "default":
         return DEFAULT_COLUMNS

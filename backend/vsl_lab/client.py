@@ -127,6 +127,18 @@ class LabClient:
                                                   "limit": limit}).json()
         return page["items"], int(page["count"])
 
+    def registry(self) -> dict[str, Any]:
+        """Every run metric and spec parameter with its label, unit and kinds."""
+        return self._call("GET", "/registry").json()
+
+    def expand_sweep(self, base: dict[str, Any], field: str, start: float, stop: float,
+                     step: float) -> list[dict[str, Any]]:
+        """The specs of a sweep of ``field`` (values rounded to the step's precision), to give
+        to :meth:`submit_batch`; the server refuses a bad sweep naming the field."""
+        return self._call("POST", "/sweeps/expand", json={
+            "base": base, "field": field, "start": start, "stop": stop, "step": step,
+        }).json()["items"]
+
     def series(self, run_id: int, channels: list[str] | None = None,
                t_start: float | None = None, t_end: float | None = None,
                decimate: int = 1) -> tuple[np.ndarray, dict[str, np.ndarray]]:

@@ -17,6 +17,7 @@ import httpx
 import pytest
 
 from tests.vsl_lab.conftest import ADMIN, ROOT, ServerProcess, free_port
+from vsl_lab.client import LabClient
 
 CLI = [sys.executable, "-m", "vsl_lab.cli"]
 
@@ -179,11 +180,13 @@ def test_runs_prints_the_total_not_the_rows_shown(tmp_path: Path) -> None:
     srv.start()
     env = {**srv.env, "VSL_LAB_URL": srv.url, "VSL_LAB_TOKEN": ADMIN}
     try:
+        with LabClient(srv.url, ADMIN) as lab:
+            assert "hic15" in {m["name"] for m in lab.registry()["metrics"]}
+            specs = lab.expand_sweep({"kind": "impact", "store_series": False},
+                                     "impact_speed_m_s", 0.2, 0.4, 0.1)
+            assert [s["impact_speed_m_s"] for s in specs] == [0.2, 0.3, 0.4]
+            lab.submit_batch(specs)
         with srv.client() as http:
-            r = http.post("/api/v1/queue/batch", json={"items": [
-                {"kind": "impact", "impact_speed_m_s": v, "store_series": False}
-                for v in (0.2, 0.3, 0.4)]})
-            assert r.status_code == 201, r.text
             deadline = time.monotonic() + 120
             while http.get("/api/v1/runs", params={"filter": "status = 'completed'"}
                            ).json()["count"] < 3:
