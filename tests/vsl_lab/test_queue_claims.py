@@ -60,7 +60,7 @@ def test_a_claim_writes_only_the_claimed_rows_and_places_stay_one_to_n(factory):
     engine = factory.kw["bind"]
     updates: list[tuple[str, int]] = []
 
-    def count(conn, cursor, statement, parameters, context, executemany):  # noqa: ANN001
+    def count(conn, cursor, statement, parameters, context, executemany):
         if statement.lstrip().upper().startswith("UPDATE QUEUE_ITEMS"):
             updates.append((statement, cursor.rowcount))
 

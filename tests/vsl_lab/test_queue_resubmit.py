@@ -52,7 +52,7 @@ def test_resubmit_queues_the_same_spec_or_an_edited_one_at_the_end(client):
     assert {e["detail"]["source_item_id"] for e in log} == {done}
     # a queued item may be resubmitted as well (a copy; the original stays where it is)
     assert client.post(f"{API}/queue/items/{other}/resubmit").status_code == 201
-    assert [i for i, _ in _queued(client)][0] == other
+    assert _queued(client)[0] == (other, 1)
 
 
 def test_an_edited_resubmit_meets_the_interlock_like_any_submission(client):

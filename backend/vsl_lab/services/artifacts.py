@@ -155,12 +155,10 @@ class SeriesStore:
         found = self.files(kind, run_id)
         if samples is not None and samples.shape[0] == n_samples:
             self._write_sealed(kind, run_id, channels, samples)
-            for _, path in found.parts:
-                self.fs.rm(path)
+            self._remove_parts(found)
             return
         if found.sealed is not None:  # sealed before a crash could remove the chunks
-            for _, path in found.parts:
-                self.fs.rm(path)
+            self._remove_parts(found)
             return
         if not found.parts:
             return
@@ -183,8 +181,14 @@ class SeriesStore:
                     rows -= group
             if rows:
                 writer.write_table(pa.concat_tables(pending), row_group_size=group)
+        self._remove_parts(found)
+
+    def _remove_parts(self, found: RunFiles) -> None:
         for _, path in found.parts:
-            self.fs.rm(path)
+            try:
+                self.fs.rm(path)
+            except FileNotFoundError:  # removed meanwhile (a sweep: services.series_sweep)
+                pass
 
     # -- reading -----------------------------------------------------------------------
     def read(self, kind: str, run_id: int, n_samples: int, i0: int, i1: int, decimate: int,
@@ -253,7 +257,14 @@ class _AtomicLocalFile:
         self.path = path
         head, name = os.path.split(path)
         self.tmp = os.path.join(head, f".{name}.{uuid.uuid4().hex}.tmp")
-        self.f = open(self.tmp, "wb")  # closed in __exit__
+        for attempt in range(3):
+            try:
+                self.f = open(self.tmp, "wb")  # closed in __exit__
+                break
+            except FileNotFoundError:  # a sweep removed the (empty) directory just now
+                if attempt == 2:
+                    raise
+                os.makedirs(head, exist_ok=True)
 
     def __enter__(self) -> Any:
         return self.f

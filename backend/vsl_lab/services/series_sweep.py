@@ -9,14 +9,14 @@ write was cut off before its rename (``.…tmp``). :func:`sweep` removes them:
 - a run directory with no run of that id and kind in the database: every file;
 - a run that has ended with ``n_samples = 0``: every file (nothing of it is ever read);
 - a run that has ended and has its sealed file: the chunks left beside it;
-- any run: temporary files of cut-off writes.
+- a run that has ended: temporary files of cut-off writes.
 
-A running run is never touched, and no file younger than ``min_age_s`` is: a writer that
-reuses a run id (SQLite reuses the highest id after a delete), a cluster task still writing
-for a run the database already ended, or a run created just after the database was read only
-make files newer than that. Files are removed one by one from a listing (never a directory
-tree), so a file created during the sweep is never among them; what another process removed
-first is skipped.
+A running run is never touched (when its worker dies, recovery ends it), and no file younger
+than ``min_age_s`` is: a writer that reuses a run id (SQLite reuses the highest id after a
+delete), a cluster task still writing for a run the database already ended, or a run created
+just after the database was read only make files newer than that. Files are removed one by
+one from a listing (never a directory tree), so a file created during the sweep is never among
+them; what another process removed first is skipped.
 """
 
 from __future__ import annotations
@@ -87,8 +87,7 @@ def sweep(store: SeriesStore, factory: sessionmaker[Session],
             for kind in dirs[run_id]:
                 row = rows.get(run_id)
                 if row is not None and row[0] == kind and row[1] == "running":
-                    _remove(store, kind, run_id, now, min_age_s, report, temporary_only=True)
-                    continue
+                    continue  # its writer may be at work (and recovery ends a dead one's)
                 whole = row is None or row[0] != kind or row[2] == 0
                 _remove(store, kind, run_id, now, min_age_s, report, whole=whole)
     if report.files:
@@ -97,7 +96,7 @@ def sweep(store: SeriesStore, factory: sessionmaker[Session],
 
 
 def _remove(store: SeriesStore, kind: str, run_id: int, now: float, min_age_s: float,
-            report: SweepReport, whole: bool = False, temporary_only: bool = False) -> None:
+            report: SweepReport, whole: bool = False) -> None:
     directory = store.run_dir(kind, run_id)
     try:
         listing = store.fs.ls(directory, detail=True)
@@ -109,8 +108,6 @@ def _remove(store: SeriesStore, kind: str, run_id: int, now: float, min_age_s: f
     doomed = []
     for name, info in names.items():
         temporary = name.startswith(".") and name.endswith(".tmp")
-        if temporary_only and not temporary:
-            continue
         if not (whole or temporary or (sealed and PART_RE.match(name))):
             continue
         mtime = _mtime(info)
@@ -129,7 +126,7 @@ def _remove(store: SeriesStore, kind: str, run_id: int, now: float, min_age_s: f
     if removed:
         report.runs.append((kind, run_id))
         if store.local:
-            try:  # only if empty: a file written meanwhile keeps it
+            try:  # only if empty (a writer that makes it again meanwhile retries: artifacts)
                 store.fs.rmdir(directory)
             except OSError:
                 pass
