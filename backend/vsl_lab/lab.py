@@ -16,7 +16,7 @@ from sqlalchemy import Engine
 from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.rig import Rig, RigLimits, SimulatedRig
-from vsl_lab.services import artifacts, leases
+from vsl_lab.services import artifacts, fleet, leases
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.compute import DaskCompute
@@ -55,6 +55,7 @@ class Lab:
         self.engine: Engine = make_engine(settings.database_url, settings.busy_timeout_ms,
                                           settings.sqlite_max_pages)
         self.factory = make_sessionmaker(self.engine)
+        fleet.check_connection_budget(self.engine)  # PostgreSQL: pools vs max_connections
         self.series = SeriesStore(settings.series_url)
         artifacts.attach(self.factory, self.series)  # where sinks and readers find it
         self.bus = EventBus(self.factory)

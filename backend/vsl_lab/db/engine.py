@@ -4,6 +4,8 @@ Online backup and restore for both."""
 
 from __future__ import annotations
 
+import os
+import uuid
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event, text
@@ -24,6 +26,13 @@ def is_postgres(url: str) -> bool:
     return normalize_url(url).startswith("postgresql")
 
 
+PG_POOL_SIZE, PG_MAX_OVERFLOW = 10, 30
+"""Connections one process holds to PostgreSQL at most: its pool plus the overflow (checked
+against the server's ``max_connections`` by ``services.fleet.connection_budget``)."""
+PG_APPLICATION = "vsl-lab"
+"""``application_name`` of the connections, followed by ``/<pid>/<engine>``: one per pool."""
+
+
 def make_engine(url: str, busy_timeout_ms: int = BUSY_TIMEOUT_MS,
                 max_pages: int | None = None) -> Engine:
     """An engine for ``url``; for SQLite it creates the file's folder and sets the pragmas.
@@ -34,11 +43,13 @@ def make_engine(url: str, busy_timeout_ms: int = BUSY_TIMEOUT_MS,
     kwargs: dict[str, Any] = {}
     if is_postgres(url):
         # the API's thread pool and the worker's threads share one pool per process
-        kwargs.update(pool_size=10, max_overflow=30, pool_pre_ping=True)
+        kwargs.update(pool_size=PG_POOL_SIZE, max_overflow=PG_MAX_OVERFLOW, pool_pre_ping=True)
         # a process that hangs (SIGSTOP, a debugger) inside a transaction would hold its locks
         # on the queue forever and stall every other process: the server ends such a session
         # after 5 s idle in its transaction (ours last milliseconds), which frees the locks
-        kwargs["connect_args"] = {"options": "-c idle_in_transaction_session_timeout=5000"}
+        kwargs["connect_args"] = {"options": "-c idle_in_transaction_session_timeout=5000",
+                                  "application_name": f"{PG_APPLICATION}/{os.getpid()}/"
+                                                      f"{uuid.uuid4().hex[:8]}"}
     if url.startswith("sqlite"):
         from pathlib import Path
 

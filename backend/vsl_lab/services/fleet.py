@@ -1,19 +1,24 @@
 """The workers' rigs as seen from an API process: status from the workers' heartbeats, and
 e-stop, reset, resume and abort sent to them through the database (``leases.send``), with
-their answers awaited there."""
+their answers awaited there; and the processes' PostgreSQL connections against the server's
+``max_connections``."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from typing import Any
 
+from sqlalchemy import Engine, text
 from sqlalchemy.orm import Session, sessionmaker
 
+from vsl_lab.db.engine import PG_APPLICATION, PG_MAX_OVERFLOW, PG_POOL_SIZE
 from vsl_lab.db.models import WorkerLease
 from vsl_lab.rig.base import EstopResult, Rig, RigLimits, RigStatus, RunOutcome, RunSink, SpeedLimit
 from vsl_lab.services import leases
 from vsl_lab.specs import ImpactSpec, MotionSpec
 
+log = logging.getLogger(__name__)
 ROUND_TRIP_S = 0.25
 """Added to the rig's own time limit for the command's trip through the database [s]."""
 
@@ -123,3 +128,44 @@ class FleetRig(Rig):
 
     def reset(self) -> None:  # pragma: no cover - see rig_control.reset
         raise RuntimeError("use fleet.broadcast('reset')")
+
+
+def connection_budget(engine: Engine) -> str | None:
+    """On PostgreSQL, a warning when the VSL Lab processes connected to the server (each may
+    hold ``PG_POOL_SIZE + PG_MAX_OVERFLOW`` connections) and the server's other clients could
+    need more connections than its ``max_connections`` less the superusers' reserve; None when
+    they fit (and always on SQLite). Each process checks at its start, so the last process to
+    start sees every other one (each is counted once it holds a connection)."""
+    if engine.dialect.name != "postgresql":
+        return None
+    per_process = PG_POOL_SIZE + PG_MAX_OVERFLOW
+    with engine.connect() as conn:
+        limit = int(conn.execute(text("SHOW max_connections")).scalar_one())
+        reserved = int(conn.execute(text("SHOW superuser_reserved_connections")).scalar_one())
+        own = str(conn.execute(text("SHOW application_name")).scalar_one())
+        rows = [str(name) for name in conn.execute(text(
+            "SELECT application_name FROM pg_stat_activity WHERE backend_type = "
+            "'client backend' AND pid <> pg_backend_pid()")).scalars()]
+    ours = {name for name in rows if name.startswith(PG_APPLICATION + "/")} | {own}
+    others = sum(1 for name in rows if not name.startswith(PG_APPLICATION + "/"))
+    need, room = len(ours) * per_process + others, limit - reserved
+    if need <= room:
+        return None
+    return (f"PostgreSQL allows {limit} connections ({reserved} reserved for superusers), but "
+            f"{len(ours)} VSL Lab process(es) may each open {per_process} "
+            f"({PG_POOL_SIZE} pooled + {PG_MAX_OVERFLOW} overflow) and {others} other "
+            f"connection(s) are open: {need} > {room}. Under load requests would wait and fail "
+            f"with 'too many clients'; raise max_connections to at least {need + reserved} "
+            "(postgresql.conf), run fewer processes, or put PgBouncer in between")
+
+
+def check_connection_budget(engine: Engine) -> None:
+    """Log :func:`connection_budget`'s warning, if any (a process's start must not fail on it:
+    the database may be unreachable for a moment, and the pools only grow under load)."""
+    try:
+        warning = connection_budget(engine)
+    except Exception:
+        log.exception("could not compare the connection pools with max_connections")
+        return
+    if warning:
+        log.warning("%s", warning)
