@@ -45,7 +45,7 @@ def test_the_selected_runs_and_only_they_are_compared(page, live_server, runs):
     assert sorted(page.evaluate("window.vsl.compared.map((r) => r.id)")) == ids
     # ψ per controller: categorical bars of exactly the chosen runs (an unrelated PDESODF run
     # with another seed is in the database and must not shift the bar), on an axis from 0
-    xs, psi = plot_data(page, "cmp-psi")
+    _, psi = plot_data(page, "cmp-psi")
     assert page.evaluate("window.vsl.plots['cmp-psi'].axes[0].values(null, [0, 1])") == [
         "PD", "PDESODF"]
     assert psi == pytest.approx([motion[("PD", 0)]["tip_deflection_rms_mm"],

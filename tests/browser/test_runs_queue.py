@@ -20,8 +20,8 @@ def runs(live_server):
     return seed(live_server, motion_seeds=(0, 1))  # 16 + 6 = 22 runs: two pages of 20
 
 
-def column_texts(page, col: str) -> list[str]:
-    return page.locator(f"#runs-table tbody td[data-col='{col}']").all_inner_texts()
+def row_ids(page) -> list[int]:
+    return row_ids(page)
 
 
 def test_columns_sorting_and_pages(page, live_server, runs):
@@ -49,20 +49,20 @@ def test_columns_sorting_and_pages(page, live_server, runs):
     with live_server.client() as c:
         asc = c.get("/api/v1/runs", params={"filter": "kind = 'impact'", "sort": "hic15",
                                             "limit": 20}).json()["items"]
-    ids = page.locator("#runs-table tbody tr").evaluate_all("rs => rs.map(r => +r.dataset.id)")
+    ids = row_ids(page)
     assert ids == [r["id"] for r in asc]
     page.click("#runs-table th[data-col=hic15]")
     page.wait_for_selector("#runs-table th[data-col=hic15]:has-text('▼')")
-    ids = page.locator("#runs-table tbody tr").evaluate_all("rs => rs.map(r => +r.dataset.id)")
+    ids = row_ids(page)
     assert ids == [r["id"] for r in reversed(asc)]
     # previous / next over everything
     page.fill("#runs-filter", "")
     page.click("#runs-table th[data-col=impact_speed_m_s]")
     page.wait_for_selector("#runs-page:has-text('page 1 of 2')")
-    first = set(page.locator("#runs-table tbody tr").evaluate_all("rs => rs.map(r => +r.dataset.id)"))
+    first = set(row_ids(page))
     page.click("#runs-next")
     page.wait_for_selector("#runs-page:has-text('page 2 of 2')")
-    second = set(page.locator("#runs-table tbody tr").evaluate_all("rs => rs.map(r => +r.dataset.id)"))
+    second = set(row_ids(page))
     assert len(second) == 2 and not first & second
     assert first | second == {r["id"] for r in runs["impact"] + runs["motion"]}
     assert page.is_disabled("#runs-next") and page.is_enabled("#runs-prev")
@@ -90,7 +90,8 @@ def test_tags_and_notes_are_edited_in_place_and_errors_shown(page, live_server, 
     page.wait_for_selector(f"{note}:has-text('first of the speed series')")
     with live_server.client() as c:
         stored = c.get(f"/api/v1/runs/{run['id']}").json()
-    assert stored["tags"] == ["fig16", "foam-test"] and stored["note"] == "first of the speed series"
+    assert stored["tags"] == ["fig16", "foam-test"]
+    assert stored["note"] == "first of the speed series"
     assert page.url.endswith("#/runs")  # editing does not open the run
     page.click(cell)
     page.fill(f"{cell} input", "no spaces allowed")
@@ -168,7 +169,8 @@ def test_queue_history_move_down_and_up_resubmit_and_edit(page, live_server, run
         page.fill("#queue-item textarea", json.dumps({**spec, "v_max_rad_s": 5}))
         page.click("#queue-item button.submit-edited")
         page.wait_for_selector("#queue-item .spec-editor .form-error:has-text('HTTP 422')")
-        assert "v_max_rad_s = 5 rad/s exceeds" in page.inner_text("#queue-item .spec-editor .form-error")
+        error = page.inner_text("#queue-item .spec-editor .form-error")
+        assert "v_max_rad_s = 5 rad/s exceeds" in error
         screenshot(page, "24-queue-edit-refused")
         page.fill("#queue-item textarea", json.dumps({**spec, "v_max_rad_s": 0.9}))
         page.click("#queue-item button.submit-edited")
