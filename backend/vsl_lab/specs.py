@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from vsl import InvalidParameter
 from vsl.contact import ContactLaw
 from vsl.control import ControllerGains
+from vsl.excitation import Excitation
 from vsl.impact import ImpactExperiment
 from vsl.sim import Imperfections, MotionExperiment
 from vsl_lab.errors import Invalid
@@ -100,6 +101,46 @@ class MotionSpec(_Spec):
     """Keep the run's samples; ``false`` keeps only its metrics (e.g. for a large sweep)."""
 
 
+_EXC = Excitation()
+
+
+class ExcitationSpec(MotionSpec):
+    """An identification run (``vsl.excitation``): at each constant link stiffness a windowed
+    multisine about the current angle, then rest-to-rest moves, within VC/AC/JC; the safety
+    interlock and the rig's speed supervisor apply as to any motion. ``target_angle_rad``,
+    ``stiffness_mode`` and the K fields of a motion are unused."""
+
+    kind: Literal["excitation"] = "excitation"  # type: ignore[assignment]
+    controller: Literal["PD", "PDESO", "PDESODF"] = "PD"
+    """PD by default: identification re-simulates the run, and the observer's amplification
+    of the encoder's steps is the part of a run a model reproduces least well."""
+    v_max_rad_s: float = Field(0.8, ge=1e-3, le=20, description="VC [rad/s], in [1e-3, 20]")
+    a_max_rad_s2: float = Field(20.0, ge=1e-3, le=50, description="AC [rad/s²], in [1e-3, 50]")
+    j_max_rad_s3: float = Field(400.0, ge=1e-3, le=500,
+                                description="JC [rad/s³], in [1e-3, 500]")
+    settle_s: float = Field(0.3, ge=0, le=60)
+    stiffness_levels_n_per_m: list[Annotated[float, Field(gt=0, le=1e5)]] = Field(
+        [600.0, 3900.0], min_length=1, max_length=8,
+        description="link stiffness of each segment [N/m], 1 to 8 values within the rig's range")
+    multisine_s: float = Field(3.0, ge=0, le=30, description="multisine per stiffness [s]")
+    f_min_hz: float = Field(_EXC.f_min_hz, ge=0.05, le=50, description="lowest tone [Hz]")
+    f_max_hz: float = Field(_EXC.f_max_hz, ge=0.05, le=50, description="highest tone [Hz]")
+    tones: int = Field(_EXC.tones, ge=1, le=32, description="tones, log-spaced")
+    amplitude_max_rad: float = Field(_EXC.amplitude_max_rad, gt=0, le=1.0,
+                                     description="largest multisine excursion [rad]")
+    moves_rad: list[Annotated[float, Field(ge=-math.pi, le=math.pi)]] = Field(
+        list(_EXC.moves_rad), max_length=8,
+        description="rest-to-rest moves after each multisine [rad], each in [-π, π]")
+    rest_s: float = Field(0.3, ge=0, le=10, description="hold between segments [s]")
+
+    def excitation(self) -> Excitation:
+        return _build(Excitation, "", stiffness_levels_n_per_m=tuple(
+            self.stiffness_levels_n_per_m), multisine_s=self.multisine_s,
+            f_min_hz=self.f_min_hz, f_max_hz=self.f_max_hz, tones=self.tones,
+            amplitude_max_rad=self.amplitude_max_rad, moves_rad=tuple(self.moves_rad),
+            rest_s=self.rest_s)
+
+
 class ContactSpec(_Spec):
     """A Hunt–Crossley contact law F = k δ^n (1 + λ δ̇) (``vsl.contact.ContactLaw``)."""
 
@@ -131,7 +172,7 @@ class ImpactSpec(_Spec):
     """Keep the run's samples; ``false`` keeps only its metrics."""
 
 
-ExperimentSpec = Annotated[MotionSpec | ImpactSpec, Field(discriminator="kind")]
+ExperimentSpec = Annotated[MotionSpec | ExcitationSpec | ImpactSpec, Field(discriminator="kind")]
 
 
 class BatchSpec(_Spec):
@@ -150,12 +191,20 @@ def _build(cls: Callable[..., T], prefix: str, **fields: Any) -> T:
         raise Invalid(str(exc), [{"path": f"{prefix}{exc.name}", "message": str(exc)}]) from exc
 
 
+EXCITATION_FIELDS = frozenset(ExcitationSpec.model_fields) - frozenset(MotionSpec.model_fields)
+"""The fields an excitation adds to a motion spec."""
+
+
 def to_core(spec: MotionSpec | ImpactSpec) -> MotionExperiment | ImpactExperiment:
     """The core experiment for a spec; the core's errors become 422s naming the field."""
     data: dict[str, Any] = spec.model_dump(exclude={"kind", "realtime", "store_series", "gains",
-                                                    "imperfections", "contact"})
+                                                    "imperfections", "contact",
+                                                    *EXCITATION_FIELDS})
     gains = _build(ControllerGains, "gains.", **spec.gains.model_dump())
     imperfections = _build(Imperfections, "imperfections.", **spec.imperfections.model_dump())
+    if isinstance(spec, ExcitationSpec):
+        return _build(MotionExperiment, "", gains=gains, imperfections=imperfections,
+                      excitation=spec.excitation(), **data)
     if isinstance(spec, MotionSpec):
         return _build(MotionExperiment, "", gains=gains, imperfections=imperfections, **data)
     contact = (_build(ContactLaw, "contact.", **spec.contact.model_dump())
@@ -167,6 +216,9 @@ def to_core(spec: MotionSpec | ImpactSpec) -> MotionExperiment | ImpactExperimen
 def summary_columns(spec: MotionSpec | ImpactSpec) -> dict[str, Any]:
     """The spec's fields that become indexed columns of the run."""
     common = {"kind": spec.kind, "controller": spec.controller, "seed": spec.seed}
+    if isinstance(spec, ExcitationSpec):
+        return {**common, "stiffness_mode": "constant", "v_max_rad_s": spec.v_max_rad_s,
+                "a_max_rad_s2": spec.a_max_rad_s2, "j_max_rad_s3": spec.j_max_rad_s3}
     if isinstance(spec, MotionSpec):
         return {**common, "stiffness_mode": spec.stiffness_mode,
                 "target_angle_rad": spec.target_angle_rad, "v_max_rad_s": spec.v_max_rad_s,

@@ -54,7 +54,7 @@ def _validation_errors(exc: RequestValidationError) -> list[dict[str, str]]:
     for err in exc.errors():
         loc = [str(p) for p in err.get("loc", ()) if p not in ("body", "query", "path")]
         # drop the discriminator's tag ('motion'/'impact') from the path
-        loc = [p for p in loc if p not in ("motion", "impact")]
+        loc = [p for p in loc if p not in ("motion", "excitation", "impact")]
         allowed = err.get("ctx") or {}
         msg = err.get("msg", "invalid")
         if allowed:

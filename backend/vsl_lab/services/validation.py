@@ -18,6 +18,7 @@ from functools import lru_cache
 
 from vsl import InvalidParameter
 from vsl.control import ControllerGains
+from vsl.excitation import excitation_profile
 from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.params import RigParams
 from vsl.planning import plan_rest_to_rest
@@ -28,7 +29,7 @@ from vsl.stepper import peak_speeds
 from vsl.stiffness import link_stiffness_from_pressure
 from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import RigLimits, SpeedLimit
-from vsl_lab.specs import ImpactSpec, MotionSpec, to_core
+from vsl_lab.specs import ExcitationSpec, ImpactSpec, MotionSpec, to_core
 
 IMPACT_SPEED_ALLOWANCE = 0.05
 """An impact test's approach may exceed its planned cruise speed by this fraction [-]."""
@@ -67,7 +68,9 @@ def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float) -> f
     """VC of eq. (62) at the stiffness the link has when the spec moves fastest: its constant
     stiffness, or (scheduled, eq. 88) its K_min, never below the rig's K_min nor what eq. (18)
     can reach at 0 Pa. A stiffer link is allowed less speed than the rig's headline limit."""
-    if spec.stiffness_mode == "constant":
+    if isinstance(spec, ExcitationSpec):  # its stiffest level: the strictest limit
+        k = max(spec.stiffness_levels_n_per_m)
+    elif spec.stiffness_mode == "constant":
         k = spec.k_constant_n_per_m
     else:
         k = max(spec.k_min_n_per_m, limits.k_min_n_per_m,
@@ -111,6 +114,15 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
             errors.append({"path": f"{prefix}{name}",
                            "message": f"{name} must be within the rig's range [{lo:g}, {hi:g}] "
                                       f"N/m, got {value:g}"})
+    if isinstance(spec, ExcitationSpec):
+        for i, k in enumerate(spec.stiffness_levels_n_per_m):
+            if not lo <= k <= hi:
+                errors.append({"path": f"{prefix}stiffness_levels_n_per_m.{i}",
+                               "message": f"stiffness_levels_n_per_m[{i}] must be within the "
+                                          f"rig's range [{lo:g}, {hi:g}] N/m, got {k:g}"})
+        if spec.f_max_hz < spec.f_min_hz:
+            errors.append({"path": f"{prefix}f_max_hz", "message": (
+                f"f_max_hz ({spec.f_max_hz:g}) must be ≥ f_min_hz ({spec.f_min_hz:g})")})
     if isinstance(spec, MotionSpec):
         limit = motion_limit_rad_s(spec, limits, hic_max)
         if spec.v_max_rad_s > limit:
@@ -144,6 +156,13 @@ def _check_interlock(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: 
 
 def _duration_s(spec: MotionSpec) -> float:
     """Planned move plus settle [s] (inf when the limits are too small to plan at all)."""
+    if isinstance(spec, ExcitationSpec):
+        try:
+            exc = spec.excitation()
+            return excitation_profile(exc, spec.v_max_rad_s, spec.a_max_rad_s2,
+                                      spec.j_max_rad_s3, 50.0, spec.settle_s).duration_s
+        except (Invalid, InvalidParameter):
+            return 0.0  # not an excitation at all: check_spec names the field
     try:
         traj = plan_rest_to_rest(spec.target_angle_rad, spec.v_max_rad_s, spec.a_max_rad_s2,
                                  spec.j_max_rad_s3)
@@ -211,7 +230,9 @@ def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
 def _unstable(exp: MotionExperiment) -> str | None:
     """A message if the sampled closed loop is unstable at either end of the stiffness range."""
     reachable = float(link_stiffness_from_pressure(0.0))
-    if exp.stiffness_mode == "constant":
+    if exp.excitation is not None:
+        ks = [max(k, reachable) for k in exp.excitation.stiffness_levels_n_per_m]
+    elif exp.stiffness_mode == "constant":
         ks = [exp.k_constant_n_per_m]
     else:
         ks = [max(exp.k_min_n_per_m, reachable), exp.k_max_n_per_m]
