@@ -10,7 +10,8 @@ MUTATING = {"post", "patch", "put", "delete"}
 PUBLIC = {("get", "/api/v1/health")}
 ADMIN_ONLY = re.compile(r"^/api/v1/(tokens|audit)")
 READ_ONLY_POSTS = {"/api/v1/plan",  # a viewer may preview a plan: it changes nothing
-                   "/api/v1/viewer/ticket"}  # and get a ticket to the 3D view: read only
+                   "/api/v1/viewer/ticket",  # and get a ticket to the 3D view: read only
+                   "/api/v1/sweeps/expand"}  # and expand a sweep: nothing is queued
 
 
 def _routes(client):
