@@ -158,7 +158,7 @@ def database_problem(url: str) -> str | None:
     url = normalize_url(url)
     path = url.split("///", 1)[1] if url.startswith("sqlite") and "///" in url else None
     if path is not None and (path in ("", ":memory:") or not Path(path).is_file()):
-        return f"no database file {path or '(in memory)'}"
+        return f"no database file {Path(path).resolve() if path else '(in memory)'}"
     heads = set(ScriptDirectory.from_config(alembic_config(url)).get_heads())
     engine = sa.create_engine(url)
     try:
@@ -260,19 +260,21 @@ def run_columns(spec: str) -> tuple[str, ...]:
     return chosen
 
 
+def _cell(value: Any) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
 def cmd_runs(args: argparse.Namespace) -> int:
     columns = run_columns(args.columns)
     with _client(args) as lab:
         rows, total = lab.runs_page(args.filter, args.sort, limit=args.limit)
-    width = max(14, *(len(c) for c in columns)) if len(columns) <= 12 else 14
-    print("  ".join(f"{c:>{width}}" for c in columns))
-    for r in rows:
-        cells = []
-        for c in columns:
-            v = r.get(c)
-            text = "-" if v is None else str(v)
-            cells.append(f"{v:>{width}.4g}" if isinstance(v, float) else f"{text:>{width}}")
-        print("  ".join(cells))
+    cells = [[_cell(r.get(c)) for c in columns] for r in rows]
+    widths = [max([len(c), *(len(row[k]) for row in cells)]) for k, c in enumerate(columns)]
+    print("  ".join(f"{c:>{w}}" for c, w in zip(columns, widths, strict=True)))
+    for row in cells:
+        print("  ".join(f"{v:>{w}}" for v, w in zip(row, widths, strict=True)))
     shown = f"; showing the first {len(rows)} (--limit)" if len(rows) < total else ""
     print(f"{total} run(s) match{shown}")
     return 0

@@ -198,6 +198,11 @@ def test_runs_prints_the_total_not_the_rows_shown(tmp_path: Path) -> None:
         assert lines[-1] == "3 run(s) match; showing the first 2 (--limit)"
         speeds = [line.split()[6] for line in lines[1:-1]]
         assert speeds == ["0.4", "0.3"]  # sorted descending, as --sort -… asks
+        out = run_cli("runs", "--filter", "kind = 'motion'", env=env)
+        assert out.returncode == 0 and out.stdout.strip().splitlines()[-1] == "0 run(s) match"
+        out = run_cli("runs", "--columns", "all", env=env)  # columns as wide as their names
+        header, first = out.stdout.splitlines()[:2]
+        assert len(header) == len(first) and "tracking_error_rms_rad" in header
         out = run_cli("runs", "--columns", "id,hic15,colour", env=env)
         assert out.returncode == 2 and "colour" in out.stderr and "Traceback" not in out.stderr
         out = run_cli("runs", "--columns", "all", "--filter", "covering = 'RIGID'", env=env)
