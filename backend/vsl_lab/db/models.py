@@ -127,6 +127,9 @@ class Run(Base):
     peak_torque_nm: Mapped[float | None] = mapped_column(Float)
     metrics_extra: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     """Metrics that are not columns (contact phases, torque cut time, final error, ...)."""
+    calibration_id: Mapped[int | None] = mapped_column(Integer, index=True)
+    """The calibration active when the run was claimed: the model its interlock predicted with
+    (and, on the simulated rig, the plant it ran on); None: the nominal model."""
 
     __table_args__ = (Index("ix_runs_kind_covering_hic15", "kind", "covering", "hic15"),
                       Index("ix_runs_kind_controller_psi", "kind", "controller",
@@ -222,3 +225,33 @@ class Command(Base):
     result: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
 
     __table_args__ = (Index("ix_commands_worker_state", "worker_id", "state"),)
+
+
+CALIBRATION_STATES = ("queued", "running", "completed", "failed", "cancelled")
+
+
+class Calibration(Base):
+    """An identification of the rig's parameters from stored runs (``vsl.identify``), and
+    whether it is the rig's active model."""
+
+    __tablename__ = "calibrations"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    created_by: Mapped[str] = mapped_column(String(64))
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    item_id: Mapped[int | None] = mapped_column(Integer)
+    """The queue item that runs it in a worker."""
+    filter: Mapped[str | None] = mapped_column(Text)
+    """The run filter it was asked for (None: explicit run ids)."""
+    run_ids: Mapped[list[int]] = mapped_column(JSON)
+    fit: Mapped[list[str]] = mapped_column(JSON)
+    note: Mapped[str | None] = mapped_column(Text)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    error: Mapped[str | None] = mapped_column(Text)
+    result: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    """Estimates, standard errors, what was not identifiable, residuals per channel, ..."""
+    model: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    """The identified rig model (``vsl.twin.RigModel.to_dict()``)."""
+    active: Mapped[bool] = mapped_column(default=False, index=True)
+    activated_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    activated_by: Mapped[str | None] = mapped_column(String(64))
