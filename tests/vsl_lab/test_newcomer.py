@@ -210,3 +210,21 @@ def test_runs_prints_the_total_not_the_rows_shown(tmp_path: Path) -> None:
         assert out.stdout.strip().splitlines()[-1] == "3 run(s) match"
     finally:
         srv.stop()
+
+
+def test_token_create_on_postgresql_needs_a_migrated_database(postgres, tmp_path: Path) -> None:
+    name = postgres.create_database()  # exists, but no server has used it
+    try:
+        env = {**_env(tmp_path / "unused.sqlite3"), "VSL_LAB_DATABASE_URL": postgres.url(name)}
+        out = run_cli("token", "create", "--role", "viewer", env=env)
+        assert out.returncode == 2 and "no VSL Lab schema" in out.stderr, out.stderr
+        missing = {**env, "VSL_LAB_DATABASE_URL": postgres.url(name + "_nope")}
+        out = run_cli("token", "create", "--role", "viewer", env=missing)
+        assert out.returncode == 2 and "cannot open the database" in out.stderr, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1
+        out = run_cli("token", "create", "--role", "viewer", "--create", env=env)
+        assert out.returncode == 0 and out.stdout.startswith("vsl_"), out.stderr
+        out = run_cli("token", "create", "--role", "operator", env=env)  # now migrated
+        assert out.returncode == 0, out.stderr
+    finally:
+        postgres.drop_database(name)
