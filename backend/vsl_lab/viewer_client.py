@@ -53,6 +53,8 @@ class ClientView:
         self._tried = ""
         self.live_run_id: int | None = None
         self.live_frames = 0
+        self.live_stats: dict[str, Any] = {}
+        """What the live frames of the latest live run showed (for GET /viewer/scene)."""
         self.aim: tuple[list[float], list[float]] | None = None
         self._show_sign_in("")
 
@@ -184,6 +186,15 @@ class ClientView:
             self.live_frames += 1
             self.viewer.draw(self.scene, values,
                              f"run {live['run_id']} (live) t = {live['t']:.4f} s")
+            stats = self.live_stats
+            if stats.get("run_id") != live["run_id"]:
+                stats.clear()
+                stats.update(run_id=live["run_id"], frames=0, frames_with_head=0,
+                             frames_with_contact=0, peak_force_n=0.0)
+            stats["frames"] += 1
+            stats["frames_with_head"] += int(bool(self.scene.head.visible))
+            stats["frames_with_contact"] += int(bool(self.scene.contact.visible))
+            stats["peak_force_n"] = max(stats["peak_force_n"], self.scene.force_n)
 
     def watched_live(self, run_id: int) -> bool:
         return self.live_run_id == run_id and self.live_frames >= LIVE_FRAMES_WATCHED
@@ -217,6 +228,7 @@ class ClientView:
             self.replay = replay
             self.follow.value = follow  # by default a loaded run stays on during a live run
             self.run_id.value = replay.run_id
+            self.speed.value = replay.speed
             rate = replay.sample_rate_hz
             self.slider.min, self.slider.max = replay.t_first_s, replay.t_last_s
             self.slider.step = 1.0 / rate
@@ -340,4 +352,5 @@ class ClientView:
                     "replay_run_id": self.replay_run_id,
                     "camera": ({"position": self.aim[0], "look_at": self.aim[1]}
                                if self.aim is not None else None),
+                    "live": dict(self.live_stats) or None,
                     "nodes": self.scene.describe() if self.scene is not None else []}

@@ -45,15 +45,21 @@ def exaggeration_text(factor: float) -> str:
 
 
 def camera_aim(points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """(camera position, look-at point) [m] that frame ``points``: from above and in front of
-    their centre, at a distance that fits their spread in a 60° field of view."""
+    """(camera position, look-at point) [m] that frame ``points``: from above, outside their
+    centre and behind the arm's motion (the arm turns towards +q1), so that the head stands
+    beyond the tip and the force arrow between them, at a distance that fits their spread in a
+    60° field of view."""
     pts = np.array(points, dtype=float)
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    centre[2] = 0.5 * FLOOR_Z_M * 0.5  # a little below the arm's plane: the posts show
+    centre[2] = 0.25 * FLOOR_Z_M  # a little below the arm's plane: the posts show
     spread = max(0.25, float(np.max(np.linalg.norm(pts[:, :2] - centre[:2], axis=1))))
-    distance = 1.9 * spread
-    direction = np.array([0.0, -0.75, 0.66])
-    return centre + distance * direction / np.linalg.norm(direction), centre
+    outward = centre[:2] / n if (n := float(np.linalg.norm(centre[:2]))) > 0.05 else (
+        np.array([0.0, -1.0]))
+    behind = np.array([outward[1], -outward[0]])  # −t̂: where the arm comes from (q1 grows)
+    horizontal = 0.45 * outward + 0.55 * behind
+    direction = np.array([horizontal[0], horizontal[1], 0.75])
+    direction /= np.linalg.norm(direction)
+    return centre + 1.9 * spread * direction, centre
 
 
 class ArmScene:
@@ -73,7 +79,7 @@ class ArmScene:
         self.seg_len = {"seg1": rest / 2, "flex": gl, "seg3": rest / 2}
         self._add("add_grid", "/ground", width=1.0, height=1.0, cell_size=0.05,
                   section_size=0.25, position=(0, 0, FLOOR_Z_M))
-        self._add("add_cylinder", "/arm/post", radius=0.02, height=-FLOOR_Z_M - 0.025,
+        self._add("add_cylinder", "/arm/post", radius=0.015, height=-FLOOR_Z_M - 0.025,
                   color=(70, 70, 80), position=(0, 0, 0.5 * (FLOOR_Z_M - 0.025)))
         self.hub = self._add("add_cylinder", "/arm/hub", radius=0.035, height=0.05,
                              color=(90, 90, 100))

@@ -36,16 +36,26 @@ class SceneNode(BaseModel):
     force_n: float | None = Field(None, description="the force the arrow stands for [N]")
 
 
+class LiveFrames(BaseModel):
+    run_id: int
+    frames: int = Field(description="live frames drawn in this browser's scene")
+    frames_with_head: int
+    frames_with_contact: int = Field(description="frames that showed the contact and force")
+    peak_force_n: float = Field(description="the largest force an arrow showed [N]")
+
+
 class ViewerClient(BaseModel):
     client_id: int
     authorised: bool
     replay_run_id: int | None
     camera: dict[str, list[float]] | None = Field(
         None, description="where the view aimed this browser's camera: position, look_at [m]")
+    live: LiveFrames | None = Field(None, description="the latest live run it was shown")
     nodes: list[SceneNode] = Field(description="its own scene; empty until authorised")
 
 
 class SceneNodes(BaseModel):
+    live: LiveFrames | None = Field(None, description="the latest live run it was shown")
     nodes: list[SceneNode] = Field(description="the shared scene every browser receives "
                                                "before it presents a ticket (no run data)")
     clients: list[ViewerClient]
