@@ -11,10 +11,12 @@ own scene (client-scoped nodes that shadow the shared ones) and its own controls
 (:mod:`vsl_lab.viewer_client`), so no browser changes what another sees. The token is re-checked
 while the connection lasts; a revoked token signs the browser out.
 
-The API moves a browser's replay (``POST /api/v1/viewer/replay``, :meth:`Viewer.set_replay`);
-a command for every browser also opens in a browser that signs in within ``PENDING_S``, so
-"open in 3D" on the dashboard works before the 3D page has connected. A run that ends while a
-browser follows live, without having been watched live (it was not paced), is replayed there.
+The API moves a browser's replay (``POST /api/v1/viewer/replay``, :meth:`Viewer.set_replay`):
+one browser, or every browser signed in with the caller's token, and those that token signs in
+within ``PENDING_S``, so "open in 3D" on the dashboard works before the 3D page has connected.
+Nobody moves (or lists) a browser signed in with another token, except an admin. A run that
+ends while a browser follows live, without having been watched live (it was not paced), is
+replayed there.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 
 from vsl.params import RigParams
 from vsl_lab.errors import Conflict, NotFound
+from vsl_lab.services.auth import Principal
 from vsl_lab.services.tickets import TicketBook
 from vsl_lab.viewer_client import ClientView
 from vsl_lab.viewer_replay import Replay
@@ -77,7 +80,7 @@ class Viewer:
         self._live: dict[str, Any] | None = None
         self._lock = threading.Lock()
         self._clients: dict[int, ClientView] = {}
-        self._pending: tuple[dict[str, Any], float] | None = None
+        self._pending: dict[int, tuple[dict[str, Any], float]] = {}  # token id → command
         self._ended: set[int] = set()
         self._stop = threading.Event()
         self.frames_sent = 0
@@ -118,22 +121,33 @@ class Viewer:
                            f"{run.get('status')!r}; metrics-only runs keep none)")
         return Replay(run, t, data, float(run["sample_rate_hz"] or 1.0))
 
+    def visible_to(self, caller: Principal) -> list[ClientView]:
+        """The signed-in browsers ``caller`` may see and move: those signed in with its token
+        (an admin: every one)."""
+        return [v for v in self.authorised() if caller.role == "admin"
+                or (v.principal is not None and v.principal.token_id == caller.token_id)]
+
     def set_replay(self, run_id: int, t_s: float, speed: float, playing: bool,
-                   client_id: int | None) -> list[dict[str, Any]]:
-        """Show ``run_id`` at ``t_s`` in one browser (or every authorised one, and in those
-        that sign in within ``PENDING_S``); the states of the browsers it reached."""
-        views = self.authorised()
+                   client_id: int | None, caller: Principal) -> list[dict[str, Any]]:
+        """Show ``run_id`` at ``t_s`` in one browser, or in every browser signed in with the
+        caller's token (and in those it signs in within ``PENDING_S``); the states of the
+        browsers it reached."""
+        views = self.visible_to(caller)
         if client_id is not None:
             views = [v for v in views if int(v.client.client_id) == client_id]
             if not views:
-                known = sorted(int(v.client.client_id) for v in self.authorised())
-                raise NotFound(f"no signed-in 3D-view browser with client_id {client_id}; "
-                               f"signed in now: {known or 'none'} (GET /api/v1/viewer/replay)")
+                known = sorted(int(v.client.client_id) for v in self.visible_to(caller))
+                raise NotFound(f"no 3D-view browser with client_id {client_id} signed in with "
+                               f"your token; yours now: {known or 'none'} "
+                               "(GET /api/v1/viewer/replay)")
+        else:
+            views = [v for v in views if v.principal is not None
+                     and v.principal.token_id == caller.token_id]
         first = self.open_run(run_id)
         command = {"run_id": run_id, "t_s": t_s, "speed": speed, "playing": playing}
         if client_id is None:
             with self._lock:
-                self._pending = (command, time.monotonic())
+                self._pending[caller.token_id] = (command, time.monotonic())
         for view in views:
             shown = view.replay
             same = shown is not None and shown.run_id == run_id
@@ -145,18 +159,19 @@ class Viewer:
         """The same run (arrays shared) on a clock of its own."""
         return Replay(replay.run, replay.t, replay.data, replay.sample_rate_hz)
 
-    def replay_states(self) -> list[dict[str, Any]]:
-        return [v.state() for v in self.authorised()]
+    def replay_states(self, caller: Principal) -> list[dict[str, Any]]:
+        return [v.state() for v in self.visible_to(caller)]
 
-    def pending(self) -> dict[str, Any] | None:
+    def pending(self, token_id: int) -> dict[str, Any] | None:
         with self._lock:
-            if self._pending is None or time.monotonic() - self._pending[1] > PENDING_S:
+            entry = self._pending.get(token_id)
+            if entry is None or time.monotonic() - entry[1] > PENDING_S:
                 return None
-            return dict(self._pending[0])
+            return dict(entry[0])
 
     def signed_in(self, view: ClientView) -> None:
-        """A browser has just signed in: open the latest command for every browser."""
-        command = self.pending()
+        """A browser has just signed in: open its token's latest command for all its browsers."""
+        command = self.pending(view.principal.token_id) if view.principal is not None else None
         if command is None:
             return
         try:

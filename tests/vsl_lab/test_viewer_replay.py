@@ -190,6 +190,29 @@ def test_a_command_for_every_browser_reaches_those_signed_in_and_those_signing_i
         ws1.close()
 
 
+def test_a_token_neither_sees_nor_moves_the_browsers_of_another(srv, impact):
+    mine, other = _viewer_token(srv), _viewer_token(srv)
+    ws, cid = _browser(srv, mine)
+    try:
+        url = f"{srv.url}/api/v1/viewer/replay"
+        listed = httpx.get(url, headers=auth(other), timeout=10).json()["clients"]
+        assert cid not in {c["client_id"] for c in listed}
+        r = httpx.post(url, headers=auth(other), timeout=30,
+                       json={"run_id": impact["id"], "t_s": 0.0, "speed": 1.0,
+                             "playing": True, "client_id": cid})
+        assert r.status_code == 404 and "your token" in r.json()["message"], r.text
+        r = httpx.post(url, headers=auth(other), timeout=30,
+                       json={"run_id": impact["id"], "t_s": 0.0, "speed": 1.0,
+                             "playing": True, "client_id": None})
+        assert r.status_code == 200 and r.json()["clients"] == []
+        time.sleep(0.5)
+        assert _state(srv, mine, cid)["run_id"] is None  # untouched
+        admin = httpx.get(url, headers=auth(ADMIN), timeout=10).json()["clients"]
+        assert cid in {c["client_id"] for c in admin}  # an admin sees every browser
+    finally:
+        ws.close()
+
+
 def test_bad_replay_commands_get_clear_errors(srv, impact):
     token = _viewer_token(srv)
     url = f"{srv.url}/api/v1/viewer/replay"

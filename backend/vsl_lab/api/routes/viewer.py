@@ -105,9 +105,9 @@ class ReplayCommand(BaseModel):
                                      "to 2")
     playing: bool = False
     client_id: int | None = Field(None, ge=0, le=2**62,
-                                  description="one browser (from GET); null: every signed-in "
-                                              "browser, and those that sign in within "
-                                              f"{PENDING_S:g} s")
+                                  description="one browser (from GET); null: every browser "
+                                              "signed in with your token, and those it signs "
+                                              f"in within {PENDING_S:g} s")
 
 
 class ReplayState(BaseModel):
@@ -122,7 +122,8 @@ class ReplayState(BaseModel):
 
 
 class ReplayStates(BaseModel):
-    clients: list[ReplayState] = Field(description="every signed-in 3D-view browser")
+    clients: list[ReplayState] = Field(description="the 3D-view browsers signed in with your "
+                                                   "token (an admin: every one)")
 
 
 def _viewer(lab: Any) -> Any:
@@ -132,15 +133,16 @@ def _viewer(lab: Any) -> Any:
 
 
 @router.get("/replay", response_model=ReplayStates)
-def replay_state(lab: LabDep, _: Viewer) -> ReplayStates:
-    """What each signed-in 3D-view browser shows (its run, time, speed, play/pause); moving
-    the time in the 3D view's own controls changes it, so plots can follow."""
-    return ReplayStates.model_validate({"clients": _viewer(lab).replay_states()})
+def replay_state(lab: LabDep, who: Viewer) -> ReplayStates:
+    """What each 3D-view browser signed in with your token shows (an admin: every one): its
+    run, time, speed, play/pause. The 3D view's own controls change it, so plots can follow."""
+    return ReplayStates.model_validate({"clients": _viewer(lab).replay_states(who)})
 
 
 @router.post("/replay", response_model=ReplayStates)
-def replay(lab: LabDep, _: Viewer, body: ReplayCommand) -> ReplayStates:
-    """Show a run at ``t_s`` in one browser (``client_id``) or in every signed-in browser."""
+def replay(lab: LabDep, who: Viewer, body: ReplayCommand) -> ReplayStates:
+    """Show a run at ``t_s`` in one browser (``client_id``) or in every browser signed in with
+    your token; it changes what a 3D view shows, nothing on the rig."""
     states = _viewer(lab).set_replay(body.run_id, body.t_s, body.speed, body.playing,
-                                     body.client_id)
+                                     body.client_id, who)
     return ReplayStates.model_validate({"clients": states})
