@@ -1,5 +1,5 @@
-"""The ``vsl-lab`` command: serve, api, worker, db upgrade/backup/restore, submit, queue, runs,
-export, token create."""
+"""The ``vsl-lab`` command: serve, api, worker, db upgrade/backup/restore, submit, sweep, queue,
+runs, export, token create."""
 
 from __future__ import annotations
 
@@ -205,26 +205,42 @@ def cmd_token_create(args: argparse.Namespace) -> int:
     return 0
 
 
+def _queue_and_wait(lab: Any, specs: Any, wait: bool) -> None:
+    items = lab.submit_batch(specs) if isinstance(specs, list) else [lab.submit(specs)]
+    for it in items:
+        print(f"queued item {it['id']} ({it['kind']}) at position {it['position']}")
+    if not wait:
+        return
+    from tqdm import tqdm
+
+    for it in items:
+        with tqdm(total=100, desc=f"item {it['id']}", unit="%") as bar:
+            def show(fraction: float, bar: Any = bar) -> None:
+                bar.update(round(100 * fraction) - bar.n)
+
+            run = lab.wait(it["id"], progress=show)
+        print(f"run {run['id']}: {run['status']}  " + "  ".join(
+            f"{m.name}={run[m.name]:.4g}" for m in registry.METRICS
+            if run["kind"] in m.kinds and run.get(m.name) is not None))
+
+
 def cmd_submit(args: argparse.Namespace) -> int:
     spec = json.loads(Path(args.spec).read_text())
     with _client(args) as lab:
         specs = spec["items"] if isinstance(spec, dict) and "items" in spec else spec
-        items = lab.submit_batch(specs) if isinstance(specs, list) else [lab.submit(specs)]
-        for it in items:
-            print(f"queued item {it['id']} ({it['kind']}) at position {it['position']}")
-        if not args.wait:
+        _queue_and_wait(lab, specs, args.wait)
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    base = json.loads(Path(args.spec).read_text()) if args.spec.endswith(".json") else \
+        {"kind": args.spec}
+    with _client(args) as lab:
+        specs = lab.expand_sweep(base, args.field, args.start, args.stop, args.step)
+        print(f"{args.field} = " + ", ".join(f"{s[args.field]:g}" for s in specs))
+        if args.dry_run:
             return 0
-        from tqdm import tqdm
-
-        for it in items:
-            with tqdm(total=100, desc=f"item {it['id']}", unit="%") as bar:
-                def show(fraction: float, bar: Any = bar) -> None:
-                    bar.update(round(100 * fraction) - bar.n)
-
-                run = lab.wait(it["id"], progress=show)
-            print(f"run {run['id']}: {run['status']}  " + "  ".join(
-                f"{m.name}={run[m.name]:.4g}" for m in registry.METRICS
-                if run["kind"] in m.kinds and run.get(m.name) is not None))
+        _queue_and_wait(lab, specs, args.wait)
     return 0
 
 
@@ -334,6 +350,17 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("spec")
     s.add_argument("--wait", action="store_true", help="wait for the run(s), with progress")
     s.set_defaults(func=cmd_submit)
+    sw = remote("sweep", "queue a sweep of one field: start, start + step, … up to stop")
+    sw.add_argument("spec", help="the base experiment: a JSON spec file, or 'motion'/'impact' "
+                                 "for the paper's defaults")
+    sw.add_argument("--field", required=True, help="e.g. impact_speed_m_s")
+    sw.add_argument("--start", type=float, required=True)
+    sw.add_argument("--stop", type=float, required=True)
+    sw.add_argument("--step", type=float, required=True,
+                    help="≠ 0; the values keep its precision (0.1 → 0.3, not 0.30000000000000004)")
+    sw.add_argument("--wait", action="store_true", help="wait for the runs, with progress")
+    sw.add_argument("--dry-run", action="store_true", help="print the values, queue nothing")
+    sw.set_defaults(func=cmd_sweep)
     remote("queue", "show the running and queued items").set_defaults(func=cmd_queue)
     r = remote("runs", "list runs with the filter language")
     r.add_argument("--filter", default="", help="e.g. \"kind = 'impact' and hic15 < 0.01\"")
@@ -351,7 +378,7 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-VALUE_OPTIONS = ("--sort", "--filter")
+VALUE_OPTIONS = ("--sort", "--filter", "--start", "--stop", "--step")
 """Options whose value may start with '-' (``--sort -hic15``)."""
 
 

@@ -198,6 +198,12 @@ def test_runs_prints_the_total_not_the_rows_shown(tmp_path: Path) -> None:
         assert lines[-1] == "3 run(s) match; showing the first 2 (--limit)"
         speeds = [line.split()[6] for line in lines[1:-1]]
         assert speeds == ["0.4", "0.3"]  # sorted descending, as --sort -… asks
+        out = run_cli("sweep", "impact", "--field", "impact_speed_m_s", "--start", "0.5",
+                      "--stop", "0.1", "--step", "0.1", env=env)
+        assert out.returncode == 2 and "step: " in out.stderr and "use -0.1" in out.stderr
+        out = run_cli("sweep", "impact", "--field", "impact_speed_m_s", "--start", "0.5",
+                      "--stop", "0.1", "--step", "-0.2", "--dry-run", env=env)
+        assert out.returncode == 0 and out.stdout.strip() == "impact_speed_m_s = 0.5, 0.3, 0.1"
         out = run_cli("runs", "--filter", "kind = 'motion'", env=env)
         assert out.returncode == 0 and out.stdout.strip().splitlines()[-1] == "0 run(s) match"
         out = run_cli("runs", "--columns", "all", env=env)  # columns as wide as their names
