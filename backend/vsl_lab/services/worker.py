@@ -41,6 +41,7 @@ from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
 from vsl_lab.services.validation import (
     DEFAULT_SPEED_MARGIN,
     RunBounds,
+    active_model,
     check_spec,
     speed_limit_for,
 )
@@ -394,7 +395,8 @@ class Worker:
             raise
         run = Run(status="running", spec=item.spec, rig_mode=rig_mode,
                   software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
-                  sample_rate_hz=0.0, **summary_columns(spec))
+                  sample_rate_hz=0.0, calibration_id=active_model().calibration_id,
+                  **summary_columns(spec))
         session.add(run)
         session.flush()
         return run.id
