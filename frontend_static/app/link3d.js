@@ -10,22 +10,21 @@ import { $, fill, h } from "./dom.js";
 const POLL_MS = 400;
 const link = { run: null, timer: null, sentT: null, seenT: null, lastPost: 0, tolerance: 0 };
 
-const scale = () => (link.run && link.run.kind === "impact" ? 1000 : 1); // plot x per second
+const scale = () => ((link.run || window.vsl.run || {}).kind === "impact" ? 1000 : 1); // plot x per s
 
 function firstPlot() { return Object.values(window.vsl.plots)[0]; }
 
 /** The cursor time [s] of the run page's plots, or null. */
 export function cursorTime() {
-  const u = firstPlot();
-  if (!u || u.cursor.idx === null || u.cursor.idx === undefined) return null;
-  return u.data[0][u.cursor.idx] / scale();
+  const x = window.vsl.cursorX;
+  return x === null || x === undefined || !firstPlot() ? null : x / scale();
 }
 
 /** Put the (shared) plot cursor at `tS`. */
 function moveCursor(tS) {
-  const u = firstPlot();
-  if (!u) return;
-  u.setCursor({ left: u.valToPos(tS * scale(), "x"), top: u.bbox.height / (2 * devicePixelRatio) });
+  for (const u of Object.values(window.vsl.plots)) {
+    u.setCursor({ left: u.valToPos(tS * scale(), "x"), top: u.bbox.height / (2 * devicePixelRatio) });
+  }
   window.vsl.cursorT = tS;
 }
 

@@ -49,9 +49,14 @@ export function plot(container, name, title, { x, ys, data, hooks = {}, sync = "
     axes.push({ scale, label: axis.label, side: k === 0 ? 3 : 1, grid: { show: k === 0 }, size: 60, ...color });
     for (const s of axis.series) series.push(seriesOptions(s, scale, series.length - 1));
   });
+  /* the cursor's last x stays known after the mouse leaves (e.g. to press "Open in 3D") */
+  const remember = (v) => {
+    if (v.cursor.idx !== null && v.cursor.idx !== undefined) window.vsl.cursorX = v.data[0][v.cursor.idx];
+  };
   const u = new uPlot({
     title, width: Math.max(320, Math.min(900, (container.clientWidth || 900) - 10)), height,
-    cursor: { sync: { key: sync } }, scales, axes, series, hooks,
+    cursor: { sync: { key: sync } }, scales, axes, series,
+    hooks: { ...hooks, setCursor: [...(hooks.setCursor || []), remember] },
   }, data, div);
   u.vslMeta = { name, title, runIds, legend: series.slice(1).map((s) => ({ label: s.label, color: s.stroke })) };
   div.append(h("button", { class: "png", onclick: () => downloadPng(u) }, "PNG"));

@@ -25,6 +25,7 @@ async function downloadCsv(id) {
 export async function showRun(id) {
   window.vsl.ready = false;
   window.vsl.plots = {};
+  window.vsl.cursorX = null;
   const c = $("#run-plots");
   fill(c);
   fill($("#run-links"));
