@@ -71,27 +71,41 @@ class EventBus:
         return self._latest_id
 
     def publish(self, type_: str, data: dict[str, Any]) -> int:
+        return self.publish_many([(type_, data)])[0]
+
+    def publish_many(self, events: list[tuple[str, dict[str, Any]]]) -> list[int]:
+        """Publish (type, data) events in one transaction, in order; returns their ids."""
+        if not events:
+            return []
         with self.factory.begin() as session:
             lock_table(session, Event.__tablename__)
-            event = Event(type=type_, data=data)
-            session.add(event)
+            rows = [Event(type=type_, data=data) for type_, data in events]
+            session.add_all(rows)
             session.flush()
-            event_id = event.id
+            ids = [int(row.id) for row in rows]
         with self._lock:
-            self._latest_id = max(self._latest_id, event_id)
-        return event_id
+            self._latest_id = max(self._latest_id, *ids)
+        return ids
 
-    def progress(self, item_id: int, data: dict[str, Any], final: bool = False) -> None:
-        """A progress event, at most one per ``progress_interval_s`` per item unless final."""
+    def progress_event(self, item_id: int, data: dict[str, Any], final: bool = False
+                       ) -> tuple[str, dict[str, Any]] | None:
+        """The progress event :meth:`progress` would publish now (None: too soon after the
+        last one), for :meth:`publish_many`."""
         now = time.monotonic()
         with self._lock:
             last = self._last_progress.get(item_id, 0.0)
             if not final and now - last < self.progress_interval_s:
-                return
+                return None
             self._last_progress[item_id] = now
             if final:
                 self._last_progress.pop(item_id, None)
-        self.publish("progress", {"item_id": item_id, **data})
+        return "progress", {"item_id": item_id, **data}
+
+    def progress(self, item_id: int, data: dict[str, Any], final: bool = False) -> None:
+        """A progress event, at most one per ``progress_interval_s`` per item unless final."""
+        event = self.progress_event(item_id, data, final)
+        if event is not None:
+            self.publish(*event)
 
     def since(self, last_id: int, limit: int = 500) -> list[Event]:
         if last_id >= self.latest_id:

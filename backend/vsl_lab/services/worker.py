@@ -371,8 +371,11 @@ class Worker:
                     return []
                 items = queue.claim_next(session, self.worker_id, limit)
                 mode = self.rig.status().mode
-                for item in items:
-                    item.run_id = self._new_run(session, item, mode)
+                runs = [self._new_run(item, mode) for item in items]
+                session.add_all(r for r in runs if r is not None)
+                session.flush()
+                for item, run in zip(items, runs, strict=True):
+                    item.run_id = run.id if run is not None else None
                 session.flush()
                 claims = [Claim(it.id, it.run_id, it.kind, dict(it.spec)) for it in items]
                 events = [queue.item_event(it) for it in items]
@@ -381,11 +384,10 @@ class Worker:
         except BaseException:
             self._forget(claims)
             raise
-        for event in events:
-            self.bus.publish("item", event)
+        self.bus.publish_many([("item", event) for event in events])
         return claims
 
-    def _new_run(self, session: Session, item: QueueItem, rig_mode: str) -> int | None:
+    def _new_run(self, item: QueueItem, rig_mode: str) -> Run | None:
         """The run record of an experiment (None for a job that is no experiment)."""
         try:
             spec = SPEC.validate_python(item.spec)
@@ -393,13 +395,10 @@ class Worker:
             if item.kind in self.handlers:
                 return None
             raise
-        run = Run(status="running", spec=item.spec, rig_mode=rig_mode,
-                  software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
-                  sample_rate_hz=0.0, calibration_id=active_model().calibration_id,
-                  **summary_columns(spec))
-        session.add(run)
-        session.flush()
-        return run.id
+        return Run(status="running", spec=item.spec, rig_mode=rig_mode,
+                   software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
+                   sample_rate_hz=0.0, calibration_id=active_model().calibration_id,
+                   **summary_columns(spec))
 
     def _forget(self, claims: list[Claim]) -> None:
         with self._claims_lock:
@@ -494,26 +493,29 @@ class Worker:
             self._forget([c for c, _, _ in ends])
 
     def _record_ends(self, ends: list[tuple[Claim, RunOutcome, Series | None]]) -> None:
-        events = []
+        events: list[tuple[str, dict[str, Any]]] = []
         with self.factory.begin() as session:
+            item_ids = [c.item_id for c, _, _ in ends]
+            run_ids = [c.run_id for c, _, _ in ends if c.run_id is not None]
+            items = {it.id: it for it in session.scalars(
+                select(QueueItem).where(QueueItem.id.in_(item_ids)))}
+            runs = {r.id: r for r in session.scalars(select(Run).where(Run.id.in_(run_ids)))}
             for claim, outcome, series in ends:
-                event = self._record_end(session, claim, outcome, series)
+                run = runs.get(claim.run_id) if claim.run_id is not None else None
+                event = self._record_end(items[claim.item_id], run, claim, outcome, series)
                 if event is not None:
-                    events.append((claim, event))
-        for claim, event in events:
-            self.bus.progress(claim.item_id, {"run_id": claim.run_id, "percent": 100.0,
-                                              "live": {}, "stage": "ended"}, final=True)
-            self.bus.publish("item", event)
+                    progress = self.bus.progress_event(claim.item_id, {
+                        "run_id": claim.run_id, "percent": 100.0, "live": {},
+                        "stage": "ended"}, final=True)
+                    events += [*([progress] if progress else []), ("item", event)]
+        self.bus.publish_many(events)
 
-    def _record_end(self, session: Session, claim: Claim, outcome: RunOutcome,
+    def _record_end(self, item: QueueItem, run: Run | None, claim: Claim, outcome: RunOutcome,
                     series: Series | None) -> dict[str, Any] | None:
-        item = session.get(QueueItem, claim.item_id)
-        assert item is not None
         if item.state != "running" or item.worker_id != self.worker_id:
             log.error("item %s is %s (worker %s) now; its end (%s) is not recorded",
                       claim.item_id, item.state, item.worker_id, outcome.status)
             return None
-        run = session.get(Run, claim.run_id) if claim.run_id is not None else None
         if run is not None:
             metrics = dict(outcome.metrics)
             extra: dict[str, Any] = metrics.pop("extra", {})
