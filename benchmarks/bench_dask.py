@@ -10,7 +10,11 @@ series store; a warm-up batch, then the items are queued while the queue is paus
 interlock simulates each at submission; that time is printed apart), and timed from resume to
 the last stored run.
 
-Run:  python benchmarks/bench_dask.py [--items 2000] [--motion 200] [--skip-server]
+Also printed: the server process's own CPU per item (claiming, storing, HTTP polling of this
+script), which on 2 cores competes with the cluster's workers; and the bare cluster running
+the same items without the server (``--cluster``), the ceiling of any speed-up through it.
+
+Run:  python benchmarks/bench_dask.py [--items 2000] [--motion 200] [--skip-server] [--cluster]
 """
 
 from __future__ import annotations
@@ -66,18 +70,28 @@ def _finished(c: httpx.Client) -> int:
     return int(r.json()["count"])
 
 
-def _run_items(c: httpx.Client, specs: list[dict], done_before: int) -> tuple[float, float]:
-    """Queue ``specs`` while paused, then resume: (submission s, run s)."""
+def _cpu_s(pid: int) -> float:
+    """CPU seconds of the server process itself (not of its cluster's processes)."""
+    import psutil
+
+    t = psutil.Process(pid).cpu_times()
+    return float(t.user + t.system)
+
+
+def _run_items(c: httpx.Client, specs: list[dict], done_before: int,
+               pid: int) -> tuple[float, float, float]:
+    """Queue ``specs`` while paused, then resume: (submission s, run s, server CPU s)."""
     c.post(f"{API}/queue/pause").raise_for_status()
     t0 = time.perf_counter()
     for start in range(0, len(specs), 1000):
         c.post(f"{API}/queue/batch", json={"items": specs[start:start + 1000]}
                ).raise_for_status()
     t1 = time.perf_counter()
+    cpu0 = _cpu_s(pid)
     c.post(f"{API}/queue/resume").raise_for_status()
     while _finished(c) < done_before + len(specs):
         time.sleep(0.05)
-    return t1 - t0, time.perf_counter() - t1
+    return t1 - t0, time.perf_counter() - t1, _cpu_s(pid) - cpu0
 
 
 def bench_server(n_items: int) -> None:
@@ -95,17 +109,52 @@ def bench_server(n_items: int) -> None:
             try:
                 with httpx.Client(base_url=srv.url, timeout=600,
                                   headers={"Authorization": f"Bearer {TOKEN}"}) as c:
-                    _run_items(c, specs[:40], 0)  # warm-up: caches, cluster workers
-                    submit_s, run_s = _run_items(c, specs, 40)
+                    _run_items(c, specs[:40], 0, srv.proc.pid)  # warm-up: caches, cluster
+                    submit_s, run_s, cpu_s = _run_items(c, specs, 40, srv.proc.pid)
                     failed = c.get(f"{API}/runs", params={"filter": "status != 'completed'",
                                                           "limit": 1}).json()["count"]
             finally:
                 srv.stop()
         rates[label] = n_items / run_s
         print(f"  {label:24s} {rates[label]:7.1f} runs/s  ({run_s:6.1f} s; submission "
-              f"{submit_s:5.1f} s; not completed: {failed})")
+              f"{submit_s:5.1f} s; not completed: {failed}; the server process's own CPU "
+              f"{1e3 * cpu_s / n_items:.1f} ms per item)")
     one, dask = rates.values()
-    print(f"  speed-up on Dask: {dask / one:.2f}× (target ≥ 1.6×)")
+    print(f"  speed-up on Dask: {dask / one:.2f}× (target ≥ 1.6×); load average now "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+
+
+def bench_cluster(n_items: int) -> None:
+    """The items the server hands to the cluster, without the server: ``simulate_items`` in
+    one process vs on a LocalCluster of 2 workers (tasks of ``ITEMS_PER_TASK``)."""
+    from distributed import Client, LocalCluster
+
+    from vsl_lab.rig.simulated import SimulatedRig
+    from vsl_lab.services.compute import ITEMS_PER_TASK, RigContext, simulate_items
+
+    rig = SimulatedRig()
+    items = [({"kind": "impact", "seed": i, "impact_speed_m_s": round(
+        0.1 + 0.4 * (i % 97) / 96, 4)}, "impact", i + 1) for i in range(n_items)]
+    tasks = [items[i:i + ITEMS_PER_TASK] for i in range(0, n_items, ITEMS_PER_TASK)]
+    print(f"\nthe bare cluster: {n_items} items (the check at start, the simulation, the "
+          "Parquet file), no server")
+    with tempfile.TemporaryDirectory() as d:
+        context = RigContext(rig.params, rig.limits, 0.01, None, 0.05, 0.25, d)
+        simulate_items(context, items[:8])  # warm-up
+        t0 = time.perf_counter()
+        for task in tasks:
+            simulate_items(context, task)
+        one = n_items / (time.perf_counter() - t0)
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                          host="127.0.0.1", dashboard_address=None) as cluster, \
+                Client(cluster) as client:
+            client.gather(client.map(simulate_items, [context] * 4, tasks[:4], pure=False))
+            t0 = time.perf_counter()
+            client.gather(client.map(simulate_items, [context] * len(tasks), tasks,
+                                     pure=False))
+            two = n_items / (time.perf_counter() - t0)
+    print(f"  one process {one:7.1f} items/s   LocalCluster 2 × 1 thread {two:7.1f} items/s   "
+          f"{two / one:.2f}× (load average {os.getloadavg()[0]:.1f})")
 
 
 def bench_library(n_impacts: int, n_motion: int) -> None:
@@ -142,7 +191,11 @@ def main() -> None:
     ap.add_argument("--motion", type=int, default=200)
     ap.add_argument("--skip-server", action="store_true")
     ap.add_argument("--skip-library", action="store_true")
+    ap.add_argument("--cluster", action="store_true",
+                    help="also the bare cluster on the same items, without the server")
     args = ap.parse_args()
+    if args.cluster:
+        bench_cluster(args.items)
     if not args.skip_server:
         bench_server(args.items)
     if not args.skip_library:

@@ -7,7 +7,12 @@ store is a real database at revision 0002 holding ``run_chunks`` rows (zlib-1 fl
 with the old query; the new one the sealed Parquet file of each run, read by
 ``SeriesStore.read``. Prints medians.
 
-Run:  python benchmarks/bench_store.py [--runs N] [--repeats N]
+``--explore`` adds what other encodings would give a motion run (the ≤ 0.2 MB question): the
+bytes of each channel, every zstd level, and the file without the channels that are (nearly)
+functions of others — with the share of samples that recomputing them from the stored
+float32 columns gives bit for bit, which an exact round trip needs to be 100 %.
+
+Run:  python benchmarks/bench_store.py [--runs N] [--repeats N] [--explore]
 """
 
 from __future__ import annotations
@@ -110,10 +115,76 @@ def _median_ms(fn: Callable[[], object], repeats: int) -> float:
     return 1e3 * statistics.median(walls)
 
 
+def _file_bytes(data: np.ndarray, channels: tuple[str, ...] | list[str], level: int) -> int:
+    import io
+
+    import pyarrow.parquet as pq
+
+    from vsl_lab.services import artifacts
+
+    buf = io.BytesIO()
+    pq.write_table(artifacts._table(channels, data, 0), buf,
+                   row_group_size=artifacts.ROW_GROUP_ROWS,
+                   **artifacts._options(channels, level))
+    return len(buf.getvalue())
+
+
+def explore(runs: list[np.ndarray]) -> None:
+    """What else a motion run's file could weigh (see the module's docstring)."""
+    from vsl.model import tip_deflection
+    from vsl.params import RigParams
+    from vsl.stiffness import link_stiffness_from_pressure
+    from vsl_lab.services.artifacts import ZSTD_LEVEL_SEALED
+
+    mean = statistics.mean
+    col = {name: [r[:, i] for r in runs] for i, name in enumerate(CHANNELS)}
+    print(f"\nmotion run, {len(runs)} runs: bytes per channel in the sealed file "
+          f"(zstd {ZSTD_LEVEL_SEALED}, byte-stream-split)")
+    for name in CHANNELS:
+        one = mean(_file_bytes(c[:, None], [name], ZSTD_LEVEL_SEALED) for c in col[name])
+        print(f"  {name:30s} {one / 1e3:6.1f} kB")
+    print("whole file by zstd level (mean write time of one file):")
+    for level in (3, 6, 9, 12, 15, 19, 22):
+        t0 = time.perf_counter()
+        size = mean(_file_bytes(r, CHANNELS, level) for r in runs)
+        ms = 1e3 * (time.perf_counter() - t0) / len(runs)
+        print(f"  level {level:2d}: {size / 1e6:.3f} MB  {ms:6.1f} ms")
+    params = RigParams()
+    def stiffness(r: np.ndarray) -> np.ndarray:
+        p = r[:, CHANNELS.index("pressure_pa")].astype(np.float64)
+        return np.asarray(link_stiffness_from_pressure(p)).astype(np.float32)
+
+    def tip(r: np.ndarray) -> np.ndarray:
+        q2 = r[:, CHANNELS.index("q2_rad")].astype(np.float64)
+        return np.asarray(tip_deflection(params, q2)).astype(np.float32)
+
+    # recomputed from the stored float32 columns, compared bit for bit
+    exact = {"k_link_n_per_m": stiffness, "tip_deflection_m": tip}
+    for name, fn in exact.items():
+        same = mean(float(np.mean(fn(r).view(np.uint32)
+                                  == r[:, CHANNELS.index(name)].view(np.uint32))) for r in runs)
+        print(f"  {name} recomputed from the stored columns: {100 * same:.1f} % of samples "
+              "bit for bit")
+    print("  (q1_ref_rad, q1_dot_ref_rad_s follow from the spec's plan, unless a stop "
+          "replaced it)")
+    drops = [["q1_ref_rad", "q1_dot_ref_rad_s"],
+             ["q1_ref_rad", "q1_dot_ref_rad_s", "k_link_n_per_m"],
+             ["q1_ref_rad", "q1_dot_ref_rad_s", "k_link_n_per_m", "tip_deflection_m"]]
+    for drop in drops:
+        keep = [c for c in CHANNELS if c not in drop]
+        idx = [CHANNELS.index(c) for c in keep]
+        sizes = [mean(_file_bytes(r[:, idx], keep, lv) for r in runs)
+                 for lv in (ZSTD_LEVEL_SEALED, 19)]
+        print(f"  without {', '.join(drop)}: {sizes[0] / 1e6:.3f} MB "
+              f"(zstd 19: {sizes[1] / 1e6:.3f} MB)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20, help="runs of each kind")
     ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--explore", action="store_true",
+                    help="also what other encodings would give a motion run")
     args = ap.parse_args()
     runs = _runs(args.runs)
     with tempfile.TemporaryDirectory() as d:
@@ -154,6 +225,8 @@ def main() -> None:
                 print(f"  {kind:7s} {label:28s} {t_old:10.2f} ms {t_new:11.2f} ms")
         for e in engines.values():
             e.dispose()
+    if args.explore:
+        explore(runs["motion"])
     print(f"\n(cores: {os.cpu_count()})")
 
 

@@ -1,0 +1,131 @@
+"""Benchmark of scaling out the API: 50 clients against ``vsl-lab serve`` (one process) and
+against ``vsl-lab api --processes 2`` + one ``vsl-lab worker``, side by side, on one SQLite
+database of 20 000 runs (a real server per configuration, on 127.0.0.1).
+
+Each client loops without pause over the mix of ``load_test.py``: filtered run pages (50 %),
+series downloads (25 %), a 1 s events stream (10 %) and short impact submissions (15 %) that
+the worker runs meanwhile. Prints, per configuration, requests/s, errors and the median and
+p99 latency per endpoint; with ``--repeats`` > 1, the medians over the repeats.
+
+Targets (issue 12): 0 errors; p99 of a filtered page ≤ 200 ms and ≥ 2× the one process's
+throughput. Note: the clients run in this process on the same cores as the servers.
+
+Run:  python benchmarks/bench_scale.py [--clients 50] [--seconds 60] [--repeats 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.vsl_lab.conftest import ADMIN, ServerProcess  # noqa: E402
+
+from benchmarks.bench_server import populate  # noqa: E402
+from benchmarks.load_test import client_loop, pct  # noqa: E402
+from vsl_lab.db.migrate import upgrade  # noqa: E402
+
+PAGE = "GET /runs (filtered page)"
+CONFIGS = ("serve (1 process)", "api × 2 + 1 worker")
+
+
+def _start(config: str, db: Path, tmp: Path) -> list[ServerProcess]:
+    if config == CONFIGS[0]:
+        procs = [ServerProcess(db, tmp / "serve.log")]
+    else:
+        api = ServerProcess(db, tmp / "api.log", "api", ("--processes", "2"))
+        worker = ServerProcess(db, tmp / "worker.log", "worker", ("--rig", "sim"))
+        procs = [api, worker]
+    for p in procs:
+        p.env["VSL_LAB_LOG_LEVEL"] = "error"
+        p.start()
+    return procs
+
+
+async def _load(url: str, clients: int, seconds: float, run_ids: list[int]
+                ) -> tuple[float, dict[str, list[float]], dict[str, int]]:
+    stats: dict[str, list[float]] = defaultdict(list)
+    errors: dict[str, int] = defaultdict(int)
+    t0 = time.perf_counter()
+    await asyncio.gather(*(client_loop(url, seconds, i, run_ids, stats, errors)
+                           for i in range(clients)))
+    return time.perf_counter() - t0, stats, errors
+
+
+def _runs_with_series(url: str) -> list[int]:
+    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {ADMIN}"},
+                      timeout=120) as c:
+        items = c.post("/api/v1/queue/batch", json={"items": [
+            {"kind": "motion", "seed": i} for i in range(5)]}).json()["items"]
+        ids = []
+        for it in items:
+            while (s := c.get(f"/api/v1/queue/items/{it['id']}").json())["state"] != "completed":
+                time.sleep(0.1)
+            ids.append(int(s["run_id"]))
+        return ids
+
+
+def one(config: str, template: Path, clients: int, seconds: float) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        db = tmp / "lab.sqlite3"
+        shutil.copy(template, db)
+        procs = _start(config, db, tmp)
+        try:
+            run_ids = _runs_with_series(procs[0].url)
+            wall, stats, errors = asyncio.run(_load(procs[0].url, clients, seconds, run_ids))
+        finally:
+            for p in procs:
+                p.stop()
+    total = sum(len(v) for v in stats.values())
+    print(f"  {config}: {total} requests in {wall:.0f} s = {total / wall:.0f}/s, "
+          f"{sum(errors.values())} errors")
+    for name, lat in sorted(stats.items()):
+        print(f"    {name:<28} n={len(lat):6d}  errors={errors[name]:3d}  "
+              f"median {statistics.median(lat):7.1f} ms  p99 {pct(lat, 0.99):7.1f} ms")
+    page = stats.get(PAGE, [0.0])
+    return {"rps": total / wall, "errors": float(sum(errors.values())),
+            "page_median": statistics.median(page), "page_p99": pct(page, 0.99)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clients", type=int, default=50)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--runs", type=int, default=20_000, help="runs in the database")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        template = Path(d) / "template.sqlite3"
+        upgrade(f"sqlite:///{template}")
+        populate(f"sqlite:///{template}", args.runs)
+        results: dict[str, list[dict[str, float]]] = {c: [] for c in CONFIGS}
+        for r in range(args.repeats):
+            print(f"repeat {r + 1} of {args.repeats}: {args.clients} clients × "
+                  f"{args.seconds:.0f} s, {args.runs} runs in the database")
+            for config in CONFIGS:
+                results[config].append(one(config, template, args.clients, args.seconds))
+    print(f"\nmedians over {args.repeats} repeat(s):")
+    med = {c: {k: statistics.median(x[k] for x in rs) for k in rs[0]}
+           for c, rs in results.items()}
+    for config, m in med.items():
+        print(f"  {config:22s} {m['rps']:6.0f} requests/s  errors {m['errors']:.0f}  "
+              f"filtered page median {m['page_median']:6.1f} ms, p99 {m['page_p99']:6.1f} ms")
+    base, scaled = (med[c]["rps"] for c in CONFIGS)
+    print(f"  throughput {scaled / base:.2f}× (target ≥ 2×); filtered page p99 "
+          f"{med[CONFIGS[1]]['page_p99']:.0f} ms (target ≤ 200 ms)")
+
+
+if __name__ == "__main__":
+    main()
