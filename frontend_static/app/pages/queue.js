@@ -11,17 +11,22 @@ import { actions, loadHistory, showItem, specSummary } from "./history.js";
 
 const COMPILING_AFTER_MS = 1500;
 const runningSince = new Map(); // item id → when this page first saw it running at 0 %
+const compiling = new Map(); // item id → the worker's "compiling the simulator" message
 let items = [];
 let timer = null;
 
 const visible = () => !$("#page-queue").hidden;
 
+/* The worker says "compiling the simulator" (progress stage "compiling") when the first run of a
+   kind compiles; a page opened after that notice sees a running item at 0 % for a while. */
 function progressCell(it) {
-  const stuck = it.state === "running" && it.progress === 0 && runningSince.has(it.id) &&
+  const waiting = it.state === "running" && it.progress === 0 && runningSince.has(it.id) &&
     Date.now() - runningSince.get(it.id) > COMPILING_AFTER_MS;
-  const message = it.progress_message || (stuck ? "compiling the simulator…" : "");
-  const bar = h("progress", { max: "100", dataset: { item: it.id } });
-  if (!stuck) bar.value = 100 * it.progress;  // no value: an indeterminate (moving) bar
+  const note = compiling.get(it.id);
+  const message = note ? "compiling the simulator…"
+    : (waiting ? "waiting for the first samples (the first run of a kind compiles the simulator)…" : "");
+  const bar = h("progress", { max: "100", dataset: { item: it.id }, title: note || null });
+  if (!message) bar.value = 100 * it.progress;  // no value: an indeterminate (moving) bar
   return h("td", {}, bar, message ? h("span", { class: "progress-note" }, ` ${message}`) : null);
 }
 
@@ -60,12 +65,15 @@ export async function loadQueue() {
 }
 
 function onProgress(data) {
+  const was = compiling.has(data.item_id);
+  if (data.stage === "compiling") compiling.set(data.item_id, data.message);
+  else compiling.delete(data.item_id);
   const it = items.find((x) => x.id === data.item_id);
   if (!it) return;
   it.progress = data.percent / 100;
-  if (data.message !== undefined) it.progress_message = data.message;
+  if (data.percent > 0) runningSince.delete(it.id);
   const bar = $(`#queue-table progress[data-item="${data.item_id}"]`);
-  if (bar && bar.hasAttribute("value") && !it.progress_message) bar.value = data.percent;
+  if (bar && bar.hasAttribute("value") && !compiling.has(it.id) && !was) bar.value = data.percent;
   else render();
 }
 
