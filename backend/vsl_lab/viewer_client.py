@@ -8,6 +8,7 @@ play/pause, speed) and the API (``POST /api/v1/viewer/replay``) both move it, an
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import TYPE_CHECKING, Any
 
@@ -27,6 +28,11 @@ SIGN_IN = ("This view shows runs only to someone the lab's API has authorised. O
 SPEED_PRESETS = {"1/100": 0.01, "1/10": 0.1, "1/2": 0.5, "1": 1.0, "2": 2.0}
 LIVE_FRAMES_WATCHED = 10
 """Live frames of a run a browser must have drawn to count as having watched it live."""
+MAX_DRAWN_BEND_RAD = 0.35
+"""The largest bend drawn (20°): a run's exaggeration is lowered to keep within it."""
+LIVE_IMPACT_Q2_RAD = 0.07
+"""The bend a live impact is assumed to reach (the run is not known ahead): 0.046 rad for a
+rigid covering at 0.4 m/s."""
 FAST_RUN_NOTE = ("Runs that are not paced in real time finish in milliseconds, too fast to "
                  "watch live: each one is replayed here as soon as it ends.")
 
@@ -162,6 +168,13 @@ class ClientView:
         except (AssertionError, ValueError):  # the browser has not reported its camera yet
             pass
 
+    def _fit_exaggeration(self, q2_max_rad: float) -> None:
+        """Lower the exaggeration (never raise it) so that the largest bend drawn stays
+        within ``MAX_DRAWN_BEND_RAD``."""
+        assert self.scene is not None
+        if q2_max_rad * self.scene.exaggeration > MAX_DRAWN_BEND_RAD:
+            self.exag.value = float(max(1, math.floor(MAX_DRAWN_BEND_RAD / q2_max_rad)))
+
     def _set_exaggeration(self, value: float) -> None:
         with self.lock:
             if self.scene is not None:
@@ -181,6 +194,8 @@ class ClientView:
                 self.replay = None
                 self._set_plots([])
                 self.scene.show_head(head_angle_of(values, self.scene))
+                if self.scene.head_angle is not None:  # an impact rings the link
+                    self._fit_exaggeration(LIVE_IMPACT_Q2_RAD)
                 self._frame()
                 self.status.content = f"Live: run {live['run_id']}"
             self.live_frames += 1
@@ -233,6 +248,8 @@ class ClientView:
             self.slider.min, self.slider.max = replay.t_first_s, replay.t_last_s
             self.slider.step = 1.0 / rate
             self.scene.show_head(self._head_angle(replay))
+            if "q2_rad" in replay.data:
+                self._fit_exaggeration(float(np.max(np.abs(replay.data["q2_rad"]))))
             self._frame()
             self._plots(replay)
             self.status.content = note or (f"Replay: run {replay.run_id} "

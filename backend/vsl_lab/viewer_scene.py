@@ -33,6 +33,14 @@ def _quat_z(angle: float) -> tuple[float, float, float, float]:
     return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
 
 
+def _disc_facing(theta: float) -> tuple[float, float, float, float]:
+    """A cylinder's axis (z) turned onto t̂ = (−sin θ, cos θ, 0): about x by −90° (z → y),
+    then about z by θ (y → t̂)."""
+    cz, sz = math.cos(theta / 2), math.sin(theta / 2)
+    cx, sx = math.cos(-math.pi / 4), math.sin(-math.pi / 4)
+    return (cz * cx, cz * sx, sz * sx, sz * cx)  # q_z(θ) ⊗ q_x(−π/2)
+
+
 def stiffness_color(k_link: float, params: RigParams) -> tuple[int, int, int]:
     """Blue at K_min, red at K_max (log scale)."""
     lo, hi = math.log(params.k_link_min_n_per_m), math.log(params.k_link_max_n_per_m)
@@ -104,7 +112,8 @@ class ArmScene:
                               color=(110, 110, 110), visible=False)
         self.head = self._add("add_icosphere", "/head/skull", radius=HEAD_RADIUS_M,
                               color=(220, 190, 170), visible=False, opacity=0.85)
-        self.contact = self._add("add_icosphere", "/head/contact", radius=0.008,
+        # a red disc on the skull's surface, wider than the payload's ball that touches it
+        self.contact = self._add("add_cylinder", "/head/contact", radius=0.032, height=0.004,
                                  color=(255, 0, 0), visible=False)
         self.force = self._add("add_arrows", "/head/force", points=np.zeros((1, 2, 3)),
                                colors=(230, 20, 20), shaft_radius=0.005, head_radius=0.012,
@@ -221,6 +230,7 @@ class ArmScene:
         self.force_n = force_n if touching else 0.0
         if touching:
             self.contact.position = tuple(geo.surface)
+            self.contact.wxyz = _disc_facing(self.head_angle)
             self.arrow_points = arrow(geo, force_n)
             self.force.points = self.arrow_points[None, :, :]
             self.force_label.position = tuple(self.arrow_points[0] + np.array([0, 0, 0.02]))

@@ -97,7 +97,7 @@ def test_replay_at_the_contact_with_the_force_arrow_and_sample_steps(browser, li
         assert nodes["/head/force"]["force_n"] == pytest.approx(float(force[k]), rel=1e-6)
         assert np.linalg.norm(head - tail) == pytest.approx(arrow_length_m(float(force[k])))
         # the scene's labels (drawn into the canvas: see the screenshot) and the GUI's text
-        assert nodes["/arm/exaggeration"]["text"] == "deflection ×20"
+        assert nodes["/arm/exaggeration"]["text"].startswith("deflection ×")
         assert nodes["/head/force_label"]["text"] == f"F = {force[k]:.3g} N"
         page.get_by_text(f"t = {t[k]:.6f} s · sample").first.wait_for(timeout=30_000)
         page.get_by_text("+5 cm per tenfold force").first.wait_for(timeout=30_000)

@@ -183,7 +183,18 @@ def test_replay_shows_the_contact_at_peak_force_and_the_camera_frames_arm_and_he
     nodes = {n["name"]: n for n in view.scene.describe()}
     assert nodes["/head/force"]["force_n"] == pytest.approx(float(r.data["contact_force_n"][k]))
     _check_contact_nodes(nodes)
-    assert "deflection ×20" in nodes["/arm/exaggeration"]["text"]
+    # the contact disc lies on the skull: its axis along the surface's normal there
+    w, *xyz = view.scene.contact.wxyz
+    q, z = np.array(xyz), np.array([0.0, 0.0, 1.0])
+    axis = z + 2 * w * np.cross(q, z) + 2 * np.cross(q, np.cross(q, z))
+    normal = (np.array(nodes["/head/skull"]["position"])
+              - np.array(nodes["/head/contact"]["position"])) / HEAD_RADIUS_M
+    np.testing.assert_allclose(axis, normal, atol=1e-9)
+    # the exaggeration, lowered from 20 so that the link's ringing is drawn within 20°
+    factor = view.scene.exaggeration
+    assert factor * float(np.max(np.abs(r.data["q2_rad"]))) <= 0.35 < 20 * float(
+        np.max(np.abs(r.data["q2_rad"])))
+    assert nodes["/arm/exaggeration"]["text"] == f"deflection ×{factor:g}"
     # the camera looks at the middle of hub and head, and sees both (60° field of view)
     cam = view.describe()["camera"]
     eye, target = np.array(cam["position"]), np.array(cam["look_at"])
