@@ -42,6 +42,7 @@ from vsl._validate import InvalidParameter
 from vsl.params import RigParams
 from vsl.sim import CHANNELS, Imperfections, MotionResult
 from vsl.stepper import MotionStepper
+from vsl.twin import PLANT_IMPERFECTIONS, RigModel
 
 FloatArray = NDArray[np.float64]
 
@@ -111,6 +112,12 @@ class Identification:
     weights: dict[str, float] = field(default_factory=dict)
     """Noise level per channel the second fit weighted by (1/σ) [channel units]."""
 
+    def model(self) -> RigModel:
+        """The identified plant as a :class:`vsl.twin.RigModel` (fitted plant imperfections
+        only; the rest stay each run's own)."""
+        imps = {n: self.estimates[n] for n in self.estimates if n in PLANT_IMPERFECTIONS}
+        return RigModel(self.params, imps)
+
     def summary(self) -> str:
         """A plain-text table of estimates, standard errors and residuals."""
         lines = [f"{'parameter':34s} {'start':>12s} {'estimate':>12s} {'stderr':>10s}"]
@@ -165,20 +172,10 @@ class _Problem:
         cols = [CHANNELS.index(c) for c in self.channels]
         out = []
         for i, run in enumerate(self.runs):
-            run_imp = replace(imp, encoder_counts_per_rev=0, strain_gauge_noise_m=0.0,
-                              **{f: getattr(run.experiment.imperfections, f)
-                                 for f in CONTROLLER_FIELDS})
-            exp = replace(run.experiment, imperfections=run_imp)
-            ctl = self.params if run.controller_params is None else run.controller_params
-            tip = np.asarray(run.data[:, CHANNELS.index("tip_deflection_m")], dtype=np.float64)
-            stepper = MotionStepper(exp, p, controller_params=ctl, tip_measurement_m=tip)
-            counts = run.experiment.imperfections.encoder_counts_per_rev
-            if encoder_offsets is not None and counts > 0:
-                cfg = stepper.setup.plant_config._replace(
-                    encoder_step_rad=2 * math.pi / counts, encoder_offset_rad=encoder_offsets[i])
-                stepper.setup = replace(stepper.setup, plant_config=cfg)
-            data = stepper.run_to_end()
-            if data.shape[0] != run.data.shape[0] or not np.all(np.isfinite(data)):
+            data = resimulate(run, p, imp, default_controller=self.params,
+                              encoder_offset_rad=None if encoder_offsets is None
+                              else encoder_offsets[i])
+            if data is None:
                 return None
             out.append(data[:, cols])
         return out
@@ -227,6 +224,38 @@ class _Problem:
         sq = sum(np.sum((s - m) ** 2, axis=0) for s, m in zip(sim, self.measured, strict=True))
         n = sum(m.shape[0] for m in self.measured)
         return np.asarray(np.sqrt(sq / n))
+
+
+def resimulate(run: MotionResult, params: RigParams, imperfections: Imperfections, *,
+               default_controller: RigParams | None = None,
+               encoder_offset_rad: float | None = None) -> FloatArray | None:
+    """The samples (all :data:`vsl.sim.CHANNELS`) the plant ``params``/``imperfections`` gives
+    for ``run``'s commands, as :func:`identify` compares them; None if it diverges or its
+    length differs from the run's.
+
+    The run keeps its experiment, its controller (``run.controller_params``, else
+    ``default_controller``, else ``params``) and its controller's nominal-error factors; the
+    controller reads the run's recorded tip deflection and an ideal encoder (or, with
+    ``encoder_offset_rad``, the run's encoder with its counts shifted by that offset).
+    """
+    run_imp = replace(imperfections, encoder_counts_per_rev=0, strain_gauge_noise_m=0.0,
+                      **{f: getattr(run.experiment.imperfections, f) for f in CONTROLLER_FIELDS})
+    exp = replace(run.experiment, imperfections=run_imp)
+    ctl = run.controller_params or default_controller or params
+    tip = np.asarray(run.data[:, CHANNELS.index("tip_deflection_m")], dtype=np.float64)
+    try:
+        stepper = MotionStepper(exp, params, controller_params=ctl, tip_measurement_m=tip)
+    except InvalidParameter:
+        return None  # the recording is not as long as the run's plan
+    counts = run.experiment.imperfections.encoder_counts_per_rev
+    if encoder_offset_rad is not None and counts > 0:
+        cfg = stepper.setup.plant_config._replace(
+            encoder_step_rad=2 * math.pi / counts, encoder_offset_rad=encoder_offset_rad)
+        stepper.setup = replace(stepper.setup, plant_config=cfg)
+    data = stepper.run_to_end()
+    if data.shape[0] != run.data.shape[0] or not np.all(np.isfinite(data)):
+        return None
+    return data
 
 
 def _start_value(name: str, params: RigParams, imperfections: Imperfections) -> float:

@@ -278,6 +278,13 @@ class SafetyModel:
         return max_safe_speed(hic_max, k_min_n_per_m, self.contact_stiffness_n_per_m,
                               self.head_mass_kg, self.m_end_kg, self.m_rot_kg, self.eta_n_per_m)
 
+    @classmethod
+    def for_rig(cls, params: RigParams) -> SafetyModel:
+        """The model for a rig other than Table 1's (e.g. a calibrated one): its tip masses
+        (:func:`tip_masses`) and contact radius; the head and contact as the defaults."""
+        m_end, m_rot = tip_masses(params)
+        return cls(m_end_kg=m_end, m_rot_kg=m_rot, contact_radius_m=params.total_length_m)
+
     def velocity_limit_rad_s(self, hic_max: float, k_min_n_per_m: float) -> float:
         """The planner's VC [rad/s] that keeps HIC15 ≤ ``hic_max`` (eq. 62 at the tip)."""
         return joint_velocity_limit(self.max_safe_speed_m_s(hic_max, k_min_n_per_m),

@@ -318,14 +318,16 @@ class PeakSpeeds:
         return max(self.hub_rad_s, self.tip_rad_s)
 
 
-def peak_speeds(experiment: MotionExperiment, params: RigParams | None = None) -> PeakSpeeds:
-    """Simulate ``experiment`` on ``params`` (no supervision) and return its peak speeds.
+def peak_speeds(experiment: MotionExperiment, params: RigParams | None = None, *,
+                controller_params: RigParams | None = None) -> PeakSpeeds:
+    """Simulate ``experiment`` on ``params`` (no supervision; the controller built on
+    ``controller_params``, default ``params``) and return its peak speeds.
 
     The tip's angular speed is recovered from the recorded q2 by central differences of
     δ_t = γL tan q2 at the control rate (exact to O(h²) for the smooth plant).
     """
     params = RigParams() if params is None else params
-    data = MotionStepper(experiment, params).run_to_end()
+    data = MotionStepper(experiment, params, controller_params=controller_params).run_to_end()
     if not np.all(np.isfinite(data)):
         return PeakSpeeds(math.inf, math.inf, False)
     names = sk.MOTION_RECORD.names or ()

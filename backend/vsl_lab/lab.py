@@ -16,7 +16,7 @@ from sqlalchemy import Engine
 from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.rig import Rig, RigLimits, SimulatedRig
-from vsl_lab.services import artifacts, fleet, leases
+from vsl_lab.services import artifacts, calibration, fleet, leases, validation
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.compute import DaskCompute
@@ -33,8 +33,8 @@ log = logging.getLogger("vsl_lab")
 
 
 def make_rig(settings: Settings) -> Rig:
-    if settings.rig == "sim":
-        return SimulatedRig()
+    if settings.rig == "sim":  # the twin: the active calibration's plant, if one is active
+        return SimulatedRig(model=lambda: calibration.MODEL_CACHE().model)
     from vsl_lab.rig.bridge import bridged_rig_from_settings
 
     return bridged_rig_from_settings(settings)  # needs the rig secret (ValueError otherwise)
@@ -59,6 +59,8 @@ class Lab:
         self.series = SeriesStore(settings.series_url)
         artifacts.attach(self.factory, self.series)  # where sinks and readers find it
         self.bus = EventBus(self.factory)
+        calibration.MODEL_CACHE.attach(self.factory)  # the interlock's and the twin's model
+        validation.set_model_source(calibration.MODEL_CACHE)
         interrupted = recover_interrupted(self.factory, bus=self.bus)
         if interrupted:
             log.warning("marked %d run(s) interrupted: their worker had stopped", interrupted)
@@ -77,6 +79,7 @@ class Lab:
                                  rig_name=settings.rig, exclusive_rig=settings.rig != "sim",
                                  lease_s=settings.worker_lease_s,
                                  estop_timeout_s=settings.estop_timeout_s)
+            self.worker.handlers[calibration.KIND] = calibration.run_job
         self.viewer: Viewer | None = None
         self.bootstrap_secret = (ensure_bootstrap_token(self.factory, settings.bootstrap_token)
                                  if role != "worker" else None)

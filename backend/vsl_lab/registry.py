@@ -13,9 +13,12 @@ from typing import Literal
 
 from vsl_lab.db.models import QUEUE_STATES
 
-Kind = Literal["motion", "impact"]
-KINDS: tuple[Kind, ...] = ("motion", "impact")
+Kind = Literal["motion", "excitation", "impact"]
+KINDS: tuple[Kind, ...] = ("motion", "excitation", "impact")
 BOTH: tuple[Kind, ...] = KINDS
+"""Every kind (the name predates excitation runs)."""
+MOTION: tuple[Kind, ...] = ("motion", "excitation")
+"""Kinds that move the arm along a reference (an excitation is a motion for identification)."""
 ParamType = Literal["number", "integer", "enum", "string"]
 
 RUN_STATES = ("running", "completed", "failed", "aborted", "interrupted")
@@ -61,15 +64,15 @@ METRICS: tuple[Metric, ...] = (
            "largest contact force between the link and the dummy head"),
     Metric("peak_head_accel_g", "peak head acceleration", "g", ("impact",),
            "largest acceleration of the dummy head"),
-    Metric("tip_deflection_rms_mm", "tip deflection RMS ψ", "mm", ("motion",),
+    Metric("tip_deflection_rms_mm", "tip deflection RMS ψ", "mm", MOTION,
            "ψ of eq. (89): RMS of the link's tip deflection over the run"),
-    Metric("tracking_error_rms_rad", "tracking error RMS", "rad", ("motion",),
+    Metric("tracking_error_rms_rad", "tracking error RMS", "rad", MOTION,
            "RMS of the hub angle's error q1 − q_d over the run"),
-    Metric("tracking_error_max_rad", "tracking error max", "rad", ("motion",),
+    Metric("tracking_error_max_rad", "tracking error max", "rad", MOTION,
            "largest |q1 − q_d| over the run"),
     Metric("peak_speed_rad_s", "peak hub speed", "rad/s", BOTH,
            "largest |q̇1|, to compare with VC (impact: the rebound after the contact included)"),
-    Metric("peak_torque_nm", "peak torque", "N·m", ("motion",),
+    Metric("peak_torque_nm", "peak torque", "N·m", MOTION,
            "largest |τ| of the motor"),
 )
 
@@ -78,10 +81,10 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("stiffness_mode", "stiffness mode", "", BOTH, "enum", ("scheduled", "constant")),
     Parameter("link_mode", "link mode", "", ("impact",), "enum", ("VSL", "CSL")),
     Parameter("covering", "covering", "", ("impact",), "enum", ("rigid", "foam")),
-    Parameter("target_angle_rad", "target angle", "rad", ("motion",), "number"),
-    Parameter("v_max_rad_s", "VC (velocity limit)", "rad/s", ("motion",), "number"),
-    Parameter("a_max_rad_s2", "AC (acceleration limit)", "rad/s²", ("motion",), "number"),
-    Parameter("j_max_rad_s3", "JC (jerk limit)", "rad/s³", ("motion",), "number"),
+    Parameter("target_angle_rad", "target angle", "rad", MOTION, "number"),
+    Parameter("v_max_rad_s", "VC (velocity limit)", "rad/s", MOTION, "number"),
+    Parameter("a_max_rad_s2", "AC (acceleration limit)", "rad/s²", MOTION, "number"),
+    Parameter("j_max_rad_s3", "JC (jerk limit)", "rad/s³", MOTION, "number"),
     Parameter("impact_speed_m_s", "impact speed", "m/s", ("impact",), "number"),
     Parameter("seed", "seed", "", BOTH, "integer"),
 )
@@ -92,6 +95,7 @@ RUN_FIELDS: tuple[Parameter, ...] = (
     Parameter("status", "status", "", BOTH, "enum", RUN_STATES),
     Parameter("n_samples", "samples", "", BOTH, "integer"),
     Parameter("sample_rate_hz", "sample rate", "Hz", BOTH, "number"),
+    Parameter("calibration_id", "calibration", "", BOTH, "integer"),
     Parameter("rig_mode", "rig", "", BOTH, "string"),
     Parameter("software_version", "software version", "", BOTH, "string"),
 )

@@ -63,7 +63,10 @@ def _run_model() -> type[BaseModel]:
         "channels": (list[str], ...), "sample_rate_hz": (float, ...), "n_samples": (int, ...),
         "gaps": (list[Any], ...), "tags": (list[str], ...), "note": (str | None, ...),
         "queue_item_id": (int | None, Field(None, description="the queue item that made it "
-                                                              "(in GET /runs/{id} and compare)"))}
+                                                              "(in GET /runs/{id} and compare)")),
+        "calibration_id": (int | None, Field(None, description=(
+            "the calibration active when it was claimed: the model its interlock predicted "
+            "with (and the simulated rig's plant); null: the nominal model")))}
     for p in registry.PARAMETERS:
         fields[p.name] = (_PARAM_TYPES[p.type] | None,
                           Field(description=f"{p.label}{_unit(p.unit)}"))

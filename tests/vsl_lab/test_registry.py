@@ -24,9 +24,9 @@ def test_registry_endpoint_shape_and_auth(client: TestClient) -> None:
     assert set(body) == {"metrics", "parameters", "states"}
     for m in body["metrics"]:
         assert set(m) == {"name", "label", "unit", "kinds", "description"}
-        assert m["kinds"] and set(m["kinds"]) <= {"motion", "impact"}
+        assert m["kinds"] and set(m["kinds"]) <= {"motion", "excitation", "impact"}
     psi = next(m for m in body["metrics"] if m["name"] == "tip_deflection_rms_mm")
-    assert psi["unit"] == "mm" and psi["kinds"] == ["motion"]
+    assert psi["unit"] == "mm" and psi["kinds"] == ["motion", "excitation"]
     for p in body["parameters"]:
         assert set(p) == {"name", "label", "unit", "kinds", "type", "values"}
         assert (p["values"] is not None) == (p["type"] == "enum")

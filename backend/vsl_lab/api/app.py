@@ -20,6 +20,7 @@ import vsl_lab
 from vsl_lab.api.body_limit import BodyLimit
 from vsl_lab.api.routes import (
     audit,
+    calibrations,
     events,
     plan,
     queue,
@@ -153,7 +154,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
         return Health(status="ok", version=vsl_lab.__version__)
 
     for module in (queue, runs, rig, events, tokens, plan, viewer, audit, registry,
-                   sweeps):
+                   sweeps, calibrations):
         app.include_router(module.router, prefix=API, responses=ERRORS)
     _offline_docs(app)
     uplot = STATIC / "node_modules" / "uplot" / "dist"

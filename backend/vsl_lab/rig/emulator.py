@@ -17,12 +17,16 @@ import socket
 import threading
 import time
 import uuid
+from dataclasses import replace
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 
+from vsl import InvalidParameter
 from vsl.params import RigParams
 from vsl.safety import SafetyModel
+from vsl.sensors import SensorNoise
+from vsl.twin import RigModel
 from vsl_lab.rig.auth import (
     HANDSHAKE_TIMEOUT_S,
     SECRET_ENV,
@@ -67,7 +71,7 @@ class RigEmulator:
                  speed: float = 1.0, watchdog_s: float = 0.2, limits: RigLimits | None = None,
                  v_max_rad_s: float = 2.0, drop_every: int = 0,
                  client_silence_s: float = CLIENT_SILENCE_S, hic_max: float = 0.01,
-                 max_margin: float = DEVICE_MAX_MARGIN) -> None:
+                 max_margin: float = DEVICE_MAX_MARGIN, truth: RigModel | None = None) -> None:
         if not secret:
             raise ValueError("the rig emulator needs a shared secret")
         self.host, self.port, self.speed, self.watchdog_s = host, port, speed, watchdog_s
@@ -81,7 +85,10 @@ class RigEmulator:
         self.drop_every = drop_every
         self.client_silence_s = max(client_silence_s, watchdog_s)
         self.rig_id = f"vsl-emulator-{uuid.uuid4().hex[:8]}"
-        self.sim = SimulatedRig(RigParams(), chunk_seconds=0.05, realtime_speed=speed)
+        self.sim = SimulatedRig(RigParams(), chunk_seconds=0.05, realtime_speed=speed,
+                                model=truth)
+        """``truth``: the rig this device really is (hidden from the lab: it only sees what
+        the sensors record); its controller is built on the nominal ``RigParams()``."""
         self._control_lock = threading.Lock()
         self._pending: dict[int, socket.socket] = {}
         self._pending_lock = threading.Lock()
@@ -365,6 +372,11 @@ def parser() -> argparse.ArgumentParser:
                    help="fault injection: lose every N-th samples frame")
     p.add_argument("--secret-file", metavar="PATH", default=None,
                    help=f"file holding the shared secret (default: ${SECRET_FILE_ENV})")
+    p.add_argument("--truth", metavar="FILE", default=None,
+                   help="play a rig whose true parameters differ from the nominal model: a JSON "
+                        'file {"params": {RigParams fields}, "imperfections": {plant '
+                        'imperfections}, "sensors": {SensorNoise fields}}; the lab never sees '
+                        "it, only what the sensors record (see experiments/03_calibration.py)")
     return p
 
 
@@ -379,9 +391,19 @@ def main(argv: list[str] | None = None) -> int:
                              file_name="--secret-file" if args.secret_file else SECRET_FILE_ENV)
     except ValueError as exc:
         p.error(f"refusing to start without a usable shared secret: {exc}")
+    truth = None
+    if args.truth:
+        try:
+            truth = RigModel.load(args.truth)
+        except InvalidParameter as exc:
+            p.error(f"--truth: {exc}")
+        if truth.sensors is None:  # a real rig records what its sensors measure
+            truth = replace(truth, sensors=SensorNoise())
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    if truth is not None:
+        log.info("playing a rig with hidden parameters from %s", args.truth)
     RigEmulator(args.host, args.port, secret=secret, speed=args.speed,
                 watchdog_s=args.watchdog_ms / 1000, v_max_rad_s=args.v_max_rad_s,
-                hic_max=args.hic_max,
-                drop_every=args.drop_every).serve_forever()
+                hic_max=args.hic_max, drop_every=args.drop_every,
+                truth=truth).serve_forever()
     return 0

@@ -18,9 +18,11 @@ import numpy as np
 from vsl.impact import IMPACT_CHANNELS, ApproachTripped, ImpactExperiment, simulate_impact
 from vsl.params import RigParams
 from vsl.safety import hic
-from vsl.sim import CHANNELS, MotionExperiment, motion_metrics
+from vsl.sensors import SensorNoise, measure_samples
+from vsl.sim import CHANNELS, MotionExperiment, gauge_noise, motion_metrics
 from vsl.stepper import MotionStepper, SpeedSupervisor, SupervisorTrip
 from vsl.stiffness import link_stiffness_from_pressure, pressure_from_link_stiffness
+from vsl.twin import RigModel
 from vsl_lab.rig.base import (
     EstopResult,
     Rig,
@@ -37,11 +39,19 @@ CH_Q1, CH_TIP, CH_K_LINK, CH_PRESSURE = (CHANNELS.index(c) for c in (
 
 
 class SimulatedRig(Rig):
-    """The paper's rig in simulation (``RigParams()`` unless given)."""
+    """The paper's rig in simulation (``RigParams()`` unless given), or the rig of a model.
+
+    ``model`` (a :class:`vsl.twin.RigModel`, or a callable returning the current one, e.g. the
+    active calibration's) replaces the plant: its parameters and plant imperfections, and its
+    sensors' noise on what is recorded. The controller stays built on ``params`` (the nominal
+    rig), as a real rig's controller is built on the model it was given.
+    """
 
     def __init__(self, params: RigParams | None = None, chunk_seconds: float = 0.25,
-                 realtime_speed: float = 1.0, realtime_block_s: float = 1 / 120) -> None:
+                 realtime_speed: float = 1.0, realtime_block_s: float = 1 / 120,
+                 model: RigModel | Callable[[], RigModel | None] | None = None) -> None:
         self.params = RigParams() if params is None else params
+        self.model = model
         self.limits = RigLimits(self.params.k_link_min_n_per_m, self.params.k_link_max_n_per_m)
         self.chunk_seconds = chunk_seconds
         self.realtime_speed = realtime_speed
@@ -84,10 +94,21 @@ class SimulatedRig(Rig):
         finally:
             self._busy = False
 
+    def current_model(self) -> RigModel | None:
+        """The model the next run simulates (None: ``params`` and each run's imperfections)."""
+        return self.model() if callable(self.model) else self.model
+
     # -- motion ------------------------------------------------------------------------
     def _run_motion(self, exp: MotionExperiment, realtime: bool, sink: RunSink,
                     should_abort: Callable[[], bool], limit: SpeedLimit) -> RunOutcome:
-        stepper = MotionStepper(exp, self.params, SpeedSupervisor(limit.trip_rad_s))
+        model = self.current_model()
+        plant = self.params if model is None else model.params
+        if model is not None:
+            exp = model.apply(exp)
+        stepper = MotionStepper(exp, plant, SpeedSupervisor(limit.trip_rad_s),
+                                controller_params=self.params)
+        sensors = _Sensors(model.sensors, exp, stepper.planned_samples) \
+            if model is not None and model.sensors is not None else None
         rate = stepper.sample_rate_hz
         sink.begin(CHANNELS, rate, stepper.planned_samples)
         pacer = _Pacer(realtime, self.realtime_speed)
@@ -105,6 +126,8 @@ class SimulatedRig(Rig):
                 sink.progress(1.0, {"stopping": 1.0})
             tripped = stepper.trip is not None
             out = stepper.step(chunk)
+            if sensors is not None:
+                out = sensors.measure(out, stepper.stopping)
             recorded.append(out)
             sink.write(out.astype(np.float32))
             self._k, self._p = float(out[-1, CH_K_LINK]), float(out[-1, CH_PRESSURE])
@@ -157,8 +180,10 @@ class SimulatedRig(Rig):
                     should_abort: Callable[[], bool], limit: SpeedLimit) -> RunOutcome:
         if should_abort():
             return RunOutcome("aborted", {}, "aborted before the impact")
+        model = self.current_model()
         try:
-            result = simulate_impact(exp, self.params, trip_speed_rad_s=limit.trip_rad_s)
+            result = simulate_impact(exp, self.params if model is None else model.params,
+                                     trip_speed_rad_s=limit.trip_rad_s)
         except ApproachTripped as trip:
             return RunOutcome("failed", {"peak_speed_rad_s": trip.speed_rad_s}, (
                 f"speed supervisor: the approach reached {trip.speed_rad_s:.4f} rad/s at "
@@ -208,6 +233,25 @@ class SimulatedRig(Rig):
                       "hic_window_s": [window.t1_s + float(result.t[0]),
                                        window.t2_s + float(result.t[0])]},
         })
+
+
+class _Sensors:
+    """What a modelled rig's sensors record of the plant's samples, chunk by chunk: the
+    encoder's steps, velocity and torque noise, and on the tip the gauge noise its controller
+    read (``vsl.sensors``)."""
+
+    def __init__(self, noise: SensorNoise, exp: MotionExperiment, planned: int) -> None:
+        self.noise = noise
+        self.gauges = gauge_noise(exp, planned)
+        self.rng = np.random.default_rng(exp.seed + 1)
+        self.i = 0
+
+    def measure(self, out: np.ndarray, stopping: bool) -> np.ndarray:
+        n = out.shape[0]
+        gauge = self.gauges[self.i:self.i + n] if not stopping else np.zeros(0)
+        gauge = np.concatenate([gauge, np.zeros(n - gauge.shape[0])])
+        self.i += n
+        return measure_samples(out, self.noise, self.rng, gauge)
 
 
 def _trip_message(trip: SupervisorTrip, limit: SpeedLimit) -> str:

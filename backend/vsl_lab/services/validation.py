@@ -12,7 +12,9 @@ Impact tests strike the dummy head on purpose at their planned speed (bounded by
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 
@@ -25,8 +27,9 @@ from vsl.planning import plan_rest_to_rest
 from vsl.safety import SafetyModel
 from vsl.sim import Imperfections, MotionExperiment
 from vsl.stability import closed_loop_spectral_radius
-from vsl.stepper import peak_speeds
+from vsl.stepper import PeakSpeeds, peak_speeds
 from vsl.stiffness import link_stiffness_from_pressure
+from vsl.twin import RigModel
 from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import RigLimits, SpeedLimit
 from vsl_lab.specs import ExcitationSpec, ImpactSpec, MotionSpec, to_core
@@ -59,12 +62,55 @@ def check_submission_size(specs: list[MotionSpec | ImpactSpec],
         raise Invalid(message, [{"path": "items", "message": message}])
 
 
-def velocity_limit_rad_s(hic_max: float, limits: RigLimits) -> float:
+@dataclass(frozen=True)
+class ActiveModel:
+    """The model of the rig the interlock predicts with: a calibration's, or the nominal one."""
+
+    calibration_id: int | None = None
+    model: RigModel | None = None
+
+    def safety(self) -> SafetyModel:
+        """Eq. (59)–(62) for this rig (its calibrated tip masses, or Table 1's)."""
+        return SafetyModel.for_rig(self.model.params) if self.model else SafetyModel()
+
+    @property
+    def params(self) -> RigParams:
+        return self.model.params if self.model else RigParams()
+
+    @property
+    def key(self) -> str:
+        return json.dumps(self.model.to_dict(), sort_keys=True) if self.model else ""
+
+    @property
+    def name(self) -> str:
+        return (f"the rig's calibrated model (calibration {self.calibration_id})"
+                if self.model else "the rig's nominal model")
+
+
+NOMINAL = ActiveModel()
+_model_source: Callable[[], ActiveModel] = lambda: NOMINAL  # noqa: E731
+
+
+def set_model_source(source: Callable[[], ActiveModel] | None) -> None:
+    """Where this process learns the active calibration (``None``: the nominal model)."""
+    global _model_source
+    _model_source = source if source is not None else (lambda: NOMINAL)
+
+
+def active_model() -> ActiveModel:
+    """The model the interlock predicts with now."""
+    return _model_source()
+
+
+def velocity_limit_rad_s(hic_max: float, limits: RigLimits,
+                         model: ActiveModel | None = None) -> float:
     """VC allowed by eq. (62) for HIC_max at the rig's softest stiffness."""
-    return SafetyModel().velocity_limit_rad_s(hic_max, limits.k_min_n_per_m)
+    return (model or active_model()).safety().velocity_limit_rad_s(hic_max,
+                                                                    limits.k_min_n_per_m)
 
 
-def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float) -> float:
+def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float,
+                       model: ActiveModel | None = None) -> float:
     """VC of eq. (62) at the stiffness the link has when the spec moves fastest: its constant
     stiffness, or (scheduled, eq. 88) its K_min, never below the rig's K_min nor what eq. (18)
     can reach at 0 Pa. A stiffer link is allowed less speed than the rig's headline limit."""
@@ -75,19 +121,20 @@ def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float) -> f
     else:
         k = max(spec.k_min_n_per_m, limits.k_min_n_per_m,
                 float(link_stiffness_from_pressure(0.0)))
-    return SafetyModel().velocity_limit_rad_s(hic_max, k)
+    return (model or active_model()).safety().velocity_limit_rad_s(hic_max, k)
 
 
 def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
                     margin: float = DEFAULT_SPEED_MARGIN,
-                    params: RigParams | None = None) -> SpeedLimit:
+                    params: RigParams | None = None,
+                    model: ActiveModel | None = None) -> SpeedLimit:
     """The limit the rig supervises for ``spec``: eq. (62) at the spec's stiffness for motions,
     the planned cruise speed plus the allowance for impact tests (their approach; after the
     contact the torque is cut and the rebound is the collision's)."""
     if isinstance(spec, ImpactSpec):
-        radius = (params or RigParams()).total_length_m
+        radius = (params or (model or active_model()).params).total_length_m
         return SpeedLimit(spec.impact_speed_m_s / radius * (1 + IMPACT_SPEED_ALLOWANCE), margin)
-    return SpeedLimit(motion_limit_rad_s(spec, limits, hic_max), margin)
+    return SpeedLimit(motion_limit_rad_s(spec, limits, hic_max, model), margin)
 
 
 def check_specs(specs: list[MotionSpec | ImpactSpec], limits: RigLimits, hic_max: float,
@@ -95,17 +142,20 @@ def check_specs(specs: list[MotionSpec | ImpactSpec], limits: RigLimits, hic_max
     """:func:`check_spec` for a submission: first the cheap checks of every item, then the
     interlock's simulations, so that a bad item refuses a batch before any work is done."""
     prefixes = [f"items.{i}." if batch else "" for i in range(len(specs))]
+    model = active_model()
     for spec, prefix in zip(specs, prefixes, strict=True):
-        check_spec(spec, limits, hic_max, prefix, bounds, simulate=False)
+        check_spec(spec, limits, hic_max, prefix, bounds, simulate=False, model=model)
     for spec, prefix in zip(specs, prefixes, strict=True):
-        _check_interlock(spec, limits, hic_max, prefix)
+        _check_interlock(spec, limits, hic_max, prefix, model)
 
 
 def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
                prefix: str = "", bounds: RunBounds | None = None,
-               simulate: bool = True) -> None:
+               simulate: bool = True, model: ActiveModel | None = None) -> None:
     """Raise :class:`Invalid` (422) naming the field if the rig must not run ``spec``
-    (``simulate=False``: everything but the interlock's simulation)."""
+    (``simulate=False``: everything but the interlock's simulation), predicting with ``model``
+    (default: the active calibration's, see :func:`active_model`)."""
+    model = model or active_model()
     errors: list[dict[str, str]] = []
     lo, hi = limits.k_min_n_per_m, limits.k_max_n_per_m
     for name in ("k_min_n_per_m", "k_max_n_per_m", "k_constant_n_per_m"):
@@ -124,12 +174,13 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
             errors.append({"path": f"{prefix}f_max_hz", "message": (
                 f"f_max_hz ({spec.f_max_hz:g}) must be ≥ f_min_hz ({spec.f_min_hz:g})")})
     if isinstance(spec, MotionSpec):
-        limit = motion_limit_rad_s(spec, limits, hic_max)
+        limit = motion_limit_rad_s(spec, limits, hic_max, model)
         if spec.v_max_rad_s > limit:
             errors.append({"path": f"{prefix}v_max_rad_s",
                            "message": f"v_max_rad_s = {spec.v_max_rad_s:g} rad/s exceeds the "
                                       f"HIC-derived limit {limit:.4f} rad/s (eq. 62, HIC_max = "
-                                      f"{hic_max:g}, at this run's stiffness)"})
+                                      f"{hic_max:g}, at this run's stiffness, for "
+                                      f"{model.name})"})
         errors += _size_errors(spec, bounds or RunBounds(), prefix)
     if isinstance(spec, ImpactSpec) and spec.impact_speed_m_s > limits.max_impact_speed_m_s:
         errors.append({"path": f"{prefix}impact_speed_m_s",
@@ -143,12 +194,13 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
         raise Invalid(exc.message, [{"path": f"{prefix}{e['path']}", "message": e["message"]}
                                     for e in exc.errors]) from exc
     if simulate:
-        _check_interlock(spec, limits, hic_max, prefix)
+        _check_interlock(spec, limits, hic_max, prefix, model)
 
 
 def _check_interlock(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
-                     prefix: str) -> None:
-    problem = interlock(spec, speed_limit_for(spec, limits, hic_max).hub_rad_s)
+                     prefix: str, model: ActiveModel) -> None:
+    limit = speed_limit_for(spec, limits, hic_max, model=model).hub_rad_s
+    problem = interlock(spec, limit, model)
     if problem is not None:
         path, message = problem
         raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}])
@@ -185,21 +237,34 @@ def _size_errors(spec: MotionSpec, bounds: RunBounds, prefix: str) -> list[dict[
         "a_max_rad_s2 or j_max_rad_s3, or shorten target_angle_rad or settle_s")}]
 
 
-def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float) -> tuple[str, str] | None:
-    """(field, message) if the predicted run is unstable or faster than ``limit_rad_s``."""
+def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float,
+              model: ActiveModel | None = None) -> tuple[str, str] | None:
+    """(field, message) if the predicted run is unstable or faster than ``limit_rad_s`` on
+    ``model`` (default: the active one): its plant, the controller built on the nominal rig."""
+    model = model or active_model()
     try:
-        return _interlock(spec.model_dump_json(exclude={"realtime"}), type(spec), limit_rad_s)
+        return _interlock(spec.model_dump_json(exclude={"realtime"}), type(spec), limit_rad_s,
+                          model.key, model.calibration_id)
     except InvalidParameter as exc:  # the core could not even simulate it
         return exc.name, str(exc)
 
 
 @lru_cache(maxsize=4096)
 def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
-               limit_rad_s: float) -> tuple[str, str] | None:
+               limit_rad_s: float, model_key: str = "",
+               calibration_id: int | None = None) -> tuple[str, str] | None:
     spec = kind.model_validate_json(key)
     core = to_core(spec)
-    params = RigParams()
+    model = ActiveModel(calibration_id, RigModel.from_dict(json.loads(model_key))) \
+        if model_key else NOMINAL
+    params = model.params
     motion = core.motion_experiment(params) if isinstance(core, ImpactExperiment) else core
+    if model.model is not None:
+        motion = model.model.apply(motion)
+
+    def peak(exp: MotionExperiment) -> PeakSpeeds:
+        return peak_speeds(exp, params, controller_params=RigParams())
+
     if isinstance(core, ImpactExperiment):
         try:  # the whole impact, contact included, must be one the simulator can run
             simulate_impact(core, params)
@@ -209,19 +274,21 @@ def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
     unstable = _unstable(motion)
     if unstable is not None:
         return "gains", unstable
-    peak = peak_speeds(motion, params)
-    if peak.max_rad_s <= limit_rad_s:
+    found = peak(motion)
+    if found.max_rad_s <= limit_rad_s:
         return None
-    what = (f"the predicted closed-loop peak speed is {peak.max_rad_s:.4f} rad/s (hub "
-            f"{peak.hub_rad_s:.4f}, tip {peak.tip_rad_s:.4f}) on the rig's nominal model, above "
+    what = (f"the predicted closed-loop peak speed is {found.max_rad_s:.4f} rad/s (hub "
+            f"{found.hub_rad_s:.4f}, tip {found.tip_rad_s:.4f}) on {model.name}, above "
             f"the limit {limit_rad_s:.4f} rad/s")
+    default_imps = Imperfections() if model.model is None else \
+        model.model.apply(replace(motion, imperfections=Imperfections())).imperfections
     for field, alt in (("gains", replace(motion, gains=ControllerGains())),
-                       ("imperfections", replace(motion, imperfections=Imperfections()))):
-        if alt != motion and peak_speeds(alt, params).max_rad_s <= limit_rad_s:
+                       ("imperfections", replace(motion, imperfections=default_imps))):
+        if alt != motion and peak(alt).max_rad_s <= limit_rad_s:
             return field, f"{what}; with the default {field} it stays below: change {field}"
     if isinstance(core, ImpactExperiment):
         return "impact_speed_m_s", f"{what}; lower impact_speed_m_s or change the gains"
-    suggestion = _slower(motion, limit_rad_s, peak.max_rad_s, params)
+    suggestion = _slower(motion, limit_rad_s, found.max_rad_s, peak)
     hint = (f"lower v_max_rad_s to {suggestion:.3f} or less" if suggestion is not None
             else "change the gains or the trajectory limits")
     return "v_max_rad_s", f"{what}; {hint}"
@@ -251,14 +318,14 @@ def _unstable(exp: MotionExperiment) -> str | None:
 
 
 def _slower(exp: MotionExperiment, limit_rad_s: float, peak_rad_s: float,
-            params: RigParams) -> float | None:
+            peak: Callable[[MotionExperiment], PeakSpeeds]) -> float | None:
     """A v_max_rad_s whose predicted peak stays below the limit (None if none is found)."""
     v = exp.v_max_rad_s
     for _ in range(4):
         v = math.floor(v * limit_rad_s / peak_rad_s * 0.995 * 1000) / 1000
         if v <= 0:
             return None
-        peak_rad_s = peak_speeds(replace(exp, v_max_rad_s=v), params).max_rad_s
+        peak_rad_s = peak(replace(exp, v_max_rad_s=v)).max_rad_s
         if peak_rad_s <= limit_rad_s:
             return v
     return None

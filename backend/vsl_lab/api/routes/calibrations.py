@@ -1,0 +1,114 @@
+"""Calibrations of the rig model: create (queued to a worker), list, inspect, activate."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, status
+from pydantic import BaseModel, ConfigDict, Field
+
+from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
+from vsl_lab.schemas import Message
+from vsl_lab.services import calibration
+
+router = APIRouter(prefix="/calibrations", tags=["calibrations"])
+
+
+class CalibrationRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    filter: str | None = Field(None, max_length=2000, description=(
+        "runs to fit, in the runs filter language (completed motion and excitation runs "
+        "only), e.g. \"kind = excitation and tags contains rig-2\""))
+    run_ids: list[Annotated[int, Field(ge=1, le=2**62)]] | None = Field(
+        None, max_length=calibration.MAX_RUNS, description="or: the runs' ids")
+    fit: list[str] | None = Field(None, max_length=32, description=(
+        "parameters to identify (RigParams / plant Imperfections fields); default: Coulomb "
+        "and viscous friction, payload mass, link damping"))
+    note: str | None = Field(None, max_length=2000)
+
+
+class CalibrationPublic(BaseModel):
+    id: int
+    status: str = Field(description="queued, running, completed, failed or cancelled")
+    created_at: datetime
+    created_by: str
+    item_id: int | None = Field(description="the queue item that runs it")
+    filter: str | None
+    run_ids: list[int]
+    fit: list[str]
+    note: str | None
+    finished_at: datetime | None
+    error: str | None
+    active: bool
+    activated_at: datetime | None
+    activated_by: str | None
+    result: dict[str, Any] = Field(description=(
+        "estimates and stderr (SI units of each field), initial values, not_identifiable "
+        "(name → reason), residual_rms and initial_residual_rms per channel, correlation, "
+        "evaluations, weights"))
+    model: dict[str, Any] | None = Field(description="the identified rig model")
+    previous: dict[str, Any] | None = Field(None, description=(
+        "the previous completed calibration's estimates and stderr, to compare"))
+
+
+class CalibrationList(BaseModel):
+    count: int
+    items: list[CalibrationPublic]
+    active_id: int | None
+
+
+class FitView(BaseModel):
+    calibration_id: int
+    run_id: int
+    t_s: list[float] = Field(description="sample times [s]")
+    decimate: int
+    channels: dict[str, dict[str, Any]] = Field(description=(
+        "per measured channel: measured, nominal (model before), calibrated (model after), "
+        "residual (measured − calibrated), rms_nominal, rms_calibrated; channel units"))
+
+
+@router.post("", response_model=CalibrationPublic, status_code=status.HTTP_201_CREATED)
+def create(body: CalibrationRequest, lab: LabDep, who: Operator) -> CalibrationPublic:
+    """Queue a calibration: a worker re-simulates the runs and fits the parameters."""
+    cal = calibration.create(lab.factory, lab.bus, who.name, filter_text=body.filter,
+                             run_ids=body.run_ids, fit=body.fit, note=body.note)
+    return CalibrationPublic.model_validate(calibration.public(cal))
+
+
+@router.get("", response_model=CalibrationList)
+def list_calibrations(session: SessionDep, _: Viewer,
+                      limit: int = Query(50, ge=1, le=500)) -> CalibrationList:
+    rows, count, active = calibration.list_recent(session, limit)
+    return CalibrationList(count=count, active_id=active,
+                           items=[CalibrationPublic.model_validate(calibration.public(c))
+                                  for c in rows])
+
+
+@router.get("/{cal_id}", response_model=CalibrationPublic)
+def get_calibration(cal_id: Id, session: SessionDep, _: Viewer) -> CalibrationPublic:
+    cal = calibration.get(session, cal_id)
+    return CalibrationPublic.model_validate(
+        calibration.public(cal, calibration.previous_of(session, cal)))
+
+
+@router.get("/{cal_id}/fit", response_model=FitView)
+def fit(cal_id: Id, session: SessionDep, _: Viewer, run_id: int = Query(ge=1, le=2**62),
+        max_points: int = Query(2000, ge=10, le=20000)) -> FitView:
+    """Measured against model (before and after) for one of the calibration's runs."""
+    cal = calibration.get(session, cal_id)
+    return FitView.model_validate(calibration.fit_view(session, cal, run_id, max_points))
+
+
+@router.post("/{cal_id}/activate", response_model=CalibrationPublic)
+def activate(cal_id: Id, lab: LabDep, who: Operator) -> CalibrationPublic:
+    """Make this calibration the rig's model: the interlock and the simulated rig use it."""
+    return CalibrationPublic.model_validate(calibration.public(
+        calibration.activate(lab.factory, cal_id, who.name)))
+
+
+@router.post("/deactivate", response_model=Message)
+def deactivate(lab: LabDep, who: Operator) -> Message:
+    """Back to the nominal model."""
+    calibration.deactivate(lab.factory, who.name)
+    return Message(message="the rig's nominal model is in use")

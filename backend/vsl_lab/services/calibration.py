@@ -1,0 +1,376 @@
+"""Calibrations: identify the rig's parameters from stored runs, and make one the rig's model.
+
+A calibration is created from a run filter (or run ids) and the parameters to fit; it is queued
+as an item of kind ``calibration``, which a worker runs (``vsl.identify``, off the request path,
+with progress events like any run). An operator can make a completed calibration *active*: the
+safety interlock then predicts with its model (and eq. 62 uses its tip masses), the simulated
+rig runs its plant, and every run records the calibration it was claimed under.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import fields
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pydantic import TypeAdapter
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from vsl import InvalidParameter
+from vsl.identify import DEFAULT_FIT, MEASURED_CHANNELS, SENSOR_FIELDS, identify, resimulate
+from vsl.params import RigParams
+from vsl.sim import CHANNELS, Imperfections, MotionExperiment, MotionResult, motion_metrics
+from vsl.stepper import MotionStepper
+from vsl.twin import PLANT_IMPERFECTIONS, RigModel
+from vsl_lab import filters
+from vsl_lab.db.engine import lock_table
+from vsl_lab.db.models import Calibration, QueueItem, Run, utcnow
+from vsl_lab.errors import Conflict, Invalid, NotFound
+from vsl_lab.rig.base import RunOutcome
+from vsl_lab.services import artifacts, audit
+from vsl_lab.services.events import EventBus
+from vsl_lab.services.queue import item_event, offset
+from vsl_lab.services.validation import NOMINAL, ActiveModel
+from vsl_lab.specs import ExperimentSpec, to_core
+
+if TYPE_CHECKING:
+    from vsl_lab.services.worker import Claim, Worker
+
+log = logging.getLogger("vsl_lab.calibration")
+KIND = "calibration"
+"""The queue item kind of a calibration job."""
+MAX_RUNS = 20
+"""Most runs one calibration may use."""
+MOTION_KINDS = ("motion", "excitation")
+FITTABLE: tuple[str, ...] = tuple(
+    [f.name for f in fields(RigParams) if f.name not in ("k_link_min_n_per_m",
+                                                          "k_link_max_n_per_m")]
+    + [n for n in PLANT_IMPERFECTIONS if n not in SENSOR_FIELDS])
+"""Parameters a calibration may fit: the plant's (the controller's belief and the sensors are
+each run's own; K_min/K_max only bound the schedule)."""
+SPEC = TypeAdapter(ExperimentSpec)
+
+
+class _Aborted(Exception):
+    pass
+
+
+# -- creating --------------------------------------------------------------------------------
+def _check_fit(fit: list[str] | None) -> list[str]:
+    names = list(dict.fromkeys(fit if fit is not None else DEFAULT_FIT))
+    if not names:
+        raise Invalid("fit must name at least one parameter",
+                      [{"path": "fit", "message": f"choose from {list(FITTABLE)}"}])
+    bad = [n for n in names if n not in FITTABLE]
+    if bad:
+        message = f"cannot fit {bad}; a calibration may fit {list(FITTABLE)}"
+        raise Invalid(message, [{"path": "fit", "message": message}])
+    return names
+
+
+def _select_runs(session: Session, filter_text: str | None,
+                 run_ids: list[int] | None) -> list[Run]:
+    if run_ids:
+        runs = [session.get(Run, i) for i in dict.fromkeys(run_ids)]
+        missing = [i for i, r in zip(dict.fromkeys(run_ids), runs, strict=True) if r is None]
+        if missing:
+            raise Invalid(f"no runs {missing}", [{"path": "run_ids",
+                                                  "message": f"unknown run ids {missing}"}])
+        found = [r for r in runs if r is not None]
+    else:
+        query = select(Run).where(Run.kind.in_(MOTION_KINDS), Run.status == "completed")
+        cond = filters.parse(filter_text or "")
+        if cond is not None:
+            query = query.where(cond)
+        found = list(session.scalars(query.order_by(Run.id).limit(MAX_RUNS + 1)))
+    path = "run_ids" if run_ids else "filter"
+    if not found:
+        message = ("no completed motion or excitation run matches the filter" if not run_ids
+                   else "no runs given")
+        raise Invalid(message, [{"path": path, "message": message}])
+    if len(found) > MAX_RUNS:
+        message = (f"more than {MAX_RUNS} runs match; a calibration uses at most {MAX_RUNS}: "
+                   "narrow the filter (e.g. add 'and kind = excitation' or an id range)")
+        raise Invalid(message, [{"path": path, "message": message}])
+    for r in found:
+        problem = None
+        if r.kind not in MOTION_KINDS:
+            problem = f"run {r.id} is an {r.kind} run; calibrations use motion or excitation runs"
+        elif r.status != "completed":
+            problem = f"run {r.id} is {r.status}; only completed runs can be re-simulated"
+        elif not r.n_samples or not (r.spec or {}).get("store_series", True):
+            problem = f"run {r.id} kept no samples (store_series = false)"
+        if problem:
+            raise Invalid(problem, [{"path": path, "message": problem}])
+    return found
+
+
+def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
+           filter_text: str | None = None, run_ids: list[int] | None = None,
+           fit: list[str] | None = None, note: str | None = None) -> Calibration:
+    """Validate, then store the calibration and queue its job (one transaction)."""
+    names = _check_fit(fit)
+    with factory.begin() as session:
+        runs = _select_runs(session, filter_text, run_ids)
+        lock_table(session, QueueItem.__tablename__)
+        cal = Calibration(created_by=actor, status="queued", filter=filter_text or None,
+                          run_ids=[r.id for r in runs], fit=names, note=note, result={},
+                          active=False)
+        session.add(cal)
+        session.flush()
+        last = session.scalar(select(func.max(QueueItem.position))
+                              .where(QueueItem.state == "queued")) or 0
+        item = QueueItem(position=last + 1, state="queued", kind=KIND,
+                         spec={"calibration_id": cal.id}, submitted_by=actor)
+        session.add(item)
+        session.flush()
+        cal.item_id = item.id
+        audit.record(session, actor, "calibrate", str(cal.id), runs=cal.run_ids, fit=names)
+        event = item_event(item, offset(session))
+        session.expunge(cal)
+    bus.publish("item", event)
+    return cal
+
+
+# -- the job -----------------------------------------------------------------------------------
+def load_motion_result(session: Session, run: Run) -> MotionResult:
+    """A stored motion or excitation run as the core's :class:`MotionResult` (its controller
+    built on the nominal rig, as the lab's rigs build it)."""
+    exp = to_core(SPEC.validate_python(run.spec))
+    if not isinstance(exp, MotionExperiment):
+        raise Invalid(f"run {run.id} is not a motion run")
+    missing = [c for c in CHANNELS if c not in (run.channels or [])]
+    if missing:
+        raise Invalid(f"run {run.id} lacks channels {missing}")
+    data = artifacts.store_of(session).read_all(run.kind, run.id, run.n_samples, CHANNELS)
+    traj = MotionStepper(exp).trajectory
+    return MotionResult(exp, traj, run.sample_rate_hz, np.asarray(data, dtype=np.float32),
+                        motion_metrics(np.asarray(data, dtype=np.float64), traj),
+                        controller_params=RigParams())
+
+
+def run_job(worker: Worker, claim: Claim) -> RunOutcome:
+    """The worker's handler of ``calibration`` items."""
+    cal_id = int(claim.spec["calibration_id"])
+    factory, bus = worker.factory, worker.bus
+    with factory.begin() as session:
+        cal = session.get(Calibration, cal_id)
+        if cal is None:
+            return RunOutcome("failed", {}, f"calibration {cal_id} no longer exists")
+        cal.status = "running"
+        run_ids, names = list(cal.run_ids), list(cal.fit)
+    try:
+        with factory() as session:
+            runs = []
+            for rid in run_ids:
+                run = session.get(Run, rid)
+                if run is None:
+                    raise Invalid(f"run {rid} was deleted")
+                runs.append(load_motion_result(session, run))
+        last = [0.0]
+
+        def progress(evaluations: int, cost: float) -> None:
+            if claim.aborted:
+                raise _Aborted(claim.abort_reason or "aborted")
+            now = time.monotonic()
+            if now - last[0] < 0.5:
+                return
+            last[0] = now
+            # least_squares needs ~(fit + 1) × 15 simulations a stage, twice (a rough guide)
+            expected = 2 * 15 * (len(names) + 1) + len(names) + 14
+            percent = min(99.0, 100.0 * evaluations / expected)
+            with factory.begin() as s:
+                s.execute(update(QueueItem).where(QueueItem.id == claim.item_id)
+                          .values(progress=percent / 100.0))
+            bus.progress(claim.item_id, {"run_id": None, "percent": percent, "stage": KIND,
+                                         "live": {"simulations": evaluations, "cost": cost},
+                                         "message": f"identifying: {evaluations} simulations "
+                                                    f"of {len(runs)} run(s)"})
+
+        result = identify(runs, fit=names, params=RigParams(), imperfections=Imperfections(),
+                          progress=progress)
+    except _Aborted as exc:
+        _end(factory, cal_id, "cancelled", str(exc))
+        return RunOutcome("aborted", {}, str(exc))
+    except (Invalid, InvalidParameter, FloatingPointError, ValueError) as exc:
+        message = exc.message if isinstance(exc, Invalid) else str(exc)
+        _end(factory, cal_id, "failed", message)
+        return RunOutcome("failed", {}, f"calibration {cal_id}: {message}")
+    summary = {
+        "estimates": result.estimates, "stderr": result.stderr, "initial": result.initial,
+        "not_identifiable": result.not_identifiable, "residual_rms": result.residual_rms,
+        "initial_residual_rms": result.initial_residual_rms,
+        "correlation": result.correlation, "evaluations": result.evaluations,
+        "n_samples": result.n_samples, "success": result.success, "message": result.message,
+        "weights": result.weights, "channels": list(result.channels)}
+    _end(factory, cal_id, "completed", None, summary, result.model().to_dict())
+    return RunOutcome("completed", {}, None)
+
+
+def _end(factory: sessionmaker[Session], cal_id: int, status: str, error: str | None,
+         result: dict[str, Any] | None = None, model: dict[str, Any] | None = None) -> None:
+    with factory.begin() as session:
+        cal = session.get(Calibration, cal_id)
+        if cal is None:
+            return
+        cal.status, cal.error, cal.finished_at = status, error, utcnow()
+        if result is not None:
+            cal.result, cal.model = result, model
+
+
+# -- activation ------------------------------------------------------------------------------
+def get(session: Session, cal_id: int) -> Calibration:
+    cal = session.get(Calibration, cal_id)
+    if cal is None:
+        raise NotFound(f"no calibration {cal_id}")
+    return cal
+
+
+def activate(factory: sessionmaker[Session], cal_id: int, actor: str) -> Calibration:
+    """Make ``cal_id`` the rig's model (one at a time)."""
+    with factory.begin() as session:
+        lock_table(session, Calibration.__tablename__)
+        cal = get(session, cal_id)
+        if cal.status != "completed" or not cal.model:
+            raise Conflict(f"calibration {cal_id} is {cal.status}; only a completed "
+                           "calibration can be made active")
+        session.execute(update(Calibration).where(Calibration.active.is_(True))
+                        .values(active=False))
+        cal.active, cal.activated_at, cal.activated_by = True, utcnow(), actor
+        audit.record(session, actor, "calibration_activate", str(cal_id))
+        session.flush()
+        session.expunge(cal)
+    MODEL_CACHE.invalidate()
+    return cal
+
+
+def deactivate(factory: sessionmaker[Session], actor: str) -> None:
+    """Back to the nominal model."""
+    with factory.begin() as session:
+        lock_table(session, Calibration.__tablename__)
+        session.execute(update(Calibration).where(Calibration.active.is_(True))
+                        .values(active=False))
+        audit.record(session, actor, "calibration_deactivate", None)
+    MODEL_CACHE.invalidate()
+
+
+def read_active(session: Session) -> ActiveModel:
+    cal = session.scalar(select(Calibration).where(Calibration.active.is_(True))
+                         .order_by(Calibration.activated_at.desc()).limit(1))
+    if cal is None or not cal.model:
+        return NOMINAL
+    return ActiveModel(cal.id, RigModel.from_dict(cal.model))
+
+
+class ModelCache:
+    """The active calibration's model, read from the database at most every ``ttl_s``: every
+    process (API and workers) sees an activation within that time. If the database cannot be
+    read, the last model read is kept; before any read succeeded the error propagates (the
+    interlock never guesses)."""
+
+    def __init__(self, ttl_s: float = 1.0) -> None:
+        self.ttl_s = ttl_s
+        self.factory: sessionmaker[Session] | None = None
+        self._value: ActiveModel | None = None
+        self._at = 0.0
+        self._lock = threading.Lock()
+
+    def attach(self, factory: sessionmaker[Session]) -> None:
+        with self._lock:
+            self.factory, self._value, self._at = factory, None, 0.0
+
+    def invalidate(self) -> None:
+        with self._lock:
+            self._at = 0.0
+
+    def __call__(self) -> ActiveModel:
+        with self._lock:
+            if self.factory is None:
+                return NOMINAL
+            now = time.monotonic()
+            if self._value is not None and now - self._at < self.ttl_s:
+                return self._value
+            try:
+                with self.factory() as session:
+                    self._value = read_active(session)
+                self._at = now
+            except Exception:
+                if self._value is None:
+                    raise
+                log.warning("cannot read the active calibration; keeping calibration %s",
+                            self._value.calibration_id, exc_info=True)
+            return self._value
+
+
+MODEL_CACHE = ModelCache()
+"""This process's view of the active calibration (attached by the lab at start)."""
+
+
+# -- views ---------------------------------------------------------------------------------------
+def public(cal: Calibration, previous: Calibration | None = None) -> dict[str, Any]:
+    """The API's view of a calibration; ``previous``: the calibration before it, to compare."""
+    out: dict[str, Any] = {
+        "id": cal.id, "status": cal.status, "created_at": cal.created_at,
+        "created_by": cal.created_by, "item_id": cal.item_id, "filter": cal.filter,
+        "run_ids": cal.run_ids, "fit": cal.fit, "note": cal.note,
+        "finished_at": cal.finished_at, "error": cal.error, "active": bool(cal.active),
+        "activated_at": cal.activated_at, "activated_by": cal.activated_by,
+        "result": cal.result or {}, "model": cal.model}
+    if previous is not None:
+        out["previous"] = {"id": previous.id,
+                           "estimates": (previous.result or {}).get("estimates", {}),
+                           "stderr": (previous.result or {}).get("stderr", {})}
+    return out
+
+
+def list_recent(session: Session, limit: int) -> tuple[list[Calibration], int, int | None]:
+    """The newest ``limit`` calibrations, how many there are, and the active one's id."""
+    rows = list(session.scalars(select(Calibration).order_by(Calibration.id.desc())
+                                .limit(limit)))
+    count = session.scalar(select(func.count()).select_from(Calibration)) or 0
+    return rows, int(count), read_active(session).calibration_id
+
+
+def previous_of(session: Session, cal: Calibration) -> Calibration | None:
+    """The last completed calibration before ``cal``."""
+    return session.scalar(select(Calibration).where(Calibration.id < cal.id,
+                                                    Calibration.status == "completed")
+                          .order_by(Calibration.id.desc()).limit(1))
+
+
+def fit_view(session: Session, cal: Calibration, run_id: int,
+             max_points: int = 2000) -> dict[str, Any]:
+    """Measured against model for one of the calibration's runs: each measured channel as
+    recorded, as the nominal model and as the calibrated model predict it, and the residual
+    (measured − calibrated), decimated to at most ``max_points`` samples."""
+    if run_id not in cal.run_ids:
+        raise Invalid(f"run {run_id} is not one of calibration {cal.id}'s runs {cal.run_ids}",
+                      [{"path": "run_id", "message": f"one of {cal.run_ids}"}])
+    if cal.status != "completed" or not cal.model:
+        raise Conflict(f"calibration {cal.id} is {cal.status}: nothing to compare yet")
+    run = session.get(Run, run_id)
+    if run is None:
+        raise NotFound(f"run {run_id} was deleted")
+    recorded = load_motion_result(session, run)
+    model = RigModel.from_dict(cal.model)
+    nominal = resimulate(recorded, RigParams(), Imperfections())
+    after = resimulate(recorded, model.params, model.apply(recorded.experiment).imperfections)
+    if nominal is None or after is None:
+        raise Conflict(f"run {run_id} cannot be re-simulated on one of the models")
+    step = max(1, -(-recorded.data.shape[0] // max_points))
+    t = (np.arange(recorded.data.shape[0]) / recorded.sample_rate_hz)[::step]
+    channels = {}
+    for c in MEASURED_CHANNELS:
+        i = CHANNELS.index(c)
+        meas = np.asarray(recorded.data[:, i], dtype=np.float64)
+        channels[c] = {"measured": meas[::step].tolist(), "nominal": nominal[::step, i].tolist(),
+                       "calibrated": after[::step, i].tolist(),
+                       "residual": (meas - after[:, i])[::step].tolist(),
+                       "rms_nominal": float(np.sqrt(np.mean((meas - nominal[:, i]) ** 2))),
+                       "rms_calibrated": float(np.sqrt(np.mean((meas - after[:, i]) ** 2)))}
+    return {"calibration_id": cal.id, "run_id": run_id, "t_s": t.tolist(), "decimate": step,
+            "channels": channels}
