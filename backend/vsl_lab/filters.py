@@ -51,6 +51,7 @@ _TOKEN = re.compile(r"""
   | (?P<punct>[(),])
   | (?P<word>[A-Za-z_][A-Za-z0-9_]*)
 """, re.VERBOSE)
+_SURROGATE = re.compile("[\ud800-\udfff]")
 _OPS = {"=": "__eq__", "!=": "__ne__", "<": "__lt__", "<=": "__le__", ">": "__gt__",
         ">=": "__ge__"}
 Token = tuple[str, str, int]
@@ -80,7 +81,11 @@ def _value(kind: str, raw: str, pos: int) -> Any:
             raise _error(f"the number at position {pos} must be finite")
         return value
     if kind == "str":
-        return raw[1:-1].replace("''", "'")
+        text = raw[1:-1].replace("''", "'")
+        if "\x00" in text or _SURROGATE.search(text):
+            raise _error(f"the string at position {pos} holds a NUL character or an unpaired "
+                         "surrogate, which no stored value can contain")
+        return text
     low = raw.lower()
     if kind == "word" and low in ("true", "false"):
         return low == "true"

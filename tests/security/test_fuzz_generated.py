@@ -98,7 +98,31 @@ def _condition(draw: st.DrawFn) -> str:
     return f"{draw(st.sampled_from(fields))} {op} {draw(value)}"
 
 
-FILTERS = st.lists(_condition(), min_size=1, max_size=3).map(" and ".join)
+@st.composite
+def _membership(draw: st.DrawFn) -> str:
+    field = draw(st.sampled_from([*filters.FIELDS, "tag", "nope"]))
+    values = draw(st.lists(st.one_of(*VALUES_BY_KIND.values(), st.just("null")), min_size=0,
+                           max_size=3))
+    negate = draw(st.sampled_from(["", "not ", "NOT "]))
+    return f"{field} {negate}in ({', '.join(values)})"
+
+
+def _grouped(parts: list[str], joiners: list[str], opens: list[bool]) -> str:
+    """Conditions joined by and/or, some opened by '(' (closed at the end, or not at all)."""
+    out, depth = [], 0
+    for part, joiner, opened in zip(parts, joiners, opens, strict=False):
+        if opened:
+            out.append("(")
+            depth += 1
+        out.extend([part, joiner])
+    text = " ".join(out[:-1]) if out else ""
+    return text + ")" * (depth if joiners[-1] != "and" else max(0, depth - 1))
+
+
+FILTERS = st.builds(_grouped,
+                    st.lists(st.one_of(_condition(), _membership()), min_size=1, max_size=4),
+                    st.lists(st.sampled_from(["and", "or", "OR", "And"]), min_size=4, max_size=4),
+                    st.lists(st.booleans(), min_size=4, max_size=4))
 SCALARS = st.one_of(FLOATS, DIGITS, INTS, RANGE_END_TIMES, CURSORS, FILTERS,
                     JSON_ANY.map(json.dumps), st.text(max_size=20))
 QUERY_VALUES = st.one_of(SCALARS, st.lists(SCALARS, min_size=2, max_size=3))

@@ -199,6 +199,8 @@ def test_api_answers_422_with_the_words_and_fields(client: TestClient) -> None:
     assert r.status_code == 422
     assert "PD, PDESO, PDESODF" in r.json()["message"]
     assert r.json()["errors"][0]["path"] == "filter"
+    r = client.get("/api/v1/runs", params={"filter": "rig_mode = 'sim\x00'"})
+    assert r.status_code == 422 and "NUL" in r.json()["message"]
     r = client.get("/api/v1/runs", params={"filter": "psi < 1"})
     assert r.status_code == 422
     for name in registry.METRIC_NAMES:
@@ -206,3 +208,19 @@ def test_api_answers_422_with_the_words_and_fields(client: TestClient) -> None:
     r = client.get("/api/v1/runs", params={"filter": "controller in ('pdeso', 'PD') or "
                                                      "(kind = 'IMPACT' and hic15 < 1)"})
     assert r.status_code == 200 and r.json()["count"] == 0
+
+
+@pytest.mark.parametrize("value", ["a\x00b", "\ud800", "é" * 300])
+@pytest.mark.parametrize("field", ["rig_mode", "software_version", "tag"])
+def test_hostile_strings_are_refused_or_match_nothing(db, field, value):
+    """NUL (which PostgreSQL's text cannot hold) and lone surrogates are 422s, never a
+    database error; a long string simply matches nothing."""
+    factory, _ = db
+    text = f"{field} = '{value}' or {field} in ('{value}', 'x')"
+    with factory() as s:
+        try:
+            got, count, _ = list_runs(s, text, "id", 10, None)
+        except Invalid as exc:
+            assert exc.errors[0]["path"] == "filter" and "NUL" in exc.message
+        else:
+            assert count == 0 and got == []
