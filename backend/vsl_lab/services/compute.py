@@ -31,7 +31,14 @@ from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import RigLimits, RunOutcome, RunSink
 from vsl_lab.rig.simulated import SimulatedRig
 from vsl_lab.services import artifacts
-from vsl_lab.services.validation import RunBounds, check_spec, speed_limit_for
+from vsl_lab.services.validation import (
+    NOMINAL,
+    ActiveModel,
+    RunBounds,
+    active_model,
+    check_spec,
+    speed_limit_for,
+)
 from vsl_lab.services.worker import Series
 from vsl_lab.specs import ExperimentSpec
 
@@ -100,6 +107,9 @@ class RigContext:
     chunk_seconds: float
     store_url: str | None
     """Where the task stores each run's series; None: it returns them."""
+    model: ActiveModel = NOMINAL
+    """The active calibration when the items were claimed: the interlock's model and the
+    simulated plant (a cluster worker has no database to read it from)."""
 
 
 def simulate_item(context: RigContext, spec: dict[str, Any], kind: str,
@@ -108,12 +118,15 @@ def simulate_item(context: RigContext, spec: dict[str, Any], kind: str,
     start; store its series at ``context.store_url`` if given, else return them."""
     parsed = SPEC.validate_python(spec)
     try:  # defence in depth, as in the worker
-        check_spec(parsed, context.limits, context.hic_max, bounds=context.bounds)
+        check_spec(parsed, context.limits, context.hic_max, bounds=context.bounds,
+                   model=context.model)
     except Invalid as exc:
         return ItemResult(RunOutcome("failed", {}, "refused at start by the safety interlock: "
                                      f"{exc.message}"), (), 0.0, 0, None)
-    limit = speed_limit_for(parsed, context.limits, context.hic_max, context.speed_margin)
-    rig = SimulatedRig(context.params, chunk_seconds=context.chunk_seconds)
+    limit = speed_limit_for(parsed, context.limits, context.hic_max, context.speed_margin,
+                            model=context.model)
+    rig = SimulatedRig(context.params, chunk_seconds=context.chunk_seconds,
+                       model=context.model.model)
     sink = _MemorySink()
     outcome = rig.run(parsed, sink, lambda: False, limit)
     data = sink.samples()
@@ -123,6 +136,12 @@ def simulate_item(context: RigContext, spec: dict[str, Any], kind: str,
         artifacts.SeriesStore(context.store_url).write_run(kind, run_id, sink.channels, data)
         return ItemResult(outcome, sink.channels, sink.sample_rate_hz, data.shape[0], None)
     return ItemResult(outcome, sink.channels, sink.sample_rate_hz, data.shape[0], data)
+
+
+def _local(worker: Worker, claim: Claim) -> bool:
+    """Items the worker runs itself: paced ones (on its rig) and jobs that are no simulation
+    (e.g. a calibration, :attr:`Worker.handlers`)."""
+    return bool(claim.spec.get("realtime", False)) or claim.kind in worker.handlers
 
 
 def simulate_items(context: RigContext, items: list[tuple[dict[str, Any], str, int]]
@@ -208,7 +227,7 @@ class DaskCompute:
         room = self.capacity - len(self.in_flight)
         while not worker.stopping and submitted < room:
             claimed = worker.claim(min(ITEMS_PER_TASK, room - submitted))
-            if any(c.spec.get("realtime", False) for c in claimed):
+            if any(_local(worker, c) for c in claimed):
                 self._run_in_order(worker, claimed)  # paced ones on the rig, in queue order
                 return True
             self._submit(worker, claimed)
@@ -227,7 +246,7 @@ class DaskCompute:
         runs them); the others go to the cluster, those after a paced one once it ended."""
         pending: list[Claim] = []
         for claim in claimed:
-            if claim.spec.get("realtime", False):
+            if _local(worker, claim):
                 self._submit(worker, pending)
                 pending = []
                 worker.execute(claim)
@@ -279,7 +298,7 @@ class DaskCompute:
         shared = self.cluster is not None or not store.local
         context = RigContext(worker.rig.params, worker.rig.limits, worker.hic_max,
                              worker.bounds, worker.speed_margin, worker.chunk_seconds,
-                             store.url if shared else None)
+                             store.url if shared else None, active_model())
         try:
             future = self.client.submit(simulate_items, context,
                                         [(c.spec, c.kind, c.run_id) for c in claimed],
