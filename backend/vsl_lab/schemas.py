@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, create_model
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
 
 from vsl_lab import registry
 
@@ -93,10 +93,19 @@ class RunList(BaseModel):
     next_cursor: str | None
 
 
+def _no_nul(value: str | None) -> str | None:
+    """Text without NUL, which PostgreSQL's text cannot store."""
+    if value is not None and "\x00" in value:
+        raise ValueError("must not contain a NUL character")
+    return value
+
+
 class RunAnnotation(BaseModel):
     model_config = ConfigDict(extra="forbid")
     tags: list[str] | None = None
     note: str | None = None
+
+    _note = field_validator("note")(_no_nul)
 
 
 class SeriesJson(BaseModel):
@@ -125,6 +134,13 @@ class TokenCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=64)
     role: str = Field(pattern="^(viewer|operator|admin)$")
+
+    @field_validator("name")
+    @classmethod
+    def _printable(cls, value: str) -> str:
+        if any(ord(c) < 32 or ord(c) == 127 for c in value):
+            raise ValueError("must not contain control characters (NUL, newline, …)")
+        return value
 
 
 class TokenPublic(_Public):
