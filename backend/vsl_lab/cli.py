@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from vsl_lab.cli_calibrate import add_commands as add_calibration_commands
 from vsl_lab.cli_remote import (
     DEFAULT_COLUMNS,
     cmd_export,
@@ -276,10 +277,11 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("--format", choices=("csv", "npz"), default="csv")
     e.add_argument("--out")
     e.set_defaults(func=cmd_export)
+    add_calibration_commands(remote)
     return p
 
 
-VALUE_OPTIONS = ("--sort", "--filter", "--start", "--stop", "--step")
+VALUE_OPTIONS = ("--sort", "--filter", "--start", "--stop", "--step", "--fit")
 """Options whose value may start with '-' (``--sort -hic15``)."""
 
 

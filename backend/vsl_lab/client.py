@@ -167,3 +167,65 @@ class LabClient:
 
     def reset(self) -> dict[str, Any]:
         return self._call("POST", "/rig/reset").json()
+
+    # calibrations --------------------------------------------------------------------
+    def calibrate(self, filter: str | None = None, fit: list[str] | None = None,
+                  run_ids: list[int] | None = None, note: str | None = None
+                  ) -> dict[str, Any]:
+        """Queue a calibration of the rig model from the runs a filter (or ids) select."""
+        body = {k: v for k, v in {"filter": filter, "fit": fit, "run_ids": run_ids,
+                                  "note": note}.items() if v is not None}
+        return self._call("POST", "/calibrations", json=body).json()
+
+    def calibration(self, cal_id: int) -> dict[str, Any]:
+        return self._call("GET", f"/calibrations/{cal_id}").json()
+
+    def calibrations(self, limit: int = 50) -> dict[str, Any]:
+        """``{"count", "items", "active_id"}``, newest first."""
+        return self._call("GET", "/calibrations", params={"limit": limit}).json()
+
+    def wait_calibration(self, cal_id: int, timeout_s: float = 3600.0, poll_s: float = 0.5,
+                         progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+        """Wait until the calibration ends; returns it (raises if it did not complete)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            cal = self.calibration(cal_id)
+            if progress is not None and cal["item_id"] is not None:
+                progress(float(self.item(cal["item_id"])["progress"]))
+            if cal["status"] in ("completed", "failed", "cancelled"):
+                if cal["status"] != "completed":
+                    raise LabError(409, f"calibration {cal_id} ended {cal['status']}: "
+                                        f"{cal['error']}", [])
+                return cal
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"calibration {cal_id} still {cal['status']} after "
+                                   f"{timeout_s} s")
+            time.sleep(poll_s)
+
+    def activate_calibration(self, cal_id: int) -> dict[str, Any]:
+        """Make it the rig's model (the interlock and the simulated rig use it)."""
+        return self._call("POST", f"/calibrations/{cal_id}/activate").json()
+
+    def deactivate_calibration(self) -> dict[str, Any]:
+        return self._call("POST", "/calibrations/deactivate").json()
+
+    def motion_result(self, run_id: int) -> Any:
+        """A stored motion or excitation run as ``vsl.sim.MotionResult``, e.g. to run
+        ``vsl.identify.identify`` on this machine."""
+        from pydantic import TypeAdapter
+
+        from vsl.params import RigParams
+        from vsl.sim import CHANNELS, MotionExperiment, MotionResult, motion_metrics
+        from vsl.stepper import MotionStepper
+        from vsl_lab.specs import ExperimentSpec, to_core
+
+        run = self.run(run_id)
+        exp = to_core(TypeAdapter(ExperimentSpec).validate_python(run["spec"]))
+        if not isinstance(exp, MotionExperiment):
+            raise LabError(422, f"run {run_id} is an {run['kind']} run, not a motion run", [])
+        _, channels = self.series(run_id, list(CHANNELS))
+        data = np.column_stack([channels[c] for c in CHANNELS]).astype(np.float32)
+        traj = MotionStepper(exp).trajectory
+        return MotionResult(exp, traj, float(run["sample_rate_hz"]), data,
+                            motion_metrics(data.astype(np.float64), traj),
+                            controller_params=RigParams())
