@@ -58,6 +58,7 @@ bench: $(TEST_STAMP)
 	$(BIN)/python benchmarks/bench_dashboard.py
 	$(BIN)/python benchmarks/bench_store.py
 	$(BIN)/python benchmarks/bench_dask.py
+	$(BIN)/python benchmarks/bench_identify.py
 
 experiments: $(TEST_STAMP)
 	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py --sensitivity
