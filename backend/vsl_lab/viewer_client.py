@@ -317,7 +317,7 @@ class ClientView:
         gui = self.client.gui
         step = max(1, len(t) // 2000)
         plots = []
-        x_axis = {"label": "t [s]", "value": "{v} s"}
+        x_axis = {"label": "t [s]"}  # on a numeric scale ("time": False): seconds, not dates
         scales = {"x": {"time": False}}
         if "tip_deflection_m" in data:
             psi = run.get("tip_deflection_rms_mm")
