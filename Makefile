@@ -63,6 +63,7 @@ bench: $(TEST_STAMP)
 experiments: $(TEST_STAMP)
 	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py --sensitivity
 	MPLBACKEND=Agg $(BIN)/python experiments/02_impact_test.py --calibrate --fit --sensitivity
+	MPLBACKEND=Agg $(BIN)/python experiments/03_calibration.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -103,3 +103,30 @@ def test_02_fit_bounds_eta_keeps_the_limit_safe_and_omits_the_invalid_foam_fit(i
     assert len(limits) == 2 and all("(safe;" in line and "is below it" in line
                                     for line in limits)
     assert "| rigid restitution" in out and "| foam restitution" in out  # in the sensitivity
+
+
+def test_03_calibration_recovers_the_hidden_rig_and_tightens_the_interlock(tmp_path):
+    """Against a rig with hidden parameters: the identified values are within 1 % of the truth
+    with errors that cover it, the calibrated twin predicts a fresh motion test's tracking
+    error ≥ 10× better than the nominal one, and eq. (62) with the calibrated payload refuses
+    speeds the nominal interlock accepts but the true rig cannot take."""
+    out = _run("03_calibration.py", tmp_path)
+    params = {}
+    for line in out.splitlines():
+        cells = line.split()
+        if len(cells) == 7 and cells[0].endswith(("_nm", "_kg", "_rad")):
+            params[cells[0]] = (float(cells[5].rstrip("%")), float(cells[6]))
+    assert set(params) == {"coulomb_friction_nm", "viscous_friction_nms_per_rad",
+                           "payload_mass_kg", "link_damping_nms_per_rad"}, out
+    for err_percent, z in params.values():
+        assert abs(err_percent) < 1.0 and abs(z) < 3.5
+    ratio = float(out.split("mrad RMS (")[1].split("×")[0])
+    assert ratio >= 10
+    decisions = [line.split() for line in out.splitlines()
+                 if line.strip()[:4] in ("0.95", "0.98", "1.00", "1.03")]
+    assert len(decisions) == 4
+    for _v, nominal, calibrated, _, within in decisions:
+        assert nominal == "accepts"
+        assert calibrated == ("accepts" if within == "yes" else "refuses"), decisions
+    assert any(d[4] == "NO" for d in decisions)  # the nominal model lets an unsafe one through
+    assert (tmp_path / "calibration_prediction.png").stat().st_size > 10_000
