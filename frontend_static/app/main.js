@@ -1,5 +1,6 @@
 /* VSL Lab dashboard: sign in and out, the page router (#/new, #/queue, #/runs, #/run/12,
-   #/compare?ids=1,2, #/view), and the start of the rig panel and the event stream. */
+   #/compare?ids=1,2, #/view,
+   #/calibrations, #/calibration/3), and the start of the rig panel and the event stream. */
 
 import { api, session } from "./api.js";
 import { $, $$ } from "./dom.js";
@@ -7,6 +8,7 @@ import { stopEvents, streamEvents } from "./events.js";
 import { loadRegistry } from "./registry.js";
 import { initRig, pollRig } from "./rig.js";
 import { initSafety } from "./safety.js";
+import { showCalibration, showCalibrations } from "./pages/calibrations.js";
 import { initCompare, showCompare } from "./pages/compare.js";
 import { initHistory } from "./pages/history.js";
 import { initQueue, showQueue } from "./pages/queue.js";
@@ -24,6 +26,8 @@ const PAGES = {
   run: ["#page-run", (arg) => showRun(Number(arg))],
   compare: ["#page-compare", (arg, params) => showCompare(arg ? new URLSearchParams({ ids: arg }) : params)],
   view: ["#page-view", () => showView()],
+  calibrations: ["#page-calibrations", () => showCalibrations()],
+  calibration: ["#page-calibration", (arg) => showCalibration(Number(arg))],
 };
 
 function route() {

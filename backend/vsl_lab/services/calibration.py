@@ -55,6 +55,17 @@ each run's own; K_min/K_max only bound the schedule)."""
 SPEC = TypeAdapter(ExperimentSpec)
 
 
+def fittable() -> list[dict[str, Any]]:
+    """The parameters a calibration may fit, with their nominal values and whether the default
+    fit includes them."""
+    nominal = {**{f.name: getattr(RigParams(), f.name) for f in fields(RigParams)},
+               **{f.name: getattr(Imperfections(), f.name) for f in fields(Imperfections)}}
+    nominal["link_inertia_kg_m2"] = RigParams().link_inertia
+    return [{"name": n, "nominal": float(nominal[n]), "default": n in DEFAULT_FIT,
+             "part": "imperfections" if n in PLANT_IMPERFECTIONS else "params"}
+            for n in FITTABLE]
+
+
 class _Aborted(Exception):
     pass
 

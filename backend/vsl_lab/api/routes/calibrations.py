@@ -85,6 +85,19 @@ def list_calibrations(session: SessionDep, _: Viewer,
                                   for c in rows])
 
 
+class FittableParameter(BaseModel):
+    name: str = Field(description="a RigParams or plant Imperfections field (unit in its name)")
+    nominal: float = Field(description="the nominal value, where a fit starts")
+    default: bool = Field(description="in the default fit")
+    part: str = Field(description="params or imperfections")
+
+
+@router.get("/parameters", response_model=list[FittableParameter])
+def parameters(_: Viewer) -> list[FittableParameter]:
+    """What a calibration may fit."""
+    return [FittableParameter.model_validate(p) for p in calibration.fittable()]
+
+
 @router.get("/{cal_id}", response_model=CalibrationPublic)
 def get_calibration(cal_id: Id, session: SessionDep, _: Viewer) -> CalibrationPublic:
     cal = calibration.get(session, cal_id)

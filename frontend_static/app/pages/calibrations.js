@@ -1,0 +1,173 @@
+/* Calibrations of the rig model: start one from a run filter (#/calibrations), follow it, and
+   inspect one (#/calibration/3): the parameter table with standard errors beside the previous
+   calibration, what could not be identified, and measured-against-model plots per channel with
+   residuals. An operator makes one active: the interlock and the simulated rig then use it. */
+
+import { api, post, reason } from "../api.js";
+import { $, fill, fmt, h } from "../dom.js";
+import { plot } from "../plots.js";
+import { attempt } from "../safety.js";
+
+const CHANNELS = {
+  q1_rad: { label: "hub angle q1", unit: "rad", scale: 1 },
+  q1_dot_rad_s: { label: "hub velocity q̇1", unit: "rad/s", scale: 1 },
+  torque_nm: { label: "motor torque τ", unit: "N·m", scale: 1 },
+  tip_deflection_m: { label: "tip deflection δ_t", unit: "mm", scale: 1e3 },
+};
+let fittable = [];
+let follow = null;
+
+function statusCell(c, activeId) {
+  return h("td", { class: `state-${c.status}` }, c.status, c.id === activeId ? h("b", { class: "active-mark" }, " (active)") : null);
+}
+
+function listRow(c, activeId) {
+  const canActivate = c.status === "completed" && c.id !== activeId;
+  return h("tr", { dataset: { id: c.id } },
+    h("td", {}, h("a", { href: `#/calibration/${c.id}` }, String(c.id))), statusCell(c, activeId),
+    h("td", {}, c.run_ids.map((id, i) => [i ? ", " : "", h("a", { href: `#/run/${id}` }, String(id))])),
+    h("td", {}, c.fit.join(", ")), h("td", {}, c.created_by), h("td", {}, new Date(c.created_at).toLocaleString()),
+    h("td", {}, canActivate ? h("button", { class: "activate", onclick: () => activate(c.id) }, "make active") : null));
+}
+
+async function activate(id) {
+  if (await attempt("Activate", () => post(`/calibrations/${id}/activate`))) showCalibrations();
+}
+
+async function deactivate() {
+  if (await attempt("Deactivate", () => post("/calibrations/deactivate"))) showCalibrations();
+}
+
+function form() {
+  const boxes = fittable.map((p) => h("label", { class: "fit-choice" },
+    h("input", { type: "checkbox", name: "fit", value: p.name, checked: p.default }), ` ${p.name} `,
+    h("span", { class: "hint" }, `(nominal ${fmt(p.nominal)})`)));
+  const filter = h("input", { id: "cal-filter", size: 60, value: "kind = 'excitation'" });
+  const note = h("input", { id: "cal-note", size: 40, placeholder: "optional note" });
+  const error = h("p", { id: "cal-error", class: "error form-error" });
+  const submit = async (ev) => {
+    ev.preventDefault();
+    error.textContent = "";
+    const fit = [...ev.target.querySelectorAll("input[name=fit]:checked")].map((b) => b.value);
+    try {
+      const made = await post("/calibrations", { filter: filter.value, fit, note: note.value || null });
+      location.hash = `#/calibration/${made.id}`;
+    } catch (e) {
+      error.textContent = reason(e);
+    }
+  };
+  return h("form", { id: "cal-form", onsubmit: submit },
+    h("p", {}, "Runs (completed motion or excitation runs, at most 20): ", filter),
+    h("p", { class: "hint" }, "Excitation runs (New experiment → kind excitation) separate inertia, friction and the link mode best; PD runs fit most closely."),
+    h("fieldset", {}, h("legend", {}, "parameters to fit"), boxes),
+    h("p", {}, note, " ", h("button", { type: "submit" }, "Calibrate")), error);
+}
+
+export async function showCalibrations() {
+  if (!fittable.length) fittable = await api("/calibrations/parameters");
+  const listed = await api("/calibrations?limit=100");
+  const activeNote = listed.active_id === null
+    ? h("p", { id: "cal-active" }, "The rig's nominal model is in use (Table 1 and the documented assumptions).")
+    : h("p", { id: "cal-active" }, "Calibration ", h("a", { href: `#/calibration/${listed.active_id}` }, String(listed.active_id)),
+      " is the rig's model: the interlock predicts with it and the simulated rig runs its plant. ",
+      h("button", { id: "cal-deactivate", onclick: deactivate }, "back to the nominal model"));
+  fill($("#calibrations"), activeNote, form(),
+    h("h3", {}, `Calibrations (${listed.count})`),
+    h("div", { class: "table-wrap" }, h("table", { id: "cal-table" },
+      h("tr", {}, ["id", "status", "runs", "fit", "by", "created", ""].map((t) => h("th", {}, t))),
+      listed.items.map((c) => listRow(c, listed.active_id)))));
+}
+
+function paramTable(c) {
+  const res = c.result || {};
+  const prev = c.previous || { estimates: {}, stderr: {} };
+  const pm = (v, e) => (v === undefined ? "–" : `${fmt(v, 5)}${e === undefined ? "" : ` ± ${fmt(e, 2)}`}`);
+  return h("table", { id: "cal-params" },
+    h("tr", {}, ["parameter", "nominal (start)", `previous${c.previous ? ` (#${c.previous.id})` : ""}`, "estimate ± stderr", "change"].map((t) => h("th", {}, t))),
+    c.fit.map((name) => {
+      const est = (res.estimates || {})[name];
+      const why = (res.not_identifiable || {})[name];
+      const start = (res.initial || {})[name];
+      return h("tr", { dataset: { name } }, h("td", {}, name), h("td", { class: "num" }, fmt(start, 5)),
+        h("td", { class: "num" }, pm(prev.estimates[name], prev.stderr[name])),
+        why ? h("td", { class: "not-identifiable", colspan: 2 }, `not identifiable: ${why}`)
+          : [h("td", { class: "num estimate" }, pm(est, (res.stderr || {})[name])),
+            h("td", { class: "num" }, start ? `${fmt(100 * (est / start - 1), 3)} %` : "–")]);
+    }));
+}
+
+function residualTable(res) {
+  return h("table", { id: "cal-residuals" },
+    h("tr", {}, ["channel", "residual RMS, nominal model", "residual RMS, calibrated", "noise level fitted"].map((t) => h("th", {}, t))),
+    Object.keys(res.residual_rms || {}).map((ch) => {
+      const info = CHANNELS[ch] || { label: ch, unit: "", scale: 1 };
+      const v = (x) => `${fmt(x * info.scale)} ${info.unit}`;
+      return h("tr", {}, h("td", {}, info.label), h("td", { class: "num" }, v(res.initial_residual_rms[ch])),
+        h("td", { class: "num" }, v(res.residual_rms[ch])), h("td", { class: "num" }, v((res.weights || {})[ch] || 0)));
+    }));
+}
+
+async function fitPlots(c, runId, box) {
+  fill(box, h("p", {}, `re-simulating run ${runId} on both models…`));
+  let view;
+  try {
+    view = await api(`/calibrations/${c.id}/fit?run_id=${runId}&max_points=1500`);
+  } catch (e) {
+    fill(box, h("p", { class: "error" }, reason(e)));
+    return;
+  }
+  fill(box);
+  for (const [ch, d] of Object.entries(view.channels)) {
+    const info = CHANNELS[ch];
+    const s = (xs) => xs.map((x) => x * info.scale);
+    plot(box, `cal-${ch}`, `run ${runId}: ${info.label} — measured and model (RMS misfit ${fmt(d.rms_nominal * info.scale)} → ${fmt(d.rms_calibrated * info.scale)} ${info.unit})`, {
+      x: { label: "time [s]" }, sync: "calibration", runIds: [runId], height: 200,
+      ys: [{ label: `${info.label} [${info.unit}]`, series: [{ label: "measured", stroke: "#000" },
+        { label: "nominal model", stroke: "#ff7f0e", dash: [6, 4] }, { label: "calibrated model", stroke: "#1f77b4" }] }],
+      data: [view.t_s, s(d.measured), s(d.nominal), s(d.calibrated)],
+    });
+    plot(box, `cal-${ch}-residual`, `run ${runId}: ${info.label} residual (measured − calibrated)`, {
+      x: { label: "time [s]" }, sync: "calibration", runIds: [runId], height: 140,
+      ys: [{ label: `residual [${info.unit}]`, series: [{ label: "residual", stroke: "#d62728" }] }],
+      data: [view.t_s, s(d.residual)],
+    });
+  }
+}
+
+export async function showCalibration(id) {
+  clearTimeout(follow);
+  const box = $("#calibration");
+  let c;
+  try {
+    c = await api(`/calibrations/${id}`);
+  } catch (e) {
+    fill(box, h("p", { class: "error", id: "cal-missing" }, e.status === 404 ? `There is no calibration ${id}.` : reason(e)));
+    return;
+  }
+  const head = h("p", { id: "cal-summary" }, `Calibration ${c.id}: `, h("b", { class: `state-${c.status}` }, c.status),
+    c.active ? h("b", { class: "active-mark" }, " (active)") : null,
+    ` · runs ${c.run_ids.join(", ")}${c.filter ? ` (filter: ${c.filter})` : ""} · by ${c.created_by} · `,
+    c.item_id ? h("a", { href: `#/queue?item=${c.item_id}` }, `queue item ${c.item_id}`) : null,
+    c.note ? ` · ${c.note}` : "");
+  if (c.status === "queued" || c.status === "running") {
+    const item = c.item_id ? await api(`/queue/items/${c.item_id}`) : { progress: 0 };
+    fill(box, head, h("p", { id: "cal-progress" }, `identifying… ${fmt(100 * item.progress, 3)} %`),
+      h("progress", { max: 1, value: item.progress }));
+    follow = setTimeout(() => { if (location.hash === `#/calibration/${id}`) showCalibration(id); }, 700);
+    return;
+  }
+  if (c.status !== "completed") {
+    fill(box, head, h("p", { class: "error", id: "cal-error" }, c.error || c.status));
+    return;
+  }
+  const plots = h("div", { id: "cal-plots" });
+  const pick = h("select", { id: "cal-run", onchange: (ev) => fitPlots(c, Number(ev.target.value), plots) },
+    c.run_ids.map((r) => h("option", { value: r }, `run ${r}`)));
+  fill(box, head,
+    c.active ? null : h("p", {}, h("button", { class: "activate", onclick: () => activate(c.id).then(() => showCalibration(id)) }, "make it the rig's model")),
+    h("h3", {}, "Parameters"), paramTable(c),
+    h("p", { class: "hint" }, `${c.result.evaluations} simulations of the runs; standard errors allow for autocorrelated residuals and the encoder's resolution.`),
+    h("h3", {}, "Residuals per channel"), residualTable(c.result),
+    h("h3", {}, "Measured against model"), h("p", {}, "run: ", pick), plots);
+  await fitPlots(c, c.run_ids[0], plots);
+}

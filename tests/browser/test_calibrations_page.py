@@ -1,0 +1,75 @@
+"""The calibrations pages in real Chromium: start a calibration from a filter, follow it, read
+its parameter table and measured-against-model plots, make it active and go back."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.browser.conftest import screenshot
+from tests.vsl_lab.conftest import wait_item
+
+API = "/api/v1"
+SPEC = {"kind": "excitation", "multisine_s": 1.5, "rest_s": 0.2, "settle_s": 0.2,
+        "moves_rad": [0.6, -0.6], "v_max_rad_s": 0.7,
+        "imperfections": {"coulomb_friction_nm": 0.035, "strain_gauge_noise_m": 0.0}}
+
+
+@pytest.fixture(scope="module")
+def excited(live_server):
+    with live_server.client() as c:
+        r = c.post(f"{API}/queue/batch", json={"items": [
+            {**SPEC, "stiffness_levels_n_per_m": [k], "seed": i}
+            for i, k in enumerate((600.0, 3900.0))]})
+        assert r.status_code == 201, r.text
+        return [wait_item(c, it["id"], timeout_s=120)["run_id"] for it in r.json()["items"]]
+
+
+def test_calibrate_from_the_dashboard_then_activate(page, live_server, excited):
+    page.goto(live_server.url + "/#/calibrations")
+    page.wait_for_selector("#cal-form")
+    assert "nominal model is in use" in page.inner_text("#cal-active")
+    for name in ("viscous_friction_nms_per_rad", "payload_mass_kg", "link_damping_nms_per_rad"):
+        page.uncheck(f"input[name=fit][value={name}]")
+    page.fill("#cal-filter", "kind = 'excitation' and id in (%s)" % ", ".join(map(str, excited)))
+    page.click("#cal-form button[type=submit]")
+    page.wait_for_selector("#cal-params", timeout=120_000)
+    row = page.locator("#cal-params tr[data-name=coulomb_friction_nm] td.estimate")
+    estimate = float(row.inner_text().split("±")[0])
+    assert abs(estimate - 0.035) < 0.01 * 0.035
+    page.wait_for_function("() => window.vsl.plots['cal-torque_nm'] && "
+                           "window.vsl.plots['cal-torque_nm'].data[0].length > 100")
+    n = page.evaluate("() => window.vsl.plots['cal-torque_nm'].series.length")
+    assert n == 4  # time, measured, nominal, calibrated
+    labels = page.evaluate("() => window.vsl.plots['cal-tip_deflection_m'].axes.map(a => a.label)")
+    assert labels == ["time [s]", "tip deflection δ_t [mm]"]
+    assert page.locator("#cal-residuals tr").count() == 5
+    screenshot(page, "40-calibration")
+
+    page.click("button.activate")
+    page.wait_for_selector("#cal-summary .active-mark")
+    page.goto(live_server.url + "/#/calibrations")
+    page.wait_for_selector("#cal-deactivate")
+    assert "is the rig's model" in page.inner_text("#cal-active")
+    screenshot(page, "41-calibrations-list")
+    page.click("#cal-deactivate")
+    page.wait_for_function("() => document.querySelector('#cal-active').innerText"
+                           ".includes('nominal model')")
+
+
+def test_bad_calibrations_say_why_and_unknown_ids_say_so(page, live_server, excited):
+    page.goto(live_server.url + "/#/calibrations")
+    page.wait_for_selector("#cal-form")
+    checked = page.locator("input[name=fit]:checked")
+    while checked.count():
+        checked.first.uncheck()
+    page.click("#cal-form button[type=submit]")
+    page.wait_for_selector("#cal-error:not(:empty)")
+    assert "fit must name at least one parameter" in page.inner_text("#cal-error")
+    page.fill("#cal-filter", "kind = 'impact'")
+    page.check("input[name=fit][value=coulomb_friction_nm]")
+    page.click("#cal-form button[type=submit]")
+    page.wait_for_function("() => document.querySelector('#cal-error').innerText"
+                           ".includes('no completed motion or excitation run')")
+    page.goto(live_server.url + "/#/calibration/9999")
+    page.wait_for_selector("#cal-missing")
+    assert "no calibration 9999" in page.inner_text("#cal-missing")
