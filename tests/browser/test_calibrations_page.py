@@ -73,3 +73,26 @@ def test_bad_calibrations_say_why_and_unknown_ids_say_so(page, live_server, exci
     page.goto(live_server.url + "/#/calibration/9999")
     page.wait_for_selector("#cal-missing")
     assert "no calibration 9999" in page.inner_text("#cal-missing")
+
+
+def test_the_excitation_form_queues_one_and_names_a_bad_field(page, live_server):
+    page.goto(live_server.url + "/#/new")
+    page.click("button[data-form=excitation]")
+    form = "#form-excitation"
+    page.fill(f"{form} [name=stiffness_levels_n_per_m]", "50, 3900")
+    page.click(f"{form} button[type=submit]")
+    page.wait_for_selector(f"{form} .field-error")
+    assert "stiffness_levels_n_per_m[0] must be within" in page.inner_text(f"{form} .field-error")
+    page.fill(f"{form} [name=stiffness_levels_n_per_m]", "1000")
+    page.fill(f"{form} [name=multisine_s]", "1")
+    page.fill(f"{form} [name=moves_rad]", "0.5")
+    page.click(f"{form} button[type=submit]")
+    page.wait_for_selector("#submitted a")
+    item_id = int(page.inner_text("#submitted a"))
+    with live_server.client() as c:
+        item = wait_item(c, item_id, timeout_s=120)
+        assert item["state"] == "completed", item
+        run = c.get(f"{API}/runs/{item['run_id']}").json()
+    assert run["kind"] == "excitation"
+    assert run["spec"]["stiffness_levels_n_per_m"] == [1000.0]
+    assert run["spec"]["moves_rad"] == [0.5]

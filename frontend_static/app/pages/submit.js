@@ -11,6 +11,7 @@ export function readForm(form) {
     if (!el.name) continue;
     let value = el.type === "checkbox" ? el.checked : el.value;
     if (el.type === "number") value = el.value === "" ? null : Number(el.value);
+    if (el.dataset.list === "number") value = el.value.split(",").filter((x) => x.trim()).map(Number);
     let name = el.name;
     if (name === "target_angle_deg") { name = "target_angle_rad"; value = value === null ? null : (value * Math.PI) / 180; }
     const parts = name.split(".");
@@ -28,7 +29,8 @@ export function showErrors(form, err) {
   $(".form-error", form).textContent = err ? err.message : "";
   if (!err) return;
   for (const e of err.errors || []) {
-    const path = e.path.replace(/^(items\.\d+|base)\./, "").replace("target_angle_rad", "target_angle_deg");
+    const path = e.path.replace(/^(items\.\d+|base)\./, "").replace("target_angle_rad", "target_angle_deg")
+      .replace(/\.\d+$/, ""); // stiffness_levels_n_per_m.0: the list's own field
     const input = $(`[name="${path}"]`, form);
     if (!input) continue;
     input.classList.add("invalid");
