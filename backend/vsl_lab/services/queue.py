@@ -15,7 +15,7 @@ import uuid
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
-from sqlalchemy import func, select, update
+from sqlalchemy import Select, func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.engine import lock_table
@@ -38,11 +38,18 @@ def item_event(item: QueueItem, offset: int = 0) -> dict[str, Any]:
             "progress": item.progress}
 
 
+def _by_position(q: Select[Any]) -> Select[Any]:
+    """Queued items, read along the position index: the state is tested on each row found
+    (wrapped, so that no planner takes the state index instead, which would read every queued
+    row and sort them — SQLite's choice without statistics)."""
+    return q.where(QueueItem.position.is_not(None),
+                   func.coalesce(QueueItem.state, "") == "queued")
+
+
 def offset(session: Session) -> int:
     """k: the stored position of the queue's head, less one (0 when the queue is empty)."""
-    head = session.scalar(select(func.min(QueueItem.position))
-                          .where(QueueItem.position.is_not(None),
-                                 QueueItem.state == "queued"))
+    head = session.scalar(_by_position(select(QueueItem.position))
+                          .order_by(QueueItem.position).limit(1))
     return int(head) - 1 if head is not None else 0
 
 
@@ -62,8 +69,8 @@ def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec
     batch_id = str(uuid.uuid4()) if batch else None
     with factory.begin() as session:
         lock_table(session, QueueItem.__tablename__)
-        last = session.scalar(select(func.max(QueueItem.position))
-                              .where(QueueItem.state == "queued")) or 0
+        last = session.scalar(_by_position(select(QueueItem.position))
+                              .order_by(QueueItem.position.desc()).limit(1)) or 0
         items = [QueueItem(position=last + 1 + i, state="queued", kind=spec.kind,
                            spec=spec.model_dump(mode="json"), batch_id=batch_id,
                            submitted_by=actor) for i, spec in enumerate(specs)]
@@ -145,9 +152,7 @@ def claim_next(session: Session, worker_id: str, limit: int = 1) -> list[QueueIt
     WHERE state = 'queued'``: an item a second claimer took is not among those returned.
     """
     lock_table(session, QueueItem.__tablename__)
-    q = (select(QueueItem.id).where(QueueItem.position.is_not(None),
-                                    QueueItem.state == "queued")
-         .order_by(QueueItem.position, QueueItem.id).limit(limit))
+    q = _by_position(select(QueueItem.id)).order_by(QueueItem.position, QueueItem.id).limit(limit)
     if session.get_bind().dialect.name == "postgresql":
         q = q.with_for_update(skip_locked=True)
     ids = list(session.scalars(q))
