@@ -15,8 +15,8 @@ The API moves a browser's replay (``POST /api/v1/viewer/replay``, :meth:`Viewer.
 one browser, or every browser signed in with the caller's token, and those that token signs in
 within ``PENDING_S``, so "open in 3D" on the dashboard works before the 3D page has connected.
 Nobody moves (or lists) a browser signed in with another token, except an admin. A run that
-ends while a browser follows live, without having been watched live (it was not paced), is
-replayed there.
+ends while a browser follows live is opened there for replay: played at once if the browser
+could not watch it live (it was not paced), paused if it did.
 """
 
 from __future__ import annotations
@@ -206,10 +206,10 @@ class Viewer:
         return ended
 
     def replay_ended(self, run_id: int) -> int:
-        """Replay an ended run in each browser that follows live and did not watch it live;
-        how many browsers it was opened in."""
-        views = [v for v in self.authorised()
-                 if v.scene is not None and v.follow.value and not v.watched_live(run_id)]
+        """Open an ended run in each browser that follows live: played at once where it was
+        not watched live (it was not paced), paused at the first contact (an impact) or at its
+        end where it was. How many browsers it was opened in."""
+        views = [v for v in self.authorised() if v.scene is not None and v.follow.value]
         if not views:
             return 0
         try:
@@ -217,16 +217,26 @@ class Viewer:
         except Exception:  # a run without samples (metrics only), say
             log.info("run %s ended; nothing to replay", run_id, exc_info=True)
             return 0
-        speed = AUTO_SPEED.get(str(replay.run["kind"]), 1.0)
+        kind = str(replay.run["kind"])
+        speed = AUTO_SPEED.get(kind, 1.0)
         took = replay.duration_s * 1e3
-        note = (f"Run {run_id} ({replay.run['kind']}) ended before it could be watched live "
-                f"(its {took:.0f} ms record was computed, not paced in real time): replaying "
-                f"it now at ×{speed:g}. Tick **follow live** to watch the next run.")
+        unwatched = (f"Run {run_id} ({kind}) ended before it could be watched live (its "
+                     f"{took:.0f} ms record was computed, not paced in real time): replaying it "
+                     f"now at ×{speed:g}. Tick **follow live** to watch the next run.")
+        watched = (f"Run {run_id} ({kind}) ended: loaded for replay, paused at "
+                   + ("the first contact" if kind == "impact" else "its end")
+                   + f"; press **Play / pause** (speed ×{speed:g}) or step sample by sample.")
         for view in views:
             replay_i = self._copy(replay)
             replay_i.set_speed(speed)
-            replay_i.play(True)
-            view.open_replay(replay_i, note, follow=True)  # the next live run takes over
+            seen = view.watched_live(replay.run)
+            if not seen:
+                replay_i.play(True)
+            elif kind == "impact":
+                replay_i.seek(0.0)  # an impact's clock starts at the first contact
+            else:
+                replay_i.seek(replay_i.t_last_s)
+            view.open_replay(replay_i, watched if seen else unwatched, follow=True)
         self.auto_replays += 1
         return len(views)
 

@@ -26,8 +26,6 @@ if TYPE_CHECKING:
 SIGN_IN = ("This view shows runs only to someone the lab's API has authorised. Open the "
            "dashboard's **3D view** page, copy the ticket shown there and paste it here.")
 SPEED_PRESETS = {"1/100": 0.01, "1/10": 0.1, "1/2": 0.5, "1": 1.0, "2": 2.0}
-LIVE_FRAMES_WATCHED = 10
-"""Live frames of a run a browser must have drawn to count as having watched it live."""
 MAX_DRAWN_BEND_RAD = 0.35
 """The largest bend drawn (20°): a run's exaggeration is lowered to keep within it."""
 LIVE_IMPACT_Q2_RAD = 0.07
@@ -211,8 +209,11 @@ class ClientView:
             stats["frames_with_contact"] += int(bool(self.scene.contact.visible))
             stats["peak_force_n"] = max(stats["peak_force_n"], self.scene.force_n)
 
-    def watched_live(self, run_id: int) -> bool:
-        return self.live_run_id == run_id and self.live_frames >= LIVE_FRAMES_WATCHED
+    def watched_live(self, run: dict[str, Any]) -> bool:
+        """Whether this browser watched ``run`` live: it was paced in real time (a run that is
+        not ends within a frame or two) and this browser drew it."""
+        return (bool((run.get("spec") or {}).get("realtime")) and self.live_frames > 0
+                and self.live_run_id == int(run["id"]))
 
     def tick(self, period: float) -> None:
         with self.lock:

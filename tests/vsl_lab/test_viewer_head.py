@@ -170,6 +170,14 @@ def test_a_live_real_time_foam_impact_draws_the_head_the_contact_and_the_force(l
     shown = {m["name"] for m in got if m.get("type") == "SetSceneNodeVisibilityMessage"
              and m.get("visible")}
     assert {"/head/skull", "/head/neck", "/head/contact", "/head/force"} <= shown
+    # watched live: then loaded for replay, paused at the first contact
+    deadline = time.monotonic() + 20
+    while view.replay_run_id is None:
+        assert time.monotonic() < deadline, "the watched run was not loaded for replay"
+        time.sleep(0.05)
+    with view.lock:
+        assert not view.replay.playing and view.replay.t_s == 0.0
+        assert "paused at the first contact" in str(view.status.content)
     ws.close()
 
 
