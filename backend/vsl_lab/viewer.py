@@ -54,6 +54,8 @@ PENDING_S = 120.0
 """How long a replay command for every browser waits for browsers that sign in later [s]."""
 AUTO_SPEED = {"impact": 0.05, "motion": 1.0}
 """Speed of the automatic replay of an ended run (an impact's record is a fraction of a s)."""
+CACHE_S = 30.0
+"""How long the last ended run loaded is reused without reading it again [s]."""
 SHARED_LABEL = "VSL Lab: paste a ticket from the dashboard to see runs"
 
 
@@ -82,6 +84,7 @@ class Viewer:
         self._clients: dict[int, ClientView] = {}
         self._pending: dict[int, tuple[dict[str, Any], float]] = {}  # token id → command
         self._ended: set[int] = set()
+        self._cache: tuple[Replay, float] | None = None
         self._stop = threading.Event()
         self.frames_sent = 0
         self.auto_replays = 0
@@ -114,12 +117,22 @@ class Viewer:
 
     # -- the replay API ------------------------------------------------------------------
     def open_run(self, run_id: int) -> Replay:
-        """A replay of a stored run (``NotFound`` for an unknown id)."""
+        """A replay of a stored run (``NotFound`` for an unknown id). The last ended run
+        loaded is kept for ``CACHE_S``: the dashboard posts its cursor's time as it moves."""
+        with self._lock:
+            cached = self._cache
+        if (cached is not None and cached[0].run_id == run_id
+                and time.monotonic() - cached[1] < CACHE_S):
+            return self._copy(cached[0])
         run, t, data = self.loader(run_id)
         if len(t) == 0:
             raise Conflict(f"run {run_id} has no stored samples to replay (its status is "
                            f"{run.get('status')!r}; metrics-only runs keep none)")
-        return Replay(run, t, data, float(run["sample_rate_hz"] or 1.0))
+        replay = Replay(run, t, data, float(run["sample_rate_hz"] or 1.0))
+        if run.get("status") not in ("running", "queued"):  # its samples will not change
+            with self._lock:
+                self._cache = (replay, time.monotonic())
+        return replay
 
     def visible_to(self, caller: Principal) -> list[ClientView]:
         """The signed-in browsers ``caller`` may see and move: those signed in with its token

@@ -235,3 +235,18 @@ def test_a_run_that_ends_before_it_could_be_watched_is_replayed_at_once(lab):
     assert other.replay_run_id is None
     ws.close()
     ws2.close()
+
+
+def test_a_cursor_posting_its_time_does_not_reload_the_run_each_time(lab):
+    done = _wait(lab, _submit(lab, ImpactSpec(covering="foam")).id)
+    time.sleep(0.6)  # the viewer has seen it end, with nobody signed in: nothing replayed
+    ws, _ = _signed_in(lab)
+    loads = []
+    real = lab.viewer.loader
+    lab.viewer.loader = lambda run_id: (loads.append(run_id), real(run_id))[1]
+    caller = Principal(1, "admin", "admin")
+    for i in range(20):  # the dashboard's cursor, moving
+        states = lab.viewer.set_replay(done.run_id, -0.01 + i * 0.001, 1.0, False, None, caller)
+        assert states[0]["sample_index"] == round((-0.01 + i * 0.001) * 20_000)
+    assert loads == [done.run_id]  # read once
+    ws.close()
