@@ -54,8 +54,9 @@ async function poll() {
     const mine = (await api("/viewer/replay")).clients.find((c) => c.run_id === link.run.id);
     if (mine) {
       const moved = mine.t_s !== link.seenT && Math.abs(mine.t_s - (link.sentT ?? Infinity)) > link.tolerance;
-      link.seenT = mine.t_s;
-      if (moved && Date.now() - link.lastPost > POLL_MS) {
+      if (!moved) link.seenT = mine.t_s;
+      else if (Date.now() - link.lastPost > POLL_MS) { // not the echo of our own post
+        link.seenT = mine.t_s;
         link.sentT = mine.t_s;
         moveCursor(mine.t_s);
         status(`linked: the 3D view is at t = ${mine.t_s.toFixed(4)} s${mine.playing ? " (playing)" : ""}`);

@@ -21,7 +21,7 @@ def runs(live_server):
 
 
 def row_ids(page) -> list[int]:
-    return row_ids(page)
+    return page.locator("#runs-table tbody tr").evaluate_all("rs => rs.map(r => +r.dataset.id)")
 
 
 def test_columns_sorting_and_pages(page, live_server, runs):
