@@ -30,7 +30,8 @@ def test_calibrate_from_the_dashboard_then_activate(page, live_server, excited):
     assert "nominal model is in use" in page.inner_text("#cal-active")
     for name in ("viscous_friction_nms_per_rad", "payload_mass_kg", "link_damping_nms_per_rad"):
         page.uncheck(f"input[name=fit][value={name}]")
-    page.fill("#cal-filter", "kind = 'excitation' and id in (%s)" % ", ".join(map(str, excited)))
+    ids = ", ".join(map(str, excited))
+    page.fill("#cal-filter", f"kind = 'excitation' and id in ({ids})")
     page.click("#cal-form button[type=submit]")
     page.wait_for_selector("#cal-params", timeout=120_000)
     row = page.locator("#cal-params tr[data-name=coulomb_friction_nm] td.estimate")

@@ -55,7 +55,8 @@ def test_excite_calibrate_activate_on_a_rig_with_hidden_parameters(hidden_rig):
             for i, k in enumerate((300.0, 1200.0, 3900.0))]})
         assert r.status_code == 201, r.text
         for item in r.json()["items"]:
-            assert wait_item(c, item["id"], timeout_s=120)["state"] == "completed"
+            done = wait_item(c, item["id"], timeout_s=120)
+            assert done["state"] == "completed", done
 
     out = subprocess.run(
         [sys.executable, "-m", "vsl_lab.cli", "calibrate", "--filter", "kind = 'excitation'",

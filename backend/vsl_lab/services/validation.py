@@ -73,6 +73,14 @@ class ActiveModel:
         """Eq. (59)–(62) for this rig (its calibrated tip masses, or Table 1's)."""
         return SafetyModel.for_rig(self.model.params) if self.model else SafetyModel()
 
+    def velocity_limit_rad_s(self, hic_max: float, k_n_per_m: float) -> float:
+        """VC of eq. (62) at ``k_n_per_m``: a calibration can lower it, never raise it above
+        the nominal model's (an operator cannot loosen the interlock by activating one)."""
+        nominal = SafetyModel().velocity_limit_rad_s(hic_max, k_n_per_m)
+        if self.model is None:
+            return nominal
+        return min(nominal, self.safety().velocity_limit_rad_s(hic_max, k_n_per_m))
+
     @property
     def params(self) -> RigParams:
         return self.model.params if self.model else RigParams()
@@ -105,8 +113,7 @@ def active_model() -> ActiveModel:
 def velocity_limit_rad_s(hic_max: float, limits: RigLimits,
                          model: ActiveModel | None = None) -> float:
     """VC allowed by eq. (62) for HIC_max at the rig's softest stiffness."""
-    return (model or active_model()).safety().velocity_limit_rad_s(hic_max,
-                                                                    limits.k_min_n_per_m)
+    return (model or active_model()).velocity_limit_rad_s(hic_max, limits.k_min_n_per_m)
 
 
 def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float,
@@ -121,7 +128,7 @@ def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float,
     else:
         k = max(spec.k_min_n_per_m, limits.k_min_n_per_m,
                 float(link_stiffness_from_pressure(0.0)))
-    return (model or active_model()).safety().velocity_limit_rad_s(hic_max, k)
+    return (model or active_model()).velocity_limit_rad_s(hic_max, k)
 
 
 def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
@@ -240,11 +247,17 @@ def _size_errors(spec: MotionSpec, bounds: RunBounds, prefix: str) -> list[dict[
 def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float,
               model: ActiveModel | None = None) -> tuple[str, str] | None:
     """(field, message) if the predicted run is unstable or faster than ``limit_rad_s`` on
-    ``model`` (default: the active one): its plant, the controller built on the nominal rig."""
+    ``model`` (default: the active one: its plant, the controller built on the nominal rig)
+    or on the nominal model."""
     model = model or active_model()
+    key = spec.model_dump_json(exclude={"realtime"})
     try:
-        return _interlock(spec.model_dump_json(exclude={"realtime"}), type(spec), limit_rad_s,
-                          model.key, model.calibration_id)
+        problem = _interlock(key, type(spec), limit_rad_s, model.key, model.calibration_id)
+        if problem is None and model.model is not None:
+            # a calibration tightens the interlock, never loosens it: the nominal model's
+            # prediction must pass too
+            problem = _interlock(key, type(spec), limit_rad_s)
+        return problem
     except InvalidParameter as exc:  # the core could not even simulate it
         return exc.name, str(exc)
 
