@@ -31,32 +31,29 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from vsl._fitstats import blocks_of, hac_covariance, null_space_names
 from vsl._validate import InvalidParameter
+from vsl.identification import (
+    CONTROLLER_FIELDS,
+    DEFAULT_FIT,
+    MEASURED_CHANNELS,
+    SENSOR_FIELDS,
+    Identification,
+)
 from vsl.params import RigParams
 from vsl.sim import CHANNELS, Imperfections, MotionResult
 from vsl.stepper import MotionStepper
-from vsl.twin import PLANT_IMPERFECTIONS, RigModel
 
 FloatArray = NDArray[np.float64]
-
-DEFAULT_FIT: tuple[str, ...] = ("coulomb_friction_nm", "viscous_friction_nms_per_rad",
-                                "payload_mass_kg", "link_damping_nms_per_rad")
-"""The parameters :func:`identify` fits unless told otherwise."""
-
-MEASURED_CHANNELS: tuple[str, ...] = ("q1_rad", "q1_dot_rad_s", "torque_nm", "tip_deflection_m")
-"""The channels a rig measures and the fit compares."""
-
-CONTROLLER_FIELDS = ("nominal_payload_scale", "nominal_inertia_scale")
-"""Imperfections that describe the controller's belief, fixed by each run."""
-SENSOR_FIELDS = ("encoder_counts_per_rev", "strain_gauge_noise_m")
-"""Imperfections that describe the sensors; the re-simulation's are ideal."""
+__all__ = ["CONTROLLER_FIELDS", "DEFAULT_FIT", "MEASURED_CHANNELS", "SENSOR_FIELDS",
+           "Identification", "identify", "resimulate"]
 
 _ZERO_SCALES = {
     "coulomb_friction_nm": 0.01, "viscous_friction_nms_per_rad": 0.005,
@@ -75,64 +72,6 @@ def _owner(name: str) -> str:
     known = sorted({f.name for f in fields(RigParams)} | {f.name for f in fields(Imperfections)}
                    - set(SENSOR_FIELDS))
     raise InvalidParameter("fit", f"unknown parameter {name!r}; fit may name any of {known}")
-
-
-@dataclass(frozen=True)
-class Identification:
-    """The result of :func:`identify`."""
-
-    fit: tuple[str, ...]
-    """The parameters asked for, in order."""
-    params: RigParams
-    """The starting ``RigParams`` with the identified values in place."""
-    imperfections: Imperfections
-    """The starting ``Imperfections`` with the identified values in place."""
-    estimates: dict[str, float]
-    """Identified value of each identifiable name (SI units of the field)."""
-    stderr: dict[str, float]
-    """Standard error of each identifiable name (same units)."""
-    initial: dict[str, float]
-    """Each name's starting value."""
-    not_identifiable: dict[str, str]
-    """Names the runs cannot determine, with the reason; they keep their starting values."""
-    residual_rms: dict[str, float]
-    """RMS of measured − model per channel after the fit (channel units)."""
-    initial_residual_rms: dict[str, float]
-    """The same with the starting parameters."""
-    correlation: list[list[float]]
-    """Correlation matrix of the estimates (order of ``estimates``)."""
-    n_runs: int
-    n_samples: int
-    """Samples per channel over all runs."""
-    evaluations: int
-    """Simulations of the whole set of runs."""
-    success: bool
-    message: str
-    channels: tuple[str, ...] = MEASURED_CHANNELS
-    weights: dict[str, float] = field(default_factory=dict)
-    """Noise level per channel the second fit weighted by (1/σ) [channel units]."""
-
-    def model(self) -> RigModel:
-        """The identified plant as a :class:`vsl.twin.RigModel` (fitted plant imperfections
-        only; the rest stay each run's own)."""
-        imps = {n: self.estimates[n] for n in self.estimates if n in PLANT_IMPERFECTIONS}
-        return RigModel(self.params, imps)
-
-    def summary(self) -> str:
-        """A plain-text table of estimates, standard errors and residuals."""
-        lines = [f"{'parameter':34s} {'start':>12s} {'estimate':>12s} {'stderr':>10s}"]
-        for name in self.fit:
-            if name in self.estimates:
-                lines.append(f"{name:34s} {self.initial[name]:12.5g} "
-                             f"{self.estimates[name]:12.5g} {self.stderr[name]:10.2g}")
-            else:
-                lines.append(f"{name:34s} {self.initial[name]:12.5g}  not identifiable: "
-                             f"{self.not_identifiable[name]}")
-        lines.append("channel residual RMS (before → after):")
-        for c in self.channels:
-            lines.append(f"  {c:24s} {self.initial_residual_rms[c]:.4g} → "
-                         f"{self.residual_rms[c]:.4g}")
-        return "\n".join(lines)
 
 
 @dataclass
@@ -281,62 +220,6 @@ def _bounds(name: str) -> tuple[float, float]:
     return 1e-9, math.inf  # strictly positive fields
 
 
-def _hac_covariance(jac: FloatArray, res: FloatArray, blocks: list[tuple[int, int]],
-                    n_channels: int) -> tuple[FloatArray, FloatArray]:
-    """Newey–West covariance of least-squares estimates with autocorrelated residuals.
-
-    ``blocks`` are the row ranges of the runs; rows are time-major (all channels of a sample
-    together). Returns the covariance and the bread JᵀJ.
-    """
-    p = jac.shape[1]
-    bread = jac.T @ jac
-    meat = np.zeros((p, p))
-    for a, b in blocks:
-        t = (b - a) // n_channels
-        g = np.einsum("tcp,tc->tp", jac[a:b].reshape(t, n_channels, p),
-                      res[a:b].reshape(t, n_channels))
-        gc = g - g.mean(axis=0)
-        spec = np.fft.rfft(gc, n=2 * t, axis=0)
-        acov = np.fft.irfft(spec * spec.conj(), axis=0)[:t]
-        rho = acov / np.maximum(acov[0], 1e-300)
-        # bandwidth by Sokal's automatic window: the smallest M with M ≥ 3 τ(M), τ the
-        # integrated autocorrelation time of the scores (oscillating correlations cancel in it)
-        tau = 1.0 + 2.0 * np.cumsum(rho[1:t // 4], axis=0)
-        ok = np.arange(1, tau.shape[0] + 1)[:, None] >= 3.0 * tau
-        window = [int(np.argmax(ok[:, j])) + 1 if ok[:, j].any() else t // 4
-                  for j in range(p)]
-        lags = min(t // 4, 2 * max(window))
-        meat += g.T @ g
-        for lag in range(1, lags + 1):
-            w = 1.0 - lag / (lags + 1.0)
-            c = g[lag:].T @ g[:-lag]
-            meat += w * (c + c.T)
-    inv = np.linalg.pinv(bread)
-    return inv @ meat @ inv, bread
-
-
-def _null_space_names(jac: FloatArray, names: list[str]) -> dict[str, str]:
-    """Names whose Jacobian column vanishes or that lie in its numerical null space."""
-    norms = np.linalg.norm(jac, axis=0)
-    out: dict[str, str] = {}
-    top = float(np.max(norms)) if norms.size else 0.0
-    for name, nrm in zip(names, norms, strict=True):
-        if not nrm > 1e-9 * top or top == 0.0:
-            out[name] = "it does not change any measured channel of these runs"
-    keep = [i for i, n in enumerate(names) if n not in out]
-    if len(keep) > 1:
-        unit = jac[:, keep] / norms[keep]
-        _, sv, vt = np.linalg.svd(unit, full_matrices=False)
-        for s, v in zip(sv, vt, strict=True):
-            if s < 1e-6 * sv[0]:
-                involved = [names[keep[i]] for i in np.nonzero(np.abs(v) > 0.2)[0]]
-                for n in involved:
-                    others = [o for o in involved if o != n]
-                    out.setdefault(n, "these runs only determine a combination of it with "
-                                   + ", ".join(others))
-    return out
-
-
 def identify(
     runs: Sequence[MotionResult],
     fit: Sequence[str] = DEFAULT_FIT,
@@ -421,7 +304,7 @@ def identify(
         pert = base if sim is None else np.concatenate(
             [((s - m) / sigma).ravel() for s, m in zip(sim, measured, strict=True)])
         jac0[:, i] = (pert - base) / (th[i] - start[i])
-    not_ident = _null_space_names(jac0, names)
+    not_ident = null_space_names(jac0, names)
     free = [i for i, n in enumerate(names) if n not in not_ident]
 
     theta = start.copy()
@@ -450,9 +333,9 @@ def identify(
                                    gtol=1e-10)
             theta = theta_at(result.x)
         jac = result.jac / scale[free]  # d(residual)/dθ
-        cov, _ = _hac_covariance(jac, result.fun, _blocks(measured), len(chans))
+        cov, _ = hac_covariance(jac, result.fun, blocks_of(measured), len(chans))
         cov = cov + prob.encoder_covariance(theta, jac, sigma, free, encoder_replicates, seed=0)
-        late = _null_space_names(jac, [names[i] for i in free])
+        late = null_space_names(jac, [names[i] for i in free])
         not_ident.update(late)
     else:
         cov = np.zeros((0, 0))
@@ -484,11 +367,3 @@ def identify(
         success=bool(result.success) if result is not None else False,
         message=str(result.message) if result is not None else "nothing identifiable to fit",
         channels=chans, weights=dict(zip(chans, map(float, sigma), strict=True)))
-
-
-def _blocks(measured: list[FloatArray]) -> list[tuple[int, int]]:
-    out, a = [], 0
-    for m in measured:
-        out.append((a, a + m.size))
-        a += m.size
-    return out

@@ -14,8 +14,10 @@ import pytest
 from scipy.signal import lfilter
 
 from vsl import InvalidParameter, RigParams
+from vsl._fitstats import hac_covariance as _hac_covariance
+from vsl._fitstats import null_space_names as _null_space_names
 from vsl.excitation import Excitation
-from vsl.identify import _hac_covariance, _null_space_names, identify
+from vsl.identify import identify
 from vsl.sensors import SensorNoise, measure
 from vsl.sim import Imperfections, MotionExperiment, MotionResult, simulate_motion
 
