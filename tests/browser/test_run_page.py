@@ -112,3 +112,16 @@ def test_sign_in_says_where_the_first_token_is_and_sign_out_works(browser, live_
         screenshot(pg, "32-signed-out")
     finally:
         context.close()
+
+
+def test_a_run_without_samples_says_so(page, live_server):
+    with live_server.client() as c:
+        item = c.post("/api/v1/queue/items", json={"kind": "impact", "store_series": False}).json()
+        deadline = time.monotonic() + 60
+        while (it := c.get(f"/api/v1/queue/items/{item['id']}").json())["state"] != "completed":
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+    page.goto(live_server.url + f"/#/run/{it['run_id']}")
+    page.wait_for_function(READY)
+    assert "This run has no stored samples" in page.inner_text("#run-plots")
+    assert "HIC15 = " in page.inner_text("#run-summary")  # its metrics are there

@@ -40,7 +40,10 @@ export async function showRun(id) {
     return;
   }
   const decimate = Math.max(1, Math.ceil(run.n_samples / 20000));
-  const s = await api(`/runs/${id}/series?decimate=${decimate}`);
+  let s;
+  try { s = await api(`/runs/${id}/series?decimate=${decimate}`); } catch (e) {
+    s = { t_s: [], channels: {}, error: reason(e) };
+  }
   window.vsl.series = s;
   window.vsl.run = run;
   $("#run-title").textContent = `Run ${run.id} — ${run.kind}, ${run.status}`;
@@ -52,7 +55,7 @@ export async function showRun(id) {
   $("#run-csv").onclick = () => downloadCsv(id);
   fill($("#run-3d"), linkButton(run));
   $("#run-viewer").hidden = true;
-  if (!s.t_s.length) fill(c, h("p", {}, "This run has no stored samples."));
+  if (!s.t_s.length) fill(c, h("p", {}, `This run has no stored samples${s.error ? ` (${s.error})` : ""}.`));
   else if (run.kind === "motion") motionPlots(c, run, s);
   else impactPlots(c, run, s);
   window.vsl.ready = true;
