@@ -131,3 +131,20 @@ def test_only_operators_calibrate_and_a_queued_calibration_cannot_be_activated(c
                       params={"run_id": cal["run_ids"][0]}).status_code == 409
     assert client.get(f"{API}/calibrations/{cal['id']}/fit",
                       params={"run_id": 12345}).status_code == 422
+
+
+def test_a_running_calibration_can_be_aborted_and_says_so(client):
+    runs = _excite(client, [[600.0], [3900.0]])
+    client.post(f"{API}/queue/pause")
+    cal = client.post(f"{API}/calibrations", json={"run_ids": runs}).json()
+    client.post(f"{API}/queue/resume")
+    deadline = time.monotonic() + 60
+    while client.get(f"{API}/queue/items/{cal['item_id']}").json()["state"] == "queued":
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    assert client.post(f"{API}/queue/abort").status_code == 200
+    item = wait_item(client, cal["item_id"], timeout_s=60)
+    assert item["state"] == "aborted", item
+    after = client.get(f"{API}/calibrations/{cal['id']}").json()
+    assert after["status"] == "cancelled" and after["model"] is None
+    assert client.post(f"{API}/calibrations/{cal['id']}/activate").status_code == 409

@@ -45,6 +45,9 @@ KIND = "calibration"
 """The queue item kind of a calibration job."""
 MAX_RUNS = 20
 """Most runs one calibration may use."""
+MAX_SAMPLES = 2_000_000
+"""Most samples (per channel, over its runs) one calibration may fit: 1000 s at 2 kHz, about a
+quarter of an hour of a worker's time."""
 MOTION_KINDS = ("motion", "excitation")
 FITTABLE: tuple[str, ...] = tuple(
     [f.name for f in fields(RigParams) if f.name not in ("k_link_min_n_per_m",
@@ -106,6 +109,11 @@ def _select_runs(session: Session, filter_text: str | None,
     if len(found) > MAX_RUNS:
         message = (f"more than {MAX_RUNS} runs match; a calibration uses at most {MAX_RUNS}: "
                    "narrow the filter (e.g. add 'and kind = excitation' or an id range)")
+        raise Invalid(message, [{"path": path, "message": message}])
+    total = sum(r.n_samples or 0 for r in found)
+    if total > MAX_SAMPLES:
+        message = (f"these runs hold {total} samples; a calibration fits at most {MAX_SAMPLES} "
+                   "(1000 s at 2 kHz): choose fewer or shorter runs")
         raise Invalid(message, [{"path": path, "message": message}])
     for r in found:
         problem = None
