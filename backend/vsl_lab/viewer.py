@@ -197,10 +197,23 @@ class Viewer:
     # -- live ----------------------------------------------------------------------------
     def on_samples(self, run_id: int, channels: list[str], samples: np.ndarray,
                    sample_rate_hz: float, start_index: int) -> None:
-        """Called by the run sink with each block; only the latest row is kept."""
+        """Called by the run sink with each block; one row is kept for the next frame: the
+        latest, or, if the contact force was above zero since the last frame, the row of the
+        largest force (a rigid contact lasts 8 ms, half a frame: it would be missed)."""
+        j = samples.shape[0] - 1
+        force = 0.0
+        if "contact_force_n" in channels:
+            column = samples[:, channels.index("contact_force_n")]
+            peak = int(np.argmax(column))
+            if column[peak] > 0:
+                j, force = peak, float(column[peak])
         with self._lock:
-            self._live = {"run_id": run_id, "channels": channels, "row": samples[-1].copy(),
-                          "t": (start_index + samples.shape[0] - 1) / sample_rate_hz,
+            prev = self._live
+            if (prev is not None and not prev["drawn"] and prev["run_id"] == run_id
+                    and prev["force"] > 0 and prev["force"] >= force):
+                return  # the contact's strongest moment waits for its frame
+            self._live = {"run_id": run_id, "channels": channels, "row": samples[j].copy(),
+                          "t": (start_index + j) / sample_rate_hz, "force": force,
                           "received": time.monotonic(), "drawn": False}
 
     def _ended_runs(self) -> list[int]:
@@ -239,19 +252,24 @@ class Viewer:
         watched = (f"Run {run_id} ({kind}) ended: loaded for replay, paused at "
                    + ("the first contact" if kind == "impact" else "its end")
                    + f"; press **Play / pause** (speed ×{speed:g}) or step sample by sample.")
+        opened = 0
         for view in views:
             replay_i = self._copy(replay)
             replay_i.set_speed(speed)
-            seen = view.watched_live(replay.run)
-            if not seen:
-                replay_i.play(True)
-            elif kind == "impact":
-                replay_i.seek(0.0)  # an impact's clock starts at the first contact
-            else:
-                replay_i.seek(replay_i.t_last_s)
-            view.open_replay(replay_i, watched if seen else unwatched, follow=True)
-        self.auto_replays += 1
-        return len(views)
+            with view.lock:
+                if view.scene is None or not view.follow.value:  # it loaded a run meanwhile
+                    continue
+                seen = view.watched_live(replay.run)
+                if not seen:
+                    replay_i.play(True)
+                elif kind == "impact":
+                    replay_i.seek(0.0)  # an impact's clock starts at the first contact
+                else:
+                    replay_i.seek(replay_i.t_last_s)
+                opened += view.open_replay(replay_i, watched if seen else unwatched,
+                                           follow=True)
+        self.auto_replays += opened > 0
+        return opened
 
     def _loop(self) -> None:
         period = 1.0 / FRAME_HZ

@@ -16,7 +16,7 @@ from vsl.impact import IMPACT_CHANNELS, ImpactExperiment, simulate_impact
 from vsl.params import RigParams
 from vsl.stepper import MotionStepper
 from vsl_lab.lab import Lab
-from vsl_lab.services import queue
+from vsl_lab.services import queue, runs
 from vsl_lab.services.auth import Principal
 from vsl_lab.settings import Settings
 from vsl_lab.specs import ImpactSpec
@@ -127,12 +127,13 @@ def _wait(lab, item_id, timeout_s=90):
 
 
 def _check_contact_nodes(nodes: dict[str, dict]) -> None:
-    """The contact point on the skull's surface, the arrow ending there, scaled to F."""
+    """The contact point on the skull's surface, the arrow ending there, scaled to F (within
+    10 µm: viser keeps a node's position when a new one is within its float tolerance)."""
     skull = np.array(nodes["/head/skull"]["position"])
     point = np.array(nodes["/head/contact"]["position"])
-    assert np.linalg.norm(point - skull) == pytest.approx(HEAD_RADIUS_M, abs=1e-9)
+    assert np.linalg.norm(point - skull) == pytest.approx(HEAD_RADIUS_M, abs=1e-5)
     tail, head = (np.array(p) for p in nodes["/head/force"]["points"])
-    np.testing.assert_allclose(head, point, atol=1e-12)
+    np.testing.assert_allclose(head, point, atol=1e-5)
     assert np.linalg.norm(head - tail) == pytest.approx(
         arrow_length_m(nodes["/head/force"]["force_n"]))
     assert np.linalg.norm(tail - skull) > HEAD_RADIUS_M
@@ -142,9 +143,10 @@ def _check_contact_nodes(nodes: dict[str, dict]) -> None:
     np.testing.assert_allclose(neck[:2], skull[:2]) and neck[2] < skull[2] - HEAD_RADIUS_M
 
 
-def test_a_live_real_time_foam_impact_draws_the_head_the_contact_and_the_force(lab):
+@pytest.mark.parametrize("covering", ["foam", "rigid"])
+def test_a_live_real_time_impact_draws_the_head_the_contact_and_the_force(lab, covering):
     ws, view = _signed_in(lab)
-    item = _submit(lab, ImpactSpec(covering="foam", impact_speed_m_s=0.4, realtime=True))
+    item = _submit(lab, ImpactSpec(covering=covering, impact_speed_m_s=0.4, realtime=True))
     seen: list[dict] = []  # what the browser's scene held, sampled while the run is live
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
@@ -165,6 +167,12 @@ def test_a_live_real_time_foam_impact_draws_the_head_the_contact_and_the_force(l
     for f in during:
         assert f["/head/force"]["visible"] and f["/head/force"]["force_n"] > 0
         _check_contact_nodes(f)
+    # a frame during the contact shows its strongest moment: the run's peak force is drawn
+    with lab.factory() as s:
+        run = runs.get_run(s, _wait(lab, item.id).run_id)
+        peak = float(run.peak_force_n)
+    assert view.live_stats["frames_with_contact"] >= 1
+    assert view.live_stats["peak_force_n"] == pytest.approx(peak, rel=1e-6)
     # what the browser itself was sent: the head shown, the contact shown, live labels
     got = ws.received()
     shown = {m["name"] for m in got if m.get("type") == "SetSceneNodeVisibilityMessage"
