@@ -420,25 +420,12 @@ class Worker:
         assert claim.run_id is not None
         spec = SPEC.validate_python(claim.spec)
         compiling = self._compiling_notice(claim)
-        try:  # defence in depth: the queue may be older than the rules
-            check_spec(spec, self.rig.limits, self.hic_max, bounds=self.bounds)
-        except Invalid as exc:
-            compiling.cancel()
-            return RunOutcome("failed", {},
-                              f"refused at start by the safety interlock: {exc.message}")
-        sink = DbRunSink(self.factory, self.bus, claim.item_id, claim.run_id, self.observer,
-                         self.chunk_seconds, on_progress=compiling.cancel)
         try:
-            limit = speed_limit_for(spec, self.rig.limits, self.hic_max, self.speed_margin)
-            if claim.aborted:  # aborted (or e-stopped) between its claim and here
-                outcome = RunOutcome("aborted", {}, "aborted before it started")
-            else:
-                outcome = self.rig.run(spec, sink, lambda: claim.aborted, limit)
-        except Exception as exc:
-            log.exception("run %s failed", claim.run_id)
-            outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
+            outcome, sink = self._check_and_run(claim, spec, compiling.cancel)
         finally:
             compiling.cancel()
+        if sink is None:
+            return outcome
         self._warm_kinds.add(claim.kind)
         try:
             sink.flush()
@@ -450,6 +437,27 @@ class Worker:
             outcome.error = (claim.abort_reason if outcome.error != "aborted before it started"
                              else f"{claim.abort_reason} (before it started)")
         return outcome
+
+    def _check_and_run(self, claim: Claim, spec: Any, started: Callable[[], object]
+                       ) -> tuple[RunOutcome, DbRunSink | None]:
+        """The interlock's check at start, then the rig (``started`` at its first progress);
+        the sink is None when the item was refused before the rig was asked."""
+        assert claim.run_id is not None
+        try:  # defence in depth: the queue may be older than the rules
+            check_spec(spec, self.rig.limits, self.hic_max, bounds=self.bounds)
+        except Invalid as exc:
+            return RunOutcome("failed", {}, "refused at start by the safety interlock: "
+                              f"{exc.message}"), None
+        sink = DbRunSink(self.factory, self.bus, claim.item_id, claim.run_id, self.observer,
+                         self.chunk_seconds, on_progress=started)
+        try:
+            limit = speed_limit_for(spec, self.rig.limits, self.hic_max, self.speed_margin)
+            if claim.aborted:  # aborted (or e-stopped) between its claim and here
+                return RunOutcome("aborted", {}, "aborted before it started"), sink
+            return self.rig.run(spec, sink, lambda: claim.aborted, limit), sink
+        except Exception as exc:
+            log.exception("run %s failed", claim.run_id)
+            return RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}"), sink
 
     def _compiling_notice(self, claim: Claim) -> threading.Timer:
         """A timer that, unless cancelled by the run's first progress, publishes that the
