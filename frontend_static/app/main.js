@@ -7,7 +7,7 @@ import { $, $$ } from "./dom.js";
 import { stopEvents, streamEvents } from "./events.js";
 import { loadRegistry } from "./registry.js";
 import { initRig, pollRig } from "./rig.js";
-import { initSafety } from "./safety.js";
+import { fail, initSafety } from "./safety.js";
 import { showCalibration, showCalibrations } from "./pages/calibrations.js";
 import { initCompare, showCompare } from "./pages/compare.js";
 import { initHistory } from "./pages/history.js";
@@ -55,9 +55,9 @@ function signedOut(message) {
 
 async function signIn(token) {
   session.token = token;
+  const registryLoaded = loadRegistry().then(() => null, (e) => e); // in parallel with /me
   try {
     session.me = await api("/me");
-    await loadRegistry();
   } catch (e) {
     session.token = null;
     session.me = null;
@@ -70,6 +70,8 @@ async function signIn(token) {
   $("#signin-error").textContent = "";
   pollRig();
   streamEvents(() => signedOut("Your token was revoked or is unknown: sign in again."));
+  const failed = await registryLoaded;
+  if (failed) fail("Loading the metric registry", failed);
   route();
 }
 
