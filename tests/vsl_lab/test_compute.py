@@ -110,3 +110,51 @@ def test_abort_ends_every_item_on_the_cluster(settings, cluster):
                 assert item["error"].startswith("aborted by")
                 run = c.get(f"{API}/runs/{item['run_id']}").json()
                 assert run["status"] == "aborted" and run["n_samples"] == 0
+
+
+def test_an_abort_of_one_item_on_the_cluster_ends_it_alone(cluster, tmp_path):
+    """Through the worker's public surface: four items go to the cluster as one task; one is
+    aborted while it is there. It ends ``aborted`` at once without samples; the other three
+    complete with theirs (the task's result for the aborted one is dropped)."""
+    from vsl_lab.db.engine import make_engine, make_sessionmaker
+    from vsl_lab.db.migrate import upgrade
+    from vsl_lab.db.models import QueueItem, Run
+    from vsl_lab.rig.simulated import SimulatedRig
+    from vsl_lab.services import artifacts, queue
+    from vsl_lab.services.compute import DaskCompute
+    from vsl_lab.services.events import EventBus
+    from vsl_lab.services.worker import Worker
+    from vsl_lab.specs import ImpactSpec
+
+    url = f"sqlite:///{tmp_path / 'lab.sqlite3'}"
+    upgrade(url)
+    engine = make_engine(url)
+    factory = make_sessionmaker(engine)
+    artifacts.attach(factory, SeriesStore(str(tmp_path / "series")))
+    rig = SimulatedRig()
+    items = queue.submit(factory, EventBus(factory), [ImpactSpec(seed=s) for s in range(4)],
+                         "test", rig.limits, 0.01, batch=True)
+    ids = [it.id for it in items]
+    w = Worker(factory, rig, EventBus(factory))
+    w.register()
+    compute = DaskCompute(cluster.scheduler_address)
+    try:
+        compute.step(w)
+        assert sorted(compute.in_flight) == ids  # one task of four
+        assert w.abort("aborted by the test", item_id=ids[1])
+        for _ in range(600):
+            if not w.claims:
+                break
+            compute.step(w)
+        assert w.claims == []
+    finally:
+        compute.client.close()
+    with factory() as session:
+        got = {i: session.get(QueueItem, i) for i in ids}
+        runs = {i: session.get(Run, got[i].run_id) for i in ids}  # type: ignore[union-attr]
+        assert {i: it.state for i, it in got.items()} == {  # type: ignore[union-attr]
+            ids[0]: "completed", ids[1]: "aborted", ids[2]: "completed", ids[3]: "completed"}
+        assert got[ids[1]].error == "aborted by the test"  # type: ignore[union-attr]
+        assert runs[ids[1]].n_samples == 0  # type: ignore[union-attr]
+        assert all(runs[i].n_samples > 0 for i in (ids[0], ids[2], ids[3]))  # type: ignore[union-attr]
+    engine.dispose()
