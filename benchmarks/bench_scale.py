@@ -30,9 +30,9 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.vsl_lab.conftest import ADMIN, ServerProcess  # noqa: E402
+from tests.vsl_lab.conftest import ServerProcess  # noqa: E402
 
-from benchmarks.bench_server import populate  # noqa: E402
+from benchmarks.bench_server import TOKEN, populate  # noqa: E402
 from benchmarks.load_test import client_loop, pct  # noqa: E402
 from vsl_lab.db.migrate import upgrade  # noqa: E402
 
@@ -49,6 +49,7 @@ def _start(config: str, db: Path, tmp: Path) -> list[ServerProcess]:
         procs = [api, worker]
     for p in procs:
         p.env["VSL_LAB_LOG_LEVEL"] = "error"
+        p.env["VSL_LAB_BOOTSTRAP_TOKEN"] = TOKEN  # the token load_test's clients send
         p.start()
     return procs
 
@@ -64,10 +65,12 @@ async def _load(url: str, clients: int, seconds: float, run_ids: list[int]
 
 
 def _runs_with_series(url: str) -> list[int]:
-    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {ADMIN}"},
+    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"},
                       timeout=120) as c:
-        items = c.post("/api/v1/queue/batch", json={"items": [
-            {"kind": "motion", "seed": i} for i in range(5)]}).json()["items"]
+        r = c.post("/api/v1/queue/batch", json={"items": [
+            {"kind": "motion", "seed": i} for i in range(5)]})
+        r.raise_for_status()
+        items = r.json()["items"]
         ids = []
         for it in items:
             while (s := c.get(f"/api/v1/queue/items/{it['id']}").json())["state"] != "completed":
