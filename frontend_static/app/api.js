@@ -1,7 +1,7 @@
 /* The REST API under /api/v1, with the bearer token kept in sessionStorage. */
 
 export const API = "/api/v1";
-export const session = { token: sessionStorage.getItem("vsl_token"), me: null };
+export const session = { token: sessionStorage.getItem("vsl_token"), me: null, ready: false };
 
 /** An error answer: message, HTTP status and the per-field errors. */
 export class ApiError extends Error {

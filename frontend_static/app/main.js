@@ -31,7 +31,7 @@ const PAGES = {
 };
 
 function route() {
-  if (!session.token || !session.me) return;
+  if (!session.token || !session.me || !session.ready) return; // signIn routes once ready
   const [path, query] = (location.hash || "#/new").slice(1).split("?");
   const [, name, arg] = path.split("/");
   const page = PAGES[name] ? name : "new";
@@ -46,6 +46,7 @@ function route() {
 function signedOut(message) {
   stopEvents();
   session.token = null;
+  session.ready = false;
   session.me = null;
   sessionStorage.removeItem("vsl_token");
   $("#app").hidden = true; $("#nav").hidden = true; $("#signout").hidden = true; $("#signin").hidden = false;
@@ -72,6 +73,7 @@ async function signIn(token) {
   streamEvents(() => signedOut("Your token was revoked or is unknown: sign in again."));
   const failed = await registryLoaded;
   if (failed) fail("Loading the metric registry", failed);
+  session.ready = true;
   route();
 }
 

@@ -9,6 +9,7 @@ export const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#
   "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"];
 
 function yScale(axis) {
+  if (axis.log) return { distr: 3, log: 10 };
   if (!axis.fromZero) return {};
   return { range: (_u, _min, max) => [0, max > 0 ? max * 1.1 : 1] };
 }
@@ -32,7 +33,7 @@ function seriesOptions(s, scale, i) {
   return out;
 }
 
-/** Draw a chart titled `title` into `container`: x = {label, categories?}, ys = [{label, scale?, fromZero?,
+/** Draw a chart titled `title` into `container`: x = {label, categories?}, ys = [{label, scale?, fromZero?, log?,
     series: [{label, stroke?, dash?, bars?, points?}]}] (the 2nd axis goes on the right),
     data = [xs, ...one array per series in order]. */
 export function plot(container, name, title, { x, ys, data, hooks = {}, sync = "run", runIds = [], height = 230 }) {

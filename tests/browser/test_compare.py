@@ -79,6 +79,7 @@ def test_a_filter_compares_every_run_it_matches_grouped_by_link_and_covering(pag
     assert sorted(page.evaluate("window.vsl.compared.map((r) => r.id)")) == sorted(
         r["id"] for r in matching)
     assert page.input_value("#compare-filter") == flt
+    assert page.locator("#compare-plots .compare-series").count() == 1  # drawn once
     xs, *groups = plot_data(page, "cmp-hic")
     assert xs == [0.3, 0.4, 0.5]
     labels = page.evaluate("window.vsl.plots['cmp-hic'].series.slice(1).map((s) => s.label)")
@@ -90,6 +91,12 @@ def test_a_filter_compares_every_run_it_matches_grouped_by_link_and_covering(pag
                      and r["covering"] == cover and r["impact_speed_m_s"] == v) for v in xs]
         assert ys == pytest.approx(want, rel=1e-12)
     assert axis_labels(page, "cmp-hic") == ["impact speed [m/s]", "HIC15"]
+    # HIC spans decades (foam ≈ 1e-4, rigid ≈ 1e-2): a log axis on demand, same values
+    assert page.evaluate("window.vsl.plots['cmp-hic'].scales.y.distr") == 1
+    page.check("#compare-log")
+    page.wait_for_function("window.vsl.plots['cmp-hic'].scales.y.distr === 3")
+    assert plot_data(page, "cmp-hic") == [xs, *groups]
+    assert page.evaluate("window.vsl.plots['cmp-hic'].scales.y.min") > 0
     assert axis_labels(page, "cmp-peakforce") == ["impact speed [m/s]", "peak contact force [N]"]
     assert axis_labels(page, "cmp-accel") == ["time t [s]", "head acceleration |a| [g]"]
     assert axis_labels(page, "cmp-force") == ["time t [s]", "contact force F [N]"]

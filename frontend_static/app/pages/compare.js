@@ -66,13 +66,22 @@ export async function showCompare(params) {
   fill($("#compare-table"), runsTable(runs));
   const series = h("div", { class: "compare-series" });
   const metrics = h("div", { class: "compare-metrics" });
-  c.append(h("h3", {}, "Time series"), series, h("h3", {}, "Metrics against parameters"), metrics);
-  if (motions.length) metricPlot(metrics, "cmp-psi", motions, { y: "tip_deflection_rms_mm", x: "controller", title: "tip deflection RMS ψ per controller" });
-  if (impacts.length) {
-    const by = ["link_mode", "covering"];
-    metricPlot(metrics, "cmp-hic", impacts, { y: "hic15", x: "impact_speed_m_s", by, title: "HIC15 against impact speed, by link mode and covering" });
-    metricPlot(metrics, "cmp-peakforce", impacts, { y: "peak_force_n", x: "impact_speed_m_s", by, title: "peak contact force against impact speed, by link mode and covering" });
-  }
+  const logBox = h("input", { type: "checkbox", id: "compare-log", ".checked": window.vsl.compareLog === true });
+  c.append(h("h3", {}, "Time series"), series, h("h3", {}, "Metrics against parameters"),
+    h("label", { class: "hint" }, logBox, " logarithmic metric axes (bars stay linear from 0)"), metrics);
+  const drawMetrics = () => {
+    for (const name of ["cmp-psi", "cmp-hic", "cmp-peakforce"]) { if (window.vsl.plots[name]) window.vsl.plots[name].destroy(); delete window.vsl.plots[name]; }
+    fill(metrics);
+    const log = logBox.checked;
+    if (motions.length) metricPlot(metrics, "cmp-psi", motions, { y: "tip_deflection_rms_mm", x: "controller", title: "tip deflection RMS ψ per controller" });
+    if (impacts.length) {
+      const by = ["link_mode", "covering"];
+      metricPlot(metrics, "cmp-hic", impacts, { y: "hic15", x: "impact_speed_m_s", by, log, title: "HIC15 against impact speed, by link mode and covering" });
+      metricPlot(metrics, "cmp-peakforce", impacts, { y: "peak_force_n", x: "impact_speed_m_s", by, log, title: "peak contact force against impact speed, by link mode and covering" });
+    }
+  };
+  logBox.addEventListener("change", () => { window.vsl.compareLog = logBox.checked; drawMetrics(); });
+  drawMetrics();
   chooser(c, runs);
   try { await overlays(series, runs); } catch (e) { series.append(h("p", { class: "error" }, `time series: ${reason(e)}`)); }
   window.vsl.ready = true;

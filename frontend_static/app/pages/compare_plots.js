@@ -44,8 +44,9 @@ const groupKey = (r, by) => by.map((b) => r[b] ?? "–").join(", ");
 
 /** `y` (a metric) against `x` (a parameter) over `runs`, one series per combination of the
     `by` parameters; values of runs at the same x are averaged. Returns false if nothing to draw. */
-export function metricPlot(c, name, runs, { y, x, by = [], title }) {
-  const have = runs.filter((r) => r[y] !== null && r[y] !== undefined && r[x] !== null && r[x] !== undefined);
+export function metricPlot(c, name, runs, { y, x, by = [], title, log = false }) {
+  const have = runs.filter((r) => r[y] !== null && r[y] !== undefined && r[x] !== null && r[x] !== undefined &&
+    (!log || r[y] > 0));
   if (!have.length) return false;
   const xf = field(x) || { type: "number" };
   const groups = [...new Set(have.map((r) => groupKey(r, by)))].sort();
@@ -66,7 +67,7 @@ export function metricPlot(c, name, runs, { y, x, by = [], title }) {
     x: categorical ? { label: label(x), categories: cats } : { label: label(x) },
     data: [categorical ? cats.map((_v, i) => i) : cats, ...groups.map(column)], sync: `${name}-own`,
     runIds: have.map((r) => r.id),
-    ys: [{ label: yLabel, fromZero: bars || categorical, series: groups.map((g, i) => ({
+    ys: [{ label: yLabel, fromZero: bars || (categorical && !log), log: log && !bars, series: groups.map((g, i) => ({
       label: by.length ? `${g}: ${yLabel}` : yLabel, stroke: COLORS[i % COLORS.length], bars,
       points: { show: true, size: 8 }, ...(categorical && !bars ? { paths: () => null } : {}) })) }],
   });
