@@ -227,7 +227,8 @@ def _plausible(name: str, schema: dict[str, Any]) -> st.SearchStrategy[Any]:
     if first.get("type") == "number":
         return st.floats(-1.0, 10.0)
     if first.get("type") == "integer":
-        return st.integers(max(1, int(first.get("minimum", 1))), 5)
+        low = max(1, int(first.get("minimum", 1)))
+        return st.integers(low, max(low, 5))
     return st.just(schema["default"]) if "default" in schema else st.text(string.ascii_letters,
                                                                           max_size=5)
 
