@@ -16,15 +16,21 @@ READY = "window.vsl && window.vsl.ready === true"
 CURSOR = "(async () => (await import('/static/link3d.js')).cursorTime())()"
 
 
-@pytest.fixture(scope="module")
-def motion_run(live_server):
+SPECS = {"motion": {"kind": "motion", "controller": "PD"},
+         "impact": {"kind": "impact", "covering": "foam", "impact_speed_m_s": 0.3}}
+
+
+@pytest.fixture(scope="module", params=sorted(SPECS))
+def run(request, live_server):
     with live_server.client() as c:
-        item = c.post("/api/v1/queue/items", json={"kind": "motion", "controller": "PD"}).json()
+        item = c.post("/api/v1/queue/items", json=SPECS[request.param]).json()
         deadline = time.monotonic() + 60
         while (it := c.get(f"/api/v1/queue/items/{item['id']}").json())["state"] != "completed":
             assert time.monotonic() < deadline
             time.sleep(0.1)
-        return c.get(f"/api/v1/runs/{it['run_id']}").json()
+        run = c.get(f"/api/v1/runs/{it['run_id']}").json()
+        t = c.get(f"/api/v1/runs/{run['id']}/series", params={"channels": "q1_rad"}).json()["t_s"]
+        return {**run, "t_first": t[0], "t_last": t[-1]}
 
 
 def hover(page, plot: str, fraction: float) -> None:
@@ -46,14 +52,17 @@ def wait_view(live_server, run_id: int, t_s: float, tol: float) -> dict:
         time.sleep(0.2)
 
 
-def test_open_in_3d_and_the_shared_timeline(page, live_server, motion_run):
-    rid, rate = motion_run["id"], motion_run["sample_rate_hz"]
+def test_open_in_3d_and_the_shared_timeline(page, live_server, run):
+    """Motion plots draw seconds, impact plots milliseconds: the view gets seconds."""
+    rid, rate = run["id"], run["sample_rate_hz"]
+    span = run["t_last"] - run["t_first"]
     tol = 1.5 / rate
     page.goto(live_server.url + f"/#/run/{rid}")
     page.wait_for_function(READY)
-    hover(page, "angle", 0.3)
+    first = "angle" if run["kind"] == "motion" else "force"
+    hover(page, first, 0.3)
     t0 = page.evaluate(CURSOR)
-    assert 0.5 < t0 < 3.0
+    assert run["t_first"] + 0.2 * span < t0 < run["t_first"] + 0.4 * span
     page.click("#open-3d")
     page.wait_for_selector("#run-viewer-ticket:has-text('vslt_')")
     ticket = page.inner_text("#run-viewer-ticket")
@@ -62,22 +71,23 @@ def test_open_in_3d_and_the_shared_timeline(page, live_server, motion_run):
     viser_input(frame, "ticket").fill(ticket)
     # the view signs in and opens the run at the cursor's time
     view = wait_view(live_server, rid, t0, tol)
-    assert view["duration_s"] == pytest.approx(motion_run["n_samples"] / rate, abs=2 / rate)
+    assert view["duration_s"] == pytest.approx(run["n_samples"] / rate, abs=2 / rate)
     # moving the plots' cursor moves the view
-    hover(page, "tip", 0.7)
+    hover(page, "tip" if run["kind"] == "motion" else "impact-tip", 0.7)
     t1 = page.evaluate(CURSOR)
-    assert t1 > t0 + 1
+    assert t1 > t0 + 0.3 * span
     wait_view(live_server, rid, t1, tol)
     page.wait_for_selector("#link3d-state:has-text('linked')")
     # the view's time changes (as its slider would): the plots' cursor follows
     page.mouse.move(5, 5)  # off the plots, so that the mouse does not hold the cursor
+    t2 = round(run["t_first"] + 0.55 * span, 4)
     with live_server.client() as c:
-        r = c.post("/api/v1/viewer/replay", json={"run_id": rid, "t_s": 4.25, "speed": 1,
+        r = c.post("/api/v1/viewer/replay", json={"run_id": rid, "t_s": t2, "speed": 1,
                                                   "playing": False})
         assert r.status_code == 200, r.text
-    page.wait_for_function("Math.abs(window.vsl.cursorT - 4.25) < 0.01", polling=200,
+    page.wait_for_function(f"Math.abs(window.vsl.cursorT - {t2}) < {tol}", polling=200,
                            timeout=20_000)
-    assert page.evaluate(CURSOR) == pytest.approx(4.25, abs=0.01)
-    assert "4.2500" in page.inner_text("#link3d-state")
+    assert page.evaluate(CURSOR) == pytest.approx(t2, abs=tol)  # the plots' own cursor
+    assert "the 3D view is at t = " in page.inner_text("#link3d-state")
     time.sleep(1.0)
-    screenshot(page, "33-run-linked-3d")
+    screenshot(page, f"33-run-linked-3d-{run['kind']}")
