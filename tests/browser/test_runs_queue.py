@@ -96,8 +96,9 @@ def test_tags_and_notes_are_edited_in_place_and_errors_shown(page, live_server, 
     page.click(cell)
     page.fill(f"{cell} input", "no spaces allowed")
     page.press(f"{cell} input", "Enter")
-    page.wait_for_selector(f"{cell} .field-error:has-text('HTTP 422')")
-    assert "tags must be" in page.inner_text(cell)
+    page.wait_for_selector(f"{cell} .field-error:has-text('not saved')")
+    error = page.inner_text("#runs-error")
+    assert "tags not saved" in error and "tags must be" in error and "HTTP 422" in error
     screenshot(page, "23-runs-edit-in-place")
 
 

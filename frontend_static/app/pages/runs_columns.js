@@ -66,11 +66,13 @@ function editable(run, what, onSaved) {
       const body = what === "tags" ? { tags: input.value.split(",").map((t) => t.trim()).filter(Boolean) } : { note: input.value };
       try {
         const updated = await api(`/runs/${run.id}`, { method: "PATCH", json: body });
+        document.querySelector("#runs-error").textContent = "";
         Object.assign(run, updated);
         td.replaceChildren(shownValue(run, what) || "…");
         if (onSaved) onSaved(run);
       } catch (e) {
-        td.replaceChildren(shownValue(run, what) || "…", h("span", { class: "field-error" }, ` ${reason(e)}`));
+        td.replaceChildren(shownValue(run, what) || "…", h("span", { class: "field-error", title: reason(e) }, " ✗ not saved"));
+        document.querySelector("#runs-error").textContent = `Run ${run.id}'s ${what} not saved: ${reason(e)}`;
       }
     };
     input.addEventListener("keydown", (k) => {
