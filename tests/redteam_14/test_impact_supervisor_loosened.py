@@ -22,16 +22,20 @@ from vsl_lab.specs import ImpactSpec
 
 SHORT = ActiveModel(7, RigModel(replace(RigParams(), total_length_m=0.155,
                                         flexible_length_m=0.11)))
+SLIGHTLY_SHORT = ActiveModel(9, RigModel(replace(RigParams(), total_length_m=0.25)))
 LONG = ActiveModel(8, RigModel(replace(RigParams(), total_length_m=0.40)))
 
 
 @pytest.mark.parametrize("speed", [0.31, 0.8])
-def test_a_calibrated_shorter_link_does_not_raise_the_impact_trip_speed(speed: float) -> None:
+@pytest.mark.parametrize("model", [SHORT, SLIGHTLY_SHORT], ids=["L=0.155", "L=0.25"])
+def test_a_calibrated_shorter_link_does_not_raise_the_impact_trip_speed(
+        speed: float, model: ActiveModel) -> None:
     """FAILS: the supervisor's limit for an impact doubles (1.05 → 2.1 rad/s at 0.31 m/s) once a
-    calibration with total_length_m = 0.155 is active."""
+    calibration with total_length_m = 0.155 is active (+24 % at 0.25 m, a spec the interlock
+    then accepts: check_spec passes ImpactSpec() on that model)."""
     spec = ImpactSpec(impact_speed_m_s=speed)
     nominal = speed_limit_for(spec, RigLimits(), 0.01, model=NOMINAL)
-    calibrated = speed_limit_for(spec, RigLimits(), 0.01, model=SHORT)
+    calibrated = speed_limit_for(spec, RigLimits(), 0.01, model=model)
     assert calibrated.trip_rad_s <= nominal.trip_rad_s * (1 + 1e-9), (nominal, calibrated)
 
 
