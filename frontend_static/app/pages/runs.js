@@ -8,7 +8,7 @@ import { label, registry } from "../registry.js";
 import { allColumns, setShown, shownColumns, valueCell } from "./runs_columns.js";
 
 const LIMIT = 20;
-const state = { sort: "-id", cursors: [null], page: 0, count: 0, selected: new Set() };
+const state = { sort: "-id", cursors: [null], page: 0, count: 0, selected: new Set(), asked: 0 };
 
 const sortField = () => state.sort.replace(/^-/, "");
 
@@ -45,8 +45,13 @@ export async function loadRuns(reset = true) {
   const params = new URLSearchParams({ filter: $("#runs-filter").value, sort: state.sort, limit: String(LIMIT) });
   const cursor = state.cursors[state.page];
   if (cursor) params.set("cursor", cursor);
+  const mine = ++state.asked; // an older answer arriving late must not overwrite a newer one
   let page;
-  try { page = await api(`/runs?${params}`); } catch (e) { $("#runs-error").textContent = e.message; return; }
+  try { page = await api(`/runs?${params}`); } catch (e) {
+    if (mine === state.asked) $("#runs-error").textContent = e.message;
+    return;
+  }
+  if (mine !== state.asked) return;
   $("#runs-error").textContent = "";
   state.cursors[state.page + 1] = page.next_cursor;
   state.count = page.count;
