@@ -144,3 +144,29 @@ def test_an_abort_for_an_item_the_worker_does_not_hold_is_refused(factory):
     assert not claim.aborted
     w.execute(claim)
     assert w.abort("after the end", item_id=claim.item_id) is False
+
+
+def test_items_ended_without_their_worker_are_told_to_the_listeners(factory):
+    """Cancel, clear and the recovery of a dead worker's item call the ``on_items_ended``
+    listeners inside their transaction, with each item's final state."""
+    from vsl_lab.services.recovery import recover_interrupted
+
+    seen: list[tuple[int, str, bool]] = []
+
+    def listener(session: Session, items: list[QueueItem]) -> None:
+        seen.extend((it.id, it.state, session.in_transaction()) for it in items)
+
+    queue.on_items_ended(listener)
+    try:
+        ids = _submit(factory, 4)
+        queue.cancel(factory, EventBus(factory), ids[0], "test")
+        w = _worker(factory)
+        (claim,) = w.claim()  # ids[1] runs; its worker then vanishes without a trace
+        assert claim.item_id == ids[1]
+        leases.retire(factory, w.worker_id)  # type: ignore[arg-type]
+        assert recover_interrupted(factory) == 1
+        assert queue.clear(factory, EventBus(factory), "test") == 2
+    finally:
+        queue._ENDED.remove(listener)
+    assert seen == [(ids[0], "cancelled", True), (ids[1], "interrupted", True),
+                    (ids[2], "cancelled", True), (ids[3], "cancelled", True)]

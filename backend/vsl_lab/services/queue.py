@@ -12,6 +12,7 @@ shows as an item's position is its place in the queue, 1 = next: the stored posi
 from __future__ import annotations
 
 import uuid
+from collections.abc import Callable
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
@@ -29,6 +30,26 @@ from vsl_lab.specs import ExperimentSpec, ImpactSpec, MotionSpec
 
 PAUSED_KEY = "queue_paused"
 SPEC_ADAPTER: TypeAdapter[MotionSpec | ImpactSpec] = TypeAdapter(ExperimentSpec)
+
+
+ItemsEnded = Callable[[Session, list[QueueItem]], None]
+_ENDED: list[ItemsEnded] = []
+
+
+def on_items_ended(listener: ItemsEnded) -> None:
+    """Call ``listener(session, items)`` inside every transaction that ends items other than
+    by their own worker — :func:`cancel`, :func:`clear`, and the recovery of a dead worker's
+    items (``services.recovery``) — so that a record tied to an item (a calibration, say)
+    ends with it. The items carry their final state; the listener must not commit."""
+    if listener not in _ENDED:
+        _ENDED.append(listener)
+
+
+def items_ended(session: Session, items: list[QueueItem]) -> None:
+    """Tell the :func:`on_items_ended` listeners (inside the caller's transaction)."""
+    if items:
+        for listener in list(_ENDED):
+            listener(session, items)
 
 
 def item_event(item: QueueItem, offset: int = 0) -> dict[str, Any]:
@@ -186,6 +207,7 @@ def cancel(factory: sessionmaker[Session], bus: EventBus, item_id: int, actor: s
                               else ""))
         item.state, item.position, item.finished_at = "cancelled", None, utcnow()
         session.flush()
+        items_ended(session, [item])
         renumber(session)
         audit.record(session, actor, "cancel", str(item_id))
     bus.publish("item", item_event(item))
@@ -220,7 +242,12 @@ def clear(factory: sessionmaker[Session], bus: EventBus, actor: str) -> int:
         ids = list(session.scalars(select(QueueItem.id).where(QueueItem.state == "queued")))
         if ids:
             session.execute(update(QueueItem).where(QueueItem.id.in_(ids))
-                            .values(state="cancelled", position=None, finished_at=utcnow()))
+                            .values(state="cancelled", position=None, finished_at=utcnow())
+                            .execution_options(synchronize_session=False))
+            if _ENDED:
+                items_ended(session, list(session.scalars(
+                    select(QueueItem).where(QueueItem.id.in_(ids))
+                    .execution_options(populate_existing=True))))
         audit.record(session, actor, "clear", None, count=len(ids))
     bus.publish("queue", {"cleared": len(ids)})
     return len(ids)

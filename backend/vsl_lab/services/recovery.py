@@ -44,6 +44,7 @@ def recover_interrupted(factory: sessionmaker[Session], exclude: str | None = No
                 run = session.get(Run, item.run_id)
                 if run is not None and run.status == "running":
                     run.status, run.error, run.finished_at = "interrupted", item.error, now
+        queue.items_ended(session, recovered)
         # runs left running by an item that ended anyway
         finished_runs = select(QueueItem.run_id).where(QueueItem.state.in_(FINISHED_STATES),
                                                        QueueItem.run_id.is_not(None))
