@@ -227,7 +227,7 @@ class Command(Base):
     __table_args__ = (Index("ix_commands_worker_state", "worker_id", "state"),)
 
 
-CALIBRATION_STATES = ("queued", "running", "completed", "failed", "cancelled")
+CALIBRATION_STATES = ("queued", "running", "completed", "failed", "cancelled", "interrupted")
 
 
 class Calibration(Base):

@@ -23,15 +23,16 @@ from sqlalchemy.orm import Session, sessionmaker
 from vsl import InvalidParameter
 from vsl.identify import DEFAULT_FIT, MEASURED_CHANNELS, SENSOR_FIELDS, identify, resimulate
 from vsl.params import RigParams
+from vsl.safety import SafetyModel, tip_masses
 from vsl.sim import CHANNELS, Imperfections, MotionExperiment, MotionResult, motion_metrics
-from vsl.stepper import MotionStepper
+from vsl.stepper import MotionStepper, peak_speeds
 from vsl.twin import PLANT_IMPERFECTIONS, RigModel
 from vsl_lab import filters
 from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import Calibration, QueueItem, Run, utcnow
 from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RunOutcome
-from vsl_lab.services import artifacts, audit
+from vsl_lab.services import artifacts, audit, queue
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.queue import item_event, offset
 from vsl_lab.services.validation import NOMINAL, ActiveModel
@@ -215,8 +216,10 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
     except _Aborted as exc:
         _end(factory, cal_id, "cancelled", str(exc))
         return RunOutcome("aborted", {}, str(exc))
-    except (Invalid, InvalidParameter, FloatingPointError, ValueError) as exc:
-        message = exc.message if isinstance(exc, Invalid) else str(exc)
+    except Exception as exc:  # any failure ends the calibration with its item, saying why
+        if not isinstance(exc, Invalid | InvalidParameter | FloatingPointError | ValueError):
+            log.exception("calibration %s failed", cal_id)
+        message = exc.message if isinstance(exc, Invalid) else f"{type(exc).__name__}: {exc}"
         _end(factory, cal_id, "failed", message)
         return RunOutcome("failed", {}, f"calibration {cal_id}: {message}")
     summary = {
@@ -228,6 +231,25 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
         "weights": result.weights, "channels": list(result.channels)}
     _end(factory, cal_id, "completed", None, summary, result.model().to_dict())
     return RunOutcome("completed", {}, None)
+
+
+def _items_ended(session: Session, items: list[QueueItem]) -> None:
+    """A calibration's item ended other than by its job (cancelled, cleared, aborted before it
+    started, or its worker died): the calibration ends with it."""
+    states = {it.id: it for it in items if it.kind == KIND}
+    if not states:
+        return
+    for cal in session.scalars(select(Calibration).where(
+            Calibration.item_id.in_(list(states)),
+            Calibration.status.in_(("queued", "running")))):
+        item = states[cal.item_id]  # type: ignore[index]
+        cal.status = {"cancelled": "cancelled", "aborted": "cancelled",
+                      "interrupted": "interrupted"}.get(item.state, "failed")
+        cal.error = item.error or f"its queue item {item.id} ended {item.state}"
+        cal.finished_at = utcnow()
+
+
+queue.on_items_ended(_items_ended)
 
 
 def _end(factory: sessionmaker[Session], cal_id: int, status: str, error: str | None,
@@ -257,6 +279,10 @@ def activate(factory: sessionmaker[Session], cal_id: int, actor: str) -> Calibra
         if cal.status != "completed" or not cal.model:
             raise Conflict(f"calibration {cal_id} is {cal.status}; only a completed "
                            "calibration can be made active")
+        problem = unusable(cal.model)
+        if problem is not None:
+            raise Conflict(f"calibration {cal_id}'s model cannot be the rig's: {problem}; "
+                           "calibrate again with other runs or parameters")
         session.execute(update(Calibration).where(Calibration.active.is_(True))
                         .values(active=False))
         cal.active, cal.activated_at, cal.activated_by = True, utcnow(), actor
@@ -265,6 +291,23 @@ def activate(factory: sessionmaker[Session], cal_id: int, actor: str) -> Calibra
         session.expunge(cal)
     MODEL_CACHE.invalidate()
     return cal
+
+
+def unusable(model: dict[str, Any]) -> str | None:
+    """Why a stored model cannot serve the interlock (None if it can): it must describe a
+    physical arm (eq. 60's tip masses > 0) whose nominal motion test simulates."""
+    try:
+        rig = RigModel.from_dict(model)
+        m_end, m_rot = tip_masses(rig.params)
+        if not (m_end > 0 and m_rot > 0):
+            return f"its tip masses (eq. 60) are {m_end:.4g} and {m_rot:.4g} kg"
+        SafetyModel.for_rig(rig.params)
+        if not peak_speeds(rig.apply(MotionExperiment(settle_s=0.2)), rig.params,
+                           controller_params=RigParams()).finite:
+            return "the paper's motion test diverges on it"
+    except (InvalidParameter, TypeError, ValueError) as exc:
+        return str(exc)
+    return None
 
 
 def deactivate(factory: sessionmaker[Session], actor: str) -> None:

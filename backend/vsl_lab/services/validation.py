@@ -79,7 +79,10 @@ class ActiveModel:
         nominal = SafetyModel().velocity_limit_rad_s(hic_max, k_n_per_m)
         if self.model is None:
             return nominal
-        return min(nominal, self.safety().velocity_limit_rad_s(hic_max, k_n_per_m))
+        try:
+            return min(nominal, self.safety().velocity_limit_rad_s(hic_max, k_n_per_m))
+        except InvalidParameter:  # not a physical arm (the interlock's prediction refuses)
+            return nominal
 
     @property
     def params(self) -> RigParams:
@@ -139,7 +142,10 @@ def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: f
     the planned cruise speed plus the allowance for impact tests (their approach; after the
     contact the torque is cut and the rebound is the collision's)."""
     if isinstance(spec, ImpactSpec):
-        radius = (params or (model or active_model()).params).total_length_m
+        # the longer of the nominal and the calibrated arm: the slower hub speed for the
+        # planned tip speed (a calibration tightens the limit, never loosens it)
+        radius = max((params or (model or active_model()).params).total_length_m,
+                     RigParams().total_length_m if params is None else 0.0)
         return SpeedLimit(spec.impact_speed_m_s / radius * (1 + IMPACT_SPEED_ALLOWANCE), margin)
     return SpeedLimit(motion_limit_rad_s(spec, limits, hic_max, model), margin)
 

@@ -30,7 +30,8 @@ class CalibrationRequest(BaseModel):
 
 class CalibrationPublic(BaseModel):
     id: int
-    status: str = Field(description="queued, running, completed, failed or cancelled")
+    status: str = Field(description="queued, running, completed, failed, cancelled or "
+                                    "interrupted (its worker stopped)")
     created_at: datetime
     created_by: str
     item_id: int | None = Field(description="the queue item that runs it")
