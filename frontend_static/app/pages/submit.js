@@ -70,10 +70,23 @@ async function previewSweep() {
 
 async function submit(form) {
   let items;
-  if (form.dataset.kind === "sweep") {
-    items = (await post("/queue/batch", { items: (await expandSweep(form)).items })).items;
-  } else {
-    items = [await post("/queue/items", readForm(form))];
+  const button = form.querySelector("button[type=submit]");
+  button.disabled = true;
+  /* the interlock simulates every spec before it is queued: the server's first check of a
+     kind compiles the simulator (numba), which takes a while once */
+  const slow = setTimeout(() => fill($("#submitted"), h("span", { class: "checking" },
+    "checking with the safety interlock… (the server's first check of each kind compiles the simulator: up to a minute, once)")), 700);
+  try {
+    if (form.dataset.kind === "sweep") {
+      items = (await post("/queue/batch", { items: (await expandSweep(form)).items })).items;
+    } else {
+      items = [await post("/queue/items", readForm(form))];
+    }
+  } finally {
+    clearTimeout(slow);
+    button.disabled = false;
+    const note = $("#submitted .checking");
+    if (note) note.remove();
   }
   showErrors(form, null);
   fill($("#submitted"), "queued item(s) ",
