@@ -37,7 +37,8 @@ def queued_calibration(client):
 
 
 def test_a_cancelled_calibration_item_ends_its_calibration(queued_calibration):
-    """FAILS: cancelling a queued calibration's item (POST /queue/items/{id}/cancel) leaves the
+    """FIXED in d918ac7 (failed before).
+    cancelling a queued calibration's item (POST /queue/items/{id}/cancel) leaves the
     calibration "queued" for ever (queue.cancel knows nothing of calibrations)."""
     client, cal = queued_calibration
     r = client.post(f"{API}/queue/items/{cal['item_id']}/cancel")
@@ -48,7 +49,8 @@ def test_a_cancelled_calibration_item_ends_its_calibration(queued_calibration):
 
 
 def test_clearing_the_queue_ends_a_queued_calibration(queued_calibration):
-    """FAILS: POST /queue/clear cancels the item but the calibration stays "queued"."""
+    """FIXED in d918ac7 (failed before).
+    POST /queue/clear cancels the item but the calibration stays "queued"."""
     client, cal = queued_calibration
     assert client.post(f"{API}/queue/clear").status_code == 200
     assert client.get(f"{API}/queue/items/{cal['item_id']}").json()["state"] == "cancelled"
@@ -57,7 +59,8 @@ def test_clearing_the_queue_ends_a_queued_calibration(queued_calibration):
 
 
 def test_a_calibration_whose_worker_died_does_not_stay_running(queued_calibration):
-    """FAILS: a worker killed mid-calibration leaves its item running with a dead owner;
+    """FIXED in d918ac7 (failed before).
+    a worker killed mid-calibration leaves its item running with a dead owner;
     recover_interrupted marks the item "interrupted" but the calibration row stays "running".
     (The death is staged in the database as run_job's first transaction and a vanished worker
     leave it: item running with no live owner, calibration running.)"""
@@ -75,12 +78,15 @@ def test_a_calibration_whose_worker_died_does_not_stay_running(queued_calibratio
 
 
 def test_an_active_short_link_calibration_loosens_an_impacts_supervisor(client):
-    """FAILS (safety, end to end): with a completed calibration whose model has
+    """FIXED in d918ac7 (failed before; safety, end to end).
+    with a completed calibration whose model has
     total_length_m = 0.25 made active through the API, an impact test at 0.31 m/s passes the
     interlock and is sent to the rig with speed_limit_rad_s 1.302 rad/s instead of the
     nominal 1.05 rad/s (+24 %; see
-    test_impact_supervisor_loosened). The row is written as run_job would write a fit's result,
-    since no honest fit of these runs gives that length; activation and the run are real."""
+    test_impact_supervisor_loosened). Fixed by the lead in d918ac7: the interlock now refuses
+    it against the nominal limit (passes since). The row is written as run_job would write
+    a fit's result, since no honest fit of these runs gives that length; activation and the
+    run are real."""
     model = RigModel(replace(RigParams(), total_length_m=0.25))
     factory = client.app.state.lab.factory
     with factory.begin() as s:
@@ -93,6 +99,9 @@ def test_an_active_short_link_calibration_loosens_an_impacts_supervisor(client):
     r = client.post(f"{API}/calibrations/{cal_id}/activate")
     assert r.status_code == 200, r.text
     r = client.post(f"{API}/queue/items", json={"kind": "impact", "impact_speed_m_s": 0.31})
+    if r.status_code == 422:  # safe too: refused against the nominal arm's limit (d918ac7)
+        assert "1.0500 rad/s" in r.text, r.text
+        return
     assert r.status_code == 201, r.text
     done = wait_item(client, r.json()["id"], timeout_s=120)
     run = client.get(f"{API}/runs/{done['run_id']}").json()

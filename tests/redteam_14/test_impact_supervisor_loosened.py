@@ -1,6 +1,7 @@
 """Red team, issue 14: a calibration must only tighten the interlock and the rig's supervisor.
 
-DEFECT (safety, high): ``speed_limit_for`` turns an impact test's planned speed [m/s] into the
+DEFECT (safety, high; FIXED by the lead in d918ac7, the tests pass since):
+``speed_limit_for`` turns an impact test's planned speed [m/s] into the
 rig supervisor's hub limit [rad/s] with the *active calibration's* ``total_length_m`` (a
 fittable parameter, ``FITTABLE`` includes every ``RigParams`` field but K_min/K_max). A
 calibration that puts the link at half its length doubles the trip speed the rig is sent, and
@@ -30,7 +31,8 @@ LONG = ActiveModel(8, RigModel(replace(RigParams(), total_length_m=0.40)))
 @pytest.mark.parametrize("model", [SHORT, SLIGHTLY_SHORT], ids=["L=0.155", "L=0.25"])
 def test_a_calibrated_shorter_link_does_not_raise_the_impact_trip_speed(
         speed: float, model: ActiveModel) -> None:
-    """FAILS: the supervisor's limit for an impact doubles (1.05 → 2.1 rad/s at 0.31 m/s) once a
+    """FIXED in d918ac7 (failed before).
+    the supervisor's limit for an impact doubles (1.05 → 2.1 rad/s at 0.31 m/s) once a
     calibration with total_length_m = 0.155 is active (+24 % at 0.25 m, a spec the interlock
     then accepts: check_spec passes ImpactSpec() on that model)."""
     spec = ImpactSpec(impact_speed_m_s=speed)
