@@ -89,7 +89,7 @@ class RigModel:
         """Read a model from a JSON file."""
         try:
             data = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError
             raise InvalidParameter("model", f"cannot read the rig model {path}: {exc}") from exc
         return cls.from_dict(data)
 

@@ -33,9 +33,21 @@ def _table(cal: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def run_ids(text: str) -> list[int]:
+    """``--runs 1,2,5``."""
+    try:
+        ids = [int(i) for i in text.split(",") if i.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--runs takes comma-separated run ids, e.g. 3,4,7; got {text!r}") from None
+    if not ids:
+        raise argparse.ArgumentTypeError("--runs needs at least one run id")
+    return ids
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     fit = [f.strip() for f in args.fit.split(",") if f.strip()] if args.fit else None
-    ids = [int(i) for i in args.runs.split(",") if i.strip()] if args.runs else None
+    ids = args.runs
     with _client(args) as lab:
         cal = lab.calibrate(filter=args.filter, fit=fit, run_ids=ids, note=args.note)
         print(f"queued calibration {cal['id']} (queue item {cal['item_id']}) on runs "
@@ -87,7 +99,7 @@ def add_commands(remote: Any) -> None:
     c = remote("calibrate", "identify the rig's parameters from stored runs (in a worker)")
     c.add_argument("--filter", default=None,
                    help="runs to fit, e.g. \"kind = 'excitation' and tag = 'rig-2'\"")
-    c.add_argument("--runs", default=None, help="or: comma-separated run ids")
+    c.add_argument("--runs", default=None, type=run_ids, help="or: comma-separated run ids")
     c.add_argument("--fit", default=None, help="comma-separated parameters (default: Coulomb "
                    "and viscous friction, payload mass, link damping)")
     c.add_argument("--note", default=None)

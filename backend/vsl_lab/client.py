@@ -192,7 +192,7 @@ class LabClient:
             cal = self.calibration(cal_id)
             if progress is not None and cal["item_id"] is not None:
                 progress(float(self.item(cal["item_id"])["progress"]))
-            if cal["status"] in ("completed", "failed", "cancelled"):
+            if cal["status"] in ("completed", "failed", "cancelled", "interrupted"):
                 if cal["status"] != "completed":
                     raise LabError(409, f"calibration {cal_id} ended {cal['status']}: "
                                         f"{cal['error']}", [])

@@ -89,6 +89,12 @@ def _check_fit(fit: list[str] | None) -> list[str]:
 
 def _select_runs(session: Session, filter_text: str | None,
                  run_ids: list[int] | None) -> list[Run]:
+    if run_ids is not None and filter_text:
+        message = "give either a filter or run_ids, not both"
+        raise Invalid(message, [{"path": "run_ids", "message": message}])
+    if run_ids is not None and not run_ids:
+        message = "run_ids is empty: give the runs' ids, or a filter instead"
+        raise Invalid(message, [{"path": "run_ids", "message": message}])
     if run_ids:
         runs = [session.get(Run, i) for i in dict.fromkeys(run_ids)]
         missing = [i for i, r in zip(dict.fromkeys(run_ids), runs, strict=True) if r is None]
@@ -97,15 +103,19 @@ def _select_runs(session: Session, filter_text: str | None,
                                                   "message": f"unknown run ids {missing}"}])
         found = [r for r in runs if r is not None]
     else:
-        query = select(Run).where(Run.kind.in_(MOTION_KINDS), Run.status == "completed")
+        # a filter selects the runs that can be re-simulated: completed motion or excitation
+        # runs that kept their samples, all of them (no gaps from a lossy rig link)
+        query = select(Run).where(Run.kind.in_(MOTION_KINDS), Run.status == "completed",
+                                  Run.n_samples > 0)
         cond = filters.parse(filter_text or "")
         if cond is not None:
             query = query.where(cond)
-        found = list(session.scalars(query.order_by(Run.id).limit(MAX_RUNS + 1)))
+        found = [r for r in session.scalars(query.order_by(Run.id))
+                 if not r.gaps and (r.spec or {}).get("store_series", True)][:MAX_RUNS + 1]
     path = "run_ids" if run_ids else "filter"
     if not found:
-        message = ("no completed motion or excitation run matches the filter" if not run_ids
-                   else "no runs given")
+        message = ("no completed motion or excitation run with all its samples matches the "
+                   "filter" if not run_ids else "no runs given")
         raise Invalid(message, [{"path": path, "message": message}])
     if len(found) > MAX_RUNS:
         message = (f"more than {MAX_RUNS} runs match; a calibration uses at most {MAX_RUNS}: "
@@ -124,6 +134,9 @@ def _select_runs(session: Session, filter_text: str | None,
             problem = f"run {r.id} is {r.status}; only completed runs can be re-simulated"
         elif not r.n_samples or not (r.spec or {}).get("store_series", True):
             problem = f"run {r.id} kept no samples (store_series = false)"
+        elif r.gaps:
+            problem = (f"run {r.id} lost samples on the rig link ({len(r.gaps)} gap(s)); a run "
+                       "is re-simulated sample by sample, so it needs all of them")
         if problem:
             raise Invalid(problem, [{"path": path, "message": problem}])
     return found
