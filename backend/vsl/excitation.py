@@ -147,15 +147,34 @@ class ExcitationProfile:
 
 
 def _multisine_scale(exc: Excitation, v_max: float, a_max: float, j_max: float) -> float:
-    """The largest factor on a_k ∝ 1/f_k that keeps the multisine within the limits."""
+    """The largest factor on a_k ∝ 1/f_k that keeps the multisine within the limits (its
+    peaks found on a grid of 200 points per period of the highest tone, in blocks)."""
     f = exc.frequencies_hz
     shape = 1.0 / f
     t = np.linspace(0.0, exc.multisine_s, max(4001, int(exc.multisine_s * f[-1] * 200)))
-    q0, q1, q2, q3 = multisine(t, exc.multisine_s, f, shape)
-    peaks = [float(np.max(np.abs(x))) for x in (q0, q1, q2, q3)]
+    peaks = [0.0, 0.0, 0.0, 0.0]
+    for start in range(0, t.size, 20_000):
+        block = multisine(t[start:start + 20_000], exc.multisine_s, f, shape)
+        peaks = [max(p, float(np.max(np.abs(x)))) for p, x in zip(peaks, block, strict=True)]
     limits = [exc.amplitude_max_rad, v_max, a_max, j_max]
     # 0.98: the dense grid can miss a peak between its points by a little
     return 0.98 * min(lim / p for lim, p in zip(limits, peaks, strict=True) if p > 0)
+
+
+def excitation_duration_s(exc: Excitation, v_max: float, a_max: float, j_max: float,
+                          rate_hz: float, settle_s: float = 0.0) -> float:
+    """:attr:`ExcitationProfile.duration_s` of :func:`excitation_profile` for the same
+    arguments, without sampling the multisine (cheap: for size checks)."""
+    n = 0
+    for _ in exc.stiffness_levels_n_per_m:
+        n += round(exc.rest_s * rate_hz)
+        if exc.multisine_s > 0:
+            n += math.ceil(exc.multisine_s * rate_hz) + round(exc.rest_s * rate_hz)
+        for move in exc.moves_rad:
+            traj = plan_rest_to_rest(move, v_max, a_max, j_max)
+            n += math.ceil(traj.duration_s * rate_hz) + round(exc.rest_s * rate_hz)
+    n += round(max(settle_s, 1.0 / rate_hz) * rate_hz)
+    return (n - 1) / rate_hz
 
 
 def excitation_profile(exc: Excitation, v_max: float, a_max: float, j_max: float,

@@ -85,3 +85,20 @@ def test_bad_excitation_names_the_field(field: str, value: object) -> None:
     with pytest.raises(InvalidParameter) as err:
         Excitation(**{field: value})  # type: ignore[arg-type]
     assert err.value.name == field
+
+
+def test_the_cheap_duration_equals_the_sampled_profiles() -> None:
+    """Oracle: the profile itself, over seeded random excitations and limits."""
+    from vsl.excitation import excitation_duration_s
+
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        exc = Excitation(
+            stiffness_levels_n_per_m=tuple(rng.uniform(200, 3900, rng.integers(1, 4))),
+            multisine_s=float(rng.choice([0.0, rng.uniform(0.1, 2.0)])),
+            moves_rad=tuple(rng.uniform(-2, 2, rng.integers(0, 3))),
+            rest_s=float(rng.uniform(0, 0.5)))
+        v, a, j = rng.uniform(0.2, 2), rng.uniform(1, 40), rng.uniform(5, 400)
+        settle = float(rng.uniform(0, 1))
+        want = excitation_profile(exc, v, a, j, RATE, settle).duration_s
+        assert excitation_duration_s(exc, v, a, j, RATE, settle) == pytest.approx(want, abs=1e-12)

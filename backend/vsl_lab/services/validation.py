@@ -20,7 +20,7 @@ from functools import lru_cache
 
 from vsl import InvalidParameter
 from vsl.control import ControllerGains
-from vsl.excitation import excitation_profile
+from vsl.excitation import excitation_duration_s
 from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.params import RigParams
 from vsl.planning import plan_rest_to_rest
@@ -224,8 +224,9 @@ def _duration_s(spec: MotionSpec) -> float:
     if isinstance(spec, ExcitationSpec):
         try:
             exc = spec.excitation()
-            return excitation_profile(exc, spec.v_max_rad_s, spec.a_max_rad_s2,
-                                      spec.j_max_rad_s3, 50.0, spec.settle_s).duration_s
+            return excitation_duration_s(exc, spec.v_max_rad_s, spec.a_max_rad_s2,
+                                         spec.j_max_rad_s3, MotionExperiment().control_rate_hz,
+                                         spec.settle_s)
         except (Invalid, InvalidParameter):
             return 0.0  # not an excitation at all: check_spec names the field
     try:
@@ -244,10 +245,12 @@ def _size_errors(spec: MotionSpec, bounds: RunBounds, prefix: str) -> list[dict[
         return []
     samples = (f"{math.ceil(duration * MotionExperiment().control_rate_hz) + 1} samples"
                if math.isfinite(duration) else "too long to count")
+    shorten = ("multisine_s, rest_s, the moves or the stiffness levels"
+               if isinstance(spec, ExcitationSpec) else "target_angle_rad or settle_s")
     return [{"path": f"{prefix}v_max_rad_s", "message": (
         f"this run would last {duration:.4g} s ({samples}); the lab runs at most "
         f"{bounds.max_duration_s:g} s and {bounds.max_samples} samples: raise v_max_rad_s, "
-        "a_max_rad_s2 or j_max_rad_s3, or shorten target_angle_rad or settle_s")}]
+        f"a_max_rad_s2 or j_max_rad_s3, or shorten {shorten}")}]
 
 
 def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float,
