@@ -165,6 +165,25 @@ class _Problem:
         return np.asarray(np.sqrt(sq / n))
 
 
+def _least_squares(prob: _Problem, theta: FloatArray, free: list[int], scale: FloatArray,
+                   lo: FloatArray, hi: FloatArray, sigma: FloatArray,
+                   max_evaluations: int) -> tuple[FloatArray, Any]:
+    """One ``least_squares`` stage over the ``free`` entries of ``theta`` (relative steps)."""
+    base = theta.copy()
+
+    def at(x: FloatArray) -> FloatArray:
+        th = base.copy()
+        th[free] = base[free] + scale[free] * x
+        return th
+
+    result = least_squares(lambda x: prob.residuals(at(x), sigma), np.zeros(len(free)),
+                           bounds=((lo[free] - base[free]) / scale[free],
+                                   (hi[free] - base[free]) / scale[free]),
+                           method="trf", diff_step=1e-4, x_scale=1.0, max_nfev=max_evaluations,
+                           xtol=1e-10, ftol=1e-10, gtol=1e-10)
+    return at(result.x), result
+
+
 def resimulate(run: MotionResult, params: RigParams, imperfections: Imperfections, *,
                default_controller: RigParams | None = None,
                encoder_offset_rad: float | None = None) -> FloatArray | None:
@@ -309,47 +328,40 @@ def identify(
 
     theta = start.copy()
     result: Any = None
-    if free:
-        for stage in range(2):
-            if stage == 1:  # weight each channel by its own residual level (ML, unknown σ)
+    cov = np.zeros((0, 0))
+    stages = 2
+    for _ in range(4):  # fit; drop what the fit cannot determine; fit the rest again
+        if not free:
+            cov = np.zeros((0, 0))
+            break
+        for stage in range(stages):
+            if stages == 2 and stage == 1:  # weight each channel by its own residual level
                 sigma = np.maximum(prob.channel_rms(theta), 1e-9 * np.maximum(spread, 1e-12))
-
-            def fun(x: FloatArray, sig: FloatArray = sigma) -> FloatArray:
-                th = theta_at(x)
-                return prob.residuals(th, sig)
-
-            base_theta = theta.copy()
-
-            def theta_at(x: FloatArray, base_theta: FloatArray = base_theta) -> FloatArray:
-                th = base_theta.copy()
-                th[free] = base_theta[free] + scale[free] * x
-                return th
-
-            x_lo = (lo[free] - base_theta[free]) / scale[free]
-            x_hi = (hi[free] - base_theta[free]) / scale[free]
-            result = least_squares(fun, np.zeros(len(free)), bounds=(x_lo, x_hi),
-                                   method="trf", diff_step=1e-4, x_scale=1.0,
-                                   max_nfev=max_evaluations, xtol=1e-10, ftol=1e-10,
-                                   gtol=1e-10)
-            theta = theta_at(result.x)
+            theta, result = _least_squares(prob, theta, free, scale, lo, hi, sigma,
+                                           max_evaluations)
+        stages = 1
         jac = result.jac / scale[free]  # d(residual)/dθ
         cov, _ = hac_covariance(jac, result.fun, blocks_of(measured), len(chans))
         cov = cov + prob.encoder_covariance(theta, jac, sigma, free, encoder_replicates, seed=0)
-        late = null_space_names(jac, [names[i] for i in free])
-        not_ident.update(late)
+        std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        dropped = null_space_names(jac, [names[i] for i in free])
+        for k, i in enumerate(free):
+            if names[i] not in dropped and std[k] > abs(theta[i]):
+                dropped[names[i]] = (f"these runs barely determine it: its standard error "
+                                     f"{std[k]:.3g} exceeds its estimate {theta[i]:.3g}")
+        if not dropped:
+            break
+        not_ident.update(dropped)
+        for i in free:
+            if names[i] in dropped:
+                theta[i] = start[i]  # it keeps its starting value
+        free = [i for i in free if names[i] not in dropped]
     else:
+        free = []  # still unresolved after four rounds: nothing is claimed
         cov = np.zeros((0, 0))
     final_rms = prob.channel_rms(theta)
     p_fit, i_fit = prob.models(theta)
-    keep = [k for k, i in enumerate(free) if names[i] not in not_ident]
-    # Names found unidentifiable only at the solution keep their starting values.
-    restore = {names[i]: float(start[i]) for i in free if names[i] in not_ident}
-    if restore:
-        th = theta.copy()
-        for k, n in enumerate(names):
-            if n in restore:
-                th[k] = start[k]
-        p_fit, i_fit = prob.models(th)
+    keep = list(range(len(free)))
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) if cov.size else np.zeros(0)
     est = {names[free[k]]: float(theta[free[k]]) for k in keep}
     err = {names[free[k]]: float(std[k]) for k in keep}

@@ -52,6 +52,7 @@ class SimulatedRig(Rig):
                  model: RigModel | Callable[[], RigModel | None] | None = None) -> None:
         self.params = RigParams() if params is None else params
         self.model = model
+        self._pinned: tuple[RigModel | None] | None = None
         self.limits = RigLimits(self.params.k_link_min_n_per_m, self.params.k_link_max_n_per_m)
         self.chunk_seconds = chunk_seconds
         self.realtime_speed = realtime_speed
@@ -96,7 +97,15 @@ class SimulatedRig(Rig):
 
     def current_model(self) -> RigModel | None:
         """The model the next run simulates (None: ``params`` and each run's imperfections)."""
+        if self._pinned is not None:
+            return self._pinned[0]
         return self.model() if callable(self.model) else self.model
+
+    def pin_model(self, model: RigModel | None, pinned: bool = True) -> None:
+        """Run the next runs on ``model`` (None: the nominal plant) whatever ``self.model``
+        says, until unpinned (``pinned=False``): the worker pins the model it checked a run
+        with, so that the run records the model it ran on."""
+        self._pinned = (model,) if pinned else None
 
     # -- motion ------------------------------------------------------------------------
     def _run_motion(self, exp: MotionExperiment, realtime: bool, sink: RunSink,

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from pydantic import TypeAdapter, ValidationError
-from sqlalchemy import select
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 import vsl_lab
@@ -443,21 +443,41 @@ class Worker:
         """The interlock's check at start, then the rig (``started`` at its first progress);
         the sink is None when the item was refused before the rig was asked."""
         assert claim.run_id is not None
+        model = active_model()  # read once: the check, the limit, the plant and the record agree
+        self._record_calibration(claim.run_id, model.calibration_id)
         try:  # defence in depth: the queue may be older than the rules
-            check_spec(spec, self.rig.limits, self.hic_max, bounds=self.bounds)
+            check_spec(spec, self.rig.limits, self.hic_max, bounds=self.bounds, model=model)
         except Invalid as exc:
             return RunOutcome("failed", {}, "refused at start by the safety interlock: "
                               f"{exc.message}"), None
         sink = DbRunSink(self.factory, self.bus, claim.item_id, claim.run_id, self.observer,
                          self.chunk_seconds, on_progress=started)
         try:
-            limit = speed_limit_for(spec, self.rig.limits, self.hic_max, self.speed_margin)
+            limit = speed_limit_for(spec, self.rig.limits, self.hic_max, self.speed_margin,
+                                    model=model)
             if claim.aborted:  # aborted (or e-stopped) between its claim and here
                 return RunOutcome("aborted", {}, "aborted before it started"), sink
-            return self.rig.run(spec, sink, lambda: claim.aborted, limit), sink
+            pin = getattr(self.rig, "pin_model", None)  # the simulated rig runs this model
+            if pin is not None:
+                pin(model.model)
+            try:
+                return self.rig.run(spec, sink, lambda: claim.aborted, limit), sink
+            finally:
+                if pin is not None:
+                    pin(None, pinned=False)
         except Exception as exc:
             log.exception("run %s failed", claim.run_id)
             return RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}"), sink
+
+    def _record_calibration(self, run_id: int, calibration_id: int | None) -> None:
+        """The run records the calibration it is checked and run with (an activation between
+        its claim and its start changes it)."""
+        with self.factory() as session:  # a read; the write only if it changed (rare)
+            recorded = session.scalar(select(Run.calibration_id).where(Run.id == run_id))
+        if recorded != calibration_id:
+            with self.factory.begin() as session:
+                session.execute(update(Run).where(Run.id == run_id)
+                                .values(calibration_id=calibration_id))
 
     def _compiling_notice(self, claim: Claim) -> threading.Timer:
         """A timer that, unless cancelled by the run's first progress, publishes that the
