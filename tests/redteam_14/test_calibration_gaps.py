@@ -14,7 +14,7 @@ API = "/api/v1"
 
 
 def test_a_run_with_gaps_is_refused_by_name_or_fitted(tmp_path):
-    """FAILS if the calibration is accepted and then fails in the worker with the generic
+    """Was a defect if the calibration is accepted and then fails in the worker with the generic
     "the starting model diverges or the runs do not match their experiments" that does not
     name the run or its gaps. Expected: 422 at creation naming the run and its lost samples
     (like store_series false), or a completed fit."""

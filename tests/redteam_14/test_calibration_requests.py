@@ -27,7 +27,7 @@ def runs(client):
 
 
 def test_a_filter_skips_runs_that_kept_no_samples(runs):
-    """FAILS: a filter that matches a metrics-only run (store_series false) refuses the whole
+    """Was a defect: a filter that matches a metrics-only run (store_series false) refuses the whole
     calibration (422 "run N kept no samples"), so `vsl-lab calibrate --filter "kind =
     'motion'"` (the README's form) fails in any lab that ever ran one, and the message does not
     say that "and n_samples > 0" would leave it out. Expected: such runs are not selected (the
@@ -40,7 +40,7 @@ def test_a_filter_skips_runs_that_kept_no_samples(runs):
 
 
 def test_an_empty_run_id_list_is_refused_not_read_as_every_run(runs):
-    """FAILS: "run_ids": [] is taken as no run_ids, so with no filter the calibration selects
+    """Was a defect: "run_ids": [] is taken as no run_ids, so with no filter the calibration selects
     every completed motion run (here it then trips on the metrics-only one and answers a 422
     about the *filter*, which the request did not give). Expected: 422 on run_ids."""
     client, _ = runs
@@ -51,7 +51,7 @@ def test_an_empty_run_id_list_is_refused_not_read_as_every_run(runs):
 
 
 def test_a_filter_and_run_ids_together_are_not_silently_half_used(runs):
-    """FAILS: with both, the filter is ignored but stored: the calibration's record says
+    """Was a defect: with both, the filter is ignored but stored: the calibration's record says
     filter "kind = 'impact'" for a motion run it never selected. Expected: 422 (one or the
     other), or the record without the unused filter."""
     client, (good, _) = runs

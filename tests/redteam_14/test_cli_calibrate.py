@@ -34,7 +34,7 @@ def test_bad_requests_end_in_a_message(server, args, token, needle):
 
 
 def test_junk_in_runs_names_the_option(server):
-    """FAILS: `vsl-lab calibrate --runs 1,abc` says "invalid literal for int() with base 10:
+    """Was a defect: `vsl-lab calibrate --runs 1,abc` says "invalid literal for int() with base 10:
     'abc'" without naming --runs (int() on the raw text in cmd_calibrate); expected: a usage
     error naming --runs."""
     proc = _cli(server, "calibrate", "--runs", "1,abc")

@@ -16,7 +16,8 @@ from vsl_lab.db.models import Calibration
 
 
 def test_waiting_on_an_interrupted_calibration_ends(server):
-    """FAILS: wait_calibration treats only completed/failed/cancelled as final, so it polls an
+    """Was a defect: wait_calibration
+    treats only completed/failed/cancelled as final, so it polls an
     interrupted calibration until its timeout (3600 s by default: the CLI hangs an hour) and
     then raises TimeoutError. Fix: end on "interrupted" too (client.FINISHED has it)."""
     factory = make_sessionmaker(make_engine(server.env["VSL_LAB_DATABASE_URL"]))

@@ -29,7 +29,7 @@ def _emulator(truth: Path) -> subprocess.CompletedProcess[str]:
     (b"\xff\xfe\x00", True),
 ])
 def test_a_bad_truth_file_is_a_usage_error(tmp_path: Path, content: bytes, defect: bool) -> None:
-    """FAILS for a file that is not UTF-8 (e.g. saved as UTF-16): RigModel.load catches only
+    """Was a defect for a file that is not UTF-8 (e.g. saved as UTF-16): RigModel.load catches only
     OSError and JSONDecodeError, so the UnicodeDecodeError escapes as a traceback.
     HOLDS for the others."""
     truth = tmp_path / "truth.json"

@@ -1,6 +1,6 @@
 """Red team, issue 14: what one excitation item costs the request path before any simulation.
 
-DEFECT (availability, medium; operator token): ``check_submission_size`` (run on every
+DEFECT, fixed (availability, medium; operator token): ``check_submission_size`` (run on every
 submission before anything else) and ``check_spec``'s size check call ``excitation_profile``
 for each item only to learn its duration, and that first scales the multisine on a dense grid
 of max(4001, multisine_s · f_max · 200) points × tones (``_multisine_scale``): 300 000 × 32
@@ -29,7 +29,7 @@ HEAVY = ExcitationSpec(multisine_s=30, f_min_hz=0.05, f_max_hz=50, tones=32,
 
 
 def test_the_size_check_does_not_evaluate_millions_of_sines_per_item(monkeypatch):
-    """FAILS: ~1e7 sine terms per item just to learn its duration (bound here: 1e6); the 50
+    """Was a defect: ~1e7 sine terms per item just to learn its duration (bound here: 1e6); the 50
     items take ~15 s of one core before the 422 (measured, not asserted)."""
     terms = [0]
     real = excitation.multisine

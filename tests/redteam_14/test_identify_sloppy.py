@@ -3,7 +3,7 @@
 Oracle: the truth the runs were simulated with (here the nominal rig, which is also where the
 fit starts), through the lead's own ``excite`` helper (three PD excitation runs, noisy sensors).
 
-DEFECT (correctness, medium): fitting link_inertia_kg_m2, payload_inertia_kg_m2, hub_radius_m
+DEFECT, fixed (correctness, medium): fitting link_inertia_kg_m2, payload_inertia_kg_m2, hub_radius_m
 and payload_mass_kg together, no name is reported not identifiable (the null-space test only
 flags singular values below 1e-6 of the largest), yet the standard errors are 30 to 37 000 %
 of the estimates, and the returned model moves payload_inertia_kg_m2 from the true 1.6e-5 to
@@ -22,7 +22,7 @@ NAMES = ("link_inertia_kg_m2", "payload_inertia_kg_m2", "hub_radius_m", "payload
 
 
 def test_names_the_runs_cannot_resolve_are_not_returned_as_estimates() -> None:
-    """FAILS: payload_inertia_kg_m2 comes back at +92 % with stderr 0.006 (value 1.6e-5),
+    """Was a defect: payload_inertia_kg_m2 comes back at +92 % with stderr 0.006 (value 1.6e-5),
     payload_mass_kg with stderr 0.16 kg (value 0.08), none flagged."""
     runs = excite(NOMINAL, IMP, (300.0, 1200.0, 3900.0), seed=12)
     res = identify(runs, fit=NAMES, params=NOMINAL, imperfections=IMP)

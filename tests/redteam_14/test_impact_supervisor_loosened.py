@@ -1,6 +1,6 @@
 """Red team, issue 14: a calibration must only tighten the interlock and the rig's supervisor.
 
-DEFECT (safety, high; FIXED by the lead in d918ac7, the tests pass since):
+DEFECT, fixed (safety, high; FIXED by the lead in d918ac7, the tests pass since):
 ``speed_limit_for`` turns an impact test's planned speed [m/s] into the
 rig supervisor's hub limit [rad/s] with the *active calibration's* ``total_length_m`` (a
 fittable parameter, ``FITTABLE`` includes every ``RigParams`` field but K_min/K_max). A
