@@ -18,9 +18,11 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-
                  "--disable-sync", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[object]:
-    """One Playwright and one Chromium for the whole session (each test gets its own context)."""
+    """One Chromium per module, not per session: Playwright's sync API keeps an asyncio loop
+    running on the main thread while it is open, which breaks every later test that calls
+    ``asyncio.run()`` or opens Playwright itself (e.g. tests/vsl_lab/test_offline_docs.py)."""
     if not Path(CHROMIUM).exists():
         if os.environ.get("CI"):
             pytest.fail(f"{CHROMIUM} is missing; .ci/run installs Debian's chromium")
