@@ -305,3 +305,19 @@ def until(predicate: Callable[[], bool], timeout_s: float = 10.0) -> bool:
             return True
         time.sleep(0.05)
     return False
+
+
+def bridged_server(tmp_path: Path, port: int, timeout_s: float = 20.0) -> Any:
+    """A ``vsl-lab serve`` on a new SQLite file, bridged to the rig at ``port``, once it shows
+    the rig connected (stop it after)."""
+    from tests.vsl_lab.conftest import ServerProcess
+
+    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
+    srv.env["VSL_LAB_RIG"] = f"bridge://127.0.0.1:{port}"
+    srv.start()
+    with srv.client() as c:
+        deadline = time.monotonic() + timeout_s
+        while not c.get("/api/v1/rig").json()["connected"]:
+            assert time.monotonic() < deadline, "the server did not connect to the rig"
+            time.sleep(0.1)
+    return srv

@@ -11,7 +11,15 @@ import msgpack
 import pytest
 
 from tests.vsl_lab.conftest import ROOT, ServerProcess, wait_item
-from tests.vsl_lab.rig_peers import SECRET, DeviceConn, Emulator, FakeDevice, RawClient, until
+from tests.vsl_lab.rig_peers import (
+    SECRET,
+    DeviceConn,
+    Emulator,
+    FakeDevice,
+    RawClient,
+    bridged_server,
+    until,
+)
 from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.sim import MotionExperiment, simulate_motion
 from vsl_lab.rig.bridge import BridgedRig, parse_bridge_url
@@ -30,14 +38,7 @@ def emulator(tmp_path):
 
 @pytest.fixture
 def bridged(tmp_path, emulator):
-    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
-    srv.env["VSL_LAB_RIG"] = f"bridge://127.0.0.1:{emulator.port}"
-    srv.start()
-    with srv.client() as c:
-        deadline = time.monotonic() + 20
-        while not c.get(f"{API}/rig").json()["connected"]:
-            assert time.monotonic() < deadline, "the server did not connect to the rig"
-            time.sleep(0.1)
+    srv = bridged_server(tmp_path, emulator.port)
     yield srv
     srv.stop()
 

@@ -16,8 +16,8 @@ import time
 
 import pytest
 
-from tests.vsl_lab.conftest import ADMIN, ROOT, ServerProcess, wait_item
-from tests.vsl_lab.rig_peers import Emulator
+from tests.vsl_lab.conftest import ADMIN, ROOT, wait_item
+from tests.vsl_lab.rig_peers import Emulator, bridged_server
 from vsl.params import RigParams
 from vsl.safety import SafetyModel
 from vsl.stiffness import link_stiffness_from_pressure
@@ -33,14 +33,7 @@ def hidden_rig(tmp_path):
     truth.write_text(json.dumps(TRUTH))
     emu = Emulator(tmp_path / "emulator.log", None, "--truth", str(truth))
     emu.start()
-    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / "server.log")
-    srv.env["VSL_LAB_RIG"] = f"bridge://127.0.0.1:{emu.port}"
-    srv.start()
-    with srv.client() as c:
-        deadline = time.monotonic() + 20
-        while not c.get(f"{API}/rig").json()["connected"]:
-            assert time.monotonic() < deadline, "the server did not connect to the rig"
-            time.sleep(0.1)
+    srv = bridged_server(tmp_path, emu.port)
     yield srv
     srv.stop()
     emu.stop()

@@ -110,8 +110,12 @@ def _select_runs(session: Session, filter_text: str | None,
         cond = filters.parse(filter_text or "")
         if cond is not None:
             query = query.where(cond)
-        found = [r for r in session.scalars(query.order_by(Run.id))
-                 if not r.gaps and (r.spec or {}).get("store_series", True)][:MAX_RUNS + 1]
+        found = []
+        for r in session.scalars(query.order_by(Run.id)):  # read only as far as needed
+            if not r.gaps and (r.spec or {}).get("store_series", True):
+                found.append(r)
+                if len(found) > MAX_RUNS:
+                    break
     path = "run_ids" if run_ids else "filter"
     if not found:
         message = ("no completed motion or excitation run with all its samples matches the "
