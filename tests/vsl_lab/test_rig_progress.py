@@ -68,8 +68,11 @@ def _stream(conn: DeviceConn, seconds: float, run_id: str | None = None) -> None
 
 
 def _started(conn: DeviceConn, expected_samples: int = 100_000) -> str | None:
-    """Answer the next start with ``started`` (None when no start comes, e.g. a reconnect)."""
-    start = conn.wait_for("start", 5)
+    """Answer the next start with ``started`` (None when the link closes first, e.g. on a
+    reconnect at the end of a test). The wait is long: a loaded machine may take seconds from
+    the link to the first start (a run that started after a short wait here would never be
+    answered, and fail for another reason than the one under test)."""
+    start = conn.wait_for("start", 60)
     if start is None:
         return None
     conn.send({"type": "started", "run_id": start["run_id"], "channels": ["q1_rad"],
@@ -78,8 +81,10 @@ def _started(conn: DeviceConn, expected_samples: int = 100_000) -> str | None:
 
 
 def _no_samples(conn: DeviceConn) -> None:
+    """Starts, then only heartbeats, holding the link open until the lab drops it (a fixed
+    streaming time could end first on a loaded machine and look like a lost link)."""
     _started(conn)
-    _stream(conn, 10)
+    _stream(conn, 120)
 
 
 def _ignores_stop(conn: DeviceConn) -> None:
