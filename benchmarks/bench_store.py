@@ -7,10 +7,13 @@ store is a real database at revision 0002 holding ``run_chunks`` rows (zlib-1 fl
 with the old query; the new one the sealed Parquet file of each run, read by
 ``SeriesStore.read``. Prints medians.
 
-``--explore`` adds what other encodings would give a motion run (the ≤ 0.2 MB question): the
-bytes of each channel, every zstd level, and the file without the channels that are (nearly)
-functions of others — with the share of samples that recomputing them from the stored
-float32 columns gives bit for bit, which an exact round trip needs to be 100 %.
+``--explore`` adds the ≤ 0.2 MB question for a motion run (``store_explore``): every
+lossless lever inside Parquet that pandas and DuckDB read as they are (index column,
+nullability, encodings, dictionary, statistics, page and row-group size, footer, codec and
+level, the best per column), the floor that the best lossless float32 coders give outside
+Parquet (predictors on the order-preserving integers, pcodec, fpzip), with and without the
+strain-gauge noise, and the channels that are (nearly) functions of others — with the share
+of samples that recomputing them gives bit for bit, which dropping them would need at 100 %.
 
 Run:  python benchmarks/bench_store.py [--runs N] [--repeats N] [--explore]
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -37,6 +41,7 @@ from vsl_lab.db.migrate import alembic_config
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.run_sink import decode_chunk, encode_chunk
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks.store_explore
 CHUNK_S = 0.25
 KINDS = {"motion": (CHANNELS, 2000.0), "impact": (IMPACT_CHANNELS, 20000.0)}
 
@@ -131,25 +136,23 @@ def _file_bytes(data: np.ndarray, channels: tuple[str, ...] | list[str], level: 
 
 def explore(runs: list[np.ndarray]) -> None:
     """What else a motion run's file could weigh (see the module's docstring)."""
+    from dataclasses import replace
+
+    from benchmarks import store_explore
+    from vsl.imperfections import Imperfections
     from vsl.model import tip_deflection
     from vsl.params import RigParams
     from vsl.stiffness import link_stiffness_from_pressure
     from vsl_lab.services.artifacts import ZSTD_LEVEL_SEALED
 
     mean = statistics.mean
-    col = {name: [r[:, i] for r in runs] for i, name in enumerate(CHANNELS)}
-    print(f"\nmotion run, {len(runs)} runs: bytes per channel in the sealed file "
-          f"(zstd {ZSTD_LEVEL_SEALED}, byte-stream-split)")
-    for name in CHANNELS:
-        one = mean(_file_bytes(c[:, None], [name], ZSTD_LEVEL_SEALED) for c in col[name])
-        print(f"  {name:30s} {one / 1e3:6.1f} kB")
-    print("whole file by zstd level (mean write time of one file):")
-    for level in (3, 6, 9, 12, 15, 19, 22):
-        t0 = time.perf_counter()
-        size = mean(_file_bytes(r, CHANNELS, level) for r in runs)
-        ms = 1e3 * (time.perf_counter() - t0) / len(runs)
-        print(f"  level {level:2d}: {size / 1e6:.3f} MB  {ms:6.1f} ms")
+    store_explore.levers(runs)
+    exp = MotionExperiment(controller="PDESODF", seed=0)
+    clean = simulate_motion(replace(exp, imperfections=Imperfections(
+        strain_gauge_noise_m=0.0))).data.astype(np.float32)
+    store_explore.floor(runs[0], clean)
     params = RigParams()
+
     def stiffness(r: np.ndarray) -> np.ndarray:
         p = r[:, CHANNELS.index("pressure_pa")].astype(np.float64)
         return np.asarray(link_stiffness_from_pressure(p)).astype(np.float32)
@@ -158,13 +161,18 @@ def explore(runs: list[np.ndarray]) -> None:
         q2 = r[:, CHANNELS.index("q2_rad")].astype(np.float64)
         return np.asarray(tip_deflection(params, q2)).astype(np.float32)
 
-    # recomputed from the stored float32 columns, compared bit for bit
+    print("\nchannels that are (nearly) functions of others, recomputed from the stored "
+          "float32 columns:")
     exact = {"k_link_n_per_m": stiffness, "tip_deflection_m": tip}
     for name, fn in exact.items():
-        same = mean(float(np.mean(fn(r).view(np.uint32)
-                                  == r[:, CHANNELS.index(name)].view(np.uint32))) for r in runs)
-        print(f"  {name} recomputed from the stored columns: {100 * same:.1f} % of samples "
-              "bit for bit")
+        col = CHANNELS.index(name)
+        same = mean(float(np.mean(fn(r).view(np.uint32) == r[:, col].view(np.uint32)))
+                    for r in runs)
+        rest = store_explore.ordered(runs[0][:, col]) - store_explore.ordered(fn(runs[0]))
+        coded = store_explore._entropy_coded(store_explore.byte_planes(rest))
+        print(f"  {name}: {100 * same:.1f} % of samples bit for bit; coded as its residual "
+              f"against the recomputed value (a model-aware coder, not Parquet): "
+              f"{coded / 1e3:.1f} kB")
     print("  (q1_ref_rad, q1_dot_ref_rad_s follow from the spec's plan, unless a stop "
           "replaced it)")
     drops = [["q1_ref_rad", "q1_dot_ref_rad_s"],
@@ -176,7 +184,7 @@ def explore(runs: list[np.ndarray]) -> None:
         sizes = [mean(_file_bytes(r[:, idx], keep, lv) for r in runs)
                  for lv in (ZSTD_LEVEL_SEALED, 19)]
         print(f"  without {', '.join(drop)}: {sizes[0] / 1e6:.3f} MB "
-              f"(zstd 19: {sizes[1] / 1e6:.3f} MB)")
+              f"(zstd 19: {sizes[1] / 1e6:.3f} MB; not done: the store keeps every channel)")
 
 
 def main() -> None:
