@@ -39,7 +39,8 @@ from vsl_lab.services.validation import NOMINAL, ActiveModel
 from vsl_lab.specs import ExperimentSpec, to_core
 
 if TYPE_CHECKING:
-    from vsl_lab.services.worker import Claim, Worker
+    from vsl_lab.services.claims import Claim
+    from vsl_lab.services.worker import Worker
 
 log = logging.getLogger("vsl_lab.calibration")
 KIND = "calibration"

@@ -31,6 +31,7 @@ from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import RigLimits, RunOutcome, RunSink
 from vsl_lab.rig.simulated import SimulatedRig
 from vsl_lab.services import artifacts
+from vsl_lab.services.claims import Series
 from vsl_lab.services.validation import (
     NOMINAL,
     ActiveModel,
@@ -39,13 +40,13 @@ from vsl_lab.services.validation import (
     check_spec,
     speed_limit_for,
 )
-from vsl_lab.services.worker import Series
 from vsl_lab.specs import ExperimentSpec
 
 if TYPE_CHECKING:
     from distributed import Client, Future, LocalCluster
 
-    from vsl_lab.services.worker import Claim, Worker
+    from vsl_lab.services.claims import Claim
+    from vsl_lab.services.worker import Worker
     from vsl_lab.settings import Settings
 
 log = logging.getLogger(__name__)

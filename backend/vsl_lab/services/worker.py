@@ -10,6 +10,10 @@ The public surface, which the Dask path (``services.compute``) uses as the loop 
 to :meth:`Worker.abort` from the moment the claim commits), :meth:`Worker.execute` (one claim
 on the rig), :meth:`Worker.finish` (record how a claim ended), :attr:`Worker.stopping` and
 :meth:`Worker.idle`. A new kind of queued job is one entry of :attr:`Worker.handlers`.
+
+Beside it: :mod:`~vsl_lab.services.claims` (the claim and series records),
+:mod:`~vsl_lab.services.rig_runs` (the handler of experiments: check at start, then the rig),
+:mod:`~vsl_lab.services.run_ends` (recording how items ended).
 """
 
 from __future__ import annotations
@@ -22,14 +26,14 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from pydantic import TypeAdapter, ValidationError
-from sqlalchemy import select, update
+from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 import vsl_lab
 from vsl_lab.db.models import Command, QueueItem, Run, utcnow
-from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import Rig, RunOutcome
-from vsl_lab.services import artifacts, leases, queue, series_sweep
+from vsl_lab.services import artifacts, leases, queue, rig_runs, run_ends, series_sweep
+from vsl_lab.services.claims import Claim, Series
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.recovery import recover_interrupted  # noqa: F401 - re-exported
 from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
@@ -38,13 +42,7 @@ from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
     decode_chunk,
     encode_chunk,
 )
-from vsl_lab.services.validation import (
-    DEFAULT_SPEED_MARGIN,
-    RunBounds,
-    active_model,
-    check_spec,
-    speed_limit_for,
-)
+from vsl_lab.services.validation import DEFAULT_SPEED_MARGIN, RunBounds, active_model
 from vsl_lab.specs import ExperimentSpec, summary_columns
 
 if TYPE_CHECKING:
@@ -52,53 +50,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 SPEC = TypeAdapter(ExperimentSpec)
-METRIC_COLUMNS = ("hic15", "hic15_first_phase", "peak_force_n", "peak_head_accel_g",
-                  "tip_deflection_rms_mm", "tracking_error_rms_rad", "tracking_error_max_rad",
-                  "peak_speed_rad_s", "peak_torque_nm", "duration_s")
 SWEEP_FIRST_S, SWEEP_EVERY_S = 60.0, 6 * 3600.0
 """When a worker first looks for orphaned series files after its start, and then how often
 (``services.series_sweep``; several workers sweeping at once is harmless) [s]."""
-COMPILING_AFTER_S = 0.5
-"""The first item of a kind in a process: if no progress came this long after it started, a
-progress event says the simulator is being compiled (numba, once per process and kind)."""
-COMPILING_MESSAGE = ("compiling the simulator (first run of this kind since the worker "
-                     "started; up to a minute after an update, then cached)")
-
-
-@dataclasses.dataclass
-class Claim:
-    """A queue item this worker claimed: running, with its run, until :meth:`Worker.finish`.
-
-    Each claim has its own abort flag, so an abort meant for one item is never cleared by
-    claiming another, and one that arrives between the claim and the start is obeyed
-    (the item ends ``aborted`` before the rig moves)."""
-
-    item_id: int
-    run_id: int | None
-    kind: str
-    spec: dict[str, Any]
-    abort_reason: str | None = None
-    _aborted: threading.Event = dataclasses.field(default_factory=threading.Event, repr=False)
-
-    @property
-    def aborted(self) -> bool:
-        """True once an abort (or e-stop, or shutdown) was asked for this item."""
-        return self._aborted.is_set()
-
-    def abort(self, reason: str) -> None:
-        if not self._aborted.is_set():
-            self.abort_reason = reason
-        self._aborted.set()
-
-
-@dataclasses.dataclass(frozen=True)
-class Series:
-    """What the database records of a run's stored samples."""
-
-    channels: tuple[str, ...]
-    sample_rate_hz: float
-    n_samples: int
-
 
 Handler = Callable[["Worker", Claim], RunOutcome]
 """Runs one claimed item to its end (the worker records the outcome)."""
@@ -140,13 +94,14 @@ class Worker:
         self._claims_lock = threading.Lock()
         self._held: str | None = None
         self._lost_rig = False
-        self._warm_kinds: set[str] = set()
+        self.warm_kinds: set[str] = set()
+        """The kinds this process has run (their simulator is compiled)."""
         self.observer: SampleObserver | None = None
         self.compute: DaskCompute | None = None
         """A Dask cluster for the simulated items (``services.compute``), if configured."""
         self.handlers: dict[str, Handler] = {}
         """Queued jobs that are not an experiment on the rig, by kind: each runs a claim to
-        its end; any other kind runs on the rig (:meth:`run_on_rig`)."""
+        its end; any other kind runs on the rig (:func:`~vsl_lab.services.rig_runs.run_on_rig`)."""
 
     def register(self) -> str:
         """Make this worker known in the database (and take the rig's lease if exclusive;
@@ -407,94 +362,13 @@ class Worker:
 
     def execute(self, claim: Claim) -> None:
         """Run a claimed item to its end and record how it ended."""
-        handler = self.handlers.get(claim.kind, Worker.run_on_rig)
+        handler = self.handlers.get(claim.kind, rig_runs.run_on_rig)
         try:
             outcome = handler(self, claim)
         except Exception as exc:
             log.exception("item %s failed", claim.item_id)
             outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
         self.finish(claim, outcome)
-
-    def run_on_rig(self, claim: Claim) -> RunOutcome:
-        """The handler of experiments: the interlock's check at start, then the rig."""
-        assert claim.run_id is not None
-        spec = SPEC.validate_python(claim.spec)
-        compiling = self._compiling_notice(claim)
-        try:
-            outcome, sink = self._check_and_run(claim, spec, compiling.cancel)
-        finally:
-            compiling.cancel()
-        if sink is None:
-            return outcome
-        self._warm_kinds.add(claim.kind)
-        try:
-            sink.flush()
-        except Exception as exc:
-            log.exception("run %s: the last samples could not be stored", claim.run_id)
-            outcome = RunOutcome("failed", outcome.metrics, f"storing samples failed: {exc}")
-        if outcome.status == "aborted" and claim.abort_reason and outcome.error and \
-                outcome.error.startswith("aborted"):
-            outcome.error = (claim.abort_reason if outcome.error != "aborted before it started"
-                             else f"{claim.abort_reason} (before it started)")
-        return outcome
-
-    def _check_and_run(self, claim: Claim, spec: Any, started: Callable[[], object]
-                       ) -> tuple[RunOutcome, DbRunSink | None]:
-        """The interlock's check at start, then the rig (``started`` at its first progress);
-        the sink is None when the item was refused before the rig was asked."""
-        assert claim.run_id is not None
-        model = active_model()  # read once: the check, the limit, the plant and the record agree
-        self._record_calibration(claim.run_id, model.calibration_id)
-        try:  # defence in depth: the queue may be older than the rules
-            check_spec(spec, self.rig.limits, self.hic_max, bounds=self.bounds, model=model)
-        except Invalid as exc:
-            return RunOutcome("failed", {}, "refused at start by the safety interlock: "
-                              f"{exc.message}"), None
-        sink = DbRunSink(self.factory, self.bus, claim.item_id, claim.run_id, self.observer,
-                         self.chunk_seconds, on_progress=started)
-        try:
-            limit = speed_limit_for(spec, self.rig.limits, self.hic_max, self.speed_margin,
-                                    model=model)
-            if claim.aborted:  # aborted (or e-stopped) between its claim and here
-                return RunOutcome("aborted", {}, "aborted before it started"), sink
-            pin = getattr(self.rig, "pin_model", None)  # the simulated rig runs this model
-            if pin is not None:
-                pin(model.model)
-            try:
-                return self.rig.run(spec, sink, lambda: claim.aborted, limit), sink
-            finally:
-                if pin is not None:
-                    pin(None, pinned=False)
-        except Exception as exc:
-            log.exception("run %s failed", claim.run_id)
-            return RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}"), sink
-
-    def _record_calibration(self, run_id: int, calibration_id: int | None) -> None:
-        """The run records the calibration it is checked and run with (an activation between
-        its claim and its start changes it)."""
-        with self.factory() as session:  # a read; the write only if it changed (rare)
-            recorded = session.scalar(select(Run.calibration_id).where(Run.id == run_id))
-        if recorded != calibration_id:
-            with self.factory.begin() as session:
-                session.execute(update(Run).where(Run.id == run_id)
-                                .values(calibration_id=calibration_id))
-
-    def _compiling_notice(self, claim: Claim) -> threading.Timer:
-        """A timer that, unless cancelled by the run's first progress, publishes that the
-        simulator is compiling (the first item of each kind in this process only)."""
-        def notice() -> None:
-            try:
-                self.bus.progress(claim.item_id, {
-                    "run_id": claim.run_id, "percent": 0.0, "live": {}, "stage": "compiling",
-                    "message": COMPILING_MESSAGE}, final=True)
-            except Exception:
-                log.exception("could not publish the compiling notice")
-
-        timer = threading.Timer(COMPILING_AFTER_S, notice)
-        timer.daemon = True
-        if claim.kind not in self._warm_kinds:
-            timer.start()
-        return timer
 
     def finish(self, claim: Claim, outcome: RunOutcome, series: Series | None = None) -> None:
         """Record how a claimed item ended (``series``: its samples' description, when the
@@ -509,7 +383,7 @@ class Worker:
         try:
             for attempt in range(5):
                 try:
-                    self._record_ends(ends)
+                    run_ends.record_ends(self.factory, self.bus, self.worker_id, ends)
                     return
                 except Exception as exc:
                     log.exception("items %s: storing their end failed (attempt %d)",
@@ -519,43 +393,3 @@ class Worker:
                     self._stop.wait(0.5 * (attempt + 1))
         finally:
             self._forget([c for c, _, _ in ends])
-
-    def _record_ends(self, ends: list[tuple[Claim, RunOutcome, Series | None]]) -> None:
-        events: list[tuple[str, dict[str, Any]]] = []
-        with self.factory.begin() as session:
-            item_ids = [c.item_id for c, _, _ in ends]
-            run_ids = [c.run_id for c, _, _ in ends if c.run_id is not None]
-            items = {it.id: it for it in session.scalars(
-                select(QueueItem).where(QueueItem.id.in_(item_ids)))}
-            runs = {r.id: r for r in session.scalars(select(Run).where(Run.id.in_(run_ids)))}
-            for claim, outcome, series in ends:
-                run = runs.get(claim.run_id) if claim.run_id is not None else None
-                event = self._record_end(items[claim.item_id], run, claim, outcome, series)
-                if event is not None:
-                    progress = self.bus.progress_event(claim.item_id, {
-                        "run_id": claim.run_id, "percent": 100.0, "live": {},
-                        "stage": "ended"}, final=True)
-                    events += [*([progress] if progress else []), ("item", event)]
-        self.bus.publish_many(events)
-
-    def _record_end(self, item: QueueItem, run: Run | None, claim: Claim, outcome: RunOutcome,
-                    series: Series | None) -> dict[str, Any] | None:
-        if item.state != "running" or item.worker_id != self.worker_id:
-            log.error("item %s is %s (worker %s) now; its end (%s) is not recorded",
-                      claim.item_id, item.state, item.worker_id, outcome.status)
-            return None
-        if run is not None:
-            metrics = dict(outcome.metrics)
-            extra: dict[str, Any] = metrics.pop("extra", {})
-            run.status, run.error, run.finished_at = outcome.status, outcome.error, utcnow()
-            run.metrics_extra, run.gaps = extra, outcome.gaps
-            if series is not None:
-                run.channels, run.sample_rate_hz = list(series.channels), series.sample_rate_hz
-                run.n_samples = series.n_samples
-            for name in METRIC_COLUMNS:
-                if name in metrics and metrics[name] is not None:
-                    setattr(run, name, float(metrics[name]))
-        item.state, item.error, item.finished_at = outcome.status, outcome.error, utcnow()
-        if outcome.status == "completed":
-            item.progress = 1.0
-        return queue.item_event(item)
