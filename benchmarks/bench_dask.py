@@ -27,6 +27,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -153,8 +154,31 @@ def bench_cluster(n_items: int) -> None:
             client.gather(client.map(simulate_items, [context] * len(tasks), tasks,
                                      pure=False))
             two = n_items / (time.perf_counter() - t0)
+        plain = _two_plain_processes(context, tasks)
     print(f"  one process {one:7.1f} items/s   LocalCluster 2 × 1 thread {two:7.1f} items/s   "
           f"{two / one:.2f}× (load average {os.getloadavg()[0]:.1f})")
+    print(f"  the machine's own ceiling: the same tasks split over 2 plain processes "
+          f"(multiprocessing, no Dask) {plain:7.1f} items/s   {plain / one:.2f}×")
+
+
+def _run_tasks(context: Any, tasks: list) -> None:
+    from vsl_lab.services.compute import simulate_items
+
+    for task in tasks:
+        simulate_items(context, task)
+
+
+def _two_plain_processes(context: Any, tasks: list) -> float:
+    """Items/s of ``tasks`` halved over two spawned processes (each warmed up first): what
+    two cores give this workload without any scheduler, the ceiling of any speed-up."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(2) as pool:
+        pool.starmap(_run_tasks, [(context, tasks[:2]), (context, tasks[2:4])])  # warm-up
+        t0 = time.perf_counter()
+        pool.starmap(_run_tasks, [(context, tasks[0::2]), (context, tasks[1::2])])
+        return sum(len(t) for t in tasks) / (time.perf_counter() - t0)
 
 
 def bench_library(n_impacts: int, n_motion: int) -> None:
