@@ -91,7 +91,7 @@ def _run_items(c: httpx.Client, specs: list[dict], done_before: int,
     cpu0 = _cpu_s(pid)
     c.post(f"{API}/queue/resume").raise_for_status()
     while _finished(c) < done_before + len(specs):
-        time.sleep(0.05)
+        time.sleep(0.25)  # a poll costs the server a request: few, so as not to slow it
     return t1 - t0, time.perf_counter() - t1, _cpu_s(pid) - cpu0
 
 
