@@ -13,6 +13,10 @@ not yet flushed; when the run ends the chunks are sealed into one file (row grou
 ``ROW_GROUP_ROWS``) and removed. Readers use ``run.parquet`` when it exists, else the chunks,
 and never read past the run's ``n_samples`` in the database, the count of samples whose
 storage was committed.
+
+On an object store (``s3://``; tested against moto's S3 server) a file is one PUT, visible
+whole or not at all, and every listing is fetched anew, since another process (an API beside
+the worker that writes) would otherwise see its client's cached, stale listing.
 """
 
 from __future__ import annotations
@@ -44,9 +48,12 @@ PART_RE = re.compile(r"^part-(\d{12})\.parquet$")
 ROW_GROUP_ROWS = 65_536
 """Rows per row group of a sealed file (by default): the unit a range read decodes."""
 ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 6
-"""zstd levels: fast for the chunks written while a run goes, tighter for the sealed file (9
-and above make it no smaller, only slower)."""
+"""zstd levels: fast for the chunks written while a run goes, tighter for the sealed file (12
+makes a motion run 1.5 % smaller, 19 3.4 %, at 2–15× the write time; no lossless Parquet
+lever reaches 0.2 MB: ``benchmarks/bench_store.py --explore``)."""
 INFO_KEY = "vsl_lab.series_store"
+READ_ATTEMPTS = 3
+"""Listings a read tries (a seal removing the chunks just listed makes it list again)."""
 
 
 def default_url(database_url: str) -> str:
@@ -89,10 +96,22 @@ class SeriesStore:
             raise ValueError(f"kind must be lower-case letters, got {kind!r}")
         return f"{self.root}/kind={kind}/run_id={int(run_id)}"
 
+    def listing(self, directory: str, detail: bool = False) -> list[Any]:
+        """What is in ``directory`` now (see :meth:`_fresh`)."""
+        self._fresh(directory)
+        return list(self.fs.ls(directory, detail=detail))
+
+    def _fresh(self, directory: str | None = None) -> None:
+        """Drop the cached listings of ``directory`` (else of every directory). An object
+        store's client caches listings (s3fs does, per process), which another process's
+        writes, seals and sweeps make stale."""
+        if not self.local:
+            self.fs.invalidate_cache(directory)
+
     def files(self, kind: str, run_id: int) -> RunFiles:
         directory = self.run_dir(kind, run_id)
         try:
-            names = [p.rsplit("/", 1)[-1] for p in self.fs.ls(directory, detail=False)]
+            names = [str(p).rstrip("/").rsplit("/", 1)[-1] for p in self.listing(directory)]
         except FileNotFoundError:
             return RunFiles(None, [])
         sealed = f"{directory}/{SEALED}" if SEALED in names else None
@@ -102,6 +121,7 @@ class SeriesStore:
 
     def runs(self) -> Iterator[tuple[str, int]]:
         """Every (kind, run id) with a directory in the store."""
+        self._fresh()
         for path in self.fs.glob(f"{self.root}/kind=*/run_id=*"):
             kind_part, run_part = str(path).rstrip("/").rsplit("/", 2)[-2:]
             yield kind_part.split("=", 1)[1], int(run_part.split("=", 1)[1])
@@ -120,6 +140,7 @@ class SeriesStore:
 
     def delete_run(self, kind: str, run_id: int) -> None:
         directory = self.run_dir(kind, run_id)
+        self._fresh(directory)
         if self.fs.exists(directory):
             self.fs.rm(directory, recursive=True)
 
@@ -194,7 +215,19 @@ class SeriesStore:
     def read(self, kind: str, run_id: int, n_samples: int, i0: int, i1: int, decimate: int,
              channels: Sequence[str]) -> np.ndarray:
         """Rows ``i0, i0 + decimate, … < min(i1, n_samples)`` of ``channels``, shape
-        (rows, len(channels)), float32; decodes only the row groups or chunks that overlap."""
+        (rows, len(channels)), float32; decodes only the row groups or chunks that overlap.
+        A chunk that a seal (or a sweep) removes between the listing and its read is found
+        again in the sealed file: the read starts over, up to ``READ_ATTEMPTS`` times."""
+        for attempt in range(READ_ATTEMPTS):
+            try:
+                return self._read(kind, run_id, n_samples, i0, i1, decimate, channels)
+            except FileNotFoundError:
+                if attempt == READ_ATTEMPTS - 1:
+                    raise
+        raise AssertionError("unreachable")
+
+    def _read(self, kind: str, run_id: int, n_samples: int, i0: int, i1: int,
+              decimate: int, channels: Sequence[str]) -> np.ndarray:
         i1 = min(i1, n_samples)
         out: list[np.ndarray] = []
         if i1 > i0:
@@ -348,6 +381,7 @@ def backup(store: SeriesStore, destination: str) -> tuple[int, int]:
     copied: set[str] = set()
     files = size = 0
     for _ in range(10):  # until a listing finds nothing new
+        store._fresh()
         found = [str(p) for p in store.fs.glob(f"{store.root}/kind=*/run_id=*/*.parquet")]
         new = [p for p in found if p not in copied]
         if not new:

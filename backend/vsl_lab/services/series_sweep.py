@@ -99,7 +99,7 @@ def _remove(store: SeriesStore, kind: str, run_id: int, now: float, min_age_s: f
             report: SweepReport, whole: bool = False) -> None:
     directory = store.run_dir(kind, run_id)
     try:
-        listing = store.fs.ls(directory, detail=True)
+        listing = store.listing(directory, detail=True)
     except FileNotFoundError:
         return
     names = {str(f["name"]).rstrip("/").rsplit("/", 1)[-1]: f for f in listing

@@ -1,0 +1,268 @@
+"""The series store on S3, over real HTTP: moto's S3 server (an emulation of the S3 API, not
+AWS itself) on 127.0.0.1 with s3fs, behind real ``vsl-lab serve``, ``api`` and ``worker``
+processes with ``VSL_LAB_ARTIFACTS_URL=s3://bucket/prefix`` and the endpoint in the standard
+``AWS_ENDPOINT_URL_S3`` (botocore reads it; the store takes no endpoint setting of its own).
+
+A motion run's samples go to one sealed object in the bucket and read back over the API bit
+for bit against the core (ranges, decimation, a run read while it is recorded by another
+process); pandas opens the object directly; ``vsl-lab db backup`` copies the objects beside
+the database copy and ``db restore`` puts them back; the orphan sweep removes what it promises
+(by the objects' LastModified) and nothing else.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import s3fs
+from moto.server import ThreadedMotoServer
+
+from tests.vsl_lab.conftest import ROOT, ServerProcess, free_port, wait_item
+from vsl import simulate_motion
+from vsl.sim import CHANNELS, MotionExperiment
+from vsl_lab.db.engine import make_engine, make_sessionmaker
+from vsl_lab.services import series_sweep
+from vsl_lab.services.artifacts import SeriesStore
+
+API = "/api/v1"
+FS_HZ = 2000.0
+
+
+@dataclass(frozen=True)
+class S3:
+    endpoint: str
+    env: dict[str, str]
+
+    def fs(self) -> s3fs.S3FileSystem:
+        """A client of our own (not the store's), that lists what is really there."""
+        return s3fs.S3FileSystem(endpoint_url=self.endpoint, key="testing", secret="testing",
+                                 skip_instance_cache=True, use_listings_cache=False)
+
+    def bucket(self) -> str:
+        name = f"lab-{uuid.uuid4().hex[:12]}"
+        self.fs().mkdir(name)
+        return name
+
+
+@pytest.fixture(scope="module")
+def s3(tmp_path_factory: pytest.TempPathFactory) -> Iterator[S3]:
+    port = free_port()
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    endpoint = f"http://127.0.0.1:{port}"
+    nothing = str(tmp_path_factory.mktemp("aws") / "none")  # no profile of this machine's
+    env = {"AWS_ENDPOINT_URL_S3": endpoint, "AWS_ACCESS_KEY_ID": "testing",
+           "AWS_SECRET_ACCESS_KEY": "testing", "AWS_DEFAULT_REGION": "us-east-1",
+           "AWS_CONFIG_FILE": nothing, "AWS_SHARED_CREDENTIALS_FILE": nothing}
+    try:
+        yield S3(endpoint, env)
+    finally:
+        server.stop()
+
+
+@pytest.fixture
+def in_process(s3: S3, monkeypatch: pytest.MonkeyPatch) -> None:
+    """This process's own SeriesStore objects reach the emulated S3 too."""
+    for key, value in s3.env.items():
+        monkeypatch.setenv(key, value)
+    s3fs.S3FileSystem.clear_instance_cache()
+
+
+def _server(s3: S3, tmp_path: Path, url: str, command: str = "serve",
+            args: tuple[str, ...] = (), name: str = "server") -> ServerProcess:
+    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / f"{name}.log", command, args)
+    srv.env.update(s3.env, VSL_LAB_ARTIFACTS_URL=url)
+    return srv
+
+
+def _motion(client, seed: int, **extra) -> dict:  # type: ignore[no-untyped-def]
+    item = client.post(f"{API}/queue/items", json={"kind": "motion", "seed": seed, **extra})
+    assert item.status_code == 201, item.text
+    done = wait_item(client, item.json()["id"], timeout_s=120)
+    assert done["state"] == "completed", done
+    return client.get(f"{API}/runs/{done['run_id']}").json()
+
+
+def _npz(client, run_id: int, **params) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    r = client.get(f"{API}/runs/{run_id}/series", params={"format": "npz", **params})
+    assert r.status_code == 200, r.text
+    with np.load(io.BytesIO(r.content)) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _same(got: np.ndarray, want: np.ndarray) -> None:
+    np.testing.assert_array_equal(np.asarray(got, np.float32).view(np.uint32),
+                                  np.asarray(want, np.float32).view(np.uint32))
+
+
+def _objects(s3: S3, prefix: str) -> dict[str, int]:
+    fs = s3.fs()
+    return {p[len(prefix) + 1:]: int(fs.size(p)) for p in fs.find(prefix)}
+
+
+def test_a_run_on_serve_is_one_object_in_the_bucket_and_reads_back_over_the_api(
+        s3: S3, tmp_path: Path) -> None:
+    bucket = s3.bucket()
+    srv = _server(s3, tmp_path, f"s3://{bucket}/lab")
+    srv.start()
+    try:
+        with srv.client() as c:
+            run = _motion(c, seed=4)
+            ref = simulate_motion(MotionExperiment(seed=4)).data.astype(np.float32)
+            assert run["n_samples"] == ref.shape[0]
+            whole = _npz(c, run["id"])
+            for k, name in enumerate(CHANNELS):
+                _same(whole[name], ref[:, k])
+            part = _npz(c, run["id"], t_start=1.0, t_end=2.0, decimate=7,
+                        channels="q2_rad,torque_nm")
+            idx = np.rint(part["t_s"] * FS_HZ).astype(int)
+            np.testing.assert_array_equal(idx, np.arange(2000, 4001, 7))
+            for name in ("q2_rad", "torque_nm"):
+                _same(part[name], ref[idx, CHANNELS.index(name)])
+            js = c.get(f"{API}/runs/{run['id']}/series",
+                       params={"t_start": 5.0, "channels": "q1_rad"}).json()
+            _same(np.array(js["channels"]["q1_rad"], np.float32),
+                  ref[10000:, CHANNELS.index("q1_rad")])
+    finally:
+        srv.stop()
+    key = f"kind=motion/run_id={run['id']}/run.parquet"
+    assert list(_objects(s3, f"{bucket}/lab")) == [key]  # sealed: no chunks, no temporaries
+    # the README's pandas one-liner, on the bucket (with the endpoint as storage options)
+    frame = pd.read_parquet(f"s3://{bucket}/lab/kind=motion", storage_options={
+        "endpoint_url": s3.endpoint, "key": "testing", "secret": "testing"})
+    assert set(frame.columns) == {"run_id", "sample_index", *CHANNELS}
+    assert set(frame["run_id"].astype(int)) == {run["id"]}
+    np.testing.assert_array_equal(frame["sample_index"], np.arange(ref.shape[0]))
+    _same(frame[list(CHANNELS)].to_numpy(), ref)
+
+
+def test_an_api_process_reads_the_run_a_worker_process_records_and_seals(
+        s3: S3, tmp_path: Path) -> None:
+    """Two processes, two s3fs clients: the API's listings must not go stale while the
+    worker adds chunks and then replaces them by the sealed object."""
+    bucket = s3.bucket()
+    api = _server(s3, tmp_path, f"s3://{bucket}/lab", "api", name="api")
+    worker = _server(s3, tmp_path, f"s3://{bucket}/lab", "worker", ("--rig", "sim"), "worker")
+    api.start()
+    worker.start()
+    try:
+        with api.client() as c:
+            item = c.post(f"{API}/queue/items",
+                          json={"kind": "motion", "seed": 6, "realtime": True}).json()
+            ref = simulate_motion(MotionExperiment(seed=6)).data.astype(np.float32)
+            seen: list[int] = []
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                state = c.get(f"{API}/queue/items/{item['id']}").json()
+                if state.get("run_id") is not None and c.get(
+                        f"{API}/runs/{state['run_id']}").json()["channels"]:
+                    got = _npz(c, state["run_id"], channels="q1_rad")
+                    n = got["q1_rad"].shape[0]
+                    _same(got["q1_rad"], ref[:n, 0])  # what is there is right
+                    seen.append(n)
+                if state["state"] not in ("queued", "running"):
+                    break
+                time.sleep(0.3)
+            assert state["state"] == "completed", state
+            assert any(0 < n < ref.shape[0] for n in seen), seen  # read while recorded
+            whole = _npz(c, state["run_id"])  # after the seal removed the chunks
+            for k, name in enumerate(CHANNELS):
+                _same(whole[name], ref[:, k])
+    finally:
+        worker.stop()
+        api.stop()
+    assert list(_objects(s3, f"{bucket}/lab")) == [
+        f"kind=motion/run_id={state['run_id']}/run.parquet"]
+
+
+def _cli(s3: S3, tmp_path: Path, url: str, *args: str) -> str:
+    env = {**os.environ, **s3.env, "VSL_LAB_ARTIFACTS_URL": url,
+           "VSL_LAB_DATABASE_URL": f"sqlite:///{tmp_path / 'lab.sqlite3'}"}
+    done = subprocess.run([sys.executable, "-m", "vsl_lab.cli", *args], env=env, cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return done.stdout
+
+
+def test_backup_copies_the_objects_and_restore_puts_them_back(s3: S3, tmp_path: Path) -> None:
+    bucket = s3.bucket()
+    url, prefix = f"s3://{bucket}/lab", f"{bucket}/lab"
+    srv = _server(s3, tmp_path, url)
+    srv.start()
+    try:
+        with srv.client() as c:
+            kept = _motion(c, seed=8)
+            before = _npz(c, kept["id"])
+            backup = tmp_path / "backups" / "copy.sqlite3"
+            out = _cli(s3, tmp_path, url, "db", "backup", str(backup))
+            assert "backed up the run series (1 files" in out, out
+            later = _motion(c, seed=9)  # after the backup: not in it
+    finally:
+        srv.stop()
+    fs = s3.fs()
+    key = f"kind=motion/run_id={kept['id']}/run.parquet"
+    copied = backup.with_name("copy.series") / key
+    assert copied.read_bytes() == fs.cat_file(f"{prefix}/{key}")
+    assert sorted(_objects(s3, prefix)) == sorted(
+        [key, f"kind=motion/run_id={later['id']}/run.parquet"])
+    fs.rm_file(f"{prefix}/{key}")  # lost from the bucket
+    out = _cli(s3, tmp_path, url, "db", "restore", str(backup), "--yes")
+    assert f"restored 1 run series files from {copied.parents[2]}" in out, out
+    assert list(_objects(s3, prefix)) == [key]
+    assert fs.cat_file(f"{prefix}/{key}") == copied.read_bytes()
+    srv = _server(s3, tmp_path, url, name="again")
+    srv.start()
+    try:
+        with srv.client() as c:
+            after = _npz(c, kept["id"])
+    finally:
+        srv.stop()
+    assert sorted(after) == sorted(before)
+    for name in before:
+        np.testing.assert_array_equal(after[name], before[name])
+
+
+def test_the_orphan_sweep_on_s3_removes_what_it_promises_and_nothing_else(
+        s3: S3, tmp_path: Path, in_process: None) -> None:
+    bucket = s3.bucket()
+    url, prefix = f"s3://{bucket}/lab", f"{bucket}/lab"
+    srv = _server(s3, tmp_path, url)
+    srv.start()
+    try:
+        with srv.client() as c:
+            run = _motion(c, seed=3)
+    finally:
+        srv.stop()
+    fs = s3.fs()
+    sealed = f"kind=motion/run_id={run['id']}/run.parquet"
+    blob = fs.cat_file(f"{prefix}/{sealed}")
+    planted = [f"kind=motion/run_id={run['id']}/part-000000000000.parquet",  # beside sealed
+               f"kind=motion/run_id={run['id']}/.part-000000000500.parquet.ab.tmp",
+               "kind=motion/run_id=999/part-000000000000.parquet",  # no such run
+               f"kind=impact/run_id={run['id']}/run.parquet"]  # the id is a motion run's
+    for key in planted:
+        fs.pipe_file(f"{prefix}/{key}", b"PAR1 not really")
+    engine = make_engine(f"sqlite:///{tmp_path / 'lab.sqlite3'}")
+    factory = make_sessionmaker(engine)
+    store = SeriesStore(url)
+    young = series_sweep.sweep(store, factory)  # by LastModified: everything is new
+    assert young.files == 0
+    assert sorted(_objects(s3, prefix)) == sorted([sealed, *planted])
+    report = series_sweep.sweep(store, factory, now=time.time() + 2 * series_sweep.MIN_AGE_S)
+    assert report.files == len(planted), report
+    assert sorted(report.runs) == sorted([("motion", run["id"]), ("motion", 999),
+                                          ("impact", run["id"])])
+    assert list(_objects(s3, prefix)) == [sealed]
+    assert fs.cat_file(f"{prefix}/{sealed}") == blob
+    engine.dispose()
