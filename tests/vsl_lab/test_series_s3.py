@@ -266,3 +266,21 @@ def test_the_orphan_sweep_on_s3_removes_what_it_promises_and_nothing_else(
     assert list(_objects(s3, prefix)) == [sealed]
     assert fs.cat_file(f"{prefix}/{sealed}") == blob
     engine.dispose()
+
+
+def test_a_write_that_fails_half_way_leaves_no_object(s3: S3, in_process: None) -> None:
+    """An S3 file object uploads what it holds when it is closed, even by an exception: the
+    store must put an object only once it is written whole."""
+    bucket = s3.bucket()
+    store = SeriesStore(f"s3://{bucket}/lab")
+    names = ["a", "b"]
+    good = np.arange(20, dtype=np.float32).reshape(10, 2)
+    store.write_part("motion", 1, 0, names, good)
+    bad = np.zeros((store.row_group_rows + 5, 3), np.float32)  # a wrong shape, found late
+    bad[:, :2] = 1.0
+    with pytest.raises(ValueError, match="shape"):
+        store._write_sealed("motion", 1, names, bad)
+    with pytest.raises(ValueError, match="shape"):
+        store.write_part("motion", 1, 10, names, bad)
+    assert list(_objects(s3, f"{bucket}/lab")) == ["kind=motion/run_id=1/part-000000000000.parquet"]
+    _same(store.read("motion", 1, 10, 0, 10, 1, names), good)

@@ -22,6 +22,7 @@ the worker that writes) would otherwise see its client's cached, stale listing.
 from __future__ import annotations
 
 import bisect
+import io
 import logging
 import os
 import re
@@ -280,7 +281,26 @@ class SeriesStore:
         self.fs.makedirs(directory, exist_ok=True)
         if self.local:
             return _AtomicLocalFile(path)
-        return self.fs.open(path, "wb")  # an object store's PUT is atomic
+        return _AtomicObject(self.fs, path)
+
+
+class _AtomicObject:
+    """Write into memory, then put the object in one PUT (atomic on an object store), and
+    only if the writing ended without an exception: an fsspec file object would upload what
+    it holds when an exception closes it (a truncated part, or an empty sealed file that
+    readers would prefer to the chunks)."""
+
+    def __init__(self, fs: AbstractFileSystem, path: str) -> None:
+        self.fs, self.path = fs, path
+        self.f = io.BytesIO()
+
+    def __enter__(self) -> Any:
+        return self.f
+
+    def __exit__(self, exc_type: Any, *_: Any) -> None:
+        if exc_type is None:
+            self.fs.pipe_file(self.path, self.f.getvalue())
+        self.f.close()
 
 
 class _AtomicLocalFile:
