@@ -76,7 +76,12 @@ class Settings(BaseSettings):
     artifacts_url: str | None = None
     """Where run series go as Parquet: a directory or any fsspec URL (``s3://bucket/lab``,
     ``file:///srv/lab/series``). Default: ``<name>.series/`` beside the SQLite database
-    file, or ``./data/series`` for other databases."""
+    file, or ``./data/series`` for other databases. ``s3://`` needs ``pip install
+    'vsl-lab[s3]'`` (s3fs) and takes its endpoint and credentials where botocore looks:
+    ``AWS_ENDPOINT_URL_S3`` (MinIO, Ceph and other S3-compatible servers),
+    ``AWS_ACCESS_KEY_ID``/``AWS_SECRET_ACCESS_KEY``/``AWS_DEFAULT_REGION`` or a profile; or
+    fsspec's ``FSSPEC_S3='{"endpoint_url": "…"}'``. Every process that records or reads
+    series (API, workers, Dask workers) needs the same."""
     compute: str | None = None
     """Where simulated items of a batch run: unset for the worker itself, one at a time;
     ``dask://host:port`` for a Dask scheduler; ``local-dask`` for a local Dask cluster that
