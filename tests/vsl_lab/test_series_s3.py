@@ -186,6 +186,36 @@ def test_an_api_process_reads_the_run_a_worker_process_records_and_seals(
         f"kind=motion/run_id={state['run_id']}/run.parquet"]
 
 
+def test_a_hard_kill_mid_run_keeps_the_chunks_already_in_the_bucket(
+        s3: S3, tmp_path: Path) -> None:
+    bucket = s3.bucket()
+    srv = _server(s3, tmp_path, f"s3://{bucket}/lab")
+    srv.start()
+    try:
+        with srv.client() as c:
+            item = c.post(f"{API}/queue/items",
+                          json={"kind": "motion", "seed": 5, "realtime": True}).json()
+            wait_item(c, item["id"], states=("running",))
+            time.sleep(2.0)
+        srv.kill()  # SIGKILL: no seal, no shutdown code
+        srv.start()
+        with srv.client() as c:
+            done = c.get(f"{API}/queue/items/{item['id']}").json()
+            assert done["state"] == "interrupted", done
+            run = c.get(f"{API}/runs/{done['run_id']}").json()
+            got = _npz(c, run["id"])
+    finally:
+        srv.stop()
+    ref = simulate_motion(MotionExperiment(seed=5)).data.astype(np.float32)
+    n = run["n_samples"]
+    assert 0 < n < ref.shape[0]
+    assert got["q1_rad"].shape == (n,)
+    for k, name in enumerate(CHANNELS):
+        _same(got[name], ref[:n, k])
+    keys = list(_objects(s3, f"{bucket}/lab"))
+    assert keys and all(k.startswith(f"kind=motion/run_id={run['id']}/") for k in keys)
+
+
 def _cli(s3: S3, tmp_path: Path, url: str, *args: str) -> str:
     env = {**os.environ, **s3.env, "VSL_LAB_ARTIFACTS_URL": url,
            "VSL_LAB_DATABASE_URL": f"sqlite:///{tmp_path / 'lab.sqlite3'}"}
