@@ -44,7 +44,7 @@ def test_estop_while_a_worker_is_hung_within_its_lease_is_not_confirmed(
         database_url: str, tmp_path: Path) -> None:
     with fleet(database_url, tmp_path, env={"VSL_LAB_WORKER_LEASE_S": "30"}) as f, \
             f.apis[0].client() as c:
-        one, two, hung, live = _two_running(f, c)
+        one, two, hung, _live = _two_running(f, c)
         os.kill(hung.pid, signal.SIGSTOP)
         r = c.post(f"{API}/rig/estop")
         assert r.status_code == 503, r.text
@@ -72,7 +72,7 @@ def _estop_answer(f, worker_id: str) -> bool | None:  # type: ignore[no-untyped-
 def test_estop_after_a_hung_workers_lease_expired_is_not_confirmed(
         database_url: str, tmp_path: Path) -> None:
     with fleet(database_url, tmp_path, env=LEASE) as f, f.apis[0].client() as c:
-        one, two, hung, live = _two_running(f, c)
+        one, two, hung, _live = _two_running(f, c)
         os.kill(hung.pid, signal.SIGSTOP)
         try:
             until(lambda: c.get(f"{API}/queue/items/{one['id']}").json()["state"]

@@ -29,11 +29,16 @@ def _who(w: WorkerLease) -> str:
 
 def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
                   exclude: str | None = None) -> list[tuple[str, EstopResult]]:
-    """E-stop every live worker's rig (but ``exclude``'s); each answer says whether that rig
-    confirmed within ``timeout_s`` — no answer within ``timeout_s + ROUND_TRIP_S`` is
-    unconfirmed."""
+    """E-stop every live worker's rig (but ``exclude``'s), and that of every worker that may
+    be hung (``leases.silent_workers``: its lease expired, but it never retired and its
+    process is not known to be gone, so it still holds its rig and obeys the e-stop first
+    when it wakes); each answer says whether that rig confirmed within ``timeout_s`` — no
+    answer within ``timeout_s + ROUND_TRIP_S`` is unconfirmed."""
     with factory() as session:
         workers = leases.live_workers(session, exclude=exclude)
+        hung = leases.silent_workers(session, exclude=exclude)
+    silent = {w.id for w in hung}
+    workers += hung
     if not workers:
         return []
     ids = leases.send(factory, "estop", [w.id for w in workers], actor)
@@ -42,7 +47,10 @@ def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
     for w, cid in zip(workers, ids, strict=True):
         a = answers[cid]
         if a is None:
-            out.append((_who(w), EstopResult(False, f"{_who(w)} did not answer within "
+            why = (f"{_who(w)} has not renewed its lease since {w.heartbeat_at:%H:%M:%S} UTC "
+                   "(hung, or gone from another host) and " if w.id in silent else
+                   f"{_who(w)} ")
+            out.append((_who(w), EstopResult(False, f"{why}did not answer within "
                                                     f"{timeout_s + ROUND_TRIP_S:g} s")))
         else:
             out.append((_who(w), EstopResult(bool(a.get("confirmed")),

@@ -95,16 +95,22 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def is_dead(worker: WorkerLease, now: datetime | None = None) -> bool:
-    """Stopped, lease expired, or its process gone from this host."""
-    now = now or utcnow()
-    if worker.stopped_at is not None or worker.lease_expires_at <= now:
-        return True
+def is_gone(worker: WorkerLease) -> bool:
+    """Its process is known to be gone: it runs on this host (same boot and PID namespace)
+    and its PID no longer exists."""
     ident = (worker.status or {}).get("identity") or {}
     if (ident.get("host") == HERE.host and ident.get("boot_id") == HERE.boot_id
             and ident.get("pid_namespace") == HERE.pid_namespace and HERE.boot_id):
         return not pid_alive(worker.pid)
     return False
+
+
+def is_dead(worker: WorkerLease, now: datetime | None = None) -> bool:
+    """Stopped, lease expired, or its process gone from this host."""
+    now = now or utcnow()
+    if worker.stopped_at is not None or worker.lease_expires_at <= now:
+        return True
+    return is_gone(worker)
 
 
 def register(factory: sessionmaker[Session], rig: str, rig_mode: str, lease_s: float) -> str:
@@ -148,6 +154,26 @@ def live_workers(session: Session, exclude: str | None = None) -> list[WorkerLea
                                                      WorkerLease.lease_expires_at > now)
                            .order_by(WorkerLease.started_at))
     return [w for w in rows if w.id != exclude and not is_dead(w, now)]
+
+
+SILENT_FOR = timedelta(seconds=60)
+"""A worker whose lease expired less than this long ago, which never retired and whose
+process is not known to be gone, may be hung (SIGSTOP, swapping, a frozen VM): it still holds
+its rig and goes on when it wakes, so an e-stop is sent to it too and is not confirmed
+without its answer. After this long it counts as gone, unless it still holds a bridged rig's
+lease (a physical rig without a live worker cannot be stopped from here either)."""
+
+
+def silent_workers(session: Session, exclude: str | None = None) -> list[WorkerLease]:
+    """Workers that may be hung: lease expired, never retired, process not known to be gone,
+    and expired for less than ``SILENT_FOR`` or still the holder of a rig's lease."""
+    now = utcnow()
+    holders = set(session.scalars(select(RigLease.worker_id)))
+    rows = session.scalars(select(WorkerLease).where(WorkerLease.stopped_at.is_(None),
+                                                     WorkerLease.lease_expires_at <= now)
+                           .order_by(WorkerLease.started_at))
+    return [w for w in rows if w.id != exclude and not is_gone(w)
+            and (w.lease_expires_at > now - SILENT_FOR or w.id in holders)]
 
 
 def dead_worker_ids(session: Session, ids: set[str]) -> set[str]:
