@@ -15,18 +15,22 @@ Parquet (predictors on the order-preserving integers, pcodec, fpzip), with and w
 strain-gauge noise, and the channels that are (nearly) functions of others — with the share
 of samples that recomputing them gives bit for bit, which dropping them would need at 100 %.
 
-Run:  python benchmarks/bench_store.py [--runs N] [--repeats N] [--explore]
+``--s3`` adds the same reads from a store on moto's S3 server (HTTP on 127.0.0.1; an
+emulation of S3, so the figures show the store's requests, not AWS's latency).
+
+Run:  python benchmarks/bench_store.py [--runs N] [--repeats N] [--explore] [--s3]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -187,15 +191,45 @@ def explore(runs: list[np.ndarray]) -> None:
               f"(zstd 19: {sizes[1] / 1e6:.3f} MB; not done: the store keeps every channel)")
 
 
+@contextlib.contextmanager
+def _s3_store(wanted: bool) -> Iterator[SeriesStore | None]:
+    """A store on moto's S3 server (an emulation of S3 over HTTP on 127.0.0.1, not AWS)."""
+    if not wanted:
+        yield None
+        return
+    import logging
+    import socket
+
+    from moto.server import ThreadedMotoServer
+
+    logging.getLogger("werkzeug").setLevel(logging.WARNING)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    os.environ.update(AWS_ENDPOINT_URL_S3=f"http://127.0.0.1:{port}",
+                      AWS_ACCESS_KEY_ID="bench", AWS_SECRET_ACCESS_KEY="bench",
+                      AWS_DEFAULT_REGION="us-east-1")
+    try:
+        store = SeriesStore("s3://bench/lab")
+        store.fs.mkdir("bench")
+        yield store
+    finally:
+        server.stop()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20, help="runs of each kind")
     ap.add_argument("--repeats", type=int, default=50)
     ap.add_argument("--explore", action="store_true",
                     help="also what other encodings would give a motion run")
+    ap.add_argument("--s3", action="store_true",
+                    help="also the reads from an S3 store (moto's S3 server on 127.0.0.1)")
     args = ap.parse_args()
     runs = _runs(args.runs)
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, _s3_store(args.s3) as s3:
         tmp = Path(d)
         store = SeriesStore(str(tmp / "lab.series"))
         print(f"{'bytes on disk per run':36s} {'SQLite blobs':>14s} {'Parquet':>14s} "
@@ -213,10 +247,13 @@ def main() -> None:
                   f"{raw / 1e6:.2f} MB raw) {old_bytes / 1e6:9.3f} MB {new_bytes / 1e6:10.3f} MB "
                   f"{old_bytes / new_bytes:6.2f}×   (allocated blocks: "
                   f"{blocks / len(data) / 1e6:.3f} MB)")
-        print(f"\n{'series read (median)':36s} {'SQLite blobs':>14s} {'Parquet':>14s}")
+        print(f"\n{'series read (median)':36s} {'SQLite blobs':>14s} {'Parquet':>14s}"
+              + (f" {'Parquet on S3':>14s}" if s3 else ""))
         for kind, data in runs.items():
             names = KINDS[kind][0]
             n = data[0].shape[0]
+            if s3 is not None:
+                s3.write_run(kind, 1, names, data[0])
             cases = {"every channel, whole run": (0, n, 1, list(range(len(names)))),
                      "one channel, whole run": (0, n, 1, [0]),
                      "one channel, 10 % range": (n // 2, n // 2 + n // 10, 1, [0]),
@@ -230,7 +267,13 @@ def main() -> None:
                 new_args = (kind, 1, n, i0, i1, dec, chosen)
                 t_old = _median_ms(lambda a=old_args: old_read(*a), args.repeats)
                 t_new = _median_ms(lambda a=new_args: store.read(*a), args.repeats)
-                print(f"  {kind:7s} {label:28s} {t_old:10.2f} ms {t_new:11.2f} ms")
+                line = f"  {kind:7s} {label:28s} {t_old:10.2f} ms {t_new:11.2f} ms"
+                if s3 is not None:
+                    np.testing.assert_array_equal(s3.read(*new_args).view(np.uint32),
+                                                  want.view(np.uint32))
+                    t_s3 = _median_ms(lambda a=new_args: s3.read(*a), args.repeats)
+                    line += f" {t_s3:11.2f} ms"
+                print(line)
         for e in engines.values():
             e.dispose()
     if args.explore:

@@ -195,8 +195,12 @@ def test_a_hard_kill_mid_run_keeps_the_chunks_already_in_the_bucket(
         with srv.client() as c:
             item = c.post(f"{API}/queue/items",
                           json={"kind": "motion", "seed": 5, "realtime": True}).json()
-            wait_item(c, item["id"], states=("running",))
-            time.sleep(2.0)
+            running = wait_item(c, item["id"], states=("running",))
+            deadline = time.monotonic() + 60
+            while (c.get(f"{API}/runs/{running['run_id']}").json()["n_samples"] == 0
+                   and time.monotonic() < deadline):  # until some chunks are stored
+                time.sleep(0.1)
+            time.sleep(0.5)
         srv.kill()  # SIGKILL: no seal, no shutdown code
         srv.start()
         with srv.client() as c:

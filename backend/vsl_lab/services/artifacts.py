@@ -28,7 +28,7 @@ import os
 import re
 import uuid
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,9 @@ ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 6
 makes a motion run 1.5 % smaller, 19 3.4 %, at 2–15× the write time; no lossless Parquet
 lever reaches 0.2 MB: ``benchmarks/bench_store.py --explore``)."""
 INFO_KEY = "vsl_lab.series_store"
+WHOLE_GET_BYTES = 8 << 20
+"""On an object store, files up to this size are read in one request [bytes] (a sealed
+motion run is ≈ 0.3 MB; a chunk a few kB)."""
 READ_ATTEMPTS = 3
 """Listings a read tries (a seal removing the chunks just listed makes it list again)."""
 
@@ -74,6 +77,8 @@ class RunFiles:
 
     sealed: str | None
     parts: list[tuple[int, str]]
+    sizes: dict[str, int] = field(default_factory=dict, compare=False)
+    """Bytes of each file, where the listing told them (object stores)."""
 
 
 class SeriesStore:
@@ -112,13 +117,17 @@ class SeriesStore:
     def files(self, kind: str, run_id: int) -> RunFiles:
         directory = self.run_dir(kind, run_id)
         try:
-            names = [str(p).rstrip("/").rsplit("/", 1)[-1] for p in self.listing(directory)]
+            listed = self.listing(directory, detail=not self.local)
         except FileNotFoundError:
             return RunFiles(None, [])
+        sizes = {} if self.local else {str(f["name"]).rstrip("/").rsplit("/", 1)[-1]:
+                                       int(f.get("size") or 0) for f in listed}
+        names = list(sizes) if sizes else [str(p).rstrip("/").rsplit("/", 1)[-1]
+                                           for p in listed]
         sealed = f"{directory}/{SEALED}" if SEALED in names else None
         parts = sorted((int(m.group(1)), f"{directory}/{name}") for name in names
                        if (m := PART_RE.match(name)))
-        return RunFiles(sealed, parts)
+        return RunFiles(sealed, parts, {f"{directory}/{n}": b for n, b in sizes.items()})
 
     def runs(self) -> Iterator[tuple[str, int]]:
         """Every (kind, run id) with a directory in the store."""
@@ -193,7 +202,8 @@ class SeriesStore:
             for start, path in found.parts:
                 if start >= n_samples:
                     break
-                table = self._read_table(path, None).slice(0, n_samples - start)
+                table = self._read_table(path, None, found.sizes.get(path)).slice(
+                    0, n_samples - start)
                 pending.append(table)
                 rows += table.num_rows
                 while rows >= group:
@@ -251,7 +261,7 @@ class SeriesStore:
         [i0, i1), in order."""
         found = self.files(kind, run_id)
         if found.sealed is not None:
-            pf = self._parquet(found.sealed)
+            pf = self._parquet(found.sealed, found.sizes.get(found.sealed))
             start = 0
             for k in range(pf.metadata.num_row_groups):
                 n = pf.metadata.row_group(k).num_rows
@@ -264,16 +274,22 @@ class SeriesStore:
         for start, path in found.parts[first:]:
             if start >= i1:
                 break
-            pf = self._parquet(path)
+            pf = self._parquet(path, found.sizes.get(path))
             yield start, start + pf.metadata.num_rows, _group_reader(pf, None)
 
-    def _parquet(self, path: str) -> pq.ParquetFile:
+    def _parquet(self, path: str, size: int | None = None) -> pq.ParquetFile:
+        """``path`` opened; on an object store a file known to be at most
+        ``WHOLE_GET_BYTES`` comes in one GET (else footer and column chunks are fetched as
+        ranges, a request each)."""
         if self.local:
             return pq.ParquetFile(path)
+        if size is not None and size <= WHOLE_GET_BYTES:
+            return pq.ParquetFile(pa.BufferReader(self.fs.cat_file(path)))
         return pq.ParquetFile(self.fs.open(path, "rb"))
 
-    def _read_table(self, path: str, columns: list[str] | None) -> pa.Table:
-        return self._parquet(path).read(columns=columns)
+    def _read_table(self, path: str, columns: list[str] | None,
+                    size: int | None = None) -> pa.Table:
+        return self._parquet(path, size).read(columns=columns)
 
     def _create(self, path: str) -> Any:
         """A file that appears at ``path`` only once written and closed."""
