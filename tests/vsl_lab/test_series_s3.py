@@ -318,3 +318,28 @@ def test_a_write_that_fails_half_way_leaves_no_object(s3: S3, in_process: None) 
         store.write_part("motion", 1, 10, names, bad)
     assert list(_objects(s3, f"{bucket}/lab")) == ["kind=motion/run_id=1/part-000000000000.parquet"]
     _same(store.read("motion", 1, 10, 0, 10, 1, names), good)
+
+
+def test_migration_0003_moves_old_blobs_into_the_bucket_and_back(
+        s3: S3, tmp_path: Path, in_process: None) -> None:
+    from alembic import command
+
+    from tests.vsl_lab.test_migration_series import OLD, _old_database
+    from vsl.impact import IMPACT_CHANNELS
+    from vsl_lab.db.migrate import alembic_config
+
+    bucket = s3.bucket()
+    url, db = f"s3://{bucket}/lab", f"sqlite:///{tmp_path / 'old.sqlite3'}"
+    want = _old_database(db)
+    cfg = alembic_config(db, url)
+    command.upgrade(cfg, "0003_series_to_parquet")
+    assert sorted(_objects(s3, f"{bucket}/lab")) == [
+        "kind=impact/run_id=2/run.parquet", "kind=motion/run_id=1/run.parquet",
+        "kind=motion/run_id=3/run.parquet"]
+    store = SeriesStore(url)
+    for run_id, kind, names in ((1, "motion", CHANNELS), (2, "impact", IMPACT_CHANNELS),
+                                (3, "motion", CHANNELS)):
+        n = want[run_id].shape[0]
+        _same(store.read_all(kind, run_id, n, list(names)), want[run_id])
+    command.downgrade(cfg, OLD)
+    assert _objects(s3, f"{bucket}/lab") == {}
