@@ -5,9 +5,10 @@ from __future__ import annotations
 from datetime import datetime
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from pydantic import BaseModel, ConfigDict, Field, Json, TypeAdapter, create_model, field_validator
 
 from vsl_lab import registry
+from vsl_lab.db.models import RUN_JSON_COLUMNS
 
 
 class _Public(BaseModel):
@@ -93,6 +94,32 @@ class RunList(BaseModel):
     next_cursor: str | None
 
 
+def _wire_model(public: type[BaseModel], json_fields: frozenset[str]) -> type[BaseModel]:
+    """``public`` read from a database row whose ``json_fields`` are still JSON text: each is
+    parsed by pydantic (``Json[...]``, in Rust) and dumped as the value it holds, so that the
+    answer's bytes are those of ``public`` built from the decoded row."""
+    json_of: Any = Json  # Json[annotation] of a runtime annotation
+    fields: dict[str, Any] = {name: (json_of[f.annotation] if name in json_fields
+                                     else f.annotation, f)
+                              for name, f in public.model_fields.items()}
+    return create_model(f"{public.__name__}Wire", __base__=_Public, **fields)
+
+
+_RUN_WIRE: Any = _wire_model(RunPublic, RUN_JSON_COLUMNS)
+_RUN_LIST_WIRE = TypeAdapter(create_model(
+    "RunListWire", items=(list[_RUN_WIRE], ...), count=(int, ...),
+    next_cursor=(str | None, ...)))
+
+
+def run_list_json(rows: list[dict[str, Any]], count: int, next_cursor: str | None) -> bytes:
+    """The JSON of a :class:`RunList` of ``rows`` (a dict of columns per run, the JSON columns
+    as their text: ``services.runs.list_page``), without building RunPublic objects: the
+    bytes FastAPI sends for ``RunList(items=[RunPublic.model_validate(run), ...])``."""
+    page = _RUN_LIST_WIRE.validate_python(
+        {"items": rows, "count": count, "next_cursor": next_cursor})
+    return _RUN_LIST_WIRE.dump_json(page)
+
+
 def _no_nul(value: str | None) -> str | None:
     """Text without NUL, which PostgreSQL's text cannot store."""
     if value is not None and "\x00" in value:
@@ -114,6 +141,19 @@ class SeriesJson(BaseModel):
     decimate: int
     t_s: list[float]
     channels: dict[str, list[float]]
+
+
+_SERIES_JSON = TypeAdapter(SeriesJson)
+
+
+def series_json(run_id: int, sample_rate_hz: float, decimate: int, t_s: list[float],
+                channels: dict[str, list[float]]) -> bytes:
+    """The JSON of a :class:`SeriesJson`, dumped without validating its lists of floats one
+    by one (they are floats: ``ndarray.tolist`` of float64): the bytes FastAPI sends for
+    ``SeriesJson(...)``."""
+    return _SERIES_JSON.dump_json(SeriesJson.model_construct(
+        run_id=int(run_id), sample_rate_hz=float(sample_rate_hz), decimate=int(decimate),
+        t_s=t_s, channels=channels))
 
 
 class RigStatusPublic(BaseModel):

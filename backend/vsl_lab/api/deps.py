@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import AsyncIterator, Callable
 from typing import Annotated
 
 from fastapi import Depends, Header, Path, Request
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from vsl_lab.errors import Unauthorized
 from vsl_lab.lab import Lab
 from vsl_lab.services.auth import Principal, authenticate
 
 
-def get_lab(request: Request) -> Lab:
+async def get_lab(request: Request) -> Lab:
+    """The lab (``async``: no I/O, so FastAPI calls it in the event loop, not in a thread)."""
     lab: Lab = request.app.state.lab
     return lab
 
@@ -21,9 +23,19 @@ def get_lab(request: Request) -> Lab:
 LabDep = Annotated[Lab, Depends(get_lab)]
 
 
-def get_session(lab: LabDep) -> Iterator[Session]:
-    with lab.factory() as session:
+async def get_session(lab: LabDep) -> AsyncIterator[Session]:
+    """A session for the request, opened in the event loop: a session connects only when
+    first used (in the endpoint's thread), so this costs no I/O and saves the two thread hops
+    of a sync dependency. Closing it ends its transaction (a rollback): on SQLite a local call
+    of microseconds, done here; on a server database a round trip, done in a thread."""
+    session = lab.factory()
+    try:
         yield session
+    finally:
+        if session.get_bind().dialect.name == "sqlite":
+            session.close()
+        else:
+            await run_in_threadpool(session.close)
 
 
 SessionDep = Annotated[Session, Depends(get_session)]

@@ -136,6 +136,10 @@ class Run(Base):
                             "tip_deflection_rms_mm"))
 
 
+RUN_JSON_COLUMNS = frozenset(c.name for c in Run.__table__.c if isinstance(c.type, JSON))
+"""The columns of a run stored as JSON (spec, channels, gaps, tags, metrics_extra)."""
+
+
 class ApiToken(Base):
     """A bearer token, stored as its SHA-256 hash."""
 

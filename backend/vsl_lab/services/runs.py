@@ -11,11 +11,11 @@ from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import ColumnElement, and_, func, literal, select, tuple_
+from sqlalchemy import ColumnElement, Select, Text, and_, cast, func, literal, select, tuple_
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab import filters
-from vsl_lab.db.models import QueueItem, Run
+from vsl_lab.db.models import RUN_JSON_COLUMNS, QueueItem, Run
 from vsl_lab.errors import Invalid, NotFound
 from vsl_lab.services import artifacts, audit
 
@@ -94,16 +94,36 @@ def _segments(column: Any, desc: bool, cursor: tuple[Any, int] | None
 def list_runs(session: Session, filter_text: str, sort: str, limit: int,
               cursor: str | None) -> tuple[list[Run], int, str | None]:
     """A page of runs, the total count matching the filter, and the next page's cursor."""
+    return _page(session, select(Run), filter_text, sort, limit, cursor, orm=True)
+
+
+PAGE_COLUMNS = tuple(c.name for c in Run.__table__.c)
+"""The columns :func:`list_page` reads, in the table's order (those of ``RUN_JSON_COLUMNS``
+as their stored JSON text)."""
+_PAGE_SELECT = select(*(cast(Run.__table__.c[n], Text).label(n) if n in RUN_JSON_COLUMNS
+                        else Run.__table__.c[n] for n in PAGE_COLUMNS))
+
+
+def list_page(session: Session, filter_text: str, sort: str, limit: int,
+              cursor: str | None) -> tuple[list[dict[str, Any]], int, str | None]:
+    """:func:`list_runs` as one dict per run (keys :data:`PAGE_COLUMNS`), the JSON columns as
+    their stored text, for an answer serialised without loading ORM objects."""
+    return _page(session, _PAGE_SELECT, filter_text, sort, limit, cursor)
+
+
+def _page(session: Session, source: Select[Any], filter_text: str, sort: str, limit: int,
+          cursor: str | None, orm: bool = False) -> tuple[list[Any], int, str | None]:
+    """The rows of ``source`` (``select(Run)`` with ``orm``, else columns of the runs) on one
+    page, the total count matching the filter, and the next page's cursor."""
     if not 1 <= limit <= 1000:
         raise Invalid(f"limit must be in [1, 1000], got {limit}",
                       [{"path": "limit", "message": "1 to 1000"}])
     cond = filters.parse(filter_text)
     name, desc = filters.sort_key(sort)
     column = filters.FIELDS[name]
-    base = select(Run)
-    if cond is not None:
-        base = base.where(cond)
-    total = session.scalar(select(func.count()).select_from(base.subquery())) or 0
+    base = source if cond is None else source.where(cond)
+    matching = select(Run.id) if cond is None else select(Run.id).where(cond)
+    total = session.scalar(select(func.count()).select_from(matching.subquery())) or 0
     by_id = [Run.id.desc() if desc else Run.id.asc()]
     if name == "id":
         run_id = _decode_cursor(cursor, name)[1] if cursor else None
@@ -112,16 +132,20 @@ def list_runs(session: Session, filter_text: str, sort: str, limit: int,
         parts: list[tuple[ColumnElement[bool], list[Any]]] = [(where, by_id)]
     else:
         parts = _segments(column, desc, _decode_cursor(cursor, name) if cursor else None)
-    rows: list[Run] = []
+    rows: list[Any] = []
     for where, order in parts:
         if len(rows) > limit:
             break
-        rows += session.scalars(base.where(where).order_by(*order).limit(limit + 1 - len(rows)))
+        query = base.where(where).order_by(*order).limit(limit + 1 - len(rows))
+        rows += session.scalars(query) if orm else [  # plain rows: no ORM loading
+            dict(zip(PAGE_COLUMNS, row, strict=True))
+            for row in session.connection().execute(query).all()]
     next_cursor = None
     if len(rows) > limit:
         rows = rows[:limit]
         last = rows[-1]
-        next_cursor = _encode_cursor(getattr(last, name), last.id)
+        next_cursor = (_encode_cursor(getattr(last, name), last.id) if orm
+                       else _encode_cursor(last[name], last["id"]))
     return rows, int(total), next_cursor
 
 

@@ -9,7 +9,14 @@ from sqlalchemy.orm import Session
 
 from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.errors import Invalid
-from vsl_lab.schemas import RunAnnotation, RunList, RunPublic, SeriesJson
+from vsl_lab.schemas import (
+    RunAnnotation,
+    RunList,
+    RunPublic,
+    SeriesJson,
+    run_list_json,
+    series_json,
+)
 from vsl_lab.services import runs
 
 router = APIRouter(prefix="/runs", tags=["runs"])
@@ -21,10 +28,10 @@ def list_runs(session: SessionDep, _: Viewer,
                                   description="e.g. kind = 'impact' and hic15 < 20"),
               sort: str = Query("-id", description="a field, '-' for descending"),
               limit: int = Query(50, ge=1, le=1000),
-              cursor: str | None = Query(None, max_length=500)) -> RunList:
-    rows, count, next_cursor = runs.list_runs(session, filter, sort, limit, cursor)
-    return RunList(items=[RunPublic.model_validate(r) for r in rows], count=count,
-                   next_cursor=next_cursor)
+              cursor: str | None = Query(None, max_length=500)) -> Response:
+    """A page of runs (``RunList``), serialised straight from the rows (no ORM objects)."""
+    rows, count, next_cursor = runs.list_page(session, filter, sort, limit, cursor)
+    return Response(run_list_json(rows, count, next_cursor), media_type="application/json")
 
 
 @router.get("/compare", response_model=list[RunPublic])
@@ -71,7 +78,7 @@ def series(run_id: Id, session: SessionDep, lab: LabDep, _: Viewer,
            format: Literal["json", "csv", "npz"] = "json",
            t_start: float | None = Query(None, allow_inf_nan=False),
            t_end: float | None = Query(None, allow_inf_nan=False),
-           decimate: int = Query(1, ge=1, le=1_000_000)) -> SeriesJson | Response:
+           decimate: int = Query(1, ge=1, le=1_000_000)) -> Response:
     chosen = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
     bound = (lab.settings.series_max_values_json if format == "json"
              else lab.settings.series_max_values_binary)
@@ -83,6 +90,6 @@ def series(run_id: Id, session: SessionDep, lab: LabDep, _: Viewer,
         return Response(runs.series_npz(t, data), media_type="application/octet-stream",
                         headers={"Content-Disposition": f'attachment; filename="run-{run_id}.npz"'})
     run = runs.get_run(session, run_id)
-    return SeriesJson(run_id=run_id, sample_rate_hz=run.sample_rate_hz, decimate=decimate,
-                      t_s=t.tolist(), channels={k: v.astype(float).tolist()
-                                                for k, v in data.items()})
+    return Response(series_json(run_id, run.sample_rate_hz, decimate, t.tolist(),
+                                {k: v.astype(float).tolist() for k, v in data.items()}),
+                    media_type="application/json")
