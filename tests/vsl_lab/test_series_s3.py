@@ -5,9 +5,11 @@ processes with ``VSL_LAB_ARTIFACTS_URL=s3://bucket/prefix`` and the endpoint in 
 
 A motion run's samples go to one sealed object in the bucket and read back over the API bit
 for bit against the core (ranges, decimation, a run read while it is recorded by another
-process); pandas opens the object directly; ``vsl-lab db backup`` copies the objects beside
-the database copy and ``db restore`` puts them back; the orphan sweep removes what it promises
-(by the objects' LastModified) and nothing else.
+process, a run cut short by SIGKILL); pandas opens the objects directly; a local Dask
+cluster's workers put their runs' objects themselves; a write that fails leaves no object;
+``vsl-lab db backup`` copies the objects beside the database copy and ``db restore`` puts them
+back; the orphan sweep removes what it promises (by the objects' LastModified) and nothing
+else; migration 0003 moves old blobs into the bucket and back.
 """
 
 from __future__ import annotations
@@ -145,6 +147,44 @@ def test_a_run_on_serve_is_one_object_in_the_bucket_and_reads_back_over_the_api(
     assert set(frame["run_id"].astype(int)) == {run["id"]}
     np.testing.assert_array_equal(frame["sample_index"], np.arange(ref.shape[0]))
     _same(frame[list(CHANNELS)].to_numpy(), ref)
+
+
+def test_a_batch_on_a_local_dask_cluster_writes_its_runs_into_the_bucket(
+        s3: S3, tmp_path: Path) -> None:
+    """The cluster's worker processes (started by the server, with its environment) put the
+    objects themselves; the server only records the runs."""
+    from vsl import simulate_impact
+    from vsl.impact import IMPACT_CHANNELS, ImpactExperiment
+
+    bucket = s3.bucket()
+    srv = _server(s3, tmp_path, f"s3://{bucket}/lab")
+    srv.env.update(VSL_LAB_COMPUTE="local-dask", VSL_LAB_COMPUTE_WORKERS="2")
+    specs = [{"kind": "impact", "seed": s, "impact_speed_m_s": 0.2 + 0.05 * s}
+             for s in range(3)] + [{"kind": "motion", "seed": 2}]
+    srv.start(timeout_s=120)
+    try:
+        with srv.client() as c:
+            r = c.post(f"{API}/queue/batch", json={"items": specs})
+            assert r.status_code == 201, r.text
+            items = [wait_item(c, it["id"], timeout_s=180) for it in r.json()["items"]]
+            got = {}
+            for item in items:
+                assert item["state"] == "completed", item
+                run = c.get(f"{API}/runs/{item['run_id']}").json()
+                got[run["id"]] = (run["kind"], _npz(c, run["id"]))
+    finally:
+        srv.stop()
+    assert sorted(_objects(s3, f"{bucket}/lab")) == sorted(
+        f"kind={kind}/run_id={run_id}/run.parquet" for run_id, (kind, _) in got.items())
+    for spec, (kind, series) in zip(specs, got.values(), strict=True):
+        if kind == "impact":
+            ref = simulate_impact(ImpactExperiment(
+                seed=spec["seed"], impact_speed_m_s=spec["impact_speed_m_s"])).data
+            names = IMPACT_CHANNELS
+        else:
+            ref, names = simulate_motion(MotionExperiment(seed=spec["seed"])).data, CHANNELS
+        for k, name in enumerate(names):
+            _same(series[name], ref[:, k])
 
 
 def test_an_api_process_reads_the_run_a_worker_process_records_and_seals(
