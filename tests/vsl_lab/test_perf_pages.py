@@ -26,8 +26,9 @@ def _awkward_runs(n: int, sqlite: bool) -> list[Run]:
     t0 = datetime(2026, 12, 1, 12, 0, 0, 123456, tzinfo=UTC)
     rows = []
     for i in range(n):
-        extra = {"phases_s": [[0.0, 1e-5 * i]], "torque_cut_s": None, "nested": {"a": [1, {"b": "é\u2028\"\\"}]},
-                 "big": 2**53 + i, "tiny": 5e-324, "huge": 1.7976931348623157e308, "neg0": -0.0}
+        extra = {"phases_s": [[0.0, 1e-5 * i]], "torque_cut_s": None,
+                 "nested": {"a": [1, {"b": "é\u2028\"\\"}]}, "big": 2**53 + i,
+                 "tiny": 5e-324, "huge": 1.7976931348623157e308, "neg0": -0.0}
         if sqlite and i % 3 == 0:
             extra["nan"] = math.nan  # json.dumps writes NaN; PostgreSQL's json refuses it
         rows.append(Run(
