@@ -37,16 +37,25 @@ def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
     with factory() as session:
         workers = leases.live_workers(session, exclude=exclude)
         hung = leases.silent_workers(session, exclude=exclude)
+        rigs = leases.rig_holders(session)
     silent = {w.id for w in hung}
     workers += hung
     if not workers:
         return []
     ids = leases.send(factory, "estop", [w.id for w in workers], actor)
-    answers = leases.wait(factory, ids, timeout_s + ROUND_TRIP_S)
+    # a worker whose bridged rig another worker took over drives nothing: it gets the e-stop
+    # too, but the rig's confirmation is its holder's
+    former = {w.id: rigs[w.rig] for w in workers if rigs.get(w.rig, w.id) != w.id}
+    answers = leases.wait(factory, [c for w, c in zip(workers, ids, strict=True)
+                                    if w.id not in former], timeout_s + ROUND_TRIP_S)
     out = []
     for w, cid in zip(workers, ids, strict=True):
-        a = answers[cid]
-        if a is None:
+        a = answers.get(cid)
+        if w.id in former:
+            out.append((_who(w), EstopResult(True, f"{_who(w)} no longer drives {w.rig} "
+                                                   f"(worker {former[w.id][:8]} took it over); "
+                                                   "sent the e-stop anyway")))
+        elif a is None:
             why = (f"{_who(w)} has not renewed its lease since {w.heartbeat_at:%H:%M:%S} UTC "
                    "(hung, or gone from another host) and " if w.id in silent else
                    f"{_who(w)} ")

@@ -229,6 +229,11 @@ def renew_rig(factory: sessionmaker[Session], rig: str, worker_id: str, lease_s:
         return int(getattr(result, "rowcount", 0) or 0) == 1
 
 
+def rig_holders(session: Session) -> dict[str, str]:
+    """Each bridged rig's lease holder (worker id), by rig."""
+    return {r.rig: r.worker_id for r in session.scalars(select(RigLease))}
+
+
 def holds_rig(session: Session, rig: str, worker_id: str) -> bool:
     row = session.get(RigLease, rig)
     return row is not None and row.worker_id == worker_id and row.expires_at > utcnow()
