@@ -383,3 +383,21 @@ def test_migration_0003_moves_old_blobs_into_the_bucket_and_back(
         _same(store.read_all(kind, run_id, n, list(names)), want[run_id])
     command.downgrade(cfg, OLD)
     assert _objects(s3, f"{bucket}/lab") == {}
+
+
+def test_a_missing_bucket_fails_the_run_with_its_name_and_is_never_created(
+        s3: S3, tmp_path: Path) -> None:
+    missing = f"lab-missing-{uuid.uuid4().hex[:8]}"
+    srv = _server(s3, tmp_path, f"s3://{missing}/lab")
+    srv.start()
+    try:
+        with srv.client() as c:
+            item = c.post(f"{API}/queue/items", json={"kind": "impact", "seed": 1}).json()
+            done = wait_item(c, item["id"], timeout_s=120)
+            assert done["state"] == "failed", done
+            run = c.get(f"{API}/runs/{done['run_id']}").json()
+            assert "bucket" in (run.get("error") or done.get("error") or "").lower(), (run, done)
+            assert c.get(f"{API}/health").status_code == 200  # the server goes on
+    finally:
+        srv.stop()
+    assert not s3.fs().exists(missing)  # a typo in the URL makes no new bucket

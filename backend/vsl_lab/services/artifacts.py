@@ -53,6 +53,8 @@ ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 6
 makes a motion run 1.5 % smaller, 19 3.4 %, at 2–15× the write time; no lossless Parquet
 lever reaches 0.2 MB: ``benchmarks/bench_store.py --explore``)."""
 INFO_KEY = "vsl_lab.series_store"
+OBJECT_STORES = {"s3", "s3a", "gs", "gcs", "abfs", "abfss", "az", "adl"}
+"""fsspec protocols of object stores (flat keys, no directories to make)."""
 WHOLE_GET_BYTES = 8 << 20
 """On an object store, files up to this size are read in one request [bytes] (a sealed
 motion run is ≈ 0.3 MB; a chunk a few kB)."""
@@ -92,6 +94,10 @@ class SeriesStore:
         self.fs: AbstractFileSystem = fs
         self.root = str(root).rstrip("/")
         self.local = isinstance(fs, LocalFileSystem)
+        protocols = {fs.protocol} if isinstance(fs.protocol, str) else set(fs.protocol)
+        self.object_store = bool(protocols & OBJECT_STORES)
+        """No directories: a write is a PUT, never a "makedirs" (on s3fs that costs a
+        request per file, and creates a missing bucket: a typo in the URL would make one)."""
 
     def __repr__(self) -> str:
         return f"SeriesStore({self.url!r})"
@@ -293,10 +299,11 @@ class SeriesStore:
 
     def _create(self, path: str) -> Any:
         """A file that appears at ``path`` only once written and closed."""
-        directory = path.rsplit("/", 1)[0]
-        self.fs.makedirs(directory, exist_ok=True)
         if self.local:
+            self.fs.makedirs(path.rsplit("/", 1)[0], exist_ok=True)
             return _AtomicLocalFile(path)
+        if not self.object_store:  # one with directories (memory://, sftp://, …)
+            self.fs.makedirs(path.rsplit("/", 1)[0], exist_ok=True)
         return _AtomicObject(self.fs, path)
 
 
