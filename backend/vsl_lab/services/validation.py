@@ -19,7 +19,7 @@ from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 
 from vsl import InvalidParameter
-from vsl.control import ControllerGains
+from vsl.control import ControllerGains, ControllerKind
 from vsl.excitation import excitation_duration_s
 from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.params import RigParams
@@ -330,13 +330,22 @@ def _unstable(exp: MotionExperiment) -> str | None:
                         for f in fields(ControllerGains)
                         if getattr(exp.gains, f.name) != getattr(default, f.name))
     for k in ks:
-        rho = closed_loop_spectral_radius(exp.controller, k, exp.control_rate_hz, exp.gains)
+        rho = _spectral_radius(exp.controller, float(k), exp.control_rate_hz, exp.gains)
         if not rho < 1.0:
             return (f"the sampled closed loop of {exp.controller} is unstable at K_L = {k:g} N/m "
                     f"(spectral radius {rho:.4f} ≥ 1) with {changed or 'these gains'}; the "
                     "paper's gains (kp = 25, kd = 10, eso_gains = [3000, 3e6, 2e9], "
                     "alpha1 = 0.5, alpha2 = 8, slow_manifold = 'with_disturbance') are stable")
     return None
+
+
+@lru_cache(maxsize=4096)
+def _spectral_radius(controller: ControllerKind, k_n_per_m: float, rate_hz: float,
+                     gains: ControllerGains) -> float:
+    """``closed_loop_spectral_radius`` on the nominal rig, remembered: a pure function of its
+    arguments (the sampled loop's Jacobian, no seed, no plant imperfections), and the same few
+    controllers, stiffnesses and gains come back with every submission."""
+    return closed_loop_spectral_radius(controller, k_n_per_m, rate_hz, gains)
 
 
 def _slower(exp: MotionExperiment, limit_rad_s: float, peak_rad_s: float,
