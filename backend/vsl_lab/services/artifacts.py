@@ -142,6 +142,21 @@ class SeriesStore:
             kind_part, run_part = str(path).rstrip("/").rsplit("/", 2)[-2:]
             yield kind_part.split("=", 1)[1], int(run_part.split("=", 1)[1])
 
+    def tree(self) -> dict[tuple[str, int], list[dict[str, Any]]]:
+        """Every stored file's listing details, by (kind, run id), from one recursive
+        listing: on an object store a request per 1 000 keys, not one per run."""
+        self._fresh()
+        out: dict[tuple[str, int], list[dict[str, Any]]] = {}
+        for path, info in self.fs.find(self.root, detail=True).items():
+            rel = str(path)[len(self.root) + 1:].split("/")
+            if len(rel) != 3:
+                continue
+            kind, run = re.fullmatch(r"kind=([a-z]{1,16})", rel[0]), \
+                re.fullmatch(r"run_id=(\d+)", rel[1])
+            if kind and run:
+                out.setdefault((kind.group(1), int(run.group(1))), []).append(info)
+        return out
+
     def nbytes(self, kind: str, run_id: int) -> int:
         """Bytes stored for one run."""
         f = self.files(kind, run_id)

@@ -76,8 +76,11 @@ def sweep(store: SeriesStore, factory: sessionmaker[Session],
     """Remove the orphaned series files of ``store`` (see the module's docstring)."""
     now = time.time() if now is None else now
     report = SweepReport()
+    # an object store is listed once, whole (a LIST per run would be 10⁵ requests a sweep);
+    # a directory tree run by run, each listed after the database was read
+    tree = store.tree() if store.object_store else None
     dirs: dict[int, list[str]] = {}
-    for kind, run_id in store.runs():
+    for kind, run_id in (tree if tree is not None else store.runs()):
         dirs.setdefault(run_id, []).append(kind)
     for ids in _chunks(sorted(dirs), BATCH):
         with factory() as session:
@@ -89,19 +92,22 @@ def sweep(store: SeriesStore, factory: sessionmaker[Session],
                 if row is not None and row[0] == kind and row[1] == "running":
                     continue  # its writer may be at work (and recovery ends a dead one's)
                 whole = row is None or row[0] != kind or row[2] == 0
-                _remove(store, kind, run_id, now, min_age_s, report, whole=whole)
+                _remove(store, kind, run_id, now, min_age_s, report, whole=whole,
+                        listing=None if tree is None else tree[kind, run_id])
     if report.files:
         log.warning("series sweep: %s", report)
     return report
 
 
 def _remove(store: SeriesStore, kind: str, run_id: int, now: float, min_age_s: float,
-            report: SweepReport, whole: bool = False) -> None:
+            report: SweepReport, whole: bool = False,
+            listing: list[dict[str, Any]] | None = None) -> None:
     directory = store.run_dir(kind, run_id)
-    try:
-        listing = store.listing(directory, detail=True)
-    except FileNotFoundError:
-        return
+    if listing is None:
+        try:
+            listing = store.listing(directory, detail=True)
+        except FileNotFoundError:
+            return
     names = {str(f["name"]).rstrip("/").rsplit("/", 1)[-1]: f for f in listing
              if f.get("type") == "file"}
     sealed = SEALED in names
