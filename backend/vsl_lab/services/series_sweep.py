@@ -16,7 +16,9 @@ than ``min_age_s`` is: a writer that reuses a run id (SQLite reuses the highest 
 delete), a cluster task still writing for a run the database already ended, or a run created
 just after the database was read only make files newer than that. Files are removed one by
 one from a listing (never a directory tree), so a file created during the sweep is never among
-them; what another process removed first is skipped.
+them; what another process removed first is skipped. An object store (``s3://``) is listed
+once, whole, before the database is read (a directory tree run by run, after it): the age
+guard is what makes either order safe, since only listed files older than ``min_age_s`` go.
 """
 
 from __future__ import annotations
