@@ -78,6 +78,13 @@ def cmd_worker(args: argparse.Namespace) -> int:
         overrides["rig"] = args.rig
     settings = Settings(**overrides)
     _logging(settings)
+    if args.nice:
+        if settings.rig != "sim":
+            print(f"vsl-lab worker: --nice is for a simulated rig only (--rig sim), not for "
+                  f"{settings.rig}: a bridged rig's worker runs the rig's control link, which "
+                  "must never wait behind other work for the CPU", file=sys.stderr)
+            return 2
+        os.nice(args.nice)  # batch work: the API's requests get the CPU first
     lab = Lab(settings, role="worker")
     try:
         lab.start()
@@ -87,7 +94,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
         return 3
     assert lab.worker is not None
     print(f"VSL Lab worker {lab.worker.worker_id} on rig {settings.rig} "
-          f"(lease {settings.worker_lease_s:g} s)", flush=True)
+          f"(lease {settings.worker_lease_s:g} s, nice {os.nice(0)})", flush=True)
     done = threading.Event()
 
     def on_signal(signum: int, _frame: Any) -> None:
@@ -207,6 +214,16 @@ def cmd_token_create(args: argparse.Namespace) -> int:
     return 0
 
 
+def _niceness(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 19:
+        raise argparse.ArgumentTypeError(f"must be an integer from 0 to 19, got {text!r}")
+    return value
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vsl-lab", description="VSL Lab: server, queue and runs.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -220,6 +237,9 @@ def parser() -> argparse.ArgumentParser:
     wk = sub.add_parser("worker", help="claim and run queued items on a rig (several with "
                         "--rig sim; exactly one per bridged rig)")
     wk.add_argument("--rig", help="sim or bridge://host:port (default: $VSL_LAB_RIG)")
+    wk.add_argument("--nice", type=_niceness, default=0, metavar="N",
+                    help="simulated rig only: lower this worker's CPU priority by N (1-19, "
+                         "os.nice) so that API processes on the same cores answer first")
     wk.set_defaults(func=cmd_worker)
     sub.add_parser("rig-emulator", add_help=False,
                    help="the device side of the bridge: vsl-lab rig-emulator --help")
