@@ -5,12 +5,19 @@ database of 20 000 runs (a real server per configuration, on 127.0.0.1).
 Each client loops without pause over the mix of ``load_test.py``: filtered run pages (50 %),
 series downloads (25 %), a 1 s events stream (10 %) and short impact submissions (15 %) that
 the worker runs meanwhile. Prints, per configuration, requests/s, errors and the median and
-p99 latency per endpoint; with ``--repeats`` > 1, the medians over the repeats.
+p99 latency per endpoint; with ``--repeats`` > 1, the medians over the repeats. Each
+configuration first runs the same mix for ``--warmup`` seconds, not counted: a process's first
+interlock check loads the compiled simulator (about a second), which is not steady state.
 
 Targets (issue 12): 0 errors; p99 of a filtered page ≤ 200 ms and ≥ 2× the one process's
 throughput. Note: the clients run in this process on the same cores as the servers.
 
+With ``--worker-nice N`` a third configuration runs the worker as ``vsl-lab worker --rig sim
+--nice N`` (lower CPU priority: the API answers first, the simulated items wait), reported
+beside the one without it.
+
 Run:  python benchmarks/bench_scale.py [--clients 50] [--seconds 60] [--repeats 1]
+                                       [--worker-nice N]
 """
 
 from __future__ import annotations
@@ -37,15 +44,21 @@ from benchmarks.load_test import client_loop, pct  # noqa: E402
 from vsl_lab.db.migrate import upgrade  # noqa: E402
 
 PAGE = "GET /runs (filtered page)"
-CONFIGS = ("serve (1 process)", "api × 2 + 1 worker")
+SERVE, SCALED = "serve (1 process)", "api × 2 + 1 worker"
+
+
+def configs(worker_nice: int) -> tuple[str, ...]:
+    """The configurations compared: serve, api × 2 + worker, and that with a niced worker."""
+    return (SERVE, SCALED, *([f"{SCALED} (nice {worker_nice})"] if worker_nice else []))
 
 
 def _start(config: str, db: Path, tmp: Path) -> list[ServerProcess]:
-    if config == CONFIGS[0]:
+    if config == SERVE:
         procs = [ServerProcess(db, tmp / "serve.log")]
     else:
+        nice = ("--nice", config.rsplit("nice ", 1)[1].rstrip(")")) if "nice" in config else ()
         api = ServerProcess(db, tmp / "api.log", "api", ("--processes", "2"))
-        worker = ServerProcess(db, tmp / "worker.log", "worker", ("--rig", "sim"))
+        worker = ServerProcess(db, tmp / "worker.log", "worker", ("--rig", "sim", *nice))
         procs = [api, worker]
     for p in procs:
         p.env["VSL_LAB_LOG_LEVEL"] = "error"
@@ -79,7 +92,8 @@ def _runs_with_series(url: str) -> list[int]:
         return ids
 
 
-def one(config: str, template: Path, clients: int, seconds: float) -> dict[str, float]:
+def one(config: str, template: Path, clients: int, seconds: float,
+        warmup_s: float = 0.0) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         db = tmp / "lab.sqlite3"
@@ -87,6 +101,8 @@ def one(config: str, template: Path, clients: int, seconds: float) -> dict[str, 
         procs = _start(config, db, tmp)
         try:
             run_ids = _runs_with_series(procs[0].url)
+            if warmup_s > 0:
+                asyncio.run(_load(procs[0].url, clients, warmup_s, run_ids))
             wall, stats, errors = asyncio.run(_load(procs[0].url, clients, seconds, run_ids))
         finally:
             for p in procs:
@@ -108,26 +124,34 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--runs", type=int, default=20_000, help="runs in the database")
+    ap.add_argument("--warmup", type=float, default=5.0,
+                    help="seconds of the mix before each measurement, not counted")
+    ap.add_argument("--worker-nice", type=int, default=0, choices=range(20), metavar="N",
+                    help="also run api × 2 + a worker started with --nice N (0: do not)")
     args = ap.parse_args()
+    compared = configs(args.worker_nice)
     with tempfile.TemporaryDirectory() as d:
         template = Path(d) / "template.sqlite3"
         upgrade(f"sqlite:///{template}")
         populate(f"sqlite:///{template}", args.runs)
-        results: dict[str, list[dict[str, float]]] = {c: [] for c in CONFIGS}
+        results: dict[str, list[dict[str, float]]] = {c: [] for c in compared}
         for r in range(args.repeats):
             print(f"repeat {r + 1} of {args.repeats}: {args.clients} clients × "
-                  f"{args.seconds:.0f} s, {args.runs} runs in the database")
-            for config in CONFIGS:
-                results[config].append(one(config, template, args.clients, args.seconds))
+                  f"{args.seconds:.0f} s (after {args.warmup:g} s of warm-up), {args.runs} "
+                  "runs in the database")
+            for config in compared:
+                results[config].append(one(config, template, args.clients, args.seconds,
+                                           args.warmup))
     print(f"\nmedians over {args.repeats} repeat(s):")
     med = {c: {k: statistics.median(x[k] for x in rs) for k in rs[0]}
            for c, rs in results.items()}
     for config, m in med.items():
-        print(f"  {config:22s} {m['rps']:6.0f} requests/s  errors {m['errors']:.0f}  "
+        print(f"  {config:30s} {m['rps']:6.0f} requests/s  errors {m['errors']:.0f}  "
               f"filtered page median {m['page_median']:6.1f} ms, p99 {m['page_p99']:6.1f} ms")
-    base, scaled = (med[c]["rps"] for c in CONFIGS)
-    print(f"  throughput {scaled / base:.2f}× (target ≥ 2×); filtered page p99 "
-          f"{med[CONFIGS[1]]['page_p99']:.0f} ms (target ≤ 200 ms)")
+    base = med[SERVE]["rps"]
+    for config in compared[1:]:
+        print(f"  {config}: throughput {med[config]['rps'] / base:.2f}× serve's (target ≥ 2×);"
+              f" filtered page p99 {med[config]['page_p99']:.0f} ms (target ≤ 200 ms)")
 
 
 if __name__ == "__main__":
