@@ -6,10 +6,13 @@ their answers awaited there; and the processes' PostgreSQL connections against t
 from __future__ import annotations
 
 import logging
+import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy import Engine, text
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.engine import PG_APPLICATION, PG_MAX_OVERFLOW, PG_POOL_SIZE
@@ -27,27 +30,90 @@ def _who(w: WorkerLease) -> str:
     return f"worker {w.id[:8]} ({w.rig_mode} on {w.host}, pid {w.pid})"
 
 
+DELIVERY_RETRY_S = 60.0
+"""How long an e-stop that could not be written to the database (locked, unreachable) is
+retried in the background after its answer said it was not confirmed [s]."""
+
+
+def _deliver_estop(factory: sessionmaker[Session], actor: str, exclude: str | None
+                   ) -> tuple[list[WorkerLease], set[str], dict[str, str], list[int]]:
+    """The workers to stop (live and maybe hung), the hung ones' ids, the rigs' lease holders,
+    and the e-stop commands written for them."""
+    with factory() as session:
+        workers = leases.live_workers(session, exclude=exclude)
+        hung = leases.silent_workers(session, exclude=exclude)
+        rigs = leases.rig_holders(session)
+    workers += hung
+    ids = leases.send(factory, "estop", [w.id for w in workers], actor) if workers else []
+    return workers, {w.id for w in hung}, rigs, ids
+
+
+def _deliver_in_background(factory: sessionmaker[Session], actor: str, exclude: str | None
+                           ) -> tuple[threading.Event, dict[str, Any]]:
+    """:func:`_deliver_estop` on a thread of its own, retried for ``DELIVERY_RETRY_S`` while
+    the database refuses it (a late e-stop still stops the rigs and holds the queue)."""
+    done = threading.Event()
+    box: dict[str, Any] = {}
+    """``delivery`` once written; ``error``: the first attempt's; ``late``: set by the
+    caller once it answered without waiting any longer."""
+
+    def run() -> None:
+        give_up = time.monotonic() + DELIVERY_RETRY_S
+        while True:
+            try:
+                box["delivery"] = _deliver_estop(factory, actor, exclude)
+                if box.get("late"):
+                    log.warning("the e-stop by %s was written to the database late", actor)
+                return
+            except Exception as exc:
+                box.setdefault("error", exc)
+                if time.monotonic() >= give_up:
+                    log.exception("the e-stop by %s could not be written to the database",
+                                  actor)
+                    return
+            finally:
+                done.set()  # the first attempt ended: the caller decides
+            time.sleep(0.1)
+
+    threading.Thread(target=run, name="vsl-lab-estop-delivery", daemon=True).start()
+    return done, box
+
+
 def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
                   exclude: str | None = None) -> list[tuple[str, EstopResult]]:
     """E-stop every live worker's rig (but ``exclude``'s), and that of every worker that may
     be hung (``leases.silent_workers``: its lease expired, but it never retired and its
     process is not known to be gone, so it still holds its rig and obeys the e-stop first
     when it wakes); each answer says whether that rig confirmed within ``timeout_s`` — no
-    answer within ``timeout_s + ROUND_TRIP_S`` is unconfirmed."""
-    with factory() as session:
-        workers = leases.live_workers(session, exclude=exclude)
-        hung = leases.silent_workers(session, exclude=exclude)
-        rigs = leases.rig_holders(session)
-    silent = {w.id for w in hung}
-    workers += hung
+    answer within ``timeout_s + ROUND_TRIP_S`` of the call is unconfirmed.
+
+    The whole trip is bounded by that time: when the commands cannot even be written in
+    time (SQLite's file locked by a long write, PostgreSQL slow to answer), the e-stop is
+    not confirmed at once, and written in the background as soon as the database lets it.
+    Raises the database's error when it refused the commands outright.
+    """
+    deadline = time.monotonic() + timeout_s + ROUND_TRIP_S
+    written, box = _deliver_in_background(factory, actor, exclude)
+    written.wait(max(0.0, deadline - time.monotonic()))
+    if "delivery" not in box:
+        if "error" in box and not isinstance(box["error"], OperationalError):
+            raise box["error"]
+        box["late"] = True
+        why = (f": {type(box['error']).__name__}: {box['error']}" if "error" in box
+               else " (is it locked by a long write, or unreachable?)")
+        return [("the workers", EstopResult(
+            False, f"the e-stop could not be written to the database within "
+                   f"{timeout_s + ROUND_TRIP_S:g} s{why}; it goes to the workers as soon as "
+                   "the database takes it"))]
+    workers, silent, rigs, ids = box["delivery"]
     if not workers:
         return []
-    ids = leases.send(factory, "estop", [w.id for w in workers], actor)
     # a worker whose bridged rig another worker took over drives nothing: it gets the e-stop
     # too, but the rig's confirmation is its holder's
     former = {w.id: rigs[w.rig] for w in workers if rigs.get(w.rig, w.id) != w.id}
     answers = leases.wait(factory, [c for w, c in zip(workers, ids, strict=True)
-                                    if w.id not in former], timeout_s + ROUND_TRIP_S)
+                                    if w.id not in former],
+                          max(0.0, deadline - time.monotonic()))
     out = []
     for w, cid in zip(workers, ids, strict=True):
         a = answers.get(cid)

@@ -12,6 +12,8 @@ database) are reported in the answer's notes, never as a failed e-stop.
 from __future__ import annotations
 
 import logging
+import threading
+import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -53,12 +55,52 @@ def estop(lab: Lab, actor: str) -> tuple[EstopResult, list[str]]:
     result = fleet.combine(results)
     log.warning("e-stop by %s: %s (%s)", actor, "confirmed" if result.confirmed
                 else "NOT CONFIRMED by the rig", result.detail)
-    _try(notes, "pausing the queue in the database",
-         lambda: queue.set_paused(lab.factory, lab.bus, True, actor))
-    _try(notes, "writing the audit log", lambda: _audit(lab, actor, "estop", result))
-    _try(notes, "publishing the event", lambda: lab.bus.publish(
-        "rig", {"estopped": True, "confirmed": result.confirmed, "by": actor}))
+    _record_estop(lab, actor, result, notes)
     return result, notes
+
+
+RECORD_WAIT_S = 0.5
+"""How long an e-stop's answer waits for its record (the queue's pause, the audit log, the
+event) when the database is slow or locked [s]; the record is written anyway, later."""
+
+
+def _record_estop(lab: Lab, actor: str, result: EstopResult, notes: list[str]) -> None:
+    """Pause the queue in the database (retried for ``fleet.DELIVERY_RETRY_S`` while the
+    database refuses it: the workers that got no e-stop must not start the next item once it
+    is free), then the audit log and the event — on a thread of its own, waited for at most
+    ``RECORD_WAIT_S``, so that a locked database does not hold back the e-stop's answer."""
+    done = threading.Event()
+    own: list[str] = []
+
+    def run() -> None:
+        def pause() -> None:
+            queue.set_paused(lab.factory, lab.bus, True, actor)
+
+        try:
+            give_up = time.monotonic() + fleet.DELIVERY_RETRY_S
+            paused = _try(own, "pausing the queue in the database", pause)
+            while not paused and time.monotonic() < give_up:
+                time.sleep(0.1)
+                try:
+                    pause()
+                    paused = True
+                    log.warning("after the e-stop by %s, the queue was paused in the "
+                                "database late", actor)
+                except Exception:  # logged once, above
+                    pass
+            _try(own, "writing the audit log", lambda: _audit(lab, actor, "estop", result))
+            _try(own, "publishing the event", lambda: lab.bus.publish(
+                "rig", {"estopped": True, "confirmed": result.confirmed, "by": actor}))
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name="vsl-lab-estop-record", daemon=True).start()
+    if done.wait(RECORD_WAIT_S):
+        notes.extend(own)
+    else:
+        notes.append(f"the database did not take the e-stop's record within {RECORD_WAIT_S:g} "
+                     f"s ({'; '.join(own[:1]) or 'locked or slow?'}): pausing the queue, the "
+                     "audit log and the event follow as soon as it does")
 
 
 RESET_WAIT_S = 5.0
@@ -141,9 +183,11 @@ def _audit(lab: Lab, actor: str, action: str, result: EstopResult | None) -> Non
                          detail=result.detail)
 
 
-def _try(notes: list[str], what: str, action: Callable[[], object]) -> None:
+def _try(notes: list[str], what: str, action: Callable[[], object]) -> bool:
     try:
         action()
     except Exception as exc:  # the stop happened; storing it is secondary
         log.exception("after the e-stop, %s failed", what)
         notes.append(f"{what} failed: {type(exc).__name__}: {exc}")
+        return False
+    return True
