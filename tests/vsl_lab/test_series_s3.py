@@ -82,8 +82,10 @@ def in_process(s3: S3, monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _server(s3: S3, tmp_path: Path, url: str, command: str = "serve",
-            args: tuple[str, ...] = (), name: str = "server") -> ServerProcess:
-    srv = ServerProcess(tmp_path / "lab.sqlite3", tmp_path / f"{name}.log", command, args)
+            args: tuple[str, ...] = (), name: str = "server",
+            database_url: str | None = None) -> ServerProcess:
+    srv = ServerProcess(database_url or tmp_path / "lab.sqlite3", tmp_path / f"{name}.log",
+                        command, args)
     srv.env.update(s3.env, VSL_LAB_ARTIFACTS_URL=url)
     return srv
 
@@ -113,10 +115,11 @@ def _objects(s3: S3, prefix: str) -> dict[str, int]:
     return {p[len(prefix) + 1:]: int(fs.size(p)) for p in fs.find(prefix)}
 
 
+@pytest.mark.both_databases
 def test_a_run_on_serve_is_one_object_in_the_bucket_and_reads_back_over_the_api(
-        s3: S3, tmp_path: Path) -> None:
+        s3: S3, tmp_path: Path, database_url: str) -> None:
     bucket = s3.bucket()
-    srv = _server(s3, tmp_path, f"s3://{bucket}/lab")
+    srv = _server(s3, tmp_path, f"s3://{bucket}/lab", database_url=database_url)
     srv.start()
     try:
         with srv.client() as c:
@@ -187,13 +190,15 @@ def test_a_batch_on_a_local_dask_cluster_writes_its_runs_into_the_bucket(
             _same(series[name], ref[:, k])
 
 
+@pytest.mark.both_databases
 def test_an_api_process_reads_the_run_a_worker_process_records_and_seals(
-        s3: S3, tmp_path: Path) -> None:
+        s3: S3, tmp_path: Path, database_url: str) -> None:
     """Two processes, two s3fs clients: the API's listings must not go stale while the
     worker adds chunks and then replaces them by the sealed object."""
     bucket = s3.bucket()
-    api = _server(s3, tmp_path, f"s3://{bucket}/lab", "api", name="api")
-    worker = _server(s3, tmp_path, f"s3://{bucket}/lab", "worker", ("--rig", "sim"), "worker")
+    url = f"s3://{bucket}/lab"
+    api = _server(s3, tmp_path, url, "api", name="api", database_url=database_url)
+    worker = _server(s3, tmp_path, url, "worker", ("--rig", "sim"), "worker", database_url)
     api.start()
     worker.start()
     try:
