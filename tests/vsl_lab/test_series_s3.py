@@ -5,7 +5,7 @@ processes with ``VSL_LAB_ARTIFACTS_URL=s3://bucket/prefix`` and the endpoint in 
 
 A motion run's samples go to one sealed object in the bucket and read back over the API bit
 for bit against the core (ranges, decimation, a run read while it is recorded by another
-process, a run cut short by SIGKILL); pandas opens the objects directly; a local Dask
+process, a run cut short by SIGKILL); pandas and DuckDB open the objects directly; a local Dask
 cluster's workers put their runs' objects themselves; a write that fails leaves no object;
 ``vsl-lab db backup`` copies the objects beside the database copy and ``db restore`` puts them
 back; the orphan sweep removes what it promises (by the objects' LastModified) and nothing
@@ -24,6 +24,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import duckdb
 import numpy as np
 import pandas as pd
 import pytest
@@ -150,6 +151,16 @@ def test_a_run_on_serve_is_one_object_in_the_bucket_and_reads_back_over_the_api(
     assert set(frame["run_id"].astype(int)) == {run["id"]}
     np.testing.assert_array_equal(frame["sample_index"], np.arange(ref.shape[0]))
     _same(frame[list(CHANNELS)].to_numpy(), ref)
+    # DuckDB's one-liner through the same s3fs client (DuckDB's own httpfs extension would
+    # be downloaded on first use; fsspec needs nothing more)
+    con = duckdb.connect()
+    con.register_filesystem(s3.fs())
+    every = con.sql(f"SELECT * FROM read_parquet('s3://{bucket}/lab/*/*/*.parquet', "
+                    "hive_partitioning = true, union_by_name = true)").df()
+    assert every.groupby(["kind", "run_id"]).size().to_dict() == {("motion", run["id"]):
+                                                                  ref.shape[0]}
+    _same(every.sort_values("sample_index")[list(CHANNELS)].to_numpy(), ref)
+    con.close()
 
 
 def test_a_batch_on_a_local_dask_cluster_writes_its_runs_into_the_bucket(
