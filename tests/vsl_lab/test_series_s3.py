@@ -417,3 +417,23 @@ def test_a_missing_bucket_fails_the_run_with_its_name_and_is_never_created(
     finally:
         srv.stop()
     assert not s3.fs().exists(missing)  # a typo in the URL makes no new bucket
+
+
+def test_a_backup_of_many_objects_copies_each_and_skips_one_sealed_away(
+        s3: S3, tmp_path: Path, in_process: None) -> None:
+    from vsl_lab.services.artifacts import _fetch, backup
+
+    bucket = s3.bucket()
+    store = SeriesStore(f"s3://{bucket}/lab")
+    blobs = {run_id: f"run {run_id} ".encode() * run_id for run_id in range(1, 71)}
+    s3.fs().pipe({f"{bucket}/lab/kind=impact/run_id={run_id}/run.parquet": blob
+                  for run_id, blob in blobs.items()})  # more than one batch of GETs
+    files, size = backup(store, str(tmp_path / "b.series"))
+    assert (files, size) == (70, sum(len(b) for b in blobs.values()))
+    for run_id, blob in blobs.items():
+        assert (tmp_path / f"b.series/kind=impact/run_id={run_id}/run.parquet").read_bytes() \
+            == blob
+    gone = f"{bucket}/lab/kind=impact/run_id=7/part-000000000000.parquet"  # listed, then gone
+    kept = f"{bucket}/lab/kind=impact/run_id=8/run.parquet"
+    got = list(_fetch(store, [gone, kept], tmp_path / "c"))
+    assert got == [tmp_path / "c/kind=impact/run_id=8/run.parquet"]

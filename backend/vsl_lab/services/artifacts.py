@@ -444,14 +444,8 @@ def backup(store: SeriesStore, destination: str) -> tuple[int, int]:
         new = [p for p in found if p not in copied]
         if not new:
             break
-        for path in new:
-            copied.add(path)
-            target = dest / path[len(store.root) + 1:]
-            target.parent.mkdir(parents=True, exist_ok=True)
-            try:
-                store.fs.get_file(path, str(target))
-            except FileNotFoundError:  # sealed away meanwhile
-                continue
+        copied.update(new)
+        for target in _fetch(store, new, dest):
             files += 1
             size += target.stat().st_size
     for sealed in dest.glob(f"kind=*/run_id=*/{SEALED}"):  # sealed during the copy
@@ -460,6 +454,34 @@ def backup(store: SeriesStore, destination: str) -> tuple[int, int]:
             size -= part.stat().st_size
             part.unlink()
     return files, size
+
+
+BACKUP_BATCH = 64
+"""Objects fetched at once by a backup of an object store (concurrently, by s3fs)."""
+
+
+def _fetch(store: SeriesStore, paths: list[str], dest: Path) -> Iterator[Path]:
+    """Copy ``paths`` under ``dest`` (each at its path below the store's root); yields each
+    copy made, leaving out what was sealed away meanwhile. An object store's files come
+    ``BACKUP_BATCH`` at a time in concurrent requests, not one after another."""
+    step = BACKUP_BATCH if store.object_store else 1
+    for i in range(0, len(paths), step):
+        group = paths[i:i + step]
+        blobs = store.fs.cat(group, on_error="return") if store.object_store else {}
+        for path in group:
+            target = dest / path[len(store.root) + 1:]
+            target.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                if not store.object_store:
+                    store.fs.get_file(path, str(target))
+                else:
+                    blob = blobs.get(path, FileNotFoundError(path))
+                    if isinstance(blob, BaseException):
+                        raise blob
+                    target.write_bytes(blob)
+            except FileNotFoundError:  # sealed away meanwhile
+                continue
+            yield target
 
 
 def backup_path(database_backup: str) -> str:
