@@ -4,10 +4,12 @@ database of 20 000 runs (a real server per configuration, on 127.0.0.1).
 
 Each client loops without pause over the mix of ``load_test.py``: filtered run pages (50 %),
 series downloads (25 %), a 1 s events stream (10 %) and short impact submissions (15 %) that
-the worker runs meanwhile. Prints, per configuration, requests/s, errors and the median and
-p99 latency per endpoint; with ``--repeats`` > 1, the medians over the repeats. Each
-configuration first runs the same mix for ``--warmup`` seconds, not counted: a process's first
-interlock check loads the compiled simulator (about a second), which is not steady state.
+the worker runs meanwhile. Prints, per configuration, requests/s, errors, the median and
+p99 latency per endpoint, and the servers' and clients' CPU time per request (less sensitive
+to other load on the machine than requests/s); with ``--repeats`` > 1, the medians over the
+repeats. Each configuration first runs the same mix for ``--warmup`` seconds, not counted: a
+process's first interlock check loads the compiled simulator (about a second), which is not
+steady state.
 
 Targets (issue 12): 0 errors; p99 of a filtered page ≤ 200 ms and ≥ 2× the one process's
 throughput. Note: the clients run in this process on the same cores as the servers.
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import shutil
 import statistics
 import sys
@@ -92,6 +95,17 @@ def _runs_with_series(url: str) -> list[int]:
         return ids
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU time [s] of process ``pid`` and its children (Linux /proc; 0 elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return 0.0
+    own = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return own + sum(_cpu_s(int(k)) for k in kids)
+
+
 def one(config: str, template: Path, clients: int, seconds: float,
         warmup_s: float = 0.0) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as d:
@@ -103,19 +117,25 @@ def one(config: str, template: Path, clients: int, seconds: float,
             run_ids = _runs_with_series(procs[0].url)
             if warmup_s > 0:
                 asyncio.run(_load(procs[0].url, clients, warmup_s, run_ids))
+            cpu0, mine0 = [_cpu_s(p.pid) for p in procs], time.process_time()
             wall, stats, errors = asyncio.run(_load(procs[0].url, clients, seconds, run_ids))
+            cpu = [_cpu_s(p.pid) - c for p, c in zip(procs, cpu0, strict=True)]
+            mine = time.process_time() - mine0
         finally:
             for p in procs:
                 p.stop()
     total = sum(len(v) for v in stats.values())
     print(f"  {config}: {total} requests in {wall:.0f} s = {total / wall:.0f}/s, "
-          f"{sum(errors.values())} errors")
+          f"{sum(errors.values())} errors; CPU per request: servers "
+          f"{sum(cpu) / total * 1e3:.1f} ms ({' + '.join(f'{c / total * 1e3:.1f}' for c in cpu)}"
+          f"), clients {mine / total * 1e3:.1f} ms; server CPU {sum(cpu) / wall:.2f} s/s")
     for name, lat in sorted(stats.items()):
         print(f"    {name:<28} n={len(lat):6d}  errors={errors[name]:3d}  "
               f"median {statistics.median(lat):7.1f} ms  p99 {pct(lat, 0.99):7.1f} ms")
     page = stats.get(PAGE, [0.0])
     return {"rps": total / wall, "errors": float(sum(errors.values())),
-            "page_median": statistics.median(page), "page_p99": pct(page, 0.99)}
+            "page_median": statistics.median(page), "page_p99": pct(page, 0.99),
+            "cpu_ms": sum(cpu) / total * 1e3}
 
 
 def main() -> None:
@@ -147,7 +167,8 @@ def main() -> None:
            for c, rs in results.items()}
     for config, m in med.items():
         print(f"  {config:30s} {m['rps']:6.0f} requests/s  errors {m['errors']:.0f}  "
-              f"filtered page median {m['page_median']:6.1f} ms, p99 {m['page_p99']:6.1f} ms")
+              f"filtered page median {m['page_median']:6.1f} ms, p99 {m['page_p99']:6.1f} ms"
+              f"  server CPU {m['cpu_ms']:.1f} ms/request")
     base = med[SERVE]["rps"]
     for config in compared[1:]:
         print(f"  {config}: throughput {med[config]['rps'] / base:.2f}× serve's (target ≥ 2×);"
