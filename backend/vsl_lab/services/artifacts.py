@@ -22,11 +22,8 @@ the worker that writes) would otherwise see its client's cached, stale listing.
 from __future__ import annotations
 
 import bisect
-import io
 import logging
-import os
 import re
-import uuid
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +36,8 @@ from fsspec import AbstractFileSystem
 from fsspec.core import url_to_fs
 from fsspec.implementations.local import LocalFileSystem
 from sqlalchemy.orm import Session, sessionmaker
+
+from vsl_lab.services.atomic_files import AtomicLocalFile, AtomicObject
 
 log = logging.getLogger(__name__)
 
@@ -316,56 +315,10 @@ class SeriesStore:
         """A file that appears at ``path`` only once written and closed."""
         if self.local:
             self.fs.makedirs(path.rsplit("/", 1)[0], exist_ok=True)
-            return _AtomicLocalFile(path)
+            return AtomicLocalFile(path)
         if not self.object_store:  # one with directories (memory://, sftp://, …)
             self.fs.makedirs(path.rsplit("/", 1)[0], exist_ok=True)
-        return _AtomicObject(self.fs, path)
-
-
-class _AtomicObject:
-    """Write into memory, then put the object in one PUT (atomic on an object store), and
-    only if the writing ended without an exception: an fsspec file object would upload what
-    it holds when an exception closes it (a truncated part, or an empty sealed file that
-    readers would prefer to the chunks)."""
-
-    def __init__(self, fs: AbstractFileSystem, path: str) -> None:
-        self.fs, self.path = fs, path
-        self.f = io.BytesIO()
-
-    def __enter__(self) -> Any:
-        return self.f
-
-    def __exit__(self, exc_type: Any, *_: Any) -> None:
-        if exc_type is None:
-            self.fs.pipe_file(self.path, self.f.getvalue())
-        self.f.close()
-
-
-class _AtomicLocalFile:
-    """Write to a hidden temporary name beside ``path``, then rename it into place."""
-
-    def __init__(self, path: str) -> None:
-        self.path = path
-        head, name = os.path.split(path)
-        self.tmp = os.path.join(head, f".{name}.{uuid.uuid4().hex}.tmp")
-        for attempt in range(3):
-            try:
-                self.f = open(self.tmp, "wb")  # closed in __exit__
-                break
-            except FileNotFoundError:  # a sweep removed the (empty) directory just now
-                if attempt == 2:
-                    raise
-                os.makedirs(head, exist_ok=True)
-
-    def __enter__(self) -> Any:
-        return self.f
-
-    def __exit__(self, exc_type: Any, *_: Any) -> None:
-        self.f.close()
-        if exc_type is None:
-            os.replace(self.tmp, self.path)
-        else:
-            os.unlink(self.tmp)
+        return AtomicObject(self.fs, path)
 
 
 def _group_reader(pf: pq.ParquetFile, group: int | None) -> Any:
