@@ -106,8 +106,15 @@ def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
                    f"{timeout_s + ROUND_TRIP_S:g} s{why}; it goes to the workers as soon as "
                    "the database takes it"))]
     workers, silent, rigs, ids = box["delivery"]
+    targets = {w.id for w in workers}
+    # a bridged rig whose worker is gone (killed, crashed) has nobody to stop it or to confirm
+    orphans = [(f"the rig {rig}", EstopResult(
+        False, f"the rig {rig} has no live worker (its worker {holder[:8]} is gone), so "
+               "nobody can tell it to stop or confirm that it did; start its worker again "
+               "(a worker stopped cleanly gives the rig up)"))
+        for rig, holder in sorted(rigs.items()) if holder not in targets and holder != exclude]
     if not workers:
-        return []
+        return orphans
     # a worker whose bridged rig another worker took over drives nothing: it gets the e-stop
     # too, but the rig's confirmation is its holder's
     former = {w.id: rigs[w.rig] for w in workers if rigs.get(w.rig, w.id) != w.id}
@@ -130,7 +137,7 @@ def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
         else:
             out.append((_who(w), EstopResult(bool(a.get("confirmed")),
                                              str(a.get("detail", "")))))
-    return out
+    return out + orphans
 
 
 def broadcast(factory: sessionmaker[Session], action: str, actor: str,
