@@ -44,13 +44,15 @@ def test_estop_while_a_worker_is_hung_within_its_lease_is_not_confirmed(
         database_url: str, tmp_path: Path) -> None:
     with fleet(database_url, tmp_path, env={"VSL_LAB_WORKER_LEASE_S": "30"}) as f, \
             f.apis[0].client() as c:
-        one, two, hung, _live = _two_running(f, c)
+        one, two, hung, live = _two_running(f, c)
         os.kill(hung.pid, signal.SIGSTOP)
         r = c.post(f"{API}/rig/estop")
         assert r.status_code == 503, r.text
         body = r.json()
         assert "hardware stop" in body["message"].lower()
-        assert f"pid {hung.pid}" in body["message"] and "did not answer" in body["message"]
+        # the answer says which rig confirmed and which did not
+        assert f"pid {hung.pid}) did not answer" in body["message"], body["message"]
+        assert f"pid {live.pid}): the simulated rig stopped" in body["message"], body["message"]
         assert wait_item(c, two["id"], timeout_s=10)["state"] == "aborted"
         assert c.get(f"{API}/queue").json()["paused"] is True
         os.kill(hung.pid, signal.SIGCONT)  # it wakes and finds the e-stop waiting
