@@ -13,8 +13,9 @@
   every ``COMMAND_POLL_S`` and writes its answer (for an e-stop: whether the rig confirmed),
   which the API process waits for.
 
-Clocks: leases compare wall-clock times written by different hosts, so keep them in sync
-(NTP); a lease of 10 s tolerates skews well below that.
+Clocks: every lease time is read from the database server's clock on PostgreSQL
+(:func:`db_now`), so workers on hosts whose clocks drifted keep their leases; SQLite serves
+one host, whose clock every process shares.
 """
 
 from __future__ import annotations
@@ -25,10 +26,10 @@ import socket
 import time
 import uuid
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import delete, or_, select, update
+from sqlalchemy import delete, func, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.engine import lock_table
@@ -95,6 +96,17 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
+def db_now(session: Session) -> datetime:
+    """The time every lease is written and read with: on PostgreSQL the database server's
+    clock (``now()``: one clock for every host, so a drifted host keeps its lease), on SQLite
+    this host's (SQLite serves one host only)."""
+    if session.get_bind().dialect.name == "postgresql":
+        now = session.scalar(select(func.now()))
+        if isinstance(now, datetime) and now.tzinfo is not None:
+            return now.astimezone(UTC)
+    return utcnow()
+
+
 def is_gone(worker: WorkerLease) -> bool:
     """Its process is known to be gone: it runs on this host (same boot and PID namespace)
     and its PID no longer exists."""
@@ -116,8 +128,8 @@ def is_dead(worker: WorkerLease, now: datetime | None = None) -> bool:
 def register(factory: sessionmaker[Session], rig: str, rig_mode: str, lease_s: float) -> str:
     """A new worker row; returns its id."""
     worker_id = uuid.uuid4().hex
-    now = utcnow()
     with factory.begin() as session:
+        now = db_now(session)
         session.add(WorkerLease(id=worker_id, host=HERE.host[:255], pid=os.getpid(),
                                 rig=rig[:255], rig_mode=rig_mode[:64], started_at=now,
                                 heartbeat_at=now,
@@ -129,8 +141,8 @@ def register(factory: sessionmaker[Session], rig: str, rig_mode: str, lease_s: f
 def heartbeat(factory: sessionmaker[Session], worker_id: str, lease_s: float,
               status: dict[str, Any]) -> None:
     """Renew the worker's lease and record its rig's status."""
-    now = utcnow()
     with factory.begin() as session:
+        now = db_now(session)
         session.execute(update(WorkerLease).where(WorkerLease.id == worker_id).values(
             heartbeat_at=now, lease_expires_at=now + timedelta(seconds=lease_s),
             stopped_at=None, status={"identity": HERE.as_dict(), **status}))
@@ -138,8 +150,8 @@ def heartbeat(factory: sessionmaker[Session], worker_id: str, lease_s: float,
 
 def retire(factory: sessionmaker[Session], worker_id: str) -> None:
     """The worker stopped cleanly: end its lease and give up its rig."""
-    now = utcnow()
     with factory.begin() as session:
+        now = db_now(session)
         session.execute(update(WorkerLease).where(WorkerLease.id == worker_id)
                         .values(stopped_at=now, lease_expires_at=now))
         session.execute(delete(RigLease).where(RigLease.worker_id == worker_id))
@@ -149,7 +161,7 @@ def retire(factory: sessionmaker[Session], worker_id: str) -> None:
 
 
 def live_workers(session: Session, exclude: str | None = None) -> list[WorkerLease]:
-    now = utcnow()
+    now = db_now(session)
     rows = session.scalars(select(WorkerLease).where(WorkerLease.stopped_at.is_(None),
                                                      WorkerLease.lease_expires_at > now)
                            .order_by(WorkerLease.started_at))
@@ -167,7 +179,7 @@ lease (a physical rig without a live worker cannot be stopped from here either).
 def silent_workers(session: Session, exclude: str | None = None) -> list[WorkerLease]:
     """Workers that may be hung: lease expired, never retired, process not known to be gone,
     and expired for less than ``SILENT_FOR`` or still the holder of a rig's lease."""
-    now = utcnow()
+    now = db_now(session)
     holders = set(session.scalars(select(RigLease.worker_id)))
     rows = session.scalars(select(WorkerLease).where(WorkerLease.stopped_at.is_(None),
                                                      WorkerLease.lease_expires_at <= now)
@@ -180,7 +192,7 @@ def dead_worker_ids(session: Session, ids: set[str]) -> set[str]:
     """Which of ``ids`` are dead (or unknown)."""
     if not ids:
         return set()
-    now = utcnow()
+    now = db_now(session)
     rows = {w.id: w for w in session.scalars(select(WorkerLease)
                                              .where(WorkerLease.id.in_(ids)))}
     return {i for i in ids if i not in rows or is_dead(rows[i], now)}
@@ -188,8 +200,8 @@ def dead_worker_ids(session: Session, ids: set[str]) -> set[str]:
 
 def forget_old(factory: sessionmaker[Session]) -> None:
     """Delete long-dead workers and old commands (housekeeping)."""
-    cutoff = utcnow() - FORGET_AFTER
     with factory.begin() as session:
+        cutoff = db_now(session) - FORGET_AFTER
         session.execute(delete(WorkerLease).where(or_(WorkerLease.stopped_at < cutoff,
                                                       WorkerLease.lease_expires_at < cutoff)))
         session.execute(delete(Command).where(Command.at < cutoff))
@@ -202,9 +214,9 @@ class RigTaken(RuntimeError):
 def acquire_rig(factory: sessionmaker[Session], rig: str, worker_id: str,
                 lease_s: float) -> None:
     """Take the lease on ``rig`` for ``worker_id``, or raise :class:`RigTaken`."""
-    now = utcnow()
     with factory.begin() as session:
         lock_table(session, RigLease.__tablename__)
+        now = db_now(session)
         row = session.get(RigLease, rig)
         if row is not None and row.worker_id != worker_id:
             holder = session.get(WorkerLease, row.worker_id)
@@ -221,8 +233,8 @@ def acquire_rig(factory: sessionmaker[Session], rig: str, worker_id: str,
 
 def renew_rig(factory: sessionmaker[Session], rig: str, worker_id: str, lease_s: float) -> bool:
     """Extend our lease on ``rig``; False if we no longer hold it."""
-    now = utcnow()
     with factory.begin() as session:
+        now = db_now(session)
         result = session.execute(update(RigLease).where(RigLease.rig == rig,
                                                         RigLease.worker_id == worker_id)
                                  .values(expires_at=now + timedelta(seconds=lease_s)))
@@ -236,7 +248,7 @@ def rig_holders(session: Session) -> dict[str, str]:
 
 def holds_rig(session: Session, rig: str, worker_id: str) -> bool:
     row = session.get(RigLease, rig)
-    return row is not None and row.worker_id == worker_id and row.expires_at > utcnow()
+    return row is not None and row.worker_id == worker_id and row.expires_at > db_now(session)
 
 
 # commands -------------------------------------------------------------------------------------
