@@ -1,0 +1,44 @@
+"""``POST /queue/abort`` through an API process while the worker running the item is hung
+(SIGSTOP, within its lease).
+
+Found: the answer is 200 "stopping item N with a jerk-limited stop", the same as when the
+worker obeyed, although the worker never read the command (``rig_control.abort`` waits up
+to 1 s for the acknowledgement and then ignores whether it came). The abort is delivered
+when the worker wakes (kept here), but the operator was told it was under way.
+
+Not fixed (the answer is made in ``api/routes/queue.py``, owned by others):
+``rig_control.abort`` should return, beside the ids, the workers that did not acknowledge
+within ``wait_s`` (``leases.wait`` gives None for them), and the route should then say so —
+e.g. 200 with "worker … (pid …) did not acknowledge within 1 s: it may be hung; use the
+e-stop" or a 503 — instead of "stopping".
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+
+import pytest
+
+from tests.redteam_12.fleet import API, LONG_MOTION, fleet
+from tests.vsl_lab.conftest import wait_item
+
+
+@pytest.mark.xfail(strict=True, reason="api/routes/queue.py answers 'stopping' whether or "
+                   "not the worker acknowledged (see the module's docstring)")
+def test_abort_with_a_hung_worker_does_not_claim_it_is_stopping(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'lab.sqlite3'}"
+    with fleet(url, tmp_path, workers=1, env={"VSL_LAB_WORKER_LEASE_S": "30"}) as f, \
+            f.apis[0].client() as c:
+        item = c.post(f"{API}/queue/items", json=LONG_MOTION).json()
+        wait_item(c, item["id"], states=("running",), timeout_s=30)
+        worker = f.workers[0]
+        os.kill(worker.pid, signal.SIGSTOP)
+        try:
+            r = c.post(f"{API}/queue/abort")
+        finally:
+            os.kill(worker.pid, signal.SIGCONT)
+        # delivered once it wakes (holds)
+        assert wait_item(c, item["id"], timeout_s=15)["state"] == "aborted"
+        assert r.status_code != 200 or "did not" in r.json()["message"], r.text
