@@ -11,11 +11,12 @@ confirmed e-stop and a reset (the queue still paused and held) the item **moves 
 
 SQLite is not affected: ``BEGIN IMMEDIATE`` takes the write lock before the pause is read.
 
-Not fixed (``services/queue.py`` / ``services/worker.py``, owned by others): read the pause
-flag (``queue.is_paused``) again after ``lock_table`` in ``claim_next`` — or have
-``set_paused`` lock the queue table too, so that the two serialise — and in ``Worker.claim``
-check ``self._held`` again inside the transaction after the lock, once the claim is known to
-``abort`` (``_claims``), so that an e-stop either sees the claim or the claim sees the hold.
+Fixed (session 4): ``Worker.claim`` reads the pause again from the database
+(``queue.is_paused_now``) once ``claim_next`` holds the queue's lock, and checks the e-stop's
+hold (and a lost rig lease) again after its claims are known to ``abort``; a claim that sees
+either is rolled back. Left: a pause that commits in the few hundred microseconds between
+that read and the claim's commit is answered just before the item is claimed (the pause does
+not take the queue's lock: an e-stop pauses, and must not wait behind a long writer).
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ import time
 from pathlib import Path
 
 import psycopg
-import pytest
 
 from tests.redteam_12.fleet import API, LONG_MOTION, fleet, until
 from vsl_lab.db.engine import libpq_url
@@ -50,8 +50,6 @@ def _blocked_claim(f, c, database_url: str):  # type: ignore[no-untyped-def]
     return item, conn
 
 
-@pytest.mark.xfail(strict=True, reason="services/queue.py claim_next reads the pause before "
-                   "it takes the queue table's lock (see the module's docstring)")
 def test_a_claim_under_way_does_not_start_an_item_after_the_pause_answered(
         postgres, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     url = postgres.url(postgres.create_database())
@@ -66,8 +64,6 @@ def test_a_claim_under_way_does_not_start_an_item_after_the_pause_answered(
         assert c.get(f"{API}/queue/items/{item['id']}").json()["state"] == "queued"
 
 
-@pytest.mark.xfail(strict=True, reason="services/worker.py claim checks the e-stop's hold "
-                   "only before its transaction (see the module's docstring)")
 def test_a_claim_under_way_does_not_move_the_rig_after_a_confirmed_estop_and_a_reset(
         postgres, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     url = postgres.url(postgres.create_database())

@@ -258,7 +258,17 @@ def is_paused(session: Session) -> bool:
     return bool(row and row.value)
 
 
+def is_paused_now(session: Session) -> bool:
+    """:func:`is_paused` read from the database again (not the session's copy): what a claim
+    reads once it holds the queue's lock."""
+    return bool(session.scalar(select(KeyValue.value).where(KeyValue.key == PAUSED_KEY)))
+
+
 def set_paused(factory: sessionmaker[Session], bus: EventBus, paused: bool, actor: str) -> None:
+    """Pause (or resume) the queue. A claim reads the pause again once it holds the queue's
+    lock (:func:`is_paused_now`), so a claim that waited for the lock while the pause
+    committed does not start. The pause does not wait for the queue's lock itself: an e-stop
+    pauses, and must not wait behind a long writer of the queue."""
     with factory.begin() as session:
         lock_table(session, KeyValue.__tablename__)  # two API processes may create it at once
         row = session.get(KeyValue, PAUSED_KEY)

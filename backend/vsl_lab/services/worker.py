@@ -54,6 +54,11 @@ SWEEP_FIRST_S, SWEEP_EVERY_S = 60.0, 6 * 3600.0
 """When a worker first looks for orphaned series files after its start, and then how often
 (``services.series_sweep``; several workers sweeping at once is harmless) [s]."""
 
+class _Withdrawn(Exception):
+    """A claim saw a pause, a hold or a lost rig lease once it held the queue's lock: its
+    transaction is rolled back."""
+
+
 Handler = Callable[["Worker", Claim], RunOutcome]
 """Runs one claimed item to its end (the worker records the outcome)."""
 
@@ -336,6 +341,16 @@ class Worker:
                 events = [queue.item_event(it) for it in items]
                 with self._claims_lock:  # before the commit: an abort from now on counts
                     self._claims.update((c.item_id, c) for c in claims)
+                # Read again now that the claim holds the queue's lock and abort() knows
+                # it: a pause or a lost rig lease while it waited for the lock is seen here,
+                # and an e-stop's hold (it holds, then aborts) is either seen here or finds
+                # these claims to abort. Either way the claim does not start.
+                if items and (self._held is not None or self._lost_rig
+                              or queue.is_paused_now(session)):
+                    raise _Withdrawn
+        except _Withdrawn:
+            self._forget(claims)
+            return []
         except BaseException:
             self._forget(claims)
             raise
