@@ -10,7 +10,9 @@ Not fixed (the answer is made in ``api/routes/queue.py``, owned by others):
 ``rig_control.abort`` should return, beside the ids, the workers that did not acknowledge
 within ``wait_s`` (``leases.wait`` gives None for them), and the route should then say so —
 e.g. 200 with "worker … (pid …) did not acknowledge within 1 s: it may be hung; use the
-e-stop" or a 503 — instead of "stopping".
+e-stop" or a 503 — instead of "stopping". The service half is done:
+``rig_control.abort_with_notes`` returns those notes (tested below against a real hung
+worker); the route only has to call it and show them.
 """
 
 from __future__ import annotations
@@ -18,11 +20,13 @@ from __future__ import annotations
 import os
 import signal
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 from tests.redteam_12.fleet import API, LONG_MOTION, fleet
 from tests.vsl_lab.conftest import wait_item
+from vsl_lab.services import rig_control
 
 
 @pytest.mark.xfail(strict=True, reason="api/routes/queue.py answers 'stopping' whether or "
@@ -42,3 +46,26 @@ def test_abort_with_a_hung_worker_does_not_claim_it_is_stopping(tmp_path: Path) 
         # delivered once it wakes (holds)
         assert wait_item(c, item["id"], timeout_s=15)["state"] == "aborted"
         assert r.status_code != 200 or "did not" in r.json()["message"], r.text
+
+
+def test_abort_with_notes_names_the_hung_worker(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'lab.sqlite3'}"
+    with fleet(url, tmp_path, workers=1, env={"VSL_LAB_WORKER_LEASE_S": "30"}) as f, \
+            f.apis[0].client() as c:
+        item = c.post(f"{API}/queue/items", json=LONG_MOTION).json()
+        wait_item(c, item["id"], states=("running",), timeout_s=30)
+        worker = f.workers[0]
+        lab = SimpleNamespace(factory=f.db(), worker=None)  # an API process's view
+        os.kill(worker.pid, signal.SIGSTOP)
+        try:
+            ids, notes = rig_control.abort_with_notes(lab, "red team", wait_s=0.5)  # type: ignore[arg-type]
+        finally:
+            os.kill(worker.pid, signal.SIGCONT)
+        assert ids == [item["id"]]
+        assert len(notes) == 1 and "did not acknowledge" in notes[0]
+        assert f.worker_id_of(worker)[:8] in notes[0]
+        assert wait_item(c, item["id"], timeout_s=15)["state"] == "aborted"
+        item = c.post(f"{API}/queue/items", json=LONG_MOTION).json()
+        wait_item(c, item["id"], states=("running",), timeout_s=30)
+        assert rig_control.abort_with_notes(lab, "red team")[1] == []  # type: ignore[arg-type]
+        assert wait_item(c, item["id"], timeout_s=15)["state"] == "aborted"

@@ -152,26 +152,39 @@ def held(lab: Lab) -> str | None:
 def abort(lab: Lab, actor: str, wait_s: float = 1.0) -> list[int]:
     """Stop every running item with a jerk-limited stop (its own worker does, wherever it
     runs); returns their ids (empty: nothing runs). Waits up to ``wait_s`` for the other
-    workers to acknowledge."""
+    workers to acknowledge (:func:`abort_with_notes` also says who did not)."""
+    return abort_with_notes(lab, actor, wait_s)[0]
+
+
+def abort_with_notes(lab: Lab, actor: str, wait_s: float = 1.0) -> tuple[list[int], list[str]]:
+    """:func:`abort`, and a note for each item whose worker did not acknowledge within
+    ``wait_s`` (hung, say: it obeys when it wakes, so the operator should use the e-stop)."""
     reason = f"aborted by {actor}"
     with lab.factory() as session:
         items = [(it.id, it.worker_id) for it in queue.running(session)]
     worker = lab.worker
     ids: list[int] = []
-    sent: list[int] = []
+    sent: dict[int, tuple[int, str]] = {}
     for item_id, worker_id in items:
         ids.append(item_id)
         if worker is not None and worker.current_item_id == item_id:
             worker.abort(reason)
         elif worker_id is not None:
-            sent += leases.send(lab.factory, "abort", [worker_id], actor, item_id=item_id,
-                                reason=reason)
+            (cid,) = leases.send(lab.factory, "abort", [worker_id], actor, item_id=item_id,
+                                 reason=reason)
+            sent[cid] = (item_id, worker_id)
     if worker is not None and not items and worker.current_item_id is not None:
         ids.append(worker.current_item_id)  # claimed a moment ago
         worker.abort(reason)
+    notes: list[str] = []
     if sent:
-        leases.wait(lab.factory, sent, wait_s)
-    return ids
+        answers = leases.wait(lab.factory, list(sent), wait_s)
+        for cid, (item_id, worker_id) in sent.items():
+            if answers[cid] is None:
+                notes.append(f"item {item_id}: its worker {worker_id[:8]} did not acknowledge "
+                             f"the abort within {wait_s:g} s (hung?); it stops the item when "
+                             "it answers again — use the e-stop if the rig must stop now")
+    return ids, notes
 
 
 def _audit(lab: Lab, actor: str, action: str, result: EstopResult | None) -> None:
