@@ -8,11 +8,10 @@ then the jerk-limited stop) and counts them: the ``interrupted`` run's ``n_sampl
 after it was recovered, and its series is sealed with them — samples the recovery's record
 ("samples up to then are kept") does not cover.
 
-Not fixed (``services/run_sink.py`` / ``services/worker.py``, owned by others): the sink's
-count and writes should be conditional on the run still running for this worker
-(``UPDATE runs SET n_samples=… WHERE id=… AND status='running'``; when no row changes, stop
-storing and let the worker abort), or the worker should stop the rig before its run thread
-stores anything once its lease is found expired.
+Fixed (session 4, ``services/run_sink.py``): the sink counts its stored samples only while
+the run is ``running`` (a conditional UPDATE); when no row changes, the run is disowned: the
+chunk just written is removed and nothing more is stored, counted or sealed. Checked again
+before the seal.
 """
 
 from __future__ import annotations
@@ -30,8 +29,6 @@ from tests.vsl_lab.conftest import wait_item
 pytestmark = pytest.mark.both_databases
 
 
-@pytest.mark.xfail(strict=True, reason="services/run_sink.py stores and counts samples of a "
-                   "run after its recovery (see the module's docstring)")
 def test_a_woken_worker_adds_no_samples_to_its_recovered_run(
         database_url: str, tmp_path: Path) -> None:
     with fleet(database_url, tmp_path, workers=1, env={"VSL_LAB_WORKER_LEASE_S": "2"}) as f, \

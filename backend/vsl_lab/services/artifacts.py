@@ -182,6 +182,13 @@ class SeriesStore:
         with self._create(path) as f:
             pq.write_table(table, f, **_options(channels, ZSTD_LEVEL_PART))
 
+    def delete_part(self, kind: str, run_id: int, start_index: int) -> None:
+        """Remove the chunk that starts at row ``start_index`` (if it is there)."""
+        path = f"{self.run_dir(kind, run_id)}/part-{start_index:012d}.parquet"
+        self._fresh(self.run_dir(kind, run_id))
+        if self.fs.exists(path):
+            self.fs.rm(path)
+
     def write_run(self, kind: str, run_id: int, channels: Sequence[str],
                   samples: np.ndarray) -> None:
         """Store a whole run at once as its sealed file (replacing anything stored before)."""

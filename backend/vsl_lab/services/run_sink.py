@@ -7,7 +7,7 @@ import zlib
 from collections.abc import Callable
 
 import numpy as np
-from sqlalchemy import update
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.models import Run
@@ -39,7 +39,12 @@ class DbRunSink(RunSink):
     each, and then the run's sample count in the database (so the database never counts a
     sample that is not stored); shows every block to the observer as it comes, and reports
     progress. :meth:`flush`, when the run has ended, stores the rest and seals the chunks
-    into one file. A spec with ``store_series: false`` keeps no samples (metrics only)."""
+    into one file. A spec with ``store_series: false`` keeps no samples (metrics only).
+
+    The count is written only while the run is ``running``: once another process recovered
+    it (``interrupted``: this worker's lease had expired, e.g. it hung), the sink is
+    :attr:`disowned` — the chunk it just wrote is removed, and it stores, counts and seals
+    nothing more, so the recovered run keeps exactly the samples it had."""
 
     def __init__(self, factory: sessionmaker[Session], bus: EventBus, item_id: int,
                  run_id: int, observer: SampleObserver | None = None,
@@ -61,6 +66,8 @@ class DbRunSink(RunSink):
         self._stored: list[np.ndarray] | None = []
         self._on_progress = on_progress
         """Called at the first progress report (the worker's compiling notice ends there)."""
+        self.disowned = False
+        """True once the run was found no longer running (recovered by another process)."""
 
     def begin(self, channels: tuple[str, ...], sample_rate_hz: float,
               expected_samples: int) -> None:
@@ -99,21 +106,45 @@ class DbRunSink(RunSink):
         block = np.concatenate(self._pending)
         self._pending, self._pending_rows = [], 0
         self.store.write_part(self.kind, self.run_id, self.n, self.channels, block)
-        self._count(self.n + block.shape[0])
+        if not self._count(self.n + block.shape[0]):
+            self.store.delete_part(self.kind, self.run_id, self.n)
+            return
         if self._stored is not None:
             self._stored.append(block)
             if self.n * self.n_channels > SEAL_FROM_MEMORY_VALUES:
                 self._stored = None  # too long: the seal reads the chunks back
 
-    def _count(self, n: int) -> None:
+    def _count(self, n: int) -> bool:
+        """Record ``n`` stored samples, if the run is still running (else disown it)."""
         with self.factory.begin() as session:
-            session.execute(update(Run).where(Run.id == self.run_id).values(n_samples=n))
+            result = session.execute(update(Run).where(
+                Run.id == self.run_id, Run.status == "running").values(n_samples=n))
+        if not int(getattr(result, "rowcount", 0) or 0):
+            self._disown()
+            return False
         self.n = n
+        return True
+
+    def _disown(self) -> None:
+        if not self.disowned:
+            log.error("run %s is no longer running here (recovered by another process); its "
+                      "samples from row %d on are not stored", self.run_id, self.n)
+        self.disowned, self.keep = True, False
+        self._pending, self._pending_rows, self._stored = [], 0, None
+
+    def _still_running(self) -> bool:
+        with self.factory() as session:
+            return session.scalar(select(Run.status).where(Run.id == self.run_id)) == "running"
 
     def flush(self) -> None:
         """The run has ended: store what is pending and seal the run into one file (written
         from memory when the run fits, the pending rows with it; else from its chunks). If
-        sealing fails, the chunks stay, and read the same."""
+        sealing fails, the chunks stay, and read the same. A disowned run (recovered by
+        another process) keeps its chunks as they are."""
+        if self.disowned or (self.keep and (self._pending or self.n)
+                             and not self._still_running()):
+            self._disown()
+            return
         if self._stored is not None and (self._pending or self.n):
             rows = self.n + self._pending_rows
             try:
@@ -122,8 +153,12 @@ class DbRunSink(RunSink):
             except Exception:
                 log.exception("run %s: sealing its series failed; storing chunks", self.run_id)
             else:
+                stored = self._stored + self._pending
                 self._pending, self._pending_rows, self._stored = [], 0, []
-                self._count(rows)
+                n_before = self.n
+                if not self._count(rows):  # recovered while it sealed: keep what it had
+                    self.store.seal(self.kind, self.run_id, self.channels, n_before,
+                                    np.concatenate(stored)[:n_before])
                 return
         self._store_pending()
         if self.n == 0:
