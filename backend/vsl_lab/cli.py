@@ -103,7 +103,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     while not done.wait(1.0):
-        pass
+        if lab.worker.let_go_of_rig:  # another worker took the rig while this one hung
+            print(f"vsl-lab worker: another worker holds the lease on the rig "
+                  f"{settings.rig} now (this one's expired); this worker closed its link "
+                  "to the rig and exits", file=sys.stderr)
+            lab.stop()
+            return 3
     lab.stop()  # a running item is stopped safely and marked aborted
     return 0
 

@@ -13,10 +13,12 @@ client has control"), so it answered "not connected, use the hardware stop" and 
 e-stop from then on was a 503**, although the rig's one worker confirmed. Now the rig's
 confirmation is its lease holder's; the former worker still gets the e-stop.
 
-Found (2, not fixed: ``services/worker.py``): the first worker never lets go of the rig: its
-bridge keeps reconnecting to the device (refused as busy every few hundred ms, for as long as
-it runs), so it competes with the rig's one worker for the link (should the holder's link
-drop for a moment, the former worker may get control of the rig back).
+Found (2, fixed in session 4, ``services/worker.py``): the first worker never let go of the
+rig: its bridge kept reconnecting to the device (refused as busy every few hundred ms, for as
+long as it ran), so it competed with the rig's one worker for the link (should the holder's
+link drop for a moment, the former worker might get control of the rig back). Now a worker
+that lost the rig's lease closes its rig link once its items have ended, and ``vsl-lab
+worker`` exits with status 3 (as when the rig is taken at its start).
 """
 
 from __future__ import annotations
@@ -84,19 +86,17 @@ def _takeover(database_url: str, tmp_path: Path, then) -> None:  # type: ignore[
 def test_a_second_bridged_worker_takes_a_hung_ones_rig_and_the_estop_is_its_to_confirm(
         database_url: str, tmp_path: Path) -> None:
     def then(f, c, emu, first, second, two):  # type: ignore[no-untyped-def]
-        # the first worker is awake but drives nothing: the e-stop is the second's to
-        # confirm (the rig's one worker), and the first must not make it fail
+        # the first worker woke, closed its rig link and exited (3: the rig is another's);
+        # the e-stop is the second's to confirm (the rig's one worker)
+        assert first.proc.wait(15) == 3, first.log_path.read_text()[-2000:]
         r = c.post(f"{API}/rig/estop")
         assert r.status_code == 200, r.text
-        assert f"pid {second.pid}" in r.json()["notes"][0]
+        assert "confirmed" in r.json()["notes"][0], r.text
         assert wait_item(c, two["id"], timeout_s=10)["state"] == "aborted"
 
     _takeover(database_url, tmp_path, then)
 
 
-@pytest.mark.xfail(strict=True, reason="services/worker.py: a worker that lost its bridged "
-                   "rig's lease keeps its rig link reconnecting (it should close the rig and "
-                   "retire, or exit)")
 def test_the_former_worker_lets_go_of_the_rig(database_url: str, tmp_path: Path) -> None:
     def then(f, c, emu, first, second, two):  # type: ignore[no-untyped-def]
         def refusals() -> int:

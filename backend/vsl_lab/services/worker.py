@@ -99,6 +99,9 @@ class Worker:
         self._claims_lock = threading.Lock()
         self._held: str | None = None
         self._lost_rig = False
+        self.let_go_of_rig = False
+        """True once this worker closed its rig after another worker took the rig's lease
+        (``vsl-lab worker`` then exits)."""
         self.warm_kinds: set[str] = set()
         """The kinds this process has run (their simulator is compiled)."""
         self.observer: SampleObserver | None = None
@@ -211,6 +214,10 @@ class Worker:
     # -- the two threads ------------------------------------------------------------------
     def _loop(self) -> None:
         while not self._stop.is_set():
+            if self._lost_rig and not self.claims:
+                self._let_go_of_rig()
+                self.idle()
+                continue
             if self.compute is not None and self.compute.step(self):
                 continue
             try:
@@ -222,6 +229,20 @@ class Worker:
                 self.idle()
                 continue
             self.execute(claimed[0])
+
+    def _let_go_of_rig(self) -> None:
+        """Another worker holds the rig's lease now (this one's expired, e.g. it hung): close
+        the link to the rig, so that this worker no longer competes for it (its bridge would
+        reconnect for as long as it runs), once its items have ended."""
+        if self.let_go_of_rig:
+            return
+        self.let_go_of_rig = True
+        log.error("this worker no longer drives the rig %s (another worker holds its lease); "
+                  "its link to the rig is closed", self.rig_name)
+        try:
+            self.rig.close()
+        except Exception:
+            log.exception("closing the link to the rig failed")
 
     def _control_loop(self) -> None:
         next_beat = 0.0
