@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sqlite3
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -91,3 +92,32 @@ def until(predicate: Callable[[], object], timeout_s: float, what: str) -> float
             return time.monotonic() - t0
         time.sleep(0.02)
     raise AssertionError(f"{what} did not happen within {timeout_s} s")
+
+
+def _sqlite_write_locked(path: str) -> bool:
+    conn = sqlite3.connect(path, timeout=0.2, isolation_level=None)
+    try:
+        conn.execute("BEGIN IMMEDIATE")
+        conn.execute("ROLLBACK")
+        return False
+    except sqlite3.OperationalError:
+        return True
+    finally:
+        conn.close()
+
+
+def hang(proc: ServerProcess, database_url: str, timeout_s: float = 20.0) -> None:
+    """SIGSTOP ``proc`` — on SQLite outside its write transactions: a process stopped inside
+    one holds the file's write lock and freezes every other process
+    (``test_hung_worker_holds_sqlite_lock``), which is not what these tests are about."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        os.kill(proc.pid, signal.SIGSTOP)
+        if not database_url.startswith("sqlite"):
+            return
+        time.sleep(0.02)
+        if not _sqlite_write_locked(database_url.split("///", 1)[1]):
+            return
+        os.kill(proc.pid, signal.SIGCONT)
+        assert time.monotonic() < deadline, "the process never left its write transactions"
+        time.sleep(0.01)

@@ -24,7 +24,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from tests.redteam_12.fleet import API, LONG_MOTION, fleet
+from tests.redteam_12.fleet import API, LONG_MOTION, fleet, hang
 from tests.vsl_lab.conftest import wait_item
 from vsl_lab.services import rig_control
 
@@ -38,7 +38,7 @@ def test_abort_with_a_hung_worker_does_not_claim_it_is_stopping(tmp_path: Path) 
         item = c.post(f"{API}/queue/items", json=LONG_MOTION).json()
         wait_item(c, item["id"], states=("running",), timeout_s=30)
         worker = f.workers[0]
-        os.kill(worker.pid, signal.SIGSTOP)
+        hang(worker, url)
         try:
             r = c.post(f"{API}/queue/abort")
         finally:
@@ -56,7 +56,7 @@ def test_abort_with_notes_names_the_hung_worker(tmp_path: Path) -> None:
         wait_item(c, item["id"], states=("running",), timeout_s=30)
         worker = f.workers[0]
         lab = SimpleNamespace(factory=f.db(), worker=None)  # an API process's view
-        os.kill(worker.pid, signal.SIGSTOP)
+        hang(worker, url)
         try:
             ids, notes = rig_control.abort_with_notes(lab, "red team", wait_s=0.5)  # type: ignore[arg-type]
         finally:

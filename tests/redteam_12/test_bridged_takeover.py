@@ -31,7 +31,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from tests.redteam_12.fleet import API, LONG_MOTION, fleet, until
+from tests.redteam_12.fleet import API, LONG_MOTION, fleet, hang, until
 from tests.vsl_lab.conftest import ServerProcess, wait_item
 from tests.vsl_lab.rig_peers import Emulator
 from vsl_lab.db.models import QueueItem, RigLease
@@ -54,7 +54,7 @@ def _takeover(database_url: str, tmp_path: Path, then) -> None:  # type: ignore[
             until(lambda: c.get(f"{API}/rig").json()["connected"], 20.0, "the rig link")
             one = c.post(f"{API}/queue/items", json=LONG_MOTION).json()
             wait_item(c, one["id"], states=("running",), timeout_s=30)
-            os.kill(first.pid, signal.SIGSTOP)
+            hang(first, database_url)
             until(lambda: c.get(f"{API}/queue/items/{one['id']}").json()["state"]
                   == "interrupted", 15.0, "the recovery of the hung worker's item")
             second = ServerProcess(database_url, tmp_path / "second.log", "worker",

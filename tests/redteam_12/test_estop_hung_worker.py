@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from tests.redteam_12.fleet import API, LONG_MOTION, fleet, until
+from tests.redteam_12.fleet import API, LONG_MOTION, fleet, hang, until
 from tests.vsl_lab.conftest import wait_item
 from vsl_lab.db.models import Command
 
@@ -45,7 +45,7 @@ def test_estop_while_a_worker_is_hung_within_its_lease_is_not_confirmed(
     with fleet(database_url, tmp_path, env={"VSL_LAB_WORKER_LEASE_S": "30"}) as f, \
             f.apis[0].client() as c:
         one, two, hung, live = _two_running(f, c)
-        os.kill(hung.pid, signal.SIGSTOP)
+        hang(hung, database_url)
         r = c.post(f"{API}/rig/estop")
         assert r.status_code == 503, r.text
         body = r.json()
@@ -75,7 +75,7 @@ def test_estop_after_a_hung_workers_lease_expired_is_not_confirmed(
         database_url: str, tmp_path: Path) -> None:
     with fleet(database_url, tmp_path, env=LEASE) as f, f.apis[0].client() as c:
         one, two, hung, _live = _two_running(f, c)
-        os.kill(hung.pid, signal.SIGSTOP)
+        hang(hung, database_url)
         try:
             until(lambda: c.get(f"{API}/queue/items/{one['id']}").json()["state"]
                   == "interrupted", 15.0, "the recovery of the hung worker's item")

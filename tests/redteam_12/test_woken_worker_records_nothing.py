@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.redteam_12.fleet import API, LONG_MOTION, fleet, until
+from tests.redteam_12.fleet import API, LONG_MOTION, fleet, hang, until
 from tests.vsl_lab.conftest import wait_item
 
 pytestmark = pytest.mark.both_databases
@@ -39,7 +39,7 @@ def test_a_woken_worker_adds_no_samples_to_its_recovered_run(
         until(lambda: c.get(f"{API}/runs/{run_id}").json()["n_samples"] > 0, 30.0,
               "the first stored samples")
         worker = f.workers[0]
-        os.kill(worker.pid, signal.SIGSTOP)
+        hang(worker, database_url)
         try:
             until(lambda: c.get(f"{API}/runs/{run_id}").json()["status"] == "interrupted",
                   15.0, "the recovery")
