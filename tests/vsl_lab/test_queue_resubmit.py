@@ -7,7 +7,7 @@ import pytest
 
 from tests.vsl_lab.conftest import wait_item
 from vsl_lab.db.models import QUEUE_STATES
-from vsl_lab.services import worker as worker_module
+from vsl_lab.services import rig_runs
 
 API = "/api/v1"
 pytestmark = pytest.mark.both_databases
@@ -98,7 +98,7 @@ def test_every_answer_and_event_uses_the_same_state_words(client):
 
 def test_the_first_item_of_a_kind_says_the_simulator_is_compiling(client, monkeypatch):
     # in this process the kernels are compiled already: the notice is made due at once
-    monkeypatch.setattr(worker_module, "COMPILING_AFTER_S", 0.0)
+    monkeypatch.setattr(rig_runs, "COMPILING_AFTER_S", 0.0)
     first = client.post(f"{API}/queue/items", json={"kind": "impact"}).json()["id"]
     wait_item(client, first)
     second = client.post(f"{API}/queue/items", json={"kind": "impact", "seed": 2}).json()["id"]

@@ -70,6 +70,13 @@ class EventBus:
                 self._refresh_lock.release()
         return self._latest_id
 
+    def fresh_latest_id(self) -> int | None:
+        """The newest event id if it was read less than ``POLL_S`` ago (no database access,
+        so a stream can skip its thread hop while nothing is new), else None."""
+        if time.monotonic() - self._refreshed < POLL_S:
+            return self._latest_id
+        return None
+
     def publish(self, type_: str, data: dict[str, Any]) -> int:
         return self.publish_many([(type_, data)])[0]
 
@@ -183,7 +190,9 @@ async def stream(bus: EventBus, after_id: int, lifetime_s: float,
                 yield ('event: auth\ndata: {"message": "the token was revoked; '
                        'sign in with a valid token"}\n\n')
                 return
-        batch = await run_in_threadpool(bus.since, last)
+        fresh = bus.fresh_latest_id()  # nothing new (and known so): no thread, no query
+        batch = [] if fresh is not None and fresh <= last else await run_in_threadpool(
+            bus.since, last)
         for ev in batch:
             last = ev.id
             yield f"id: {ev.id}\nevent: {ev.type}\ndata: {json.dumps(ev.data)}\n\n"
