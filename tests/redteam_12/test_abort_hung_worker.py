@@ -6,13 +6,9 @@ worker obeyed, although the worker never read the command (``rig_control.abort``
 to 1 s for the acknowledgement and then ignores whether it came). The abort is delivered
 when the worker wakes (kept here), but the operator was told it was under way.
 
-Not fixed (the answer is made in ``api/routes/queue.py``, owned by others):
-``rig_control.abort`` should return, beside the ids, the workers that did not acknowledge
-within ``wait_s`` (``leases.wait`` gives None for them), and the route should then say so —
-e.g. 200 with "worker … (pid …) did not acknowledge within 1 s: it may be hung; use the
-e-stop" or a 503 — instead of "stopping". The service half is done:
-``rig_control.abort_with_notes`` returns those notes (tested below against a real hung
-worker); the route only has to call it and show them.
+Fixed (session 4): ``rig_control.abort_with_notes`` returns, beside the ids, a note for each
+worker that did not acknowledge within 1 s, and the route's message names them (still 200:
+the abort is sent, and obeyed when the worker answers again) instead of "stopping".
 """
 
 from __future__ import annotations
@@ -22,15 +18,11 @@ import signal
 from pathlib import Path
 from types import SimpleNamespace
 
-import pytest
-
 from tests.redteam_12.fleet import API, LONG_MOTION, fleet, hang
 from tests.vsl_lab.conftest import wait_item
 from vsl_lab.services import rig_control
 
 
-@pytest.mark.xfail(strict=True, reason="api/routes/queue.py answers 'stopping' whether or "
-                   "not the worker acknowledged (see the module's docstring)")
 def test_abort_with_a_hung_worker_does_not_claim_it_is_stopping(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'lab.sqlite3'}"
     with fleet(url, tmp_path, workers=1, env={"VSL_LAB_WORKER_LEASE_S": "30"}) as f, \
@@ -45,7 +37,11 @@ def test_abort_with_a_hung_worker_does_not_claim_it_is_stopping(tmp_path: Path) 
             os.kill(worker.pid, signal.SIGCONT)
         # delivered once it wakes (holds)
         assert wait_item(c, item["id"], timeout_s=15)["state"] == "aborted"
-        assert r.status_code != 200 or "did not" in r.json()["message"], r.text
+        assert r.status_code == 200, r.text  # the abort is sent, and delivered on waking
+        message = r.json()["message"]
+        assert "did not acknowledge" in message and f.worker_id_of(worker)[:8] in message, \
+            message
+        assert not message.startswith("stopping"), message
 
 
 def test_abort_with_notes_names_the_hung_worker(tmp_path: Path) -> None:

@@ -121,15 +121,19 @@ def resume(lab: LabDep, who: Operator) -> Message:
 @router.post("/abort", response_model=Message)
 def abort(lab: LabDep, who: Operator) -> Message:
     """Stop every running item (one per busy worker, whichever process runs it) with a
-    jerk-limited stop; each run is kept as ``aborted``."""
-    ids = rig_control.abort(lab, who.name)
+    jerk-limited stop; each run is kept as ``aborted``. A worker in another process that does
+    not acknowledge within 1 s (hung, say) is named in the message: it stops its item when it
+    answers again, and the e-stop is the way to stop the rig now."""
+    ids, late = rig_control.abort_with_notes(lab, who.name)
     if not ids:
         raise Conflict("nothing is running")
     with lab.factory.begin() as session:
         audit.record(session, who.name, "abort", ",".join(map(str, ids)))
-    shown = ", ".join(map(str, ids))
-    return Message(message=f"stopping item{'s' if len(ids) > 1 else ''} {shown} with a "
-                           "jerk-limited stop")
+    shown = f"item{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids))}"
+    if late:
+        return Message(message=f"asked {shown} to stop with a jerk-limited stop, but "
+                               + "; ".join(late))
+    return Message(message=f"stopping {shown} with a jerk-limited stop")
 
 
 @router.post("/clear", response_model=Message)
