@@ -94,7 +94,8 @@ def until(predicate: Callable[[], object], timeout_s: float, what: str) -> float
     raise AssertionError(f"{what} did not happen within {timeout_s} s")
 
 
-def _sqlite_write_locked(path: str) -> bool:
+def sqlite_write_locked(path: str | Path) -> bool:
+    """True if another connection holds the SQLite file's write lock."""
     conn = sqlite3.connect(path, timeout=0.2, isolation_level=None)
     try:
         conn.execute("BEGIN IMMEDIATE")
@@ -116,7 +117,7 @@ def hang(proc: ServerProcess, database_url: str, timeout_s: float = 20.0) -> Non
         if not database_url.startswith("sqlite"):
             return
         time.sleep(0.02)
-        if not _sqlite_write_locked(database_url.split("///", 1)[1]):
+        if not sqlite_write_locked(database_url.split("///", 1)[1]):
             return
         os.kill(proc.pid, signal.SIGCONT)
         assert time.monotonic() < deadline, "the process never left its write transactions"

@@ -20,26 +20,13 @@ from __future__ import annotations
 import os
 import random
 import signal
-import sqlite3
 import time
 from pathlib import Path
 
 import pytest
 
-from tests.redteam_12.fleet import API, LONG_MOTION, fleet, until
+from tests.redteam_12.fleet import API, LONG_MOTION, fleet, sqlite_write_locked, until
 from tests.vsl_lab.conftest import wait_item
-
-
-def _write_locked(db: Path) -> bool:
-    conn = sqlite3.connect(db, timeout=0.2, isolation_level=None)
-    try:
-        conn.execute("BEGIN IMMEDIATE")
-        conn.execute("ROLLBACK")
-        return False
-    except sqlite3.OperationalError:
-        return True
-    finally:
-        conn.close()
 
 
 def test_estop_while_a_hung_worker_holds_the_sqlite_write_lock(tmp_path: Path) -> None:
@@ -55,7 +42,7 @@ def test_estop_while_a_hung_worker_holds_the_sqlite_write_lock(tmp_path: Path) -
         while True:  # stop it until it is caught inside a write transaction
             os.kill(hung.pid, signal.SIGSTOP)
             time.sleep(0.03)
-            if _write_locked(db):
+            if sqlite_write_locked(db):
                 break
             os.kill(hung.pid, signal.SIGCONT)
             if time.monotonic() > deadline:
@@ -70,7 +57,7 @@ def test_estop_while_a_hung_worker_holds_the_sqlite_write_lock(tmp_path: Path) -
             assert r.status_code == 503 and "hardware stop" in r.json()["message"].lower()
             assert took < 3.0, took  # its limit is 0.75 s; before the fix ≈ 10 s
             time.sleep(1.0)
-            assert _write_locked(db)  # the whole lab is frozen meanwhile
+            assert sqlite_write_locked(db)  # the whole lab is frozen meanwhile
         finally:
             os.kill(hung.pid, signal.SIGCONT)
         for it in items:  # delivered once the lock is free
