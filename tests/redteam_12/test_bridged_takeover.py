@@ -36,7 +36,7 @@ from tests.vsl_lab.conftest import ServerProcess, wait_item
 from tests.vsl_lab.rig_peers import Emulator
 from vsl_lab.db.models import QueueItem, RigLease
 
-pytestmark = pytest.mark.both_databases
+pytestmark = pytest.mark.both_databases(slow_postgresql=True)  # 15–18 s each
 
 
 def _takeover(database_url: str, tmp_path: Path, then) -> None:  # type: ignore[no-untyped-def]

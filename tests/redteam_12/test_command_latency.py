@@ -17,7 +17,7 @@ from tests.redteam_12.fleet import API, LONG_MOTION, fleet
 from tests.vsl_lab.conftest import wait_item
 from vsl_lab.db.models import Command
 
-pytestmark = pytest.mark.both_databases
+pytestmark = [pytest.mark.both_databases, pytest.mark.slow]  # a latency measurement
 GENEROUS_S = 1.0
 
 

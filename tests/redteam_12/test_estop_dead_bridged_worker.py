@@ -19,7 +19,7 @@ from tests.redteam_12.fleet import API, LONG_MOTION, fleet, until
 from tests.vsl_lab.conftest import ServerProcess, wait_item
 from tests.vsl_lab.rig_peers import Emulator
 
-pytestmark = pytest.mark.both_databases
+pytestmark = pytest.mark.both_databases(slow_postgresql=True)
 
 
 def test_estop_with_a_dead_bridged_workers_rig_is_not_confirmed(

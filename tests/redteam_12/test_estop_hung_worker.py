@@ -26,7 +26,7 @@ from tests.redteam_12.fleet import API, LONG_MOTION, fleet, hang, until
 from tests.vsl_lab.conftest import wait_item
 from vsl_lab.db.models import Command
 
-pytestmark = pytest.mark.both_databases
+pytestmark = pytest.mark.both_databases(slow_postgresql=True)
 LEASE = {"VSL_LAB_WORKER_LEASE_S": "2"}
 
 

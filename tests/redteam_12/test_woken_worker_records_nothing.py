@@ -26,7 +26,7 @@ import pytest
 from tests.redteam_12.fleet import API, LONG_MOTION, fleet, hang, until
 from tests.vsl_lab.conftest import wait_item
 
-pytestmark = pytest.mark.both_databases
+pytestmark = pytest.mark.both_databases(slow_postgresql=True)
 
 
 def test_a_woken_worker_adds_no_samples_to_its_recovered_run(

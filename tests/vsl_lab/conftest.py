@@ -11,6 +11,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -36,9 +37,13 @@ DATABASES = ("sqlite", "postgresql")
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     """``database_url`` is SQLite, or both SQLite and PostgreSQL in modules (or tests) marked
     ``both_databases``."""
-    if ("database_url" in metafunc.fixturenames
-            and metafunc.definition.get_closest_marker("both_databases") is not None):
-        metafunc.parametrize("database_kind", DATABASES, indirect=True)
+    marker = metafunc.definition.get_closest_marker("both_databases")
+    if "database_url" in metafunc.fixturenames and marker is not None:
+        if marker.kwargs.get("slow_postgresql"):  # a long test: PostgreSQL in `make test-slow`
+            kinds: list[Any] = ["sqlite", pytest.param("postgresql", marks=pytest.mark.slow)]
+            metafunc.parametrize("database_kind", kinds, indirect=True)
+        else:
+            metafunc.parametrize("database_kind", DATABASES, indirect=True)
 
 
 @pytest.fixture(scope="session")

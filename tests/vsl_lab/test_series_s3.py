@@ -201,7 +201,7 @@ def test_a_batch_on_a_local_dask_cluster_writes_its_runs_into_the_bucket(
             _same(series[name], ref[:, k])
 
 
-@pytest.mark.both_databases
+@pytest.mark.both_databases(slow_postgresql=True)
 def test_an_api_process_reads_the_run_a_worker_process_records_and_seals(
         s3: S3, tmp_path: Path, database_url: str) -> None:
     """Two processes, two s3fs clients: the API's listings must not go stale while the
