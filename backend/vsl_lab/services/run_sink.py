@@ -157,8 +157,11 @@ class DbRunSink(RunSink):
                 self._pending, self._pending_rows, self._stored = [], 0, []
                 n_before = self.n
                 if not self._count(rows):  # recovered while it sealed: keep what it had
-                    self.store.seal(self.kind, self.run_id, self.channels, n_before,
-                                    np.concatenate(stored)[:n_before])
+                    if n_before:
+                        self.store.seal(self.kind, self.run_id, self.channels, n_before,
+                                        np.concatenate(stored)[:n_before])
+                    else:  # it had nothing: no file either
+                        self.store.delete_run(self.kind, self.run_id)
                 return
         self._store_pending()
         if self.n == 0:
