@@ -46,6 +46,14 @@ class HeadConfig(NamedTuple):
     detection_delay_s: float
     record_every: int
     """Plant sub-steps per recorded sample."""
+    contact_cut_s: float
+    """Time after the first contact at which the torque is cut whatever the force [s]."""
+    contact_cut_rad: float
+    """Hub angle past θ_h (in the direction of the move) that cuts the torque [rad]."""
+
+
+CUT_BY = ("force_threshold", "contact_time", "contact_angle")
+"""What cut the motor torque: the codes ``run_impact`` returns (index + 1; 0: nothing)."""
 
 
 IMPACT_RECORD = np.dtype([(name, np.float64) for name in (
@@ -107,7 +115,13 @@ def run_impact(plant, hc, ctl_cfg, ctl_state, state, ref, gauge_noise, n_sub, t0
     """Run len(ref) control cycles with contact from the arm ``state[0]`` and the head at rest;
     record every ``hc.record_every`` sub-steps into ``out`` (:data:`IMPACT_RECORD` rows).
 
-    Returns the time the motor torque was cut [s] (or −1 if the threshold was never crossed).
+    The torque is cut by whichever comes first (the rig-side bounds of every phase after the
+    first contact): the force threshold crossed plus the detection delay; ``hc.contact_cut_s``
+    after the first contact (force > 0); the hub ``hc.contact_cut_rad`` past θ_h. The last two
+    are checked once per control cycle, as a rig's loop would.
+
+    Returns (the time the motor torque was cut [s] or −1, what cut it: 1 + the index in
+    :data:`CUT_BY`, or 0 if nothing did).
     """
     coeffs = plant.coeffs
     fc, fv, veps = (plant.coulomb_friction_nm, plant.viscous_friction_nms_per_rad,
@@ -123,9 +137,16 @@ def run_impact(plant, hc, ctl_cfg, ctl_state, state, ref, gauge_noise, n_sub, t0
     k_link = k.link_stiffness(s0.pressure_pa)
     t_detect = -1.0
     t_cut = -1.0
+    t_contact = -1.0
+    cut_by = 0
     row = 0
     for i in range(ref.shape[0]):
         t = t0 + i * dt
+        if t_cut < 0.0 or t < t_cut:  # the rig's own bounds past the contact
+            if t_contact >= 0.0 and t - t_contact >= hc.contact_cut_s - 1e-12:
+                t_cut, cut_by = t, 2
+            elif y[0] - hc.theta_rad >= hc.contact_cut_rad:
+                t_cut, cut_by = t, 3
         if t_cut >= 0.0 and t >= t_cut:
             tau = 0.0
         else:
@@ -141,9 +162,12 @@ def run_impact(plant, hc, ctl_cfg, ctl_state, state, ref, gauge_noise, n_sub, t0
             if sub % rec_every == 0 and row < out.shape[0]:
                 q1, q2, w1, w2, xh, vh = y
                 f, j1, j2, pen = contact_force(hc, q1, q2, w1, w2, xh, vh)
+                if t_contact < 0.0 and f > 0.0:
+                    t_contact = t + sub * h
                 if t_detect < 0.0 and f > hc.force_threshold_n:
                     t_detect = t + sub * h
-                    t_cut = t_detect + hc.detection_delay_s
+                    if t_cut < 0.0 or t_detect + hc.detection_delay_s < t_cut:
+                        t_cut, cut_by = t_detect + hc.detection_delay_s, 1
                 r = out[row]
                 r.contact_force_n = f
                 r.head_accel_m_s2 = (f - hc.neck_stiffness_n_per_m * xh
@@ -156,4 +180,4 @@ def run_impact(plant, hc, ctl_cfg, ctl_state, state, ref, gauge_noise, n_sub, t0
                 r.disturbance_estimate_rad_s2 = ctl_state[0].x3
                 row += 1
             y = _rk4(coeffs, hc, y, tau + tau_dist, fc, fv, veps, k_link, h)
-    return t_cut
+    return t_cut, cut_by

@@ -8,6 +8,12 @@ runs; from there the impact loop (:mod:`vsl._impact_kernel`) integrates arm, con
 contact force first exceeds ``force_threshold_n`` the motor torque is cut after
 ``detection_delay_s`` (at the next control cycle).
 
+Beyond the paper, the rig bounds every phase after the first contact on its own: a threshold the
+contact never reaches (a soft cover, a slow strike, a mistyped value) would leave the motor
+pressing the head for the whole record, so the torque is also cut ``contact_cut_s`` after the
+first contact, or once the hub is ``contact_cut_rad`` past the contact angle, whichever comes
+first. :attr:`ImpactMetrics.torque_cut_by` records which bound cut it.
+
 Link modes: ``"CSL"`` holds K_max; ``"VSL"`` follows eq. (88), which at the cruise speed VC gives
 K_min (clipped by eq. 18 to 165.5 N/m). Coverings: ``"rigid"`` (the bare arm on the head's
 silicone skin) and ``"foam"`` (a foam pad on the arm); their contact laws are in
@@ -60,6 +66,13 @@ class ImpactExperiment:
     detection_delay_s: float = 0.001
     """From the force crossing the threshold to the torque cut [s]. Assumption: force channel
     and control loop read every 0.5 ms plus the drive's response; the paper gives none."""
+    contact_cut_s: float = 0.01
+    """The rig's fallback: the torque is cut this long after the first contact whatever the
+    force [s]. Assumption: 2× the paper's ≈ 4 ms first contact phase plus its 1 ms delay; the
+    four impact tests of §4.3 cut at their 5 N threshold within 5 ms."""
+    contact_cut_rad: float = 0.02
+    """The rig's fallback: the torque is cut once the hub is this far past the contact angle
+    θ_h [rad] (6 mm of tip travel at the paper's 0.31 m radius)."""
     head: HeadParams = field(default_factory=HeadParams)
     contact: ContactLaw | None = None
     """The contact law; ``None`` takes ``CONTACTS[covering]``."""
@@ -80,7 +93,8 @@ class ImpactExperiment:
             raise InvalidParameter(
                 "covering", f"covering must be one of {sorted(CONTACTS)}, got {self.covering!r}")
         check_in_range("impact_speed_m_s", self.impact_speed_m_s, 0.0, 5.0, low_open=True)
-        for name in ("force_threshold_n", "record_s", "pre_contact_s"):
+        for name in ("force_threshold_n", "record_s", "pre_contact_s", "contact_cut_s",
+                     "contact_cut_rad"):
             check_positive(name, getattr(self, name))
         check_positive("detection_delay_s", self.detection_delay_s, allow_zero=True)
         check_in_range("plant_rate_hz", self.plant_rate_hz, 20_000.0, 2_000_000.0)
@@ -131,7 +145,10 @@ class ImpactMetrics:
     phases_s: tuple[tuple[float, float], ...]
     """Contact phases (start, end) [s] after the first contact."""
     torque_cut_s: float | None
-    """When the motor torque was cut [s], or None if the threshold was never crossed."""
+    """When the motor torque was cut [s], or None if nothing cut it."""
+    torque_cut_by: Literal["force_threshold", "contact_time", "contact_angle"] | None = None
+    """What cut the torque: the force threshold (the paper's), or one of the rig's fallback
+    bounds (``contact_cut_s``, ``contact_cut_rad``); None if nothing did."""
 
     @property
     def first_phase_duration_s(self) -> float:
@@ -180,7 +197,8 @@ def head_config(exp: ImpactExperiment, params: RigParams, theta_h: float) -> ik.
         mass_kg=head.mass_kg, neck_stiffness_n_per_m=head.translational_stiffness_n_per_m,
         neck_damping_n_s_per_m=head.damping_n_s_per_m,
         force_threshold_n=exp.force_threshold_n, detection_delay_s=exp.detection_delay_s,
-        record_every=round(exp.plant_rate_hz / DAQ_RATE_HZ))
+        record_every=round(exp.plant_rate_hz / DAQ_RATE_HZ), contact_cut_s=exp.contact_cut_s,
+        contact_cut_rad=exp.contact_cut_rad)
 
 
 class ApproachTripped(RuntimeError):
@@ -222,16 +240,16 @@ def simulate_impact(experiment: ImpactExperiment | None = None,
     n_sub = round(exp.plant_rate_hz / rate)
     out = np.zeros(n_impact * round(DAQ_RATE_HZ / rate), dtype=ik.IMPACT_RECORD)
     t0 = i_pre * dt
-    t_cut = ik.run_impact(setup.plant_config, hc, setup.controller_config,
+    t_cut, cut_by = ik.run_impact(setup.plant_config, hc, setup.controller_config,
                           approach.controller_state, approach.plant_state,
                           setup.reference[i_pre:i_pre + n_impact],
                           setup.gauge_noise_m[i_pre:i_pre + n_impact], n_sub, t0, out)
     k_link = float(before[-1, CHANNELS.index("k_link_n_per_m")]) if i_pre > 0 else float("nan")
-    return _result(exp, as_columns(out), t0, t_cut, k_link)
+    return _result(exp, as_columns(out), t0, t_cut, int(cut_by), k_link)
 
 
 def _result(exp: ImpactExperiment, out: NDArray[np.float64], t0: float, t_cut: float,
-            k_link: float) -> ImpactResult:
+            cut_by: int, k_link: float) -> ImpactResult:
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the impact simulation diverged; raise plant_rate_hz")
     fs = DAQ_RATE_HZ
@@ -255,6 +273,7 @@ def _result(exp: ImpactExperiment, out: NDArray[np.float64], t0: float, t_cut: f
         k_link_n_per_m=k_link,
         phases_s=tuple(((a - i0) / fs, (b - i0) / fs) for a, b in phases),
         torque_cut_s=(t_cut - contact_t) if t_cut >= 0 and touched.size else None,
+        torque_cut_by=ik.CUT_BY[cut_by - 1] if t_cut >= 0 and cut_by else None,  # type: ignore[arg-type]
     )
     return ImpactResult(exp, fs, t0, contact_t, out.astype(np.float32), metrics)
 

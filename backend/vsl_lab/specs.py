@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -28,6 +28,8 @@ _MOTION, _IMPACT = MotionExperiment(), ImpactExperiment()
 
 class _Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    unused_fields: ClassVar[frozenset[str]] = frozenset()
+    """Fields this kind inherits but does not use (not offered to sweeps)."""
 
 
 class GainsSpec(_Spec):
@@ -111,6 +113,9 @@ class ExcitationSpec(MotionSpec):
     ``stiffness_mode`` and the K fields of a motion are unused."""
 
     kind: Literal["excitation"] = "excitation"  # type: ignore[assignment]
+    unused_fields: ClassVar[frozenset[str]] = frozenset({
+        "target_angle_rad", "stiffness_mode", "k_min_n_per_m", "k_max_n_per_m",
+        "k_constant_n_per_m"})
     controller: Literal["PD", "PDESO", "PDESODF"] = "PD"
     """PD by default: identification re-simulates the run, and the observer's amplification
     of the encoder's steps is the part of a run a model reproduces least well."""
@@ -158,8 +163,18 @@ class ImpactSpec(_Spec):
     impact_speed_m_s: float = Field(_IMPACT.impact_speed_m_s, ge=0.01, le=1.0,
                                     description="[m/s], in [0.01, 1]")
     controller: Literal["PD", "PDESO", "PDESODF"] = _IMPACT.controller
-    force_threshold_n: float = Field(_IMPACT.force_threshold_n, gt=0, le=1000)
-    detection_delay_s: float = Field(_IMPACT.detection_delay_s, ge=0, le=0.1)
+    force_threshold_n: float = Field(_IMPACT.force_threshold_n, gt=0, le=1000,
+                                     description="contact force that cuts the torque [N]")
+    detection_delay_s: float = Field(_IMPACT.detection_delay_s, ge=0, le=0.1,
+                                     description="force crossing → torque cut [s]")
+    contact_cut_s: float = Field(
+        _IMPACT.contact_cut_s, gt=0, le=0.02,
+        description="the rig cuts the torque this long after the first contact whatever the "
+                    "force [s], in (0, 0.02]")
+    contact_cut_rad: float = Field(
+        _IMPACT.contact_cut_rad, gt=0, le=0.05,
+        description="the rig cuts the torque once the hub is this far past the contact angle "
+                    "[rad], in (0, 0.05]")
     k_min_n_per_m: float = Field(_IMPACT.k_min_n_per_m, gt=0, le=1e5)
     k_max_n_per_m: float = Field(_IMPACT.k_max_n_per_m, gt=0, le=1e5)
     contact: ContactSpec | None = None
@@ -173,6 +188,22 @@ class ImpactSpec(_Spec):
 
 
 ExperimentSpec = Annotated[MotionSpec | ExcitationSpec | ImpactSpec, Field(discriminator="kind")]
+
+
+SpecClass = type[MotionSpec] | type[ExcitationSpec] | type[ImpactSpec]
+SPEC_CLASSES: dict[str, SpecClass] = {
+    cls.model_fields["kind"].default: cls for cls in get_args(get_args(ExperimentSpec)[0])}
+"""Each kind's spec class, read from :data:`ExperimentSpec`'s union: a kind added there is
+known everywhere that asks this (sweeps, the rig's checks, the registry's test)."""
+
+
+def spec_class(kind: str) -> SpecClass:
+    """The spec class of ``kind``; a 422 naming the known kinds otherwise."""
+    try:
+        return SPEC_CLASSES[kind]
+    except KeyError:
+        message = f"unknown kind {kind!r}; one of {', '.join(SPEC_CLASSES)}"
+        raise Invalid(message, [{"path": "kind", "message": message}]) from None
 
 
 class BatchSpec(_Spec):

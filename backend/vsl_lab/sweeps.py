@@ -16,7 +16,7 @@ from typing import Any
 from pydantic import BaseModel, Field, TypeAdapter, ValidationError
 
 from vsl_lab.errors import Invalid
-from vsl_lab.specs import ExperimentSpec, ImpactSpec, MotionSpec, _Spec
+from vsl_lab.specs import ExperimentSpec, ImpactSpec, MotionSpec, _Spec, spec_class
 
 MAX_DECIMALS = 12
 _SPEC: TypeAdapter[MotionSpec | ImpactSpec] = TypeAdapter(ExperimentSpec)
@@ -42,9 +42,9 @@ class SweepExpanded(BaseModel):
 
 def numeric_fields(kind: str) -> tuple[str, ...]:
     """The top-level number fields of an experiment kind's spec (what a sweep may vary)."""
-    model = MotionSpec if kind == "motion" else ImpactSpec
+    model = spec_class(kind)
     return tuple(name for name, f in model.model_fields.items()
-                 if f.annotation in (float, int))
+                 if f.annotation in (float, int) and name not in model.unused_fields)
 
 
 def _decimals(x: float) -> int:

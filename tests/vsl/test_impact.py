@@ -112,9 +112,77 @@ def test_the_torque_is_cut_after_the_threshold_and_delay():
     assert np.all(tau[r.t >= m.torque_cut_s + 0.0005] == 0.0)  # from the next control cycle
 
 
-def test_weak_foam_impacts_do_not_reach_the_threshold():
-    m = simulate_impact(ImpactExperiment(covering="foam", impact_speed_m_s=0.1)).metrics
-    assert m.peak_force_n < 5.0 and m.torque_cut_s is None
+CONTROL_DT = 1 / 2000.0  # the control loop's cycle: the rig's fallbacks act on its ticks
+NO_FALLBACK = {"contact_cut_s": 10.0, "contact_cut_rad": 10.0}
+
+
+def _cut_index(r) -> int:
+    """First sample at which the recorded torque is zero for good (from the trace itself)."""
+    tau = np.asarray(r.torque_nm)
+    on = np.flatnonzero(tau != 0.0)
+    return int(on[-1]) + 1
+
+
+@pytest.mark.safety
+def test_a_threshold_never_reached_is_cut_by_the_time_bound():
+    """Weak foam at 0.1 m/s never reaches 5 N: the rig cuts the torque contact_cut_s after the
+    first contact (at its next control cycle), and the motor presses the head no more."""
+    exp = ImpactExperiment(covering="foam", impact_speed_m_s=0.1)
+    r = simulate_impact(exp)
+    m = r.metrics
+    force = np.asarray(r.contact_force_n)
+    assert force.max() < 5.0
+    assert m.torque_cut_by == "contact_time"
+    first_contact = r.t[np.argmax(force > 0)]
+    assert first_contact + exp.contact_cut_s - 1e-9 <= r.t[_cut_index(r)] \
+        <= first_contact + exp.contact_cut_s + CONTROL_DT + 1e-9
+    assert m.torque_cut_s == pytest.approx(r.t[_cut_index(r)] - first_contact, abs=1e-4)
+
+
+@pytest.mark.safety
+@pytest.mark.parametrize("covering", ["rigid", "foam"])
+def test_without_the_fallbacks_the_motor_would_press_the_head(covering):
+    """The class of issue 19's finding 1: a threshold above any force the contact reaches.
+    Without the rig's bounds the torque is never cut and the motor pushes to the end of the
+    record; with them it is cut within contact_cut_s, and the torque is zero from then on."""
+    exp = ImpactExperiment(covering=covering, force_threshold_n=1000.0)
+    pressed = simulate_impact(replace(exp, **NO_FALLBACK))
+    assert pressed.metrics.torque_cut_by is None
+    assert np.count_nonzero(np.asarray(pressed.torque_nm)[pressed.t > 0.2]) > 0
+    r = simulate_impact(exp)
+    assert r.metrics.torque_cut_by == "contact_time"
+    assert r.metrics.torque_cut_s <= exp.contact_cut_s + CONTROL_DT
+    assert np.all(np.asarray(r.torque_nm)[r.t >= exp.contact_cut_s + CONTROL_DT] == 0.0)
+
+
+@pytest.mark.safety
+def test_the_angle_bound_cuts_when_the_hub_passes_the_contact_angle():
+    """With a time bound too long to matter, the hub's travel past the contact angle θ_h
+    cuts the torque. θ_h is where the planned trajectory is half-way (from the planner)."""
+    from vsl.planning import plan_rest_to_rest
+
+    exp = replace(ImpactExperiment(force_threshold_n=1000.0), contact_cut_s=10.0,
+                  contact_cut_rad=0.004)
+    motion = exp.motion_experiment(RigParams())
+    traj = plan_rest_to_rest(motion.target_angle_rad, motion.v_max_rad_s,
+                             motion.a_max_rad_s2, motion.j_max_rad_s3)
+    theta_h = float(traj.sample(np.array(0.5 * traj.duration_s))[0])
+    r = simulate_impact(exp)
+    assert r.metrics.torque_cut_by == "contact_angle"
+    q1 = np.asarray(r.q1_rad, dtype=np.float64)
+    i = _cut_index(r)
+    assert q1[i] - theta_h >= exp.contact_cut_rad - 1e-4  # past the bound when cut …
+    before = r.t < r.t[i] - CONTROL_DT - 1e-9
+    assert np.all(q1[before] - theta_h < exp.contact_cut_rad)  # … and not a cycle before
+
+
+@pytest.mark.safety
+def test_the_force_threshold_still_cuts_first_in_the_papers_four_tests():
+    for link_mode in ("CSL", "VSL"):
+        for covering in ("rigid", "foam"):
+            m = simulate_impact(ImpactExperiment(link_mode=link_mode, covering=covering)).metrics
+            assert m.torque_cut_by == "force_threshold", (link_mode, covering)
+            assert m.torque_cut_s < 0.006
 
 
 def test_record_layout_and_measured_speed():

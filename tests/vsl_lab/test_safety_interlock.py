@@ -123,8 +123,12 @@ def test_the_paper_experiments_still_pass(client: TestClient) -> None:
     for v in (0.1, 0.31, 0.5):
         for mode in ("CSL", "VSL"):
             for cov in ("rigid", "foam"):
+                # foam at 0.1 m/s peaks at ≈ 2 N: the paper's 5 N would never cut the torque
+                # (issue 19), so that impact is run with a 1 N threshold
+                threshold = 1.0 if (cov, v) == ("foam", 0.1) else 5.0
                 r = client.post(f"{API}/queue/items", json={
-                    "kind": "impact", "impact_speed_m_s": v, "link_mode": mode, "covering": cov})
+                    "kind": "impact", "impact_speed_m_s": v, "link_mode": mode, "covering": cov,
+                    "force_threshold_n": threshold})
                 assert r.status_code == 201, r.text
 
 

@@ -19,6 +19,9 @@ class RigLimits:
     k_min_n_per_m: float = 140.0
     k_max_n_per_m: float = 3900.0
     max_impact_speed_m_s: float = 1.0
+    max_contact_force_n: float = 500.0
+    """Largest contact force an impact test may be predicted to reach [N]. Assumption: the
+    range of the dummy head's load cell; the paper's rigid strike at 1 m/s reaches ≈ 254 N."""
 
 
 @dataclass

@@ -12,6 +12,7 @@ import numpy as np
 
 from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import RigLimits, RunSink, SpeedLimit
+from vsl_lab.rig.limit_checks import limit_errors
 from vsl_lab.rig.protocol import pack_samples
 from vsl_lab.specs import ImpactSpec, MotionSpec, to_core
 
@@ -58,17 +59,14 @@ def finite(value: Any) -> TypeGuard[int | float]:
 
 def check_limits(spec: MotionSpec | ImpactSpec, lim: RigLimits,
                  v_max_rad_s: float) -> str | None:
-    """Why this rig refuses ``spec`` by its own limits, or ``None``."""
-    for name in ("k_min_n_per_m", "k_max_n_per_m", "k_constant_n_per_m"):
-        value = getattr(spec, name, None)
-        if value is not None and not lim.k_min_n_per_m <= value <= lim.k_max_n_per_m:
-            return (f"{name} = {value:g} N/m is outside this rig's range "
-                    f"[{lim.k_min_n_per_m:g}, {lim.k_max_n_per_m:g}]")
+    """Why this rig refuses ``spec`` by its own limits, or ``None`` (the server's checks of
+    :func:`limit_errors`, on every field of every kind, then this rig's speed limit)."""
+    errors = limit_errors(spec, lim)
+    if errors:
+        return f"{errors[0]['path']}: {errors[0]['message']}"
     if isinstance(spec, MotionSpec) and spec.v_max_rad_s > v_max_rad_s:
         return (f"v_max_rad_s = {spec.v_max_rad_s:g} exceeds this rig's limit "
                 f"{v_max_rad_s:g} rad/s")
-    if isinstance(spec, ImpactSpec) and spec.impact_speed_m_s > lim.max_impact_speed_m_s:
-        return f"impact_speed_m_s = {spec.impact_speed_m_s:g} exceeds this rig's limit"
     try:
         to_core(spec)
     except Invalid as exc:

@@ -238,6 +238,7 @@ class SimulatedRig(Rig):
                       "phases_s": [list(p) for p in m.phases_s],
                       "first_phase_duration_s": m.first_phase_duration_s,
                       "torque_cut_s": m.torque_cut_s,
+                      "torque_cut_by": m.torque_cut_by,
                       "t0_s": float(result.t[0]),
                       "hic_window_s": [window.t1_s + float(result.t[0]),
                                        window.t2_s + float(result.t[0])]},

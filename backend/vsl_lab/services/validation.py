@@ -7,7 +7,8 @@ peak speed of the hub or the tip exceeds the HIC-derived limit (eq. 62), or when
 closed loop is unstable at either end of the spec's stiffness range (``vsl.stability``).
 Impact tests strike the dummy head on purpose at their planned speed (bounded by the rig's
 ``max_impact_speed_m_s``); for them the limit is that planned speed plus
-``IMPACT_SPEED_ALLOWANCE``.
+``IMPACT_SPEED_ALLOWANCE``, and the whole impact is predicted too: what follows the first contact
+must be bounded as well (:mod:`vsl_lab.services.impact_interlock`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from functools import lru_cache
 from vsl import InvalidParameter
 from vsl.control import ControllerGains, ControllerKind
 from vsl.excitation import excitation_duration_s
-from vsl.impact import ImpactExperiment, simulate_impact
+from vsl.impact import ImpactExperiment
 from vsl.params import RigParams
 from vsl.planning import plan_rest_to_rest
 from vsl.safety import SafetyModel
@@ -32,6 +33,8 @@ from vsl.stiffness import link_stiffness_from_pressure
 from vsl.twin import RigModel
 from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import RigLimits, SpeedLimit
+from vsl_lab.rig.limit_checks import limit_errors
+from vsl_lab.services.impact_interlock import impact_problem
 from vsl_lab.specs import ExcitationSpec, ImpactSpec, MotionSpec, to_core
 
 IMPACT_SPEED_ALLOWANCE = 0.05
@@ -169,20 +172,8 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
     (``simulate=False``: everything but the interlock's simulation), predicting with ``model``
     (default: the active calibration's, see :func:`active_model`)."""
     model = model or active_model()
-    errors: list[dict[str, str]] = []
-    lo, hi = limits.k_min_n_per_m, limits.k_max_n_per_m
-    for name in ("k_min_n_per_m", "k_max_n_per_m", "k_constant_n_per_m"):
-        value = getattr(spec, name, None)
-        if value is not None and not lo <= value <= hi:
-            errors.append({"path": f"{prefix}{name}",
-                           "message": f"{name} must be within the rig's range [{lo:g}, {hi:g}] "
-                                      f"N/m, got {value:g}"})
+    errors = limit_errors(spec, limits, prefix)
     if isinstance(spec, ExcitationSpec):
-        for i, k in enumerate(spec.stiffness_levels_n_per_m):
-            if not lo <= k <= hi:
-                errors.append({"path": f"{prefix}stiffness_levels_n_per_m.{i}",
-                               "message": f"stiffness_levels_n_per_m[{i}] must be within the "
-                                          f"rig's range [{lo:g}, {hi:g}] N/m, got {k:g}"})
         if spec.f_max_hz < spec.f_min_hz:
             errors.append({"path": f"{prefix}f_max_hz", "message": (
                 f"f_max_hz ({spec.f_max_hz:g}) must be ≥ f_min_hz ({spec.f_min_hz:g})")})
@@ -195,10 +186,6 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
                                       f"{hic_max:g}, at this run's stiffness, for "
                                       f"{model.name})"})
         errors += _size_errors(spec, bounds or RunBounds(), prefix)
-    if isinstance(spec, ImpactSpec) and spec.impact_speed_m_s > limits.max_impact_speed_m_s:
-        errors.append({"path": f"{prefix}impact_speed_m_s",
-                       "message": f"impact_speed_m_s must be ≤ {limits.max_impact_speed_m_s:g} "
-                                  f"m/s on this rig, got {spec.impact_speed_m_s:g}"})
     if errors:
         raise Invalid(errors[0]["message"], errors)
     try:
@@ -213,7 +200,7 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
 def _check_interlock(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
                      prefix: str, model: ActiveModel) -> None:
     limit = speed_limit_for(spec, limits, hic_max, model=model).hub_rad_s
-    problem = interlock(spec, limit, model)
+    problem = interlock(spec, limit, model, max_contact_force_n=limits.max_contact_force_n)
     if problem is not None:
         path, message = problem
         raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}])
@@ -254,18 +241,23 @@ def _size_errors(spec: MotionSpec, bounds: RunBounds, prefix: str) -> list[dict[
 
 
 def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float,
-              model: ActiveModel | None = None) -> tuple[str, str] | None:
+              model: ActiveModel | None = None, *,
+              max_contact_force_n: float = RigLimits().max_contact_force_n,
+              ) -> tuple[str, str] | None:
     """(field, message) if the predicted run is unstable or faster than ``limit_rad_s`` on
     ``model`` (default: the active one: its plant, the controller built on the nominal rig)
-    or on the nominal model."""
+    or on the nominal model; for an impact, also if what follows the first contact breaks a
+    bound of :func:`impact_problem`."""
     model = model or active_model()
     key = spec.model_dump_json(exclude={"realtime"})
     try:
-        problem = _interlock(key, type(spec), limit_rad_s, model.key, model.calibration_id)
+        problem = _interlock(key, type(spec), limit_rad_s, model.key, model.calibration_id,
+                             max_contact_force_n)
         if problem is None and model.model is not None:
             # a calibration tightens the interlock, never loosens it: the nominal model's
             # prediction must pass too
-            problem = _interlock(key, type(spec), limit_rad_s)
+            problem = _interlock(key, type(spec), limit_rad_s,
+                                 max_contact_force_n=max_contact_force_n)
         return problem
     except InvalidParameter as exc:  # the core could not even simulate it
         return exc.name, str(exc)
@@ -274,7 +266,9 @@ def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float,
 @lru_cache(maxsize=4096)
 def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
                limit_rad_s: float, model_key: str = "",
-               calibration_id: int | None = None) -> tuple[str, str] | None:
+               calibration_id: int | None = None,
+               max_contact_force_n: float = RigLimits().max_contact_force_n,
+               ) -> tuple[str, str] | None:
     spec = kind.model_validate_json(key)
     core = to_core(spec)
     model = ActiveModel(calibration_id, RigModel.from_dict(json.loads(model_key))) \
@@ -288,11 +282,15 @@ def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
         return peak_speeds(exp, params, controller_params=RigParams())
 
     if isinstance(core, ImpactExperiment):
-        try:  # the whole impact, contact included, must be one the simulator can run
-            simulate_impact(core, params)
+        if model.model is not None:
+            core = replace(core, imperfections=motion.imperfections)
+        try:  # the whole impact, contact and after, predicted on this model
+            problem = impact_problem(core, params, max_contact_force_n, model.name)
         except (FloatingPointError, ValueError, ZeroDivisionError) as exc:
             field = "contact" if spec.contact is not None else "impact_speed_m_s"  # type: ignore[union-attr]
             return field, f"the simulator cannot run this impact ({exc}); change {field}"
+        if problem is not None:
+            return problem
     unstable = _unstable(motion)
     if unstable is not None:
         return "gains", unstable
