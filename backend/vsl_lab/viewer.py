@@ -14,9 +14,10 @@ while the connection lasts; a revoked token signs the browser out.
 The API moves a browser's replay (``POST /api/v1/viewer/replay``, :meth:`Viewer.set_replay`):
 one browser, or every browser signed in with the caller's token, and those that token signs in
 within ``PENDING_S``, so "open in 3D" on the dashboard works before the 3D page has connected.
-Nobody moves (or lists) a browser signed in with another token, except an admin. A run that
-ends while a browser follows live is opened there for replay: played at once if the browser
-could not watch it live (it was not paced), paused if it did.
+Nobody moves, lists or reads the scene of a browser signed in with another token, except an
+admin: every route goes through :meth:`Viewer.visible_to`. A run that ends while a browser
+follows live is opened there for replay: played at once if the browser could not watch it live
+(it was not paced), paused if it did.
 """
 
 from __future__ import annotations
@@ -318,8 +319,11 @@ class Viewer:
         except Exception:
             log.warning("the viewer could not read the events", exc_info=True)
 
-    def describe(self) -> dict[str, Any]:
-        return {"nodes": self.scene.describe(), "clients": [v.describe() for v in self.clients()]}
+    def describe(self, caller: Principal) -> dict[str, Any]:
+        """The shared scene (no run data), and the scenes, cameras and replays of the
+        browsers ``caller`` may see (:meth:`visible_to`): one rule for every route."""
+        return {"nodes": self.scene.describe(),
+                "clients": [v.describe() for v in self.visible_to(caller)]}
 
     def stop(self) -> None:
         self._stop.set()

@@ -72,7 +72,7 @@ def test_viewer_serves_on_localhost_with_arm_and_head_nodes(lab):
     server = lab.viewer.server
     assert server.get_host() == "127.0.0.1"
     assert httpx.get(f"http://127.0.0.1:{server.get_port()}/", timeout=10).status_code == 200
-    nodes = {n["name"]: n for n in lab.viewer.describe()["nodes"]}
+    nodes = {n["name"]: n for n in lab.viewer.scene.describe()}
     for name in ("/arm/hub", "/arm/seg1_a", "/arm/flex_a", "/arm/flex_b", "/arm/seg3_b",
                  "/arm/payload", "/head/skull", "/head/neck", "/head/contact", "/head/force"):
         assert name in nodes, name

@@ -58,7 +58,8 @@ class SceneNodes(BaseModel):
     live: LiveFrames | None = Field(None, description="the latest live run it was shown")
     nodes: list[SceneNode] = Field(description="the shared scene every browser receives "
                                                "before it presents a ticket (no run data)")
-    clients: list[ViewerClient]
+    clients: list[ViewerClient] = Field(description="the 3D-view browsers signed in with your "
+                                                    "token (an admin: every one)")
 
 
 def _url(lab: Any) -> str:
@@ -84,11 +85,12 @@ def ticket(lab: LabDep, who: Viewer) -> ViewerTicket:
 
 
 @router.get("/scene", response_model=SceneNodes)
-def scene(lab: LabDep, _: Viewer) -> SceneNodes:
-    """The nodes the viewer created (shared and per browser), as the viewer recorded them."""
+def scene(lab: LabDep, who: Viewer) -> SceneNodes:
+    """The nodes the viewer created: the shared scene, and those of each browser signed in
+    with your token (an admin: every one), as the viewer recorded them."""
     if lab.viewer is None:
         return SceneNodes(nodes=[], clients=[])
-    return SceneNodes.model_validate(lab.viewer.describe())
+    return SceneNodes.model_validate(lab.viewer.describe(who))
 
 
 class ReplayCommand(BaseModel):
