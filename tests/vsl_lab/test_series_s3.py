@@ -376,6 +376,34 @@ def test_a_write_that_fails_half_way_leaves_no_object(s3: S3, in_process: None) 
     _same(store.read("motion", 1, 10, 0, 10, 1, names), good)
 
 
+@pytest.mark.safety
+def test_a_seal_is_read_back_and_a_short_object_keeps_the_chunks(
+        s3: S3, in_process: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No fsync on S3: the sealed object's size is read back (HEAD) after its PUT, before
+    the chunks go. A store that answered the PUT but kept less: the object is removed, the
+    chunks stay and read exactly; a sound PUT seals as before."""
+    bucket = s3.bucket()
+    store = SeriesStore(f"s3://{bucket}/lab")
+    names = ["a", "b"]
+    data = np.arange(2 * 900, dtype=np.float32).reshape(900, 2)
+    for start in (0, 300, 600):
+        store.write_part("motion", 1, start, names, data[start:start + 300])
+    real_pipe = store.fs.pipe_file
+
+    def short(path: str, value: bytes, **kw: object) -> None:
+        real_pipe(path, value[:-7] if path.endswith("run.parquet") else value, **kw)
+    monkeypatch.setattr(store.fs, "pipe_file", short)
+    with pytest.raises(OSError, match=r"kept .* bytes"):
+        store.seal("motion", 1, names, 900, data)
+    parts = [f"kind=motion/run_id=1/part-{i:012d}.parquet" for i in (0, 300, 600)]
+    assert sorted(_objects(s3, f"{bucket}/lab")) == parts
+    _same(store.read_all("motion", 1, 900, names), data)
+    monkeypatch.setattr(store.fs, "pipe_file", real_pipe)
+    store.seal("motion", 1, names, 900)
+    assert list(_objects(s3, f"{bucket}/lab")) == ["kind=motion/run_id=1/run.parquet"]
+    _same(store.read_all("motion", 1, 900, names), data)
+
+
 def test_migration_0003_moves_old_blobs_into_the_bucket_and_back(
         s3: S3, tmp_path: Path, in_process: None) -> None:
     from alembic import command

@@ -8,21 +8,26 @@ Layout (Hive-style, so that pandas, pyarrow and DuckDB read it as one data set):
 Every file holds ``sample_index`` (int64, the row's index in the run) and one float32 column
 per channel, compressed with zstd after byte-stream-split (floats) or delta (the index)
 encoding; float32 samples round-trip bit for bit. While a run is recorded each flushed chunk
-is its own file, written whole and then renamed into place, so a crash loses at most the chunk
-not yet flushed; when the run ends the chunks are sealed into one file (row groups of
-``ROW_GROUP_ROWS``) and removed. Readers use ``run.parquet`` when it exists, else the chunks,
-and never read past the run's ``n_samples`` in the database, the count of samples whose
-storage was committed.
+is its own file, written whole, fsynced and then renamed into place (its directory fsynced
+after), so a crash — or a device that fails to write back — loses at most the chunk not yet
+flushed; when the run ends the chunks are sealed into one file (row groups of
+``ROW_GROUP_ROWS``), and removed only once that file is on the device (fsynced, renamed, its
+directory fsynced: ``services.atomic_files``). Readers use ``run.parquet`` when it exists, else
+the chunks, and never read past the run's ``n_samples`` in the database, the count of samples
+whose storage was committed.
 
 On an object store (``s3://``; tested against moto's S3 server) a file is one PUT, visible
 whole or not at all, and every listing is fetched anew, since another process (an API beside
-the worker that writes) would otherwise see its client's cached, stale listing.
+the worker that writes) would otherwise see its client's cached, stale listing. fsync has no
+meaning there: a sealed object's size is read back after its PUT, and the chunks are removed
+only if it is the size written.
 """
 
 from __future__ import annotations
 
 import bisect
 import logging
+import os
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -37,7 +42,12 @@ from fsspec.core import url_to_fs
 from fsspec.implementations.local import LocalFileSystem
 from sqlalchemy.orm import Session, sessionmaker
 
-from vsl_lab.services.atomic_files import AtomicLocalFile, AtomicObject
+from vsl_lab.services.atomic_files import (
+    AtomicLocalFile,
+    AtomicObject,
+    fsync_directory,
+    makedirs_durable,
+)
 
 log = logging.getLogger(__name__)
 
@@ -197,7 +207,7 @@ class SeriesStore:
 
     def _write_sealed(self, kind: str, run_id: int, channels: Sequence[str],
                       samples: np.ndarray) -> None:
-        with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}") as f, \
+        with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}", sealed=True) as f, \
                 pq.ParquetWriter(f, _schema(channels),
                                  **_options(channels, ZSTD_LEVEL_SEALED)) as writer:
             rows = self.row_group_rows
@@ -209,18 +219,23 @@ class SeriesStore:
              samples: np.ndarray | None = None) -> None:
         """Rewrite a run's chunks, up to ``n_samples``, as one file, then remove the chunks.
         ``samples``: the run's first ``n_samples`` rows, if the caller has them (nothing is
-        read back, and rows not yet stored as a chunk may be among them)."""
+        read back, and rows not yet stored as a chunk may be among them).
+
+        The chunks are removed only once the sealed file is durable (local: fsynced, renamed,
+        its directory fsynced; an object store: its size read back); if that fails (an I/O
+        error, a full disk) this raises, and the chunks are all still there."""
         found = self.files(kind, run_id)
         if samples is not None and samples.shape[0] == n_samples:
             self._write_sealed(kind, run_id, channels, samples)
             self._remove_parts(found)
             return
         if found.sealed is not None:  # sealed before a crash could remove the chunks
+            self._make_durable(found.sealed)
             self._remove_parts(found)
             return
         if not found.parts:
             return
-        with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}") as f, \
+        with self._create(f"{self.run_dir(kind, run_id)}/{SEALED}", sealed=True) as f, \
                 pq.ParquetWriter(f, _schema(channels),
                                  **_options(channels, ZSTD_LEVEL_SEALED)) as writer:
             group = self.row_group_rows
@@ -241,6 +256,15 @@ class SeriesStore:
             if rows:
                 writer.write_table(pa.concat_tables(pending), row_group_size=group)
         self._remove_parts(found)
+
+    def _make_durable(self, path: str) -> None:
+        """A local file found in place (a seal cut off before it removed the chunks) is
+        fsynced again, with its directory, before anything relies on it."""
+        if not self.local:
+            return
+        with open(path, "rb") as f:
+            os.fsync(f.fileno())
+        fsync_directory(os.path.dirname(path))
 
     def _remove_parts(self, found: RunFiles) -> None:
         for _, path in found.parts:
@@ -318,14 +342,15 @@ class SeriesStore:
                     size: int | None = None) -> pa.Table:
         return self._parquet(path, size).read(columns=columns)
 
-    def _create(self, path: str) -> Any:
-        """A file that appears at ``path`` only once written and closed."""
+    def _create(self, path: str, sealed: bool = False) -> Any:
+        """A file that appears at ``path`` only once written, closed and durable (local:
+        fsynced; elsewhere a sealed file's size is read back: ``sealed``)."""
         if self.local:
-            self.fs.makedirs(path.rsplit("/", 1)[0], exist_ok=True)
+            makedirs_durable(path.rsplit("/", 1)[0])
             return AtomicLocalFile(path)
         if not self.object_store:  # one with directories (memory://, sftp://, …)
             self.fs.makedirs(path.rsplit("/", 1)[0], exist_ok=True)
-        return AtomicObject(self.fs, path)
+        return AtomicObject(self.fs, path, verify=sealed)
 
 
 def _group_reader(pf: pq.ParquetFile, group: int | None) -> Any:

@@ -17,7 +17,7 @@ from vsl_lab.db.models import Run
 from vsl_lab.errors import Invalid
 from vsl_lab.rig.base import RunOutcome
 from vsl_lab.services.claims import Claim
-from vsl_lab.services.run_sink import DbRunSink
+from vsl_lab.services.run_sink import DbRunSink, StorageFailed
 from vsl_lab.services.validation import active_model, check_spec, speed_limit_for
 from vsl_lab.specs import ExperimentSpec
 
@@ -49,7 +49,8 @@ def run_on_rig(worker: Worker, claim: Claim) -> RunOutcome:
         sink.flush()
     except Exception as exc:
         log.exception("run %s: the last samples could not be stored", claim.run_id)
-        outcome = RunOutcome("failed", outcome.metrics, f"storing samples failed: {exc}")
+        outcome = RunOutcome("failed", outcome.metrics, str(exc) if isinstance(
+            exc, StorageFailed) else f"storing samples failed: {exc}")
     if outcome.status == "aborted" and claim.abort_reason and outcome.error and \
             outcome.error.startswith("aborted"):
         outcome.error = (claim.abort_reason if outcome.error != "aborted before it started"
@@ -85,6 +86,9 @@ def _check_and_run(worker: Worker, claim: Claim, spec: Any, started: Callable[[]
         finally:
             if pin is not None:
                 pin(None, pinned=False)
+    except StorageFailed as exc:  # the sink could not store a chunk: the run ends here
+        log.error("run %s: %s", claim.run_id, exc)
+        return RunOutcome("failed", {}, str(exc)), sink
     except Exception as exc:
         log.exception("run %s failed", claim.run_id)
         return RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}"), sink

@@ -24,6 +24,11 @@ SampleObserver = Callable[[int, list[str], np.ndarray, float, int], None]
 """(run id, channels, samples, sample rate [Hz], index of the first row) — e.g. the 3D view."""
 
 
+class StorageFailed(OSError):
+    """Storing a run's samples failed (an I/O error, a full disk): the message says what the
+    run keeps and where to look."""
+
+
 def encode_chunk(samples: np.ndarray) -> bytes:
     """A block as the ``run_chunks`` table held it before migration 0003: zlib-1 float32."""
     return zlib.compress(np.ascontiguousarray(samples, dtype="<f4").tobytes(), 1)
@@ -105,7 +110,13 @@ class DbRunSink(RunSink):
             return
         block = np.concatenate(self._pending)
         self._pending, self._pending_rows = [], 0
-        self.store.write_part(self.kind, self.run_id, self.n, self.channels, block)
+        try:  # durable once it returns (fsynced), and only then counted
+            self.store.write_part(self.kind, self.run_id, self.n, self.channels, block)
+        except OSError as exc:
+            raise StorageFailed(
+                f"storing samples failed at row {self.n}: {exc}; the run keeps the {self.n} "
+                f"samples stored before; check the device of the series store "
+                f"{self.store.url} (I/O errors, free space)") from exc
         if not self._count(self.n + block.shape[0]):
             self.store.delete_part(self.kind, self.run_id, self.n)
             return
@@ -139,8 +150,10 @@ class DbRunSink(RunSink):
     def flush(self) -> None:
         """The run has ended: store what is pending and seal the run into one file (written
         from memory when the run fits, the pending rows with it; else from its chunks). If
-        sealing fails, the chunks stay, and read the same. A disowned run (recovered by
-        another process) keeps its chunks as they are."""
+        sealing fails, the chunks stay, and read the same; the samples a seal stores are
+        counted only once it returned (the sealed file durable). A disowned run (recovered by
+        another process) keeps its chunks as they are. Raises :class:`StorageFailed` when the
+        last chunk cannot be stored."""
         if self.disowned or (self.keep and (self._pending or self.n)
                              and not self._still_running()):
             self._disown()
