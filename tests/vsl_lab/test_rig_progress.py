@@ -320,3 +320,28 @@ def test_the_emulator_caps_a_clients_speed_limit_with_its_own(tmp_path):
     finally:
         client.close()
         emu.stop()
+
+
+class _DiskFails(Collect):
+    """A sink whose device fails on the third write (what run_sink raises: an OSError)."""
+
+    def write(self, samples: np.ndarray) -> None:
+        super().write(samples)
+        if self.rows >= 3:
+            raise OSError(5, "Input/output error")
+
+
+@pytest.mark.safety
+def test_a_run_the_lab_cannot_store_is_stopped_on_the_rig():
+    """Issue 19 (finding 5, bridged side): an I/O error storing the samples fails the run
+    and sends the rig a stop; before, the error escaped and the arm ran on unwatched."""
+    fake = FakeDevice(_ignores_stop)
+    rig = BridgedRig("127.0.0.1", fake.port, SECRET, stop_timeout_s=0.5)
+    try:
+        assert until(lambda: rig.status().connected)
+        outcome = finish(*run_in_thread(rig, sink=_DiskFails()))
+        assert outcome.status == "failed" and "could not store" in outcome.error, outcome
+        assert until(lambda: any(m["type"] == "stop" for m in fake.conns[0].received))
+    finally:
+        rig.close()
+        fake.close()

@@ -208,6 +208,9 @@ class BridgedRig(Rig):
             except (ProtocolError, KeyError, TypeError, ValueError) as exc:
                 return self._give_up(stream, f"a malformed {msg['type']!r} frame from the "
                                              f"rig ({exc})")
+            except OSError as exc:  # the lab cannot store the samples: stop the arm too
+                return self._give_up(stream, f"the lab could not store the run's samples "
+                                             f"({exc}); the rig was told to stop")
             if outcome is not None:
                 return outcome
 
