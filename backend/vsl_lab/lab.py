@@ -16,7 +16,7 @@ from sqlalchemy import Engine
 from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.rig import Rig, RigLimits, SimulatedRig
-from vsl_lab.services import artifacts, calibration, fleet, leases, validation
+from vsl_lab.services import artifacts, calibration, calibration_fit, fleet, leases, validation
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.compute import DaskCompute
@@ -58,6 +58,8 @@ class Lab:
         fleet.check_connection_budget(self.engine)  # PostgreSQL: pools vs max_connections
         self.series = SeriesStore(settings.series_url)
         artifacts.attach(self.factory, self.series)  # where sinks and readers find it
+        self.fits = calibration_fit.FitStore(self.series)
+        """Calibrations' fit views, simulated once and stored."""
         self.bus = EventBus(self.factory)
         calibration.MODEL_CACHE.attach(self.factory)  # the interlock's and the twin's model
         validation.set_model_source(calibration.MODEL_CACHE)

@@ -168,6 +168,9 @@ class RigStatusPublic(BaseModel):
     hic_max: float
     queue_held: str | None = Field(None, description="why the queue holds (after an e-stop)")
     notes: list[str] = Field([], description="what the rig said; what could not be stored")
+    answered_after_s: float | None = Field(None, description=(
+        "an e-stop's answer: the time from the request's arrival at this server to its "
+        "answer (the rigs' confirmations and the record) [s]"))
 
 
 class TokenCreate(BaseModel):

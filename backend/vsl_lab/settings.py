@@ -7,7 +7,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, SecretStr, field_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -106,9 +106,30 @@ class Settings(BaseSettings):
     """Most values in one csv or npz ``/series`` answer."""
     max_event_streams: int = Field(100, ge=1)
     """Most ``/events`` streams open at once; one more gets a 503 with ``Retry-After``."""
+    event_streams_per_token: int = Field(10, ge=1)
+    """Most ``/events`` streams one token may hold open; one more gets a 429 with
+    ``Retry-After`` (a browser tab needs one)."""
+    event_streams_reserved: int = Field(20, ge=0)
+    """Of ``max_event_streams``, the slots only operator and admin tokens' streams may take:
+    viewers' streams together never hold more than the rest, so they cannot keep an
+    operator's stream out. Less than ``max_event_streams``."""
+    expensive_requests_per_token: int = Field(4, ge=1)
+    """Most expensive requests (a calibration's fit, compare, series, the run and calibration
+    lists, a sweep's expansion) one token may have in progress at once; one more gets a 429
+    with ``Retry-After``, so that no token can fill the server's threads and CPU."""
     event_stream_max_s: float = Field(300.0, gt=0, le=86400)
     """Longest life of one ``/events`` stream [s]; then it ends and the client resumes with
     ``Last-Event-ID`` (browsers' EventSource does so by itself)."""
+
+    @model_validator(mode="after")
+    def _reserved_streams(self) -> Settings:
+        if self.event_streams_reserved >= self.max_event_streams:
+            raise ValueError(
+                f"event_streams_reserved ({self.event_streams_reserved}) must be less than "
+                f"max_event_streams ({self.max_event_streams}), or viewers could open no "
+                "stream: lower VSL_LAB_EVENT_STREAMS_RESERVED or raise "
+                "VSL_LAB_MAX_EVENT_STREAMS")
+        return self
 
     @field_validator("rig")
     @classmethod

@@ -12,6 +12,21 @@ export class ApiError extends Error {
   }
 }
 
+const RETRIES_429 = 5;
+
+/** fetch, retried after `Retry-After` while the answer is 429: the server keeps a budget of
+    expensive requests per token (VSL_LAB_EXPENSIVE_REQUESTS_PER_TOKEN), and a page that asks
+    for many series at once waits its turn rather than failing. Other answers pass through. */
+async function fetchWithin(url, init) {
+  for (let attempt = 0; ; attempt += 1) {
+    const r = await fetch(url, init);
+    const after = r.headers.get("Retry-After"); // budgets say when; the sign-in limiter not
+    if (r.status !== 429 || after === null || attempt >= RETRIES_429) return r;
+    const wait = Math.min(10, Math.max(0.2, Number(after) || 1));
+    await new Promise((done) => setTimeout(done, 1000 * wait * (0.5 + Math.random())));
+  }
+}
+
 /** fetch API + path; `opts.json` is sent as a JSON body. JSON answers are parsed. */
 export async function api(path, opts = {}) {
   const headers = { Authorization: `Bearer ${session.token}`, ...(opts.headers || {}) };
@@ -21,7 +36,7 @@ export async function api(path, opts = {}) {
     init.body = JSON.stringify(opts.json);
     delete init.json;
   }
-  const r = await fetch(API + path, init);
+  const r = await fetchWithin(API + path, init);
   if (!r.ok) {
     let body;
     try { body = await r.json(); } catch { body = { message: r.statusText }; }

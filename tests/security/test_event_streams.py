@@ -66,7 +66,7 @@ def _token(srv, role: str) -> tuple[int, str]:
 
 @pytest.fixture
 def bounded(serve):
-    return serve(VSL_LAB_MAX_EVENT_STREAMS="3")
+    return serve(VSL_LAB_MAX_EVENT_STREAMS="3", VSL_LAB_EVENT_STREAMS_RESERVED="0")
 
 
 def test_a_revoked_tokens_stream_ends(bounded):

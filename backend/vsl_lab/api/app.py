@@ -34,7 +34,7 @@ from vsl_lab.api.routes import (
 from vsl_lab.errors import LabError
 from vsl_lab.lab import Lab, Role
 from vsl_lab.schemas import ErrorBody, Health
-from vsl_lab.services.events import StreamSlots
+from vsl_lab.services.budgets import RequestBudget, StreamSlots
 from vsl_lab.settings import Settings, get_settings
 
 log = logging.getLogger("vsl_lab")
@@ -44,7 +44,8 @@ ERRORS: dict[int | str, dict[str, object]] = {
         (401, "no or unknown token"), (403, "the token's role is too low"),
         (404, "unknown id"), (409, "the item's state does not allow this"),
         (413, "request body too large"), (422, "invalid input; errors name the fields"),
-        (429, "too many failed sign-ins"),
+        (429, "too many failed sign-ins, or the token is past its budget of expensive "
+              "requests or event streams; retry after Retry-After seconds"),
         (503, "too many event streams open; retry after Retry-After seconds"))}
 STATIC = Path(os.environ.get("VSL_LAB_STATIC_DIR")
               or Path(__file__).resolve().parents[3] / "frontend_static")
@@ -113,7 +114,10 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
                   description="Experiments on a variable-stiffness-link arm: queue, runs, rig.")
     if lab is not None:  # available before the lifespan runs (e.g. to ASGI test clients)
         app.state.lab = lab
-    app.state.streams = StreamSlots(settings.max_event_streams)
+    app.state.streams = StreamSlots(settings.max_event_streams,
+                                    settings.event_streams_per_token,
+                                    settings.event_streams_reserved)
+    app.state.budget = RequestBudget(settings.expensive_requests_per_token)
     app.add_middleware(BodyLimit, max_bytes=settings.max_request_bytes)
     if settings.cors_origins:  # outermost, so that its headers reach every answer
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,

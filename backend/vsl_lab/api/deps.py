@@ -72,3 +72,19 @@ Id = Annotated[int, Path(ge=1, le=MAX_ID, description="an id (SQLite integer)")]
 Viewer = Annotated[Principal, Depends(caller("viewer"))]
 Operator = Annotated[Principal, Depends(caller("operator"))]
 Admin = Annotated[Principal, Depends(caller("admin"))]
+
+
+async def expensive(request: Request, who: Viewer) -> AsyncIterator[Principal]:
+    """The caller (a viewer at least), holding one of its token's slots for expensive requests
+    until the answer is made (429 with ``Retry-After`` past
+    ``VSL_LAB_EXPENSIVE_REQUESTS_PER_TOKEN``); ``async``: the count is kept in the event loop,
+    so that a refusal costs no thread."""
+    release = request.app.state.budget.acquire(who)
+    try:
+        yield who
+    finally:
+        release()
+
+
+ExpensiveViewer = Annotated[Principal, Depends(expensive)]
+"""A viewer (or more) whose request computes or reads much: under its token's budget."""

@@ -15,28 +15,26 @@ import time
 from dataclasses import fields
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from pydantic import TypeAdapter
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl import InvalidParameter
-from vsl.identify import DEFAULT_FIT, MEASURED_CHANNELS, SENSOR_FIELDS, identify, resimulate
+from vsl.identify import DEFAULT_FIT, SENSOR_FIELDS, identify
 from vsl.params import RigParams
 from vsl.safety import SafetyModel, tip_masses
-from vsl.sim import CHANNELS, Imperfections, MotionExperiment, MotionResult, motion_metrics
-from vsl.stepper import MotionStepper, peak_speeds
+from vsl.sim import Imperfections, MotionExperiment
+from vsl.stepper import peak_speeds
 from vsl.twin import PLANT_IMPERFECTIONS, RigModel
 from vsl_lab import filters
 from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import Calibration, QueueItem, Run, utcnow
 from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RunOutcome
-from vsl_lab.services import artifacts, audit, queue
+from vsl_lab.services import artifacts, audit, calibration_fit, queue
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.queue import item_event, offset
+from vsl_lab.services.recorded import load_motion_result
 from vsl_lab.services.validation import NOMINAL, ActiveModel
-from vsl_lab.specs import ExperimentSpec, to_core
 
 if TYPE_CHECKING:
     from vsl_lab.services.claims import Claim
@@ -57,7 +55,6 @@ FITTABLE: tuple[str, ...] = tuple(
     + [n for n in PLANT_IMPERFECTIONS if n not in SENSOR_FIELDS])
 """Parameters a calibration may fit: the plant's (the controller's belief and the sensors are
 each run's own; K_min/K_max only bound the schedule)."""
-SPEC = TypeAdapter(ExperimentSpec)
 
 
 def fittable() -> list[dict[str, Any]]:
@@ -175,22 +172,6 @@ def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
 
 
 # -- the job -----------------------------------------------------------------------------------
-def load_motion_result(session: Session, run: Run) -> MotionResult:
-    """A stored motion or excitation run as the core's :class:`MotionResult` (its controller
-    built on the nominal rig, as the lab's rigs build it)."""
-    exp = to_core(SPEC.validate_python(run.spec))
-    if not isinstance(exp, MotionExperiment):
-        raise Invalid(f"run {run.id} is not a motion run")
-    missing = [c for c in CHANNELS if c not in (run.channels or [])]
-    if missing:
-        raise Invalid(f"run {run.id} lacks channels {missing}")
-    data = artifacts.store_of(session).read_all(run.kind, run.id, run.n_samples, CHANNELS)
-    traj = MotionStepper(exp).trajectory
-    return MotionResult(exp, traj, run.sample_rate_hz, np.asarray(data, dtype=np.float32),
-                        motion_metrics(np.asarray(data, dtype=np.float64), traj),
-                        controller_params=RigParams())
-
-
 def run_job(worker: Worker, claim: Claim) -> RunOutcome:
     """The worker's handler of ``calibration`` items."""
     cal_id = int(claim.spec["calibration_id"])
@@ -247,8 +228,24 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
         "correlation": result.correlation, "evaluations": result.evaluations,
         "n_samples": result.n_samples, "success": result.success, "message": result.message,
         "weights": result.weights, "channels": list(result.channels)}
-    _end(factory, cal_id, "completed", None, summary, result.model().to_dict())
+    model = result.model().to_dict()
+    _store_fits(worker, claim, Calibration(id=cal_id, run_ids=run_ids, model=model,
+                                           status="completed"))
+    _end(factory, cal_id, "completed", None, summary, model)
     return RunOutcome("completed", {}, None)
+
+
+def _store_fits(worker: Worker, claim: Claim, cal: Calibration) -> None:
+    """Simulate each run's fit view once, here, so that no request has to (see
+    :mod:`~vsl_lab.services.calibration_fit`)."""
+    worker.bus.progress(claim.item_id, {"run_id": None, "percent": 99.0, "stage": KIND,
+                                        "message": "storing the fit of each run"})
+    try:
+        fits = calibration_fit.FitStore(artifacts.store_of(worker.factory))
+        with worker.factory() as session:
+            calibration_fit.precompute(session, fits, cal)
+    except Exception:  # a cache: the first request computes what is missing
+        log.exception("calibration %s: storing the fits failed", cal.id)
 
 
 def _items_ended(session: Session, items: list[QueueItem]) -> None:
@@ -420,37 +417,3 @@ def previous_of(session: Session, cal: Calibration) -> Calibration | None:
     return session.scalar(select(Calibration).where(Calibration.id < cal.id,
                                                     Calibration.status == "completed")
                           .order_by(Calibration.id.desc()).limit(1))
-
-
-def fit_view(session: Session, cal: Calibration, run_id: int,
-             max_points: int = 2000) -> dict[str, Any]:
-    """Measured against model for one of the calibration's runs: each measured channel as
-    recorded, as the nominal model and as the calibrated model predict it, and the residual
-    (measured − calibrated), decimated to at most ``max_points`` samples."""
-    if run_id not in cal.run_ids:
-        raise Invalid(f"run {run_id} is not one of calibration {cal.id}'s runs {cal.run_ids}",
-                      [{"path": "run_id", "message": f"one of {cal.run_ids}"}])
-    if cal.status != "completed" or not cal.model:
-        raise Conflict(f"calibration {cal.id} is {cal.status}: nothing to compare yet")
-    run = session.get(Run, run_id)
-    if run is None:
-        raise NotFound(f"run {run_id} was deleted")
-    recorded = load_motion_result(session, run)
-    model = RigModel.from_dict(cal.model)
-    nominal = resimulate(recorded, RigParams(), Imperfections())
-    after = resimulate(recorded, model.params, model.apply(recorded.experiment).imperfections)
-    if nominal is None or after is None:
-        raise Conflict(f"run {run_id} cannot be re-simulated on one of the models")
-    step = max(1, -(-recorded.data.shape[0] // max_points))
-    t = (np.arange(recorded.data.shape[0]) / recorded.sample_rate_hz)[::step]
-    channels = {}
-    for c in MEASURED_CHANNELS:
-        i = CHANNELS.index(c)
-        meas = np.asarray(recorded.data[:, i], dtype=np.float64)
-        channels[c] = {"measured": meas[::step].tolist(), "nominal": nominal[::step, i].tolist(),
-                       "calibrated": after[::step, i].tolist(),
-                       "residual": (meas - after[:, i])[::step].tolist(),
-                       "rms_nominal": float(np.sqrt(np.mean((meas - nominal[:, i]) ** 2))),
-                       "rms_calibrated": float(np.sqrt(np.mean((meas - after[:, i]) ** 2)))}
-    return {"calibration_id": cal.id, "run_id": run_id, "t_s": t.tolist(), "decimate": step,
-            "channels": channels}

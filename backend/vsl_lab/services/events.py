@@ -15,7 +15,7 @@ import re
 import threading
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
-from typing import Any, ClassVar
+from typing import Any
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
@@ -23,7 +23,7 @@ from starlette.concurrency import run_in_threadpool
 
 from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import Event
-from vsl_lab.errors import Invalid, LabError
+from vsl_lab.errors import Invalid
 
 MAX_EVENT_ID = 2**62
 HEARTBEAT_S = 15.0
@@ -133,40 +133,6 @@ def parse_event_id(raw: str | None, name: str = "Last-Event-ID") -> int | None:
                       f"{MAX_EVENT_ID}), got {shown!r}; omit it to start from now",
                       [{"path": name, "message": f"an integer from 0 to {MAX_EVENT_ID}"}])
     return int(raw)
-
-
-class StreamsFull(LabError):
-    """Every event-stream slot is taken (503; ``Retry-After`` says when to try again)."""
-
-    status = 503
-    headers: ClassVar[dict[str, str]] = {"Retry-After": "5"}
-
-
-class StreamSlots:
-    """At most ``limit`` event streams open at once."""
-
-    def __init__(self, limit: int) -> None:
-        self.limit = limit
-        self.open = 0
-        self._lock = threading.Lock()
-
-    def acquire(self) -> Callable[[], None]:
-        """Take a slot (or raise ``StreamsFull``); returns its release, safe to call twice."""
-        with self._lock:
-            if self.open >= self.limit:
-                raise StreamsFull(f"{self.open} event streams are open, the most this server "
-                                  f"allows (VSL_LAB_MAX_EVENT_STREAMS); retry in a few seconds "
-                                  "or close another stream")
-            self.open += 1
-        released = False
-
-        def release() -> None:
-            nonlocal released
-            with self._lock:
-                if not released:
-                    released, self.open = True, self.open - 1
-
-        return release
 
 
 async def stream(bus: EventBus, after_id: int, lifetime_s: float,

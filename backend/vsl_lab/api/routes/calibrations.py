@@ -8,9 +8,9 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query, status
 from pydantic import BaseModel, ConfigDict, Field
 
-from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
+from vsl_lab.api.deps import ExpensiveViewer, Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.schemas import Message
-from vsl_lab.services import calibration
+from vsl_lab.services import calibration, calibration_fit
 
 router = APIRouter(prefix="/calibrations", tags=["calibrations"])
 
@@ -64,6 +64,9 @@ class FitView(BaseModel):
     run_id: int
     t_s: list[float] = Field(description="sample times [s]")
     decimate: int
+    computed_at: datetime = Field(description=(
+        "when the models' predictions were simulated (once per calibration and run, then "
+        "stored)"))
     channels: dict[str, dict[str, Any]] = Field(description=(
         "per measured channel: measured, nominal (model before), calibrated (model after), "
         "residual (measured − calibrated), rms_nominal, rms_calibrated; channel units"))
@@ -78,7 +81,7 @@ def create(body: CalibrationRequest, lab: LabDep, who: Operator) -> CalibrationP
 
 
 @router.get("", response_model=CalibrationList)
-def list_calibrations(session: SessionDep, _: Viewer,
+def list_calibrations(session: SessionDep, _: ExpensiveViewer,
                       limit: int = Query(50, ge=1, le=500)) -> CalibrationList:
     rows, count, active = calibration.list_recent(session, limit)
     return CalibrationList(count=count, active_id=active,
@@ -107,11 +110,14 @@ def get_calibration(cal_id: Id, session: SessionDep, _: Viewer) -> CalibrationPu
 
 
 @router.get("/{cal_id}/fit", response_model=FitView)
-def fit(cal_id: Id, session: SessionDep, _: Viewer, run_id: int = Query(ge=1, le=2**62),
+def fit(cal_id: Id, session: SessionDep, lab: LabDep, _: ExpensiveViewer,
+        run_id: int = Query(ge=1, le=2**62),
         max_points: int = Query(2000, ge=10, le=20000)) -> FitView:
-    """Measured against model (before and after) for one of the calibration's runs."""
+    """Measured against model (before and after) for one of the calibration's runs; the
+    models' predictions are simulated once and stored."""
     cal = calibration.get(session, cal_id)
-    return FitView.model_validate(calibration.fit_view(session, cal, run_id, max_points))
+    return FitView.model_validate(calibration_fit.view(session, lab.fits, cal, run_id,
+                                                       max_points))
 
 
 @router.post("/{cal_id}/activate", response_model=CalibrationPublic)

@@ -44,7 +44,7 @@ async def events(request: Request, lab: LabDep, who: Viewer,
     resume = since if since is not None else service.parse_event_id(last_event_id)
     start = lab.bus.refresh() if resume is None else resume
     lifetime = min(max_seconds or math.inf, lab.settings.event_stream_max_s)
-    release = request.app.state.streams.acquire()
+    release = request.app.state.streams.acquire(who)  # 429 / 503 past a budget
     body = service.stream(lab.bus, start, lifetime, request.is_disconnected,
                           lambda: auth.is_active(lab.factory, who.token_id))
     return EventStream(body, release)

@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Body, Query, status
 from sqlalchemy.orm import Session
 
-from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
+from vsl_lab.api.deps import ExpensiveViewer, Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.db.models import QueueItem
 from vsl_lab.errors import Conflict
 from vsl_lab.schemas import Message, MovePosition, QueueItemList, QueueItemPublic, QueueState
@@ -143,7 +143,7 @@ def clear(lab: LabDep, who: Operator) -> Message:
 
 
 @router.get("/history", response_model=QueueItemList)
-def history(session: SessionDep, _: Viewer, limit: int = Query(50, ge=1, le=1000),
+def history(session: SessionDep, _: ExpensiveViewer, limit: int = Query(50, ge=1, le=1000),
             before_id: int | None = Query(None, ge=1, le=2**62)) -> QueueItemList:
     items = [_public(it, 0) for it in queue.history(session, limit, before_id)]
     return QueueItemList(items=items, count=len(items))

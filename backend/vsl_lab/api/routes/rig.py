@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Annotated
 
@@ -45,21 +46,31 @@ async def estop(request: Request,
     """Stop the rig now (torque off). 200 only when the rig confirmed the stop within
     ``VSL_LAB_ESTOP_TIMEOUT_S``; otherwise 503: use the hardware stop. The queue stays paused
     until an operator resumes it. Needs the operator role."""
+    arrived = time.monotonic()  # first thing: every time the answer states counts from here
     lab = request.app.state.lab
     loop = asyncio.get_running_loop()
-    return await loop.run_in_executor(ESTOP_POOL, _estop, lab, request, authorization)
+    return await loop.run_in_executor(ESTOP_POOL, _estop, lab, request, authorization, arrived)
 
 
-def _estop(lab: Lab, request: Request, authorization: str | None) -> RigStatusPublic:
+def _estop(lab: Lab, request: Request, authorization: str | None,
+           arrived: float) -> RigStatusPublic:
+    """The e-stop on its own thread; ``arrived``: when the request reached the route
+    (``time.monotonic()``), from which the answer's times are counted."""
     who = authorize(lab, request, authorization, "operator")
+    sent_ms = 1000 * (time.monotonic() - arrived)
     result, notes = rig_control.estop(lab, who.name)
+    answered_s = time.monotonic() - arrived
+    timing = (f"the e-stop went to the rigs {sent_ms:.0f} ms after the request arrived and "
+              f"was answered {1000 * answered_s:.0f} ms after it arrived")
     if not result.confirmed:
         raise Unavailable(
-            f"the rig did not confirm the stop within {lab.settings.estop_timeout_s:g} s "
-            f"({result.detail}); USE THE HARDWARE STOP. The queue is paused.",
-            [{"path": "rig", "message": result.detail}, *(
-                {"path": "storage", "message": n} for n in notes)])
-    return _status(lab, notes=[result.detail, *notes])
+            f"the rig did not confirm the stop within {lab.settings.estop_timeout_s:g} s of "
+            f"the command, {answered_s:.2f} s after your request arrived ({result.detail}); "
+            "USE THE HARDWARE STOP. The queue is paused.",
+            [{"path": "rig", "message": result.detail}, {"path": "timing", "message": timing},
+             *({"path": "storage", "message": n} for n in notes)])
+    return _status(lab, notes=[result.detail, timing, *notes]).model_copy(
+        update={"answered_after_s": answered_s})
 
 
 @router.post("/reset", response_model=RigStatusPublic)

@@ -7,7 +7,7 @@ from typing import Any, Literal
 from fastapi import APIRouter, Query, Response
 from sqlalchemy.orm import Session
 
-from vsl_lab.api.deps import Id, LabDep, Operator, SessionDep, Viewer
+from vsl_lab.api.deps import ExpensiveViewer, Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.errors import Invalid
 from vsl_lab.schemas import (
     RunAnnotation,
@@ -23,7 +23,7 @@ router = APIRouter(prefix="/runs", tags=["runs"])
 
 
 @router.get("", response_model=RunList)
-def list_runs(session: SessionDep, _: Viewer,
+def list_runs(session: SessionDep, _: ExpensiveViewer,
               filter: str = Query("", max_length=2000,
                                   description="e.g. kind = 'impact' and hic15 < 20"),
               sort: str = Query("-id", description="a field, '-' for descending"),
@@ -35,7 +35,7 @@ def list_runs(session: SessionDep, _: Viewer,
 
 
 @router.get("/compare", response_model=list[RunPublic])
-def compare(session: SessionDep, _: Viewer,
+def compare(session: SessionDep, _: ExpensiveViewer,
             ids: str | None = Query(None, max_length=10_000,
                                     description="comma-separated run ids, e.g. 1,2,3"),
             filter: str | None = Query(None, max_length=2000,
@@ -72,7 +72,7 @@ def annotate(run_id: Id, body: RunAnnotation, lab: LabDep, who: Operator) -> Run
 
 @router.get("/{run_id}/series", response_model=SeriesJson,
             responses={200: {"content": {"text/csv": {}, "application/octet-stream": {}}}})
-def series(run_id: Id, session: SessionDep, lab: LabDep, _: Viewer,
+def series(run_id: Id, session: SessionDep, lab: LabDep, _: ExpensiveViewer,
            channels: str | None = Query(None, max_length=2000,
                                         description="comma-separated; all by default"),
            format: Literal["json", "csv", "npz"] = "json",
