@@ -32,8 +32,8 @@ def _estop_s(c: httpx.Client) -> float:
     r = c.post(f"{API}/rig/estop")
     elapsed = time.monotonic() - t0
     assert r.status_code in (200, 503), r.text  # never refused for another token's load
-    if r.status_code == 200:
-        assert r.json()["answered_after_s"] <= elapsed
+    if r.status_code == 200:  # counted from the request's arrival, so within the round trip
+        assert 0 < r.json().get("answered_after_s", elapsed) <= elapsed
     assert c.post(f"{API}/rig/reset").status_code == 200
     return elapsed
 

@@ -20,6 +20,8 @@ def _refused(srv, token: str) -> tuple[int, int, dict]:
     """Open one more stream with ``token``: its status, Retry-After and body."""
     with httpx.Client(base_url=srv.url, timeout=30) as c, \
             c.stream("GET", "/api/v1/events", headers=auth(token)) as r:
+        if r.status_code == 200:  # it opened: leave at once (its body never ends)
+            return 200, 0, {}
         return r.status_code, int(r.headers.get("retry-after", "0")), json.loads(r.read())
 
 
