@@ -48,10 +48,14 @@ def table(results: dict[tuple[str, str], list[ImpactResult]]) -> str:
         for r in runs:
             m = r.metrics
             cut = f"{m.torque_cut_s * 1e3:.2f}" if m.torque_cut_s is not None else "—"
+            if m.torque_cut_by not in (None, "force_threshold"):
+                cut += "*"  # cut by the rig's fallback: the threshold was never reached
             lines.append(
                 f"{cov:<8}{mode:<5}{r.experiment.impact_speed_m_s:>8.2f}{m.hic15:>10.2e}"
                 f"{m.hic15_first_phase:>11.2e}{m.peak_force_n:>10.2f}{m.peak_head_accel_g:>10.3f}"
                 f"{m.first_phase_duration_s * 1e3:>10.2f}{len(m.phases_s):>7}{cut:>9}")
+    lines.append("* the torque was cut by the rig's fallback (contact_cut_s after the first "
+                 "contact): the contact never reached the force threshold")
     return "\n".join(lines)
 
 

@@ -66,7 +66,7 @@ def findings(csl: ImpactResult, vsl: ImpactResult) -> Findings:
         hic_ratio=v.hic15 / c.hic15, force_ratio=v.peak_force_n / c.peak_force_n,
         later_force_ratio=_later_peak_force(vsl) / f2_csl if f2_csl > 0 else math.nan,
         csl_later_to_first_force=f2_csl / c.peak_force_n,
-        both_cut=c.torque_cut_s is not None and v.torque_cut_s is not None)
+        both_cut=c.torque_cut_by == v.torque_cut_by == "force_threshold")
 
 
 def rigid_checks(f: Findings) -> dict[str, bool]:
