@@ -6,9 +6,9 @@ plant takes ``substeps`` RK4 steps. The pressure follows its command through a f
 solved exactly, and sets the link stiffness by eq. (18) at the RK4 stages' times.
 
 Every kernel argument is a typed record built by one constructor: :class:`PlantConfig`
-(``vsl.sim.plant_config``), the controller's ``ControllerConfig`` and memory, the plant state,
-:class:`Supervision`, and the output rows of :data:`MOTION_RECORD`, whose field names are the
-recorded channels.
+(``vsl.experiment.plant_config``), the controller's ``ControllerConfig`` and memory, the plant
+state, :class:`Supervision`, and the output rows of :data:`MOTION_RECORD`, whose field names are
+the recorded channels.
 """
 
 from __future__ import annotations

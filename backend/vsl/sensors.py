@@ -13,7 +13,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from vsl._validate import InvalidParameter, check_positive
-from vsl.sim import CHANNELS, MotionResult, gauge_noise
+from vsl.experiment import gauge_noise
+from vsl.sim import CHANNELS, MotionResult
 
 
 @dataclass(frozen=True)

@@ -42,9 +42,9 @@ from numpy.typing import NDArray
 from vsl import _sim_kernel as sk
 from vsl._validate import InvalidParameter, check_positive
 from vsl.control import new_controller_state
+from vsl.experiment import MotionExperiment, prepare_motion, pressure_schedule
 from vsl.params import RigParams
 from vsl.replanning import plan_stop
-from vsl.sim import MotionExperiment, prepare_motion, pressure_schedule
 
 FloatArray = NDArray[np.float64]
 STOP_SETTLE_S = 0.2

@@ -15,11 +15,12 @@ from typing import Any
 
 import numpy as np
 
+from vsl.experiment import MotionExperiment, gauge_noise
 from vsl.impact import IMPACT_CHANNELS, ApproachTripped, ImpactExperiment, simulate_impact
 from vsl.params import RigParams
 from vsl.safety import hic
 from vsl.sensors import SensorNoise, measure_samples
-from vsl.sim import CHANNELS, MotionExperiment, gauge_noise, motion_metrics
+from vsl.sim import CHANNELS, motion_metrics
 from vsl.stepper import MotionStepper, SpeedSupervisor, SupervisorTrip
 from vsl.stiffness import link_stiffness_from_pressure, pressure_from_link_stiffness
 from vsl.twin import RigModel
