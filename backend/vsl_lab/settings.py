@@ -1,4 +1,7 @@
-"""Settings of the lab server, read from environment variables prefixed ``VSL_LAB_``."""
+"""Settings of the lab server, read from environment variables prefixed ``VSL_LAB_``.
+
+A leaf: it imports nothing of the lab, so every layer may read it (tests/test_architecture.py).
+"""
 
 from __future__ import annotations
 
@@ -9,6 +12,27 @@ from typing import Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def parse_bridge_url(url: str) -> tuple[str, int]:
+    """``bridge://host:port`` (``VSL_LAB_RIG``) as (host, port); ``ValueError`` otherwise."""
+    if not url.startswith("bridge://"):
+        raise ValueError(f"a bridge URL looks like bridge://host:port, got {url!r}")
+    host, _, port = url[len("bridge://"):].rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"a bridge URL looks like bridge://host:port, got {url!r}")
+    return host, int(port)
+
+
+def default_url(database_url: str) -> str:
+    """Where series go unless configured: ``<name>.series/`` beside an SQLite file (so that a
+    backup copy ``lab.sqlite3`` has its ``lab.series/``), else ``./data/series``."""
+    prefix = "sqlite:///"
+    path = database_url[len(prefix):] if database_url.startswith(prefix) else ""
+    if path and path != ":memory:" and not path.startswith("file:"):
+        db = Path(path)
+        return str(db.with_name(db.stem + ".series"))
+    return str(Path("data") / "series")
 
 
 class Settings(BaseSettings):
@@ -135,8 +159,6 @@ class Settings(BaseSettings):
     @classmethod
     def _rig(cls, value: str) -> str:
         if value != "sim":
-            from vsl_lab.rig.bridge import parse_bridge_url
-
             parse_bridge_url(value)
         return value
 
@@ -152,8 +174,6 @@ class Settings(BaseSettings):
     @property
     def series_url(self) -> str:
         """The artifact store's URL (``artifacts_url`` or its default)."""
-        from vsl_lab.services.artifacts import default_url
-
         return self.artifacts_url or default_url(self.database_url)
 
     @property

@@ -20,7 +20,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import vsl_lab
 from vsl_lab.rig.auth import HANDSHAKE_TIMEOUT_S, client_handshake, load_secret
@@ -41,22 +41,11 @@ from vsl_lab.rig.protocol import (
     prepare_socket,
 )
 from vsl_lab.rig.run_stream import RunStream
+from vsl_lab.settings import Settings, parse_bridge_url
 from vsl_lab.specs import ImpactSpec, MotionSpec
-
-if TYPE_CHECKING:
-    from vsl_lab.settings import Settings
 
 log = logging.getLogger("vsl_lab.bridge")
 _LOST = {"type": "_connection_lost"}
-
-
-def parse_bridge_url(url: str) -> tuple[str, int]:
-    if not url.startswith("bridge://"):
-        raise ValueError(f"a bridge URL looks like bridge://host:port, got {url!r}")
-    host, _, port = url[len("bridge://"):].rpartition(":")
-    if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"a bridge URL looks like bridge://host:port, got {url!r}")
-    return host, int(port)
 
 
 def bridged_rig_from_settings(settings: Settings) -> BridgedRig:

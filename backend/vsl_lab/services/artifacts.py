@@ -48,6 +48,7 @@ from vsl_lab.services.atomic_files import (
     fsync_directory,
     makedirs_durable,
 )
+from vsl_lab.settings import Settings, default_url
 
 log = logging.getLogger(__name__)
 
@@ -69,17 +70,6 @@ WHOLE_GET_BYTES = 8 << 20
 motion run is ≈ 0.3 MB; a chunk a few kB)."""
 READ_ATTEMPTS = 3
 """Listings a read tries (a seal removing the chunks just listed makes it list again)."""
-
-
-def default_url(database_url: str) -> str:
-    """Where series go unless configured: ``<name>.series/`` beside an SQLite file (so that a
-    backup copy ``lab.sqlite3`` has its ``lab.series/``), else ``./data/series``."""
-    prefix = "sqlite:///"
-    path = database_url[len(prefix):] if database_url.startswith(prefix) else ""
-    if path and path != ":memory:" and not path.startswith("file:"):
-        db = Path(path)
-        return str(db.with_name(db.stem + ".series"))
-    return str(Path("data") / "series")
 
 
 @dataclass(frozen=True)
@@ -404,8 +394,6 @@ def store_of(session_or_factory: Session | sessionmaker[Session]) -> SeriesStore
     store = info.get(INFO_KEY)
     if isinstance(store, SeriesStore):
         return store
-    from vsl_lab.settings import Settings
-
     url = bind.engine.url.render_as_string(hide_password=False) if bind is not None else ""
     store = SeriesStore(Settings().artifacts_url or default_url(url))
     if not isinstance(session_or_factory, Session):
