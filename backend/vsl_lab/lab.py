@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 from sqlalchemy import Engine
 
@@ -25,9 +25,7 @@ from vsl_lab.services.fleet import FleetRig
 from vsl_lab.services.validation import RunBounds
 from vsl_lab.services.worker import Worker, recover_interrupted
 from vsl_lab.settings import Settings
-
-if TYPE_CHECKING:
-    from vsl_lab.viewer import Viewer
+from vsl_lab.viewer import Viewer, start_viewer
 
 log = logging.getLogger("vsl_lab")
 
@@ -95,8 +93,6 @@ class Lab:
         if self.worker is not None:
             self.worker.register()  # a bridged rig already driven by a live worker: RigTaken
         if self.settings.viewer_enabled and self.role == "serve":
-            from vsl_lab.viewer import start_viewer
-
             self.viewer = start_viewer(self)
             if self.viewer is not None and self.worker is not None:
                 self.worker.observer = self.viewer.on_samples

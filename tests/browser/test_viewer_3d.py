@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from tests.browser.conftest import screenshot
-from vsl_lab.viewer_head import arrow_length_m
-from vsl_lab.viewer_scene import HEAD_RADIUS_M
+from vsl_lab.viewer.head import arrow_length_m
+from vsl_lab.viewer.scene import HEAD_RADIUS_M
 
 
 def viser_input(frame, label: str):

@@ -9,8 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from vsl_lab.api.deps import LabDep, Viewer
 from vsl_lab.errors import Conflict
-from vsl_lab.viewer import PENDING_S
-from vsl_lab.viewer_replay import SPEED_MAX, SPEED_MIN
+from vsl_lab.viewer import PENDING_S, SPEED_MAX, SPEED_MIN
 
 router = APIRouter(prefix="/viewer", tags=["viewer"])
 

@@ -8,8 +8,8 @@ Every browser that connects gets the arm at rest and a ticket field, nothing els
 and no live state. A ticket (``POST /api/v1/viewer/ticket``, single use, short-lived) makes that
 browser's connection authorised for the token it was issued to. Each authorised browser gets its
 own scene (client-scoped nodes that shadow the shared ones) and its own controls
-(:mod:`vsl_lab.viewer_client`), so no browser changes what another sees. The token is re-checked
-while the connection lasts; a revoked token signs the browser out.
+(:mod:`vsl_lab.viewer.client_view`), so no browser changes what another sees. The token is
+re-checked while the connection lasts; a revoked token signs the browser out.
 
 The API moves a browser's replay (``POST /api/v1/viewer/replay``, :meth:`Viewer.set_replay`):
 one browser, or every browser signed in with the caller's token, and those that token signs in
@@ -25,29 +25,26 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
+from sqlalchemy.orm import Session, sessionmaker
 
 from vsl.params import RigParams
+from vsl_lab.db.models import ApiToken
 from vsl_lab.errors import Conflict, NotFound
+from vsl_lab.schemas import RunPublic
+from vsl_lab.services import runs
 from vsl_lab.services.auth import Principal
+from vsl_lab.services.events import EventBus
 from vsl_lab.services.tickets import TicketBook
-from vsl_lab.viewer_client import ClientView
-from vsl_lab.viewer_replay import Replay
-from vsl_lab.viewer_scene import ArmScene, stiffness_color
+from vsl_lab.settings import Settings
+from vsl_lab.viewer.client_view import ClientView, Loader, TokenCheck
+from vsl_lab.viewer.replay import Replay
+from vsl_lab.viewer.scene import ArmScene
 
-if TYPE_CHECKING:
-    from vsl_lab.lab import Lab
-    from vsl_lab.services.events import EventBus
-
-__all__ = ["ArmScene", "ClientView", "Viewer", "start_viewer", "stiffness_color"]
+__all__ = ["PENDING_S", "Viewer", "ViewerHost", "start_viewer"]
 log = logging.getLogger(__name__)
-Loader = Callable[[int], tuple[dict[str, Any], np.ndarray, dict[str, np.ndarray]]]
-"""run id → (run as a dict, t [s], channels)."""
-TokenCheck = Callable[[int], bool]
-"""token id → whether the token is still valid (not revoked)."""
 FRAME_HZ = 60.0
 RECHECK_S = 1.0
 EVENTS_POLL_S = 0.2
@@ -350,7 +347,21 @@ def _server_class() -> type:
     return LabViserServer
 
 
-def start_viewer(lab: Lab) -> Viewer | None:
+class ViewerHost(Protocol):
+    """What :func:`start_viewer` uses of the process that starts it (:class:`vsl_lab.lab.Lab`);
+    owned here, so the viewer needs no import of the lab."""
+
+    @property
+    def settings(self) -> Settings: ...
+
+    @property
+    def factory(self) -> sessionmaker[Session]: ...
+
+    @property
+    def bus(self) -> EventBus: ...
+
+
+def start_viewer(lab: ViewerHost) -> Viewer | None:
     """Start viser on the configured host and port with the arm scene (None on failure)."""
     try:
         server = _server_class()(host=lab.settings.viewer_host, port=lab.settings.viewer_port,
@@ -361,17 +372,12 @@ def start_viewer(lab: Lab) -> Viewer | None:
         return None
 
     def loader(run_id: int) -> tuple[dict[str, Any], np.ndarray, dict[str, np.ndarray]]:
-        from vsl_lab.schemas import RunPublic
-        from vsl_lab.services import runs
-
         with lab.factory() as session:
             run = RunPublic.model_validate(runs.get_run(session, run_id)).model_dump()
             t, data = runs.series(session, run_id, None, None, None, 1)
         return run, t, {k: v.astype(float) for k, v in data.items()}
 
     def token_valid(token_id: int) -> bool:
-        from vsl_lab.db.models import ApiToken
-
         with lab.factory() as session:
             row = session.get(ApiToken, token_id)
             return row is not None and row.revoked_at is None

@@ -20,7 +20,7 @@ from vsl_lab.services import queue, runs
 from vsl_lab.services.auth import Principal
 from vsl_lab.settings import Settings
 from vsl_lab.specs import ImpactSpec
-from vsl_lab.viewer_head import (
+from vsl_lab.viewer.head import (
     arm_lengths,
     arrow,
     arrow_length_m,
@@ -28,7 +28,7 @@ from vsl_lab.viewer_head import (
     force_from_arrow_m,
     head_angle_rad,
 )
-from vsl_lab.viewer_scene import HEAD_RADIUS_M
+from vsl_lab.viewer.scene import HEAD_RADIUS_M
 
 P = RigParams()
 

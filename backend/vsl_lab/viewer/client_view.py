@@ -1,7 +1,7 @@
 """One browser's connection to the 3D view: signed out (a ticket field) or signed in (its own
 scene, live view and replay controls).
 
-The replay's clock is a :class:`vsl_lab.viewer_replay.Replay`; the GUI (time slider, ±1 sample,
+The replay's clock is a :class:`vsl_lab.viewer.replay.Replay`; the GUI (time slider, ±1 sample,
 play/pause, speed) and the API (``POST /api/v1/viewer/replay``) both move it, and
 ``GET /api/v1/viewer/replay`` reads it, so the dashboard's plots can follow the 3D view.
 """
@@ -10,18 +10,22 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 
+from vsl.params import RigParams
 from vsl_lab.services.auth import Principal
-from vsl_lab.services.tickets import TICKET_LENGTH, TICKET_PREFIX, TicketRefused
-from vsl_lab.viewer_head import ARROW_SCALE, head_angle_rad
-from vsl_lab.viewer_replay import SPEED_MAX, SPEED_MIN, Replay
-from vsl_lab.viewer_scene import ArmScene
+from vsl_lab.services.tickets import TICKET_LENGTH, TICKET_PREFIX, TicketBook, TicketRefused
+from vsl_lab.viewer.head import ARROW_SCALE, head_angle_rad
+from vsl_lab.viewer.replay import SPEED_MAX, SPEED_MIN, Replay
+from vsl_lab.viewer.scene import ArmScene
 
-if TYPE_CHECKING:
-    from vsl_lab.viewer import Viewer
+Loader = Callable[[int], tuple[dict[str, Any], np.ndarray, dict[str, np.ndarray]]]
+"""run id → (run as a dict, t [s], channels)."""
+TokenCheck = Callable[[int], bool]
+"""token id → whether the token is still valid (not revoked)."""
 
 SIGN_IN = ("This view shows runs only to someone the lab's API has authorised. Open the "
            "dashboard's **3D view** page, copy the ticket shown there and paste it here.")
@@ -43,10 +47,24 @@ def head_angle_of(channels: dict[str, float], scene: ArmScene) -> float | None:
                           channels["head_position_m"], channels["penetration_m"])
 
 
+class ViewerHub(Protocol):
+    """What a browser's connection uses of the viewer that holds it
+    (:class:`vsl_lab.viewer.server.Viewer`); owned here, so this module needs no import of it."""
+
+    tickets: TicketBook
+    token_valid: TokenCheck
+    params: RigParams
+    loader: Loader
+
+    def signed_in(self, view: ClientView) -> None: ...
+
+    def draw(self, scene: ArmScene, v: dict[str, float], label: str) -> None: ...
+
+
 class ClientView:
     """One browser's connection: signed out (ticket field) or signed in (its own scene)."""
 
-    def __init__(self, viewer: Viewer, client: Any) -> None:
+    def __init__(self, viewer: ViewerHub, client: Any) -> None:
         self.viewer, self.client = viewer, client
         self.principal: Principal | None = None
         self.scene: ArmScene | None = None

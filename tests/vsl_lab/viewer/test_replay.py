@@ -14,7 +14,7 @@ import pytest
 
 from tests.vsl_lab.conftest import ADMIN, ServerProcess, auth, free_port
 from tests.vsl_lab.viser_client import ViserClient
-from vsl_lab.viewer_replay import Replay
+from vsl_lab.viewer.replay import Replay
 
 RATE = 20_000.0  # an impact's sample rate [Hz]
 

@@ -9,7 +9,7 @@ Without a head the hub angle is drawn as recorded and the tip moves by the exagg
 deflection. With a head (an impact) the tip is drawn where it truly is, so that it touches the
 head when the model says it does, and the bend is exaggerated behind it (the hub is turned
 back by the difference); the head, the contact point and the force are at true scale
-(:mod:`vsl_lab.viewer_head`).
+(:mod:`vsl_lab.viewer.head`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from vsl.params import RigParams
-from vsl_lab.viewer_head import arm_lengths, arrow, contact
+from vsl_lab.viewer.head import arm_lengths, arrow, contact
 
 HEAD_RADIUS_M = 0.09
 BEAM_OFFSET_M = 0.012
