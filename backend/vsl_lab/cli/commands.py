@@ -1,5 +1,7 @@
-"""The ``vsl-lab`` command: serve, api, worker, db upgrade/backup/restore, submit, sweep, queue,
-runs, export, token create."""
+"""The ``vsl-lab`` command: its parser and ``main``, and the commands that run in this process
+(serve, api, worker, db upgrade/backup/restore, token create); the commands that talk to a
+running server (submit, sweep, queue, runs, export, calibrate) are in :mod:`.remote` and
+:mod:`.calibrate`."""
 
 from __future__ import annotations
 
@@ -11,8 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from vsl_lab.cli_calibrate import add_commands as add_calibration_commands
-from vsl_lab.cli_remote import (
+from vsl_lab.cli.calibrate import add_commands as add_calibration_commands
+from vsl_lab.cli.remote import (
     DEFAULT_COLUMNS,
     cmd_export,
     cmd_queue,
@@ -347,7 +349,3 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {err.get('path')}: {err.get('message')}", file=sys.stderr)
             return 2
         raise
-
-
-if __name__ == "__main__":
-    sys.exit(main())

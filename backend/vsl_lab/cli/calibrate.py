@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from vsl_lab.cli_remote import _client
+from vsl_lab.cli.remote import _client
 
 
 def _table(cal: dict[str, Any]) -> str:
