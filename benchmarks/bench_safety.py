@@ -1,8 +1,11 @@
-"""Benchmark of the safety code: exact HIC15 of a 1 s record, and impact simulations per second.
+"""Benchmark of the safety code: exact HIC15 of a 1 s record, impact simulations per second,
+and the submission interlock's throughput on a batch.
 
-Target (issue 3): HIC15 of a 1 s record at 20 kS/s in ≤ 5 ms, exact. Prints medians.
+Targets: HIC15 of a 1 s record at 20 kS/s in ≤ 5 ms, exact (issue 3); the interlock checks a
+batch of 400 distinct specs (motions with VC and seed varied, one in four an impact) at
+≥ 200 specs/s on 2 cores (issue 20.8). Prints medians.
 
-Run:  python benchmarks/bench_safety.py [--repeats N] [--sweep N]
+Run:  python benchmarks/bench_safety.py [--repeats N] [--sweep N] [--batch N]
 """
 
 from __future__ import annotations
@@ -11,11 +14,16 @@ import argparse
 import os
 import statistics
 import time
+from concurrent.futures import Executor
 
 import numpy as np
 
 from vsl.impact import ImpactExperiment, simulate_impact, simulate_impacts
 from vsl.safety import hic
+from vsl_lab.rig.base import RigLimits
+from vsl_lab.services import validation
+from vsl_lab.services.interlock_pool import interlock_executor
+from vsl_lab.specs import ImpactSpec, MotionSpec
 
 FS = 20_000.0
 
@@ -39,11 +47,57 @@ def impact_record() -> np.ndarray:
     return record
 
 
+def interlock_batch(n: int, offset: int = 0) -> list[MotionSpec | ImpactSpec]:
+    """``n`` distinct specs the interlock accepts: motions with VC in [0.3, 0.95] rad/s and
+    their own seed, every fourth an impact at 0.1 to 0.25 m/s (``offset`` shifts the seeds, so
+    that no repeat finds the previous one's results remembered)."""
+    specs: list[MotionSpec | ImpactSpec] = []
+    for i in range(n):
+        f = i / max(1, n - 1)
+        if i % 4 == 3:
+            specs.append(ImpactSpec(impact_speed_m_s=round(0.1 + 0.15 * f, 4),
+                                    link_mode="VSL" if i % 8 == 3 else "CSL", seed=offset + i))
+        else:
+            specs.append(MotionSpec(v_max_rad_s=round(0.3 + 0.65 * f, 4), seed=offset + i))
+    return specs
+
+
+def time_interlock(n: int, repeats: int, executor: Executor | None) -> tuple[float, int]:
+    """Median specs/s of ``validation.batch_errors`` (every item's checks and interlock) on
+    a fresh batch of ``n`` distinct specs, its predictions on ``executor`` (None: in this
+    process), and how many items the last batch refused."""
+    warm = interlock_batch(4 * (os.cpu_count() or 1), offset=10**9)
+    validation.batch_errors(warm, RigLimits(), 0.01, executor=executor)
+    rates, cpu, refused = [], [], 0
+    for r in range(repeats):
+        specs = interlock_batch(n, offset=(r + 1) * 100_000)
+        t0, c0 = time.perf_counter(), time.process_time()
+        errors = validation.batch_errors(specs, RigLimits(), 0.01, executor=executor)
+        rates.append(n / (time.perf_counter() - t0))
+        cpu.append(n / (time.process_time() - c0))
+        refused = sum(1 for e in errors if e)
+    if executor is None:  # what one core does, whatever else the machine runs
+        print(f"  in one process: {statistics.median(cpu):.0f} specs per CPU-second")
+    return statistics.median(rates), refused
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=50)
     parser.add_argument("--sweep", type=int, default=200, help="impact runs in the sweep")
+    parser.add_argument("--batch", type=int, default=400, help="specs in the interlock batch")
+    parser.add_argument("--only-interlock", action="store_true",
+                        help="measure only the interlock's batch throughput")
     args = parser.parse_args()
+
+    one, _ = time_interlock(args.batch, 3, None)
+    with interlock_executor(os.cpu_count() or 1) as pool:
+        many, refused = time_interlock(args.batch, 3, pool)
+    print(f"interlock, batch of {args.batch} distinct specs (1 in 4 an impact; {refused} "
+          f"refused): {one:.0f} specs/s in one process, {many:.0f} specs/s on a pool of "
+          f"{os.cpu_count()} (median of 3; target ≥ 200 specs/s on 2 cores)")
+    if args.only_interlock:
+        return
 
     t_imp = time_hic(impact_record(), args.repeats)
     noise = np.abs(np.random.default_rng(1).normal(0.0, 50.0, int(FS) + 1))

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 
@@ -37,6 +38,9 @@ from vsl_lab.rig.limit_checks import limit_errors
 from vsl_lab.services.impact_interlock import impact_problem
 from vsl_lab.specs import ExcitationSpec, ImpactSpec, MotionSpec, to_core
 
+_NOMINAL_PARAMS = RigParams()
+"""Table 1's rig, built once (its validation costs more than a spec's cheap checks)."""
+_CONTROL_RATE_HZ = MotionExperiment().control_rate_hz
 IMPACT_SPEED_ALLOWANCE = 0.05
 """An impact test's approach may exceed its planned cruise speed by this fraction [-]."""
 DEFAULT_SPEED_MARGIN = 0.05
@@ -89,7 +93,7 @@ class ActiveModel:
 
     @property
     def params(self) -> RigParams:
-        return self.model.params if self.model else RigParams()
+        return self.model.params if self.model else _NOMINAL_PARAMS
 
     @property
     def key(self) -> str:
@@ -148,21 +152,118 @@ def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: f
         # the longer of the nominal and the calibrated arm: the slower hub speed for the
         # planned tip speed (a calibration tightens the limit, never loosens it)
         radius = max((params or (model or active_model()).params).total_length_m,
-                     RigParams().total_length_m if params is None else 0.0)
+                     _NOMINAL_PARAMS.total_length_m if params is None else 0.0)
         return SpeedLimit(spec.impact_speed_m_s / radius * (1 + IMPACT_SPEED_ALLOWANCE), margin)
     return SpeedLimit(motion_limit_rad_s(spec, limits, hic_max, model), margin)
 
 
 def check_specs(specs: list[MotionSpec | ImpactSpec], limits: RigLimits, hic_max: float,
-                batch: bool = False, bounds: RunBounds | None = None) -> None:
+                batch: bool = False, bounds: RunBounds | None = None, *,
+                executor: Executor | None = None) -> None:
     """:func:`check_spec` for a submission: first the cheap checks of every item, then the
-    interlock's simulations, so that a bad item refuses a batch before any work is done."""
+    interlock's simulations, so that a bad item refuses a batch before any work is done. The
+    simulations of distinct specs run on ``executor`` (default: in this thread); the first
+    refused item, in the batch's order, is the error, as if they had run one after another."""
     prefixes = [f"items.{i}." if batch else "" for i in range(len(specs))]
     model = active_model()
     for spec, prefix in zip(specs, prefixes, strict=True):
         check_spec(spec, limits, hic_max, prefix, bounds, simulate=False, model=model)
-    for spec, prefix in zip(specs, prefixes, strict=True):
-        _check_interlock(spec, limits, hic_max, prefix, model)
+    problems = interlock_many(specs, limits, model, hic_max, executor=executor)
+    for problem, prefix in zip(problems, prefixes, strict=True):
+        if problem is not None:
+            path, message = problem
+            raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}])
+
+
+def batch_errors(specs: Sequence[MotionSpec | ImpactSpec], limits: RigLimits, hic_max: float,
+                 bounds: RunBounds | None = None, *, model: ActiveModel | None = None,
+                 executor: Executor | None = None,
+                 progress: Callable[[int], None] | None = None) -> list[list[dict[str, str]]]:
+    """Every item's errors (``[]``: accepted), each ``{"path": "items.<i>.<field>", ...}``:
+    the checks of :func:`check_spec` on each item, the interlock's predictions of those that
+    pass them on ``executor``; ``progress(n)``: n of ``specs`` have their verdict so far."""
+    model = model or active_model()
+    errors: list[list[dict[str, str]]] = []
+    for i, spec in enumerate(specs):
+        try:
+            check_spec(spec, limits, hic_max, f"items.{i}.", bounds, simulate=False, model=model)
+            errors.append([])
+        except Invalid as exc:
+            errors.append(list(exc.errors))
+    passed = [i for i, e in enumerate(errors) if not e]
+    refused = len(specs) - len(passed)
+    problems = interlock_many(
+        [specs[i] for i in passed], limits, model, hic_max, executor=executor,
+        progress=None if progress is None else (lambda n: progress(refused + n)))
+    for i, problem in zip(passed, problems, strict=True):
+        if problem is not None:
+            errors[i] = [{"path": f"items.{i}.{problem[0]}", "message": problem[1]}]
+    if progress is not None:
+        progress(len(specs))
+    return errors
+
+
+Problem = tuple[str, str] | None
+"""(field, message) of a refused spec, None if the interlock accepts it."""
+_Task = tuple[str, type, float, str, int | None, float]
+"""One interlock prediction: the spec's JSON and class, the limit, the model and its id,
+the force bound (what :func:`_predict` reads; small and picklable, for a process pool)."""
+TASKS_PER_CHUNK = 8
+"""Predictions one executor task runs (fewer tasks, less pickling; enough of them in flight
+to keep every worker busy and to report progress)."""
+
+
+def interlock_many(specs: Sequence[MotionSpec | ImpactSpec], limits: RigLimits,
+                   model: ActiveModel, hic_max: float, *, executor: Executor | None = None,
+                   progress: Callable[[int], None] | None = None) -> list[Problem]:
+    """:func:`interlock` of every spec at its :func:`speed_limit_for` limit, in order: each
+    distinct spec is predicted once (on ``executor``, if given), and ``progress(n)`` is told
+    how many of ``specs`` have their verdict so far."""
+    tasks = [_task(spec, limits, hic_max, model) for spec in specs]
+    distinct = list(dict.fromkeys(tasks))
+    counts: dict[_Task, int] = {}
+    for task in tasks:
+        counts[task] = counts.get(task, 0) + 1
+    found: dict[_Task, Problem] = {}
+    done = 0
+    chunks = [distinct[i:i + TASKS_PER_CHUNK] for i in range(0, len(distinct), TASKS_PER_CHUNK)]
+    results = (map(_predict_chunk, chunks) if executor is None or len(distinct) <= 1 else
+               (f.result() for f in [executor.submit(_predict_chunk, c) for c in chunks]))
+    for chunk, problems in zip(chunks, results, strict=True):
+        for task, problem in zip(chunk, problems, strict=True):
+            found[task] = problem
+            done += counts[task]
+        if progress is not None:
+            progress(done)
+    return [found[task] for task in tasks]
+
+
+def _task(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
+          model: ActiveModel) -> _Task:
+    limit = speed_limit_for(spec, limits, hic_max, model=model).hub_rad_s
+    return (spec.model_dump_json(exclude={"realtime"}), type(spec), limit, model.key,
+            model.calibration_id, limits.max_contact_force_n)
+
+
+def _predict_chunk(tasks: list[_Task]) -> list[Problem]:
+    return [_predict(*task) for task in tasks]
+
+
+def _predict(key: str, kind: type[MotionSpec] | type[ImpactSpec], limit_rad_s: float,
+             model_key: str, calibration_id: int | None,
+             max_contact_force_n: float) -> Problem:
+    """What :func:`interlock` answers, from a spec's JSON (see :data:`_Task`)."""
+    try:
+        problem = _interlock(key, kind, limit_rad_s, model_key, calibration_id,
+                             max_contact_force_n)
+        if problem is None and model_key:
+            # a calibration tightens the interlock, never loosens it: the nominal model's
+            # prediction must pass too
+            problem = _interlock(key, kind, limit_rad_s,
+                                 max_contact_force_n=max_contact_force_n)
+        return problem
+    except InvalidParameter as exc:  # the core could not even simulate it
+        return exc.name, str(exc)
 
 
 def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
@@ -212,7 +313,7 @@ def _duration_s(spec: MotionSpec) -> float:
         try:
             exc = spec.excitation()
             return excitation_duration_s(exc, spec.v_max_rad_s, spec.a_max_rad_s2,
-                                         spec.j_max_rad_s3, MotionExperiment().control_rate_hz,
+                                         spec.j_max_rad_s3, _CONTROL_RATE_HZ,
                                          spec.settle_s)
         except (Invalid, InvalidParameter):
             return 0.0  # not an excitation at all: check_spec names the field
@@ -228,9 +329,9 @@ def _size_errors(spec: MotionSpec, bounds: RunBounds, prefix: str) -> list[dict[
     """A run longer than the bounds (a 35-hour move at 1e-4 rad/s, say) is refused."""
     duration = _duration_s(spec)
     if duration <= bounds.max_duration_s and \
-            math.ceil(duration * MotionExperiment().control_rate_hz) + 1 <= bounds.max_samples:
+            math.ceil(duration * _CONTROL_RATE_HZ) + 1 <= bounds.max_samples:
         return []
-    samples = (f"{math.ceil(duration * MotionExperiment().control_rate_hz) + 1} samples"
+    samples = (f"{math.ceil(duration * _CONTROL_RATE_HZ) + 1} samples"
                if math.isfinite(duration) else "too long to count")
     shorten = ("multisine_s, rest_s, the moves or the stiffness levels"
                if isinstance(spec, ExcitationSpec) else "target_angle_rad or settle_s")
@@ -249,18 +350,8 @@ def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float,
     or on the nominal model; for an impact, also if what follows the first contact breaks a
     bound of :func:`impact_problem`."""
     model = model or active_model()
-    key = spec.model_dump_json(exclude={"realtime"})
-    try:
-        problem = _interlock(key, type(spec), limit_rad_s, model.key, model.calibration_id,
-                             max_contact_force_n)
-        if problem is None and model.model is not None:
-            # a calibration tightens the interlock, never loosens it: the nominal model's
-            # prediction must pass too
-            problem = _interlock(key, type(spec), limit_rad_s,
-                                 max_contact_force_n=max_contact_force_n)
-        return problem
-    except InvalidParameter as exc:  # the core could not even simulate it
-        return exc.name, str(exc)
+    return _predict(spec.model_dump_json(exclude={"realtime"}), type(spec), limit_rad_s,
+                    model.key, model.calibration_id, max_contact_force_n)
 
 
 @lru_cache(maxsize=4096)
@@ -279,7 +370,7 @@ def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
         motion = model.model.apply(motion)
 
     def peak(exp: MotionExperiment) -> PeakSpeeds:
-        return peak_speeds(exp, params, controller_params=RigParams())
+        return peak_speeds(exp, params, controller_params=_NOMINAL_PARAMS)
 
     if isinstance(core, ImpactExperiment):
         if model.model is not None:
