@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import TYPE_CHECKING, Literal
 
 from sqlalchemy import Engine
@@ -16,12 +17,21 @@ from sqlalchemy import Engine
 from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.rig import Rig, RigLimits, SimulatedRig
-from vsl_lab.services import artifacts, calibration, calibration_fit, fleet, leases, validation
+from vsl_lab.services import (
+    artifacts,
+    calibration,
+    calibration_fit,
+    fleet,
+    leases,
+    pending_batches,
+    validation,
+)
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.compute import DaskCompute
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.fleet import FleetRig
+from vsl_lab.services.interlock_pool import interlock_executor
 from vsl_lab.services.validation import RunBounds
 from vsl_lab.services.worker import Worker, recover_interrupted
 from vsl_lab.settings import Settings
@@ -90,6 +100,26 @@ class Lab:
         self._housekeeper: threading.Thread | None = None
         self.compute: DaskCompute | None = None
         """The Dask cluster that runs simulated items (``VSL_LAB_COMPUTE``), once started."""
+        self._interlock_pool: ProcessPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
+        pending_batches.fail_orphans(self.factory)
+        self.batch_checks = pending_batches.BatchChecks(
+            self.factory, self.bus, self.rig.limits, settings.hic_max, self.run_bounds,
+            self.interlock_executor, self._notify_worker)
+
+    def interlock_executor(self) -> Executor | None:
+        """The process pool of the interlock's batch predictions, started on first use
+        (``VSL_LAB_INTERLOCK_WORKERS``; None when set to 1: predict in the caller's thread)."""
+        if self.settings.interlock_workers == 1:
+            return None
+        with self._pool_lock:
+            if self._interlock_pool is None:
+                self._interlock_pool = interlock_executor(self.settings.interlock_workers or None)
+            return self._interlock_pool
+
+    def _notify_worker(self) -> None:
+        if self.worker is not None:
+            self.worker.notify()
 
     def start(self) -> None:
         if self.worker is not None:
@@ -118,6 +148,7 @@ class Lab:
                 n = recover_interrupted(self.factory, exclude=own, bus=self.bus)
                 if n:
                     log.warning("marked %d run(s) interrupted: their worker had stopped", n)
+                pending_batches.fail_orphans(self.factory)
                 rounds += 1
                 if rounds % 3600 == 0:
                     leases.forget_old(self.factory)
@@ -134,5 +165,7 @@ class Lab:
             self._housekeeper.join(5.0)
         if self.viewer is not None:
             self.viewer.stop()
+        if self._interlock_pool is not None:
+            self._interlock_pool.shutdown(wait=False, cancel_futures=True)
         self.rig.close()
         self.engine.dispose()

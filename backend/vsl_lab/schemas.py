@@ -36,6 +36,32 @@ class QueueItemList(BaseModel):
     count: int
 
 
+class RefusedItem(BaseModel):
+    index: int
+    """The item's index in the batch (0-based)."""
+    path: str
+    """The refused field, from the batch: ``items.<index>.<field>``."""
+    message: str
+
+
+class PendingBatchPublic(_Public):
+    """A batch accepted at once (202) and checked in the background: ``checking`` until every
+    item has its verdict, then ``queued`` (all items, ``item_ids``), ``refused`` (none queued;
+    ``refused`` lists each refused item) or ``failed`` (the checks did not finish; none
+    queued: resubmit)."""
+
+    id: str
+    state: str
+    checked: int
+    total: int
+    refused: list[RefusedItem]
+    error: str | None
+    item_ids: list[int]
+    submitted_by: str
+    created_at: datetime
+    finished_at: datetime | None
+
+
 class QueueState(BaseModel):
     paused: bool
     running_item_id: int | None

@@ -71,6 +71,13 @@ class Settings(BaseSettings):
     """Largest request body accepted [bytes]."""
     max_batch: int = Field(1000, ge=1)
     """Most experiments in one batch submission."""
+    batch_check_inline_max: int = Field(50, ge=1)
+    """A batch of more items than this is accepted at once (202) as a pending batch, checked
+    in the background (``GET /api/v1/queue/batches/{id}``); smaller ones are checked inside
+    their request (201 with the queued items)."""
+    interlock_workers: int = Field(0, ge=0, le=256)
+    """Processes the interlock's predictions of a batch run on (0: one per core; 1: in the
+    request's or the batch's own thread)."""
     chunk_seconds: float = Field(0.25, gt=0, le=10)
     """Simulated seconds per stored time-series chunk."""
     artifacts_url: str | None = None

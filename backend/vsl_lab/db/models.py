@@ -259,3 +259,30 @@ class Calibration(Base):
     active: Mapped[bool] = mapped_column(default=False, index=True)
     activated_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
     activated_by: Mapped[str | None] = mapped_column(String(64))
+
+
+PENDING_BATCH_STATES = ("checking", "queued", "refused", "failed")
+
+
+class PendingBatch(Base):
+    """A batch too large to check inside its request: accepted at once, its items checked in
+    the background (``services.pending_batches``), then all queued in one transaction — or
+    none, and the refused items listed."""
+
+    __tablename__ = "pending_batches"
+    id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    """Also the ``batch_id`` of its queue items once queued."""
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    total: Mapped[int] = mapped_column(Integer)
+    checked: Mapped[int] = mapped_column(Integer, default=0)
+    """Items whose verdict is known so far."""
+    refused: Mapped[list[dict[str, Any]]] = mapped_column(JSON, default=list)
+    """Each refused item: ``{"index", "path", "message"}`` (path ``items.<i>.<field>``)."""
+    error: Mapped[str | None] = mapped_column(Text)
+    """Why the checks did not finish (state ``failed``)."""
+    item_ids: Mapped[list[int]] = mapped_column(JSON, default=list)
+    submitted_by: Mapped[str] = mapped_column(String(64))
+    checker: Mapped[str] = mapped_column(String(96))
+    """``host:pid`` of the process that checks it (a batch whose checker died is failed)."""
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())

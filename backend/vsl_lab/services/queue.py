@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Callable
+from concurrent.futures import Executor
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
@@ -84,10 +85,20 @@ def place(item: QueueItem, offset: int) -> int | None:
 def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec | ImpactSpec],
            actor: str, limits: RigLimits, hic_max: float, batch: bool = False,
            bounds: RunBounds | None = None, audit_action: str = "submit",
-           audit_extra: dict[str, Any] | None = None) -> list[QueueItem]:
+           audit_extra: dict[str, Any] | None = None,
+           executor: Executor | None = None) -> list[QueueItem]:
     """Validate every spec, then append them all in one transaction (all or nothing)."""
-    check_specs(specs, limits, hic_max, batch, bounds)
-    batch_id = str(uuid.uuid4()) if batch else None
+    check_specs(specs, limits, hic_max, batch, bounds, executor=executor)
+    return append(factory, bus, specs, actor, str(uuid.uuid4()) if batch else None,
+                  audit_action, audit_extra)
+
+
+def append(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec | ImpactSpec],
+           actor: str, batch_id: str | None, audit_action: str = "submit",
+           audit_extra: dict[str, Any] | None = None,
+           also: Callable[[Session, list[QueueItem]], None] | None = None) -> list[QueueItem]:
+    """Append checked specs to the queue in one transaction (all or nothing); ``also(session,
+    items)`` runs inside it, after the items have their ids."""
     with factory.begin() as session:
         lock_table(session, QueueItem.__tablename__)
         last = session.scalar(_by_position(select(QueueItem.position))
@@ -103,6 +114,8 @@ def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec
             range(ids[0], ids[-1] + 1)) else f"{ids[0]}-{ids[-1]}")
         audit.record(session, actor, audit_action, target, batch_id=batch_id, count=len(items),
                      **(audit_extra or {}))
+        if also is not None:
+            also(session, items)
     for it in items:
         bus.publish("item", item_event(it, k))
     return items

@@ -6,17 +6,28 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Body, Query, status
+from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
 from vsl_lab.api.deps import ExpensiveViewer, Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.db.models import QueueItem
 from vsl_lab.errors import Conflict
-from vsl_lab.schemas import Message, MovePosition, QueueItemList, QueueItemPublic, QueueState
-from vsl_lab.services import audit, queue, rig_control
+from vsl_lab.schemas import (
+    Message,
+    MovePosition,
+    PendingBatchPublic,
+    QueueItemList,
+    QueueItemPublic,
+    QueueState,
+)
+from vsl_lab.services import audit, pending_batches, queue, rig_control
 from vsl_lab.services.validation import check_submission_size
 from vsl_lab.specs import BatchSpec, ExperimentSpec
 
 router = APIRouter(prefix="/queue", tags=["queue"])
+POOL_MIN_SPECS = 16
+"""A submission of at least this many specs predicts them on the lab's process pool (fewer
+are quicker in the request's thread than the pool's start and round trips)."""
 
 
 def _public(item: QueueItem, offset: int) -> QueueItemPublic:
@@ -31,8 +42,10 @@ def _one(session: Session, item: QueueItem) -> QueueItemPublic:
 
 def _submit(lab: LabDep, who: Operator, specs: list, batch: bool) -> list[QueueItemPublic]:
     check_submission_size(specs, lab.run_bounds)
+    pool = lab.interlock_executor() if len(specs) >= POOL_MIN_SPECS else None
     items = queue.submit(lab.factory, lab.bus, specs, who.name, lab.rig.limits,
-                         lab.settings.hic_max, batch=batch, bounds=lab.run_bounds)
+                         lab.settings.hic_max, batch=batch, bounds=lab.run_bounds,
+                         executor=pool)
     if lab.worker is not None:  # other workers find it within their poll (0.25 s)
         lab.worker.notify()
     with lab.factory() as session:
@@ -45,15 +58,31 @@ def submit_item(spec: ExperimentSpec, lab: LabDep, who: Operator) -> QueueItemPu
     return _submit(lab, who, [spec], batch=False)[0]
 
 
-@router.post("/batch", response_model=QueueItemList, status_code=status.HTTP_201_CREATED)
-def submit_batch(batch: BatchSpec, lab: LabDep, who: Operator) -> QueueItemList:
+@router.post("/batch", response_model=QueueItemList, status_code=status.HTTP_201_CREATED,
+             responses={202: {"model": PendingBatchPublic, "description": (
+                 "more than VSL_LAB_BATCH_CHECK_INLINE_MAX items: accepted, checked in the "
+                 "background; follow GET /queue/batches/{id}")}})
+def submit_batch(batch: BatchSpec, lab: LabDep, who: Operator) -> QueueItemList | JSONResponse:
     if len(batch.items) > lab.settings.max_batch:
         from vsl_lab.errors import Invalid
 
         raise Invalid(f"a batch may hold at most {lab.settings.max_batch} items, "
                       f"got {len(batch.items)}", [{"path": "items", "message": "fewer items"}])
+    if len(batch.items) > lab.settings.batch_check_inline_max:
+        check_submission_size(list(batch.items), lab.run_bounds)
+        batch_id = pending_batches.start(lab.batch_checks, list(batch.items), who.name)
+        with lab.factory() as session:
+            body = PendingBatchPublic.model_validate(pending_batches.get(session, batch_id))
+        return JSONResponse(body.model_dump(mode="json"), status.HTTP_202_ACCEPTED,
+                            headers={"Location": f"batches/{batch_id}"})
     items = _submit(lab, who, list(batch.items), batch=True)
     return QueueItemList(items=items, count=len(items))
+
+
+@router.get("/batches/{batch_id}", response_model=PendingBatchPublic)
+def get_batch(batch_id: str, session: SessionDep, _: Viewer) -> PendingBatchPublic:
+    """A pending batch: its state, checked / total, refused items and queued item ids."""
+    return PendingBatchPublic.model_validate(pending_batches.get(session, batch_id))
 
 
 @router.get("/items", response_model=QueueItemList)
