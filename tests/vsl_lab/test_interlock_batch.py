@@ -34,7 +34,8 @@ def _random_spec(rng: random.Random) -> MotionSpec | ImpactSpec:
             gains=gains, imperfections={"coulomb_friction_nm": rng.uniform(0, 0.2)}, seed=seed)
     if kind == "impact":
         return ImpactSpec(
-            impact_speed_m_s=rng.choice([rng.uniform(0.05, 1.0), rng.uniform(0.25, 0.45)]), link_mode=rng.choice(["VSL", "CSL"]),
+            impact_speed_m_s=rng.choice([rng.uniform(0.05, 1.0), rng.uniform(0.25, 0.45)]),
+            link_mode=rng.choice(["VSL", "CSL"]),
             covering=rng.choice(["rigid", "foam"]),
             force_threshold_n=rng.choice([rng.uniform(5, 60), rng.uniform(300, 1000)]),
             detection_delay_s=rng.choice([0.0005, rng.uniform(0, 0.02)]),

@@ -1,7 +1,7 @@
 /* New experiment: the motion and impact forms (prefilled with the paper's values, the planned
    duration and the safe velocity limit before submitting), and the sweep form (a batch). */
 
-import { post } from "../api.js";
+import { api, ApiError, post } from "../api.js";
 import { $, $$, fill, h } from "../dom.js";
 
 /** The spec of a form: dotted names nest (gains.kp), degrees become radians. */
@@ -68,6 +68,25 @@ async function previewSweep() {
   }
 }
 
+/** A large batch is checked in the background (202): show its progress where it was
+    submitted until it is queued (its item ids) or refused (an ApiError listing each item). */
+async function followBatch(batch) {
+  for (;;) {
+    fill($("#submitted"), h("span", { class: "checking" },
+      `checking with the safety interlock: ${batch.checked} of ${batch.total} items…`));
+    if (batch.state === "queued") return batch.item_ids;
+    if (batch.state === "refused") {
+      const n = batch.refused.length;
+      throw new ApiError(`the interlock refused ${n} item${n === 1 ? "" : "s"} of ${batch.total}; ` +
+        "nothing was queued: " + batch.refused.map((r) => `${r.path}: ${r.message}`).join("; "),
+        422, batch.refused);
+    }
+    if (batch.state === "failed") throw new ApiError(batch.error, 500, []);
+    await new Promise((done) => setTimeout(done, 500));
+    batch = await api(`/queue/batches/${batch.id}`);
+  }
+}
+
 async function submit(form) {
   let items;
   const button = form.querySelector("button[type=submit]");
@@ -78,7 +97,8 @@ async function submit(form) {
     "checking with the safety interlock… (the server's first check of each kind compiles the simulator: up to a minute, once)")), 700);
   try {
     if (form.dataset.kind === "sweep") {
-      items = (await post("/queue/batch", { items: (await expandSweep(form)).items })).items;
+      const answer = await post("/queue/batch", { items: (await expandSweep(form)).items });
+      items = answer.items || (await followBatch(answer)).map((id) => ({ id }));
     } else {
       items = [await post("/queue/items", readForm(form))];
     }
