@@ -23,6 +23,12 @@ the encoder's steps, which the ideal encoder of the fit cannot reproduce: that s
 error is estimated by a linearised parametric bootstrap (the runs re-simulated with the
 encoder's counts at random offsets) and added to the covariance.
 
+Every result carries a lack-of-fit verdict (:func:`vsl.identification.fit_verdict`): per
+channel, RMS(measured − model) / σ > 2 ⇒ lack of fit, with σ the sensors' stated noise
+(:class:`~vsl.sensors.SensorNoise`, each run's gauge noise) combined with what the encoder's
+steps did through the closed loop (the same bootstrap's RMS change of each channel). Tight
+standard errors say nothing when the model cannot fit; the verdict says when it cannot.
+
 Runs stopped by the speed supervisor cannot be re-simulated (their reference
 changed during the run) and are refused.
 """
@@ -46,8 +52,11 @@ from vsl.identification import (
     MEASURED_CHANNELS,
     SENSOR_FIELDS,
     Identification,
+    fit_verdict,
+    sensor_noise,
 )
 from vsl.params import RigParams
+from vsl.sensors import SensorNoise
 from vsl.sim import CHANNELS, Imperfections, MotionResult
 from vsl.stepper import MotionStepper
 
@@ -119,31 +128,42 @@ class _Problem:
             out.append(data[:, cols])
         return out
 
-    def encoder_covariance(self, theta: FloatArray, jac: FloatArray, sigma: FloatArray,
-                           free: list[int], replicates: int, seed: int) -> FloatArray:
-        """Covariance the encoder's resolution adds to the estimates, by a linearised
-        parametric bootstrap: re-simulate at ``theta`` with the runs' encoders at random count
-        offsets, and map each change of the residuals through the Jacobian's pseudo-inverse."""
-        clean = self.simulate(theta)
+    def encoder_effects(self, theta: FloatArray, jac: FloatArray | None, sigma: FloatArray,
+                        free: list[int], replicates: int,
+                        seed: int) -> tuple[FloatArray, FloatArray]:
+        """What the encoder's resolution does, by a linearised parametric bootstrap:
+        re-simulate at ``theta`` with the runs' encoders at random count offsets.
+
+        Returns the covariance it adds to the estimates (each change of the residuals mapped
+        through the Jacobian's pseudo-inverse; zeros without ``jac``) and, per channel, the RMS
+        change of the model's channels [channel units]: the noise the encoder's steps put on
+        the recorded channels through the closed loop, which no fit can remove.
+        """
+        zeros = np.zeros((len(free), len(free)))
+        loop = np.zeros(len(self.channels))
+        clean = self.simulate(theta) if replicates > 0 else None
         steps = [2 * math.pi / r.experiment.imperfections.encoder_counts_per_rev
                  if r.experiment.imperfections.encoder_counts_per_rev > 0 else 0.0
                  for r in self.runs]
         if clean is None or not any(steps):
-            return np.zeros((len(free), len(free)))
+            return zeros, loop
         rng = np.random.default_rng(seed)
-        pinv = np.linalg.pinv(jac)
-        deltas = []
+        pinv = np.linalg.pinv(jac) if jac is not None else None
+        deltas, sq, n = [], np.zeros(len(self.channels)), 0
         for _ in range(replicates):
             dithered = self.simulate(theta, [rng.uniform(0.0, st) for st in steps])
             if dithered is None:
                 continue
-            r = np.concatenate([((d - c) / sigma).ravel()
-                                for d, c in zip(dithered, clean, strict=True)])
-            deltas.append(pinv @ r)
+            diff = [d - c for d, c in zip(dithered, clean, strict=True)]
+            sq += sum(np.sum(x ** 2, axis=0) for x in diff)
+            n += sum(x.shape[0] for x in diff)
+            if pinv is not None:
+                deltas.append(pinv @ np.concatenate([(x / sigma).ravel() for x in diff]))
+        loop = np.sqrt(sq / n) if n else loop
         if not deltas:
-            return np.zeros((len(free), len(free)))
+            return zeros, loop
         d = np.asarray(deltas)
-        return np.asarray(d.T @ d / d.shape[0])
+        return np.asarray(d.T @ d / d.shape[0]), loop
 
     def residuals(self, theta: FloatArray, sigma: FloatArray) -> FloatArray:
         sim = self.simulate(theta)
@@ -248,6 +268,7 @@ def identify(
     channels: Sequence[str] = MEASURED_CHANNELS,
     max_evaluations: int = 400,
     encoder_replicates: int = 12,
+    sensors: SensorNoise | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> Identification:
     """Fit the plant parameters named in ``fit`` to recorded motion (or excitation) runs.
@@ -268,12 +289,17 @@ def identify(
         Bound on simulations of the whole set per stage of the fit.
     encoder_replicates : int
         Re-simulations with the encoders at random count offsets that estimate what the
-        encoder's resolution adds to the standard errors (0: none; see the module doc).
+        encoder's resolution adds to the standard errors and to the noise the verdict
+        allows (0: none; see the module doc).
+    sensors : SensorNoise, optional
+        The recording sensors' noise (default: ``SensorNoise()``), which the lack-of-fit
+        verdict compares the residuals with (:mod:`vsl.identification`).
     progress : callable, optional
         Called as ``progress(evaluations, cost)`` after every simulation of the set.
     """
     params = RigParams() if params is None else params
     imperfections = Imperfections() if imperfections is None else imperfections
+    sensors = SensorNoise() if sensors is None else sensors
     runs = list(runs)
     if not runs:
         raise InvalidParameter("runs", "identify needs at least one recorded run")
@@ -328,6 +354,7 @@ def identify(
 
     theta = start.copy()
     result: Any = None
+    loop_rms: FloatArray | None = None
     cov = np.zeros((0, 0))
     stages = 2
     for _ in range(4):  # fit; drop what the fit cannot determine; fit the rest again
@@ -342,7 +369,9 @@ def identify(
         stages = 1
         jac = result.jac / scale[free]  # d(residual)/dθ
         cov, _ = hac_covariance(jac, result.fun, blocks_of(measured), len(chans))
-        cov = cov + prob.encoder_covariance(theta, jac, sigma, free, encoder_replicates, seed=0)
+        enc_cov, loop_rms = prob.encoder_effects(theta, jac, sigma, free, encoder_replicates,
+                                                 seed=0)
+        cov = cov + enc_cov
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         dropped = null_space_names(jac, [names[i] for i in free])
         for k, i in enumerate(free):
@@ -360,6 +389,13 @@ def identify(
         free = []  # still unresolved after four rounds: nothing is claimed
         cov = np.zeros((0, 0))
     final_rms = prob.channel_rms(theta)
+    if loop_rms is None:  # nothing was fitted: the encoder's effect at the start
+        _, loop_rms = prob.encoder_effects(theta, None, sigma, [], encoder_replicates, seed=0)
+    residual_rms = dict(zip(chans, map(float, final_rms), strict=True))
+    verdict = fit_verdict(
+        residual_rms, sensor_noise(chans, sensors, [
+            (r.experiment.imperfections.strain_gauge_noise_m, r.data.shape[0]) for r in runs]),
+        dict(zip(chans, map(float, loop_rms), strict=True)))
     p_fit, i_fit = prob.models(theta)
     keep = list(range(len(free)))
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) if cov.size else np.zeros(0)
@@ -372,10 +408,14 @@ def identify(
         fit=tuple(names), params=p_fit, imperfections=i_fit, estimates=est, stderr=err,
         initial={n: float(v) for n, v in zip(names, start, strict=True)},
         not_identifiable={n: not_ident[n] for n in names if n in not_ident},
-        residual_rms=dict(zip(chans, map(float, final_rms), strict=True)),
+        residual_rms=residual_rms,
         initial_residual_rms=dict(zip(chans, map(float, initial_rms), strict=True)),
         correlation=corr, n_runs=len(runs), n_samples=sum(m.shape[0] for m in measured),
         evaluations=prob.evaluations,
         success=bool(result.success) if result is not None else False,
         message=str(result.message) if result is not None else "nothing identifiable to fit",
-        channels=chans, weights=dict(zip(chans, map(float, sigma), strict=True)))
+        channels=chans, weights=dict(zip(chans, map(float, sigma), strict=True)),
+        lack_of_fit=verdict.lack_of_fit, noise_sigma=verdict.noise_sigma,
+        noise_ratio=verdict.noise_ratio,
+        warnings=verdict.warnings + (() if result is None or result.success else (
+            f"the optimiser stopped before converging: {result.message}",)))
