@@ -248,6 +248,8 @@ class Calibration(Base):
     filter: Mapped[str | None] = mapped_column(Text)
     """The run filter it was asked for (None: explicit run ids)."""
     run_ids: Mapped[list[int]] = mapped_column(JSON)
+    holdout_run_ids: Mapped[list[int] | None] = mapped_column(JSON, default=list)
+    """Which of ``run_ids`` the fit did not see: the model is scored on them (None: none)."""
     fit: Mapped[list[str]] = mapped_column(JSON)
     note: Mapped[str | None] = mapped_column(Text)
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())

@@ -5,6 +5,13 @@ as an item of kind ``calibration``, which a worker runs (``vsl.identify``, off t
 with progress events like any run). An operator can make a completed calibration *active*: the
 safety interlock then predicts with its model (and eq. 62 uses its tip masses), the simulated
 rig runs its plant, and every run records the calibration it was claimed under.
+
+Every calibration says when it is wrong: its result carries the fit's lack-of-fit verdict
+(:mod:`vsl.identification`: residual RMS / sensor noise σ > 2 on a channel) and, on runs the fit
+did not see (``holdout_run_ids``: by default the last of two or more runs), the prediction RMS
+per channel of the calibrated and of the nominal model (:mod:`vsl.holdout`). Activation refuses
+a calibration with a lack of fit or a worse-than-nominal held-out score unless forced, and a
+forced activation is audited with the reasons it overrode.
 """
 
 from __future__ import annotations
@@ -19,6 +26,8 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl import InvalidParameter
+from vsl.holdout import score_holdout
+from vsl.identification import LACK_OF_FIT_RATIO, LACK_OF_FIT_TEST
 from vsl.identify import DEFAULT_FIT, SENSOR_FIELDS, identify
 from vsl.params import RigParams
 from vsl.safety import SafetyModel, tip_masses
@@ -144,17 +153,49 @@ def _select_runs(session: Session, filter_text: str | None,
     return found
 
 
+def _holdout(session: Session, runs: list[Run],
+             holdout_run_ids: list[int] | None) -> tuple[list[Run], list[int]]:
+    """All runs (the selection, then named held-out runs not in it) and the held-out ids:
+    those named, else the last run when there are two or more (``[]``: hold none out)."""
+    if holdout_run_ids is None:
+        return runs, [runs[-1].id] if len(runs) >= 2 else []
+    named = list(dict.fromkeys(holdout_run_ids))
+    have = {r.id for r in runs}
+    extra = [i for i in named if i not in have]
+    if extra:
+        try:
+            runs = runs + _select_runs(session, None, extra)
+        except Invalid as exc:
+            raise Invalid(f"holdout_run_ids: {exc.message}",
+                          [{"path": "holdout_run_ids", "message": exc.message}]) from exc
+        if len(runs) > MAX_RUNS:
+            message = (f"{len(runs)} runs with the held-out ones; a calibration uses at most "
+                       f"{MAX_RUNS}")
+            raise Invalid(message, [{"path": "holdout_run_ids", "message": message}])
+    if len(named) >= len(runs):
+        message = ("every run would be held out: leave at least one run to fit (hold out "
+                   "fewer, or select more runs)")
+        raise Invalid(message, [{"path": "holdout_run_ids", "message": message}])
+    return runs, named
+
+
 def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
            filter_text: str | None = None, run_ids: list[int] | None = None,
-           fit: list[str] | None = None, note: str | None = None) -> Calibration:
-    """Validate, then store the calibration and queue its job (one transaction)."""
+           fit: list[str] | None = None, note: str | None = None,
+           holdout_run_ids: list[int] | None = None) -> Calibration:
+    """Validate, then store the calibration and queue its job (one transaction).
+
+    ``holdout_run_ids``: runs to score the model on and not fit (selected runs, or further
+    eligible runs); ``None``: the last selected run when there are two or more; ``[]``: none.
+    """
     names = _check_fit(fit)
     with factory.begin() as session:
-        runs = _select_runs(session, filter_text, run_ids)
+        runs, held = _holdout(session, _select_runs(session, filter_text, run_ids),
+                              holdout_run_ids)
         lock_table(session, QueueItem.__tablename__)
         cal = Calibration(created_by=actor, status="queued", filter=filter_text or None,
-                          run_ids=[r.id for r in runs], fit=names, note=note, result={},
-                          active=False)
+                          run_ids=[r.id for r in runs], holdout_run_ids=held, fit=names,
+                          note=note, result={}, active=False)
         session.add(cal)
         session.flush()
         last = session.scalar(select(func.max(QueueItem.position))
@@ -164,7 +205,8 @@ def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
         session.add(item)
         session.flush()
         cal.item_id = item.id
-        audit.record(session, actor, "calibrate", str(cal.id), runs=cal.run_ids, fit=names)
+        audit.record(session, actor, "calibrate", str(cal.id), runs=cal.run_ids, fit=names,
+                     holdout=held)
         event = item_event(item, offset(session))
         session.expunge(cal)
     bus.publish("item", event)
@@ -182,14 +224,16 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
             return RunOutcome("failed", {}, f"calibration {cal_id} no longer exists")
         cal.status = "running"
         run_ids, names = list(cal.run_ids), list(cal.fit)
+        held = list(cal.holdout_run_ids or [])
     try:
         with factory() as session:
-            runs = []
+            loaded = {}
             for rid in run_ids:
                 run = session.get(Run, rid)
                 if run is None:
                     raise Invalid(f"run {rid} was deleted")
-                runs.append(load_motion_result(session, run))
+                loaded[rid] = load_motion_result(session, run)
+        runs = [loaded[i] for i in run_ids if i not in held]
         last = [0.0]
 
         def progress(evaluations: int, cost: float) -> None:
@@ -212,6 +256,8 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
 
         result = identify(runs, fit=names, params=RigParams(), imperfections=Imperfections(),
                           progress=progress)
+        holdout = (score_holdout([loaded[i] for i in held], result.model()).to_dict()
+                   if held else None)
     except _Aborted as exc:
         _end(factory, cal_id, "cancelled", str(exc))
         return RunOutcome("aborted", {}, str(exc))
@@ -227,7 +273,11 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
         "initial_residual_rms": result.initial_residual_rms,
         "correlation": result.correlation, "evaluations": result.evaluations,
         "n_samples": result.n_samples, "success": result.success, "message": result.message,
-        "weights": result.weights, "channels": list(result.channels)}
+        "weights": result.weights, "channels": list(result.channels),
+        "lack_of_fit": result.lack_of_fit, "lack_of_fit_test": LACK_OF_FIT_TEST,
+        "noise_sigma": result.noise_sigma, "noise_ratio": result.noise_ratio,
+        "warnings": list(result.warnings),
+        "holdout": None if holdout is None else {"run_ids": held, **holdout}}
     model = result.model().to_dict()
     _store_fits(worker, claim, Calibration(id=cal_id, run_ids=run_ids, model=model,
                                            status="completed"))
@@ -286,8 +336,30 @@ def get(session: Session, cal_id: int) -> Calibration:
     return cal
 
 
-def activate(factory: sessionmaker[Session], cal_id: int, actor: str) -> Calibration:
-    """Make ``cal_id`` the rig's model (one at a time)."""
+def verdict_problems(result: dict[str, Any]) -> list[str]:
+    """Why a completed calibration's own verdicts advise against activating it ([]: none):
+    a lack of fit, or held-out runs predicted worse than by the nominal model."""
+    out = []
+    if result.get("lack_of_fit"):
+        bad = {c: r for c, r in (result.get("noise_ratio") or {}).items()
+               if r is not None and r > LACK_OF_FIT_RATIO}
+        out.append("its fit shows a lack of fit (" + ", ".join(
+            f"{c}: residual {r:.3g}× the sensor noise" for c, r in bad.items())
+            + f"; test: {result.get('lack_of_fit_test', LACK_OF_FIT_TEST)})")
+    hold = result.get("holdout") or {}
+    if hold.get("worse_than_nominal"):
+        rms_c, rms_n = hold.get("rms_calibrated", {}), hold.get("rms_nominal", {})
+        out.append(f"it predicts the held-out run(s) {hold.get('run_ids')} worse than the "
+                   "nominal model (" + ", ".join(
+                       f"{c}: RMS {rms_c[c]:.3g} against {rms_n[c]:.3g}"
+                       for c in hold.get("worse_channels", [])) + ")")
+    return out
+
+
+def activate(factory: sessionmaker[Session], cal_id: int, actor: str,
+             force: bool = False) -> Calibration:
+    """Make ``cal_id`` the rig's model (one at a time); one whose verdicts advise against it
+    (:func:`verdict_problems`) only with ``force``, audited with the reasons overridden."""
     with factory.begin() as session:
         lock_table(session, Calibration.__tablename__)
         cal = get(session, cal_id)
@@ -298,10 +370,21 @@ def activate(factory: sessionmaker[Session], cal_id: int, actor: str) -> Calibra
         if problem is not None:
             raise Conflict(f"calibration {cal_id}'s model cannot be the rig's: {problem}; "
                            "calibrate again with other runs or parameters")
+        overridden = verdict_problems(cal.result or {})
+        if overridden and not force:
+            raise Conflict(
+                f"calibration {cal_id} was not activated: " + "; ".join(overridden)
+                + ". Calibrate again (fit the parameter that differs, or use other runs), or "
+                f"activate it anyway with POST /api/v1/calibrations/{cal_id}/activate"
+                "?force=true (audited)")
         session.execute(update(Calibration).where(Calibration.active.is_(True))
                         .values(active=False))
         cal.active, cal.activated_at, cal.activated_by = True, utcnow(), actor
-        audit.record(session, actor, "calibration_activate", str(cal_id))
+        if overridden:
+            audit.record(session, actor, "calibration_activate", str(cal_id), forced=True,
+                         overridden=overridden)
+        else:
+            audit.record(session, actor, "calibration_activate", str(cal_id))
         session.flush()
         session.expunge(cal)
     MODEL_CACHE.invalidate()
@@ -393,10 +476,14 @@ def public(cal: Calibration, previous: Calibration | None = None) -> dict[str, A
     out: dict[str, Any] = {
         "id": cal.id, "status": cal.status, "created_at": cal.created_at,
         "created_by": cal.created_by, "item_id": cal.item_id, "filter": cal.filter,
-        "run_ids": cal.run_ids, "fit": cal.fit, "note": cal.note,
+        "run_ids": cal.run_ids, "holdout_run_ids": list(cal.holdout_run_ids or []),
+        "fit_run_ids": [i for i in cal.run_ids if i not in (cal.holdout_run_ids or [])],
+        "fit": cal.fit, "note": cal.note,
         "finished_at": cal.finished_at, "error": cal.error, "active": bool(cal.active),
         "activated_at": cal.activated_at, "activated_by": cal.activated_by,
-        "result": cal.result or {}, "model": cal.model}
+        "result": cal.result or {}, "model": cal.model,
+        "activation_problems": verdict_problems(cal.result or {})
+        if cal.status == "completed" else []}
     if previous is not None:
         out["previous"] = {"id": previous.id,
                            "estimates": (previous.result or {}).get("estimates", {}),

@@ -138,7 +138,7 @@ def view(session: Session, fits: FitStore, cal: Calibration, run_id: int,
     """Measured against model for one of the calibration's runs: each measured channel as
     recorded, as the nominal model and as the calibrated model predict it, and the residual
     (measured − calibrated), decimated to at most ``max_points`` samples."""
-    if run_id not in cal.run_ids:
+    if run_id not in cal.run_ids:  # fitted and held-out runs alike
         raise Invalid(f"run {run_id} is not one of calibration {cal.id}'s runs {cal.run_ids}",
                       [{"path": "run_id", "message": f"one of {cal.run_ids}"}])
     if cal.status != "completed" or not cal.model:

@@ -1,7 +1,10 @@
 /* Calibrations of the rig model: start one from a run filter (#/calibrations), follow it, and
    inspect one (#/calibration/3): the parameter table with standard errors beside the previous
    calibration, what could not be identified, and measured-against-model plots per channel with
-   residuals. An operator makes one active: the interlock and the simulated rig then use it. */
+   residuals. An operator makes one active: the interlock and the simulated rig then use it.
+   The page says when a calibration is wrong: its lack-of-fit verdict (residual against sensor
+   noise, per channel) and its prediction of held-out runs beside the nominal model's; the
+   lab refuses to activate one that fails either, and the page offers to force it, saying why. */
 
 import { api, post, reason } from "../api.js";
 import { $, fill, fmt, h } from "../dom.js";
@@ -34,6 +37,12 @@ async function activate(id) {
   if (await attempt("Activate", () => post(`/calibrations/${id}/activate`))) showCalibrations();
 }
 
+async function forceActivate(c) {
+  const why = c.activation_problems.join("\n\n");
+  if (!window.confirm(`Calibration ${c.id} is not to be trusted:\n\n${why}\n\nMake it the rig's model anyway? (audited)`)) return;
+  if (await attempt("Activate (forced)", () => post(`/calibrations/${c.id}/activate?force=true`))) showCalibration(c.id);
+}
+
 async function deactivate() {
   if (await attempt("Deactivate", () => post("/calibrations/deactivate"))) showCalibrations();
 }
@@ -44,13 +53,17 @@ function form() {
     h("span", { class: "hint" }, `(nominal ${fmt(p.nominal)})`)));
   const filter = h("input", { id: "cal-filter", size: 60, value: "kind = 'excitation'" });
   const note = h("input", { id: "cal-note", size: 40, placeholder: "optional note" });
+  const holdout = h("input", { id: "cal-holdout", size: 30, placeholder: "default: the last run" });
   const error = h("p", { id: "cal-error", class: "error form-error" });
   const submit = async (ev) => {
     ev.preventDefault();
     error.textContent = "";
     const fit = [...ev.target.querySelectorAll("input[name=fit]:checked")].map((b) => b.value);
     try {
-      const made = await post("/calibrations", { filter: filter.value, fit, note: note.value || null });
+      const held = holdout.value.trim();
+      const body = { filter: filter.value, fit, note: note.value || null };
+      if (held) body.holdout_run_ids = held === "none" ? [] : held.split(/[\s,]+/).map(Number);
+      const made = await post("/calibrations", body);
       location.hash = `#/calibration/${made.id}`;
     } catch (e) {
       error.textContent = reason(e);
@@ -60,6 +73,7 @@ function form() {
     h("p", {}, "Runs (completed motion or excitation runs, at most 20): ", filter),
     h("p", { class: "hint" }, "Excitation runs (New experiment → kind excitation) separate inertia, friction and the link mode best; PD runs fit most closely."),
     h("fieldset", {}, h("legend", {}, "parameters to fit"), boxes),
+    h("p", {}, "Held out of the fit, to score it (run ids, or none): ", holdout),
     h("p", {}, note, " ", h("button", { type: "submit" }, "Calibrate")), error);
 }
 
@@ -94,6 +108,50 @@ function paramTable(c) {
           : [h("td", { class: "num estimate" }, pm(est, (res.stderr || {})[name])),
             h("td", { class: "num" }, start ? `${fmt(100 * (est / start - 1), 3)} %` : "–")]);
     }));
+}
+
+function verdict(c) {
+  const res = c.result || {};
+  if (res.lack_of_fit === undefined) return h("p", { id: "cal-verdict", class: "hint" }, "This calibration was made before fits were judged: no verdict.");
+  const ratios = res.noise_ratio || {};
+  return h("div", { id: "cal-verdict", class: res.lack_of_fit ? "error" : "" },
+    h("p", {}, h("b", {}, res.lack_of_fit ? "Lack of fit: the model cannot explain these runs." : "No lack of fit: the residuals are at the sensors' noise."),
+      ` Test: ${res.lack_of_fit_test}.`),
+    h("table", { id: "cal-noise" },
+      h("tr", {}, ["channel", "residual / noise σ", "σ"].map((t) => h("th", {}, t))),
+      Object.keys(ratios).map((ch) => {
+        const info = CHANNELS[ch] || { label: ch, unit: "", scale: 1 };
+        const r = ratios[ch];
+        return h("tr", { dataset: { channel: ch }, class: r !== null && r > 2 ? "error" : "" }, h("td", {}, info.label),
+          h("td", { class: "num" }, r === null ? "not judged" : `${fmt(r, 3)}×`),
+          h("td", { class: "num" }, `${fmt(res.noise_sigma[ch] * info.scale)} ${info.unit}`));
+      })),
+    (res.warnings || []).length ? h("ul", { id: "cal-warnings" }, res.warnings.map((w) => h("li", {}, w))) : null);
+}
+
+function holdoutTable(res) {
+  const hold = res.holdout;
+  if (!hold) return h("p", { id: "cal-holdout-score", class: "hint" }, "No run was held out: the calibration is judged only on the runs it was fitted to.");
+  return h("div", { id: "cal-holdout-score", class: hold.worse_than_nominal ? "error" : "" },
+    h("p", {}, `Held-out run(s) ${hold.run_ids.join(", ")}, which the fit never saw: `,
+      h("b", {}, hold.worse_than_nominal ? `predicted worse than by the nominal model on ${hold.worse_channels.join(", ")}.` : "predicted at least as well as by the nominal model.")),
+    h("table", {}, h("tr", {}, ["channel", "prediction RMS, nominal", "prediction RMS, calibrated"].map((t) => h("th", {}, t))),
+      Object.keys(hold.rms_calibrated).map((ch) => {
+        const info = CHANNELS[ch] || { label: ch, unit: "", scale: 1 };
+        const v = (x) => `${fmt(x * info.scale)} ${info.unit}`;
+        return h("tr", { dataset: { channel: ch }, class: hold.worse_channels.includes(ch) ? "error" : "" }, h("td", {}, info.label),
+          h("td", { class: "num" }, v(hold.rms_nominal[ch])), h("td", { class: "num" }, v(hold.rms_calibrated[ch])));
+      })));
+}
+
+function activation(c, id) {
+  if (c.active) return null;
+  if (!(c.activation_problems || []).length) {
+    return h("p", {}, h("button", { class: "activate", onclick: () => activate(c.id).then(() => showCalibration(id)) }, "make it the rig's model"));
+  }
+  return h("div", { id: "cal-refused" },
+    h("p", { class: "error" }, "The lab will not make this calibration the rig's model: ", c.activation_problems.join("; "), "."),
+    h("p", {}, h("button", { class: "activate force", onclick: () => forceActivate(c) }, "make it the rig's model anyway (audited)")));
 }
 
 function residualTable(res) {
@@ -146,7 +204,7 @@ export async function showCalibration(id) {
   }
   const head = h("p", { id: "cal-summary" }, `Calibration ${c.id}: `, h("b", { class: `state-${c.status}` }, c.status),
     c.active ? h("b", { class: "active-mark" }, " (active)") : null,
-    ` · runs ${c.run_ids.join(", ")}${c.filter ? ` (filter: ${c.filter})` : ""} · by ${c.created_by} · `,
+    ` · runs ${c.run_ids.join(", ")}${(c.holdout_run_ids || []).length ? ` (held out: ${c.holdout_run_ids.join(", ")})` : ""}${c.filter ? ` (filter: ${c.filter})` : ""} · by ${c.created_by} · `,
     c.item_id ? h("a", { href: `#/queue?item=${c.item_id}` }, `queue item ${c.item_id}`) : null,
     c.note ? ` · ${c.note}` : "");
   if (c.status === "queued" || c.status === "running") {
@@ -162,9 +220,9 @@ export async function showCalibration(id) {
   }
   const plots = h("div", { id: "cal-plots" });
   const pick = h("select", { id: "cal-run", onchange: (ev) => fitPlots(c, Number(ev.target.value), plots) },
-    c.run_ids.map((r) => h("option", { value: r }, `run ${r}`)));
-  fill(box, head,
-    c.active ? null : h("p", {}, h("button", { class: "activate", onclick: () => activate(c.id).then(() => showCalibration(id)) }, "make it the rig's model")),
+    c.run_ids.map((r) => h("option", { value: r }, `run ${r}${(c.holdout_run_ids || []).includes(r) ? " (held out)" : ""}`)));
+  fill(box, head, activation(c, id),
+    h("h3", {}, "Verdict"), verdict(c), holdoutTable(c.result),
     h("h3", {}, "Parameters"), paramTable(c),
     h("p", { class: "hint" }, `${c.result.evaluations} simulations of the runs; standard errors allow for autocorrelated residuals and the encoder's resolution.`),
     h("h3", {}, "Residuals per channel"), residualTable(c.result),

@@ -25,6 +25,11 @@ class CalibrationRequest(BaseModel):
     fit: list[str] | None = Field(None, max_length=32, description=(
         "parameters to identify (RigParams / plant Imperfections fields); default: Coulomb "
         "and viscous friction, payload mass, link damping"))
+    holdout_run_ids: list[Annotated[int, Field(ge=1, le=2**62)]] | None = Field(
+        None, max_length=calibration.MAX_RUNS, description=(
+            "runs the fit does not see, to score the model on beside the nominal one (of the "
+            "selected runs, or others); default: the last selected run when there are two "
+            "or more; [] holds none out"))
     note: str | None = Field(None, max_length=2000)
 
 
@@ -36,7 +41,9 @@ class CalibrationPublic(BaseModel):
     created_by: str
     item_id: int | None = Field(description="the queue item that runs it")
     filter: str | None
-    run_ids: list[int]
+    run_ids: list[int] = Field(description="every run it uses: fitted and held out")
+    holdout_run_ids: list[int] = Field(description="the runs held out of the fit (scored)")
+    fit_run_ids: list[int] = Field(description="the runs fitted")
     fit: list[str]
     note: str | None
     finished_at: datetime | None
@@ -47,8 +54,14 @@ class CalibrationPublic(BaseModel):
     result: dict[str, Any] = Field(description=(
         "estimates and stderr (SI units of each field), initial values, not_identifiable "
         "(name → reason), residual_rms and initial_residual_rms per channel, correlation, "
-        "evaluations, weights"))
+        "evaluations, weights; the verdict: lack_of_fit, lack_of_fit_test, noise_sigma and "
+        "noise_ratio (residual / σ) per channel, warnings; holdout: run_ids, rms_calibrated "
+        "and rms_nominal per channel, worse_channels, worse_than_nominal (null: none held "
+        "out)"))
     model: dict[str, Any] | None = Field(description="the identified rig model")
+    activation_problems: list[str] = Field(default_factory=list, description=(
+        "why activating it needs ?force=true: a lack of fit, held-out runs predicted worse "
+        "than by the nominal model ([]: none)"))
     previous: dict[str, Any] | None = Field(None, description=(
         "the previous completed calibration's estimates and stderr, to compare"))
 
@@ -76,7 +89,8 @@ class FitView(BaseModel):
 def create(body: CalibrationRequest, lab: LabDep, who: Operator) -> CalibrationPublic:
     """Queue a calibration: a worker re-simulates the runs and fits the parameters."""
     cal = calibration.create(lab.factory, lab.bus, who.name, filter_text=body.filter,
-                             run_ids=body.run_ids, fit=body.fit, note=body.note)
+                             run_ids=body.run_ids, fit=body.fit, note=body.note,
+                             holdout_run_ids=body.holdout_run_ids)
     return CalibrationPublic.model_validate(calibration.public(cal))
 
 
@@ -121,10 +135,14 @@ def fit(cal_id: Id, session: SessionDep, lab: LabDep, _: ExpensiveViewer,
 
 
 @router.post("/{cal_id}/activate", response_model=CalibrationPublic)
-def activate(cal_id: Id, lab: LabDep, who: Operator) -> CalibrationPublic:
-    """Make this calibration the rig's model: the interlock and the simulated rig use it."""
+def activate(cal_id: Id, lab: LabDep, who: Operator,
+             force: bool = Query(False, description=(
+                 "activate although its fit shows a lack of fit or it predicts held-out runs "
+                 "worse than the nominal model (audited)"))) -> CalibrationPublic:
+    """Make this calibration the rig's model: the interlock and the simulated rig use it.
+    Refused (409, saying why) when its verdicts advise against it, unless ``force``."""
     return CalibrationPublic.model_validate(calibration.public(
-        calibration.activate(lab.factory, cal_id, who.name)))
+        calibration.activate(lab.factory, cal_id, who.name, force=force)))
 
 
 @router.post("/deactivate", response_model=Message)
