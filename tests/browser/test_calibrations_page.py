@@ -44,6 +44,10 @@ def test_calibrate_from_the_dashboard_then_activate(page, live_server, excited):
     labels = page.evaluate("() => window.vsl.plots['cal-tip_deflection_m'].axes.map(a => a.label)")
     assert labels == ["time [s]", "tip deflection δ_t [mm]"]
     assert page.locator("#cal-residuals tr").count() == 5
+    # the verdict: residuals at the noise, and the held-out (last) run predicted as well
+    assert "No lack of fit" in page.inner_text("#cal-verdict")
+    held = page.inner_text("#cal-holdout-score")
+    assert f"Held-out run(s) {excited[-1]}" in held and "at least as well" in held
     screenshot(page, "40-calibration")
 
     page.click("button.activate")
