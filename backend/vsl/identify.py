@@ -37,13 +37,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from vsl._fitparams import ZERO_SCALES, bounds, owner, start_value
 from vsl._fitstats import blocks_of, hac_covariance, null_space_names
 from vsl._validate import InvalidParameter
 from vsl.identification import (
@@ -64,25 +65,6 @@ FloatArray = NDArray[np.float64]
 __all__ = ["CONTROLLER_FIELDS", "DEFAULT_FIT", "MEASURED_CHANNELS", "SENSOR_FIELDS",
            "Identification", "identify", "resimulate"]
 
-_ZERO_SCALES = {
-    "coulomb_friction_nm": 0.01, "viscous_friction_nms_per_rad": 0.005,
-    "link_damping_nms_per_rad": 0.005, "disturbance_torque_nm": 0.01,
-    "payload_inertia_kg_m2": 1e-5, "link_mass_kg": 0.05, "link_inertia_kg_m2": 1e-5,
-    "hub_radius_m": 0.05, "pressure_lag_s": 0.02,
-}
-"""Step scale of a parameter whose starting value is 0 (its relative scale is undefined)."""
-
-
-def _owner(name: str) -> str:
-    if name in {f.name for f in fields(RigParams)}:
-        return "params"
-    if name in {f.name for f in fields(Imperfections)}:
-        return "imperfections"
-    known = sorted({f.name for f in fields(RigParams)} | {f.name for f in fields(Imperfections)}
-                   - set(SENSOR_FIELDS))
-    raise InvalidParameter("fit", f"unknown parameter {name!r}; fit may name any of {known}")
-
-
 @dataclass
 class _Problem:
     runs: list[MotionResult]
@@ -102,7 +84,7 @@ class _Problem:
         pv: dict[str, Any] = {}
         iv: dict[str, Any] = {}
         for name, value in zip(self.names, theta, strict=True):
-            (pv if _owner(name) == "params" else iv)[name] = float(value)
+            (pv if owner(name) == "params" else iv)[name] = float(value)
         return replace(self.params, **pv), replace(self.imperfections, **iv)
 
     def simulate(self, theta: FloatArray,
@@ -236,29 +218,6 @@ def resimulate(run: MotionResult, params: RigParams, imperfections: Imperfection
     return data
 
 
-def _start_value(name: str, params: RigParams, imperfections: Imperfections) -> float:
-    if name == "link_inertia_kg_m2":
-        return params.link_inertia
-    obj: Any = params if _owner(name) == "params" else imperfections
-    kind = str({f.name: f.type for f in fields(obj)}[name])
-    if "float" not in kind:
-        raise InvalidParameter("fit", f"{name} is not a continuous parameter ({kind}); "
-                               "it cannot be fitted")
-    return float(getattr(obj, name))
-
-
-def _bounds(name: str) -> tuple[float, float]:
-    if name == "prb_gamma":
-        return 1e-3, 1.0
-    if name == "disturbance_torque_nm":
-        return -math.inf, math.inf
-    if name in ("link_mass_kg", "payload_inertia_kg_m2", "link_damping_nms_per_rad",
-                "hub_radius_m", "link_inertia_kg_m2", "coulomb_friction_nm",
-                "viscous_friction_nms_per_rad", "pressure_lag_s"):
-        return 0.0, math.inf
-    return 1e-9, math.inf  # strictly positive fields
-
-
 def identify(
     runs: Sequence[MotionResult],
     fit: Sequence[str] = DEFAULT_FIT,
@@ -314,17 +273,17 @@ def identify(
         if name in SENSOR_FIELDS:
             raise InvalidParameter("fit", f"{name} describes a sensor, not the plant; "
                                    "it cannot be fitted from the recorded channels")
-        _owner(name)
+        owner(name)
     chans = tuple(channels)
     for c in chans:
         if c not in CHANNELS:
             raise InvalidParameter("channels", f"unknown channel {c!r}; one of {CHANNELS}")
     cols = [CHANNELS.index(c) for c in chans]
     measured = [np.asarray(r.data, dtype=np.float64)[:, cols] for r in runs]
-    start = np.array([_start_value(n, params, imperfections) for n in names])
-    scale = np.array([abs(v) if v != 0 else _ZERO_SCALES.get(n, 1.0)
+    start = np.array([start_value(n, params, imperfections) for n in names])
+    scale = np.array([abs(v) if v != 0 else ZERO_SCALES.get(n, 1.0)
                       for n, v in zip(names, start, strict=True)])
-    lo, hi = np.array([_bounds(n) for n in names]).T
+    lo, hi = np.array([bounds(n) for n in names]).T
     prob = _Problem(runs, names, params, imperfections, chans, start, scale, lo, hi, measured,
                     progress)
     first = prob.simulate(start)

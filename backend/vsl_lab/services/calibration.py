@@ -27,7 +27,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from vsl import InvalidParameter
 from vsl.holdout import score_holdout
-from vsl.identification import LACK_OF_FIT_RATIO, LACK_OF_FIT_TEST
+from vsl.identification import LACK_OF_FIT_TEST
 from vsl.identify import DEFAULT_FIT, SENSOR_FIELDS, identify
 from vsl.params import RigParams
 from vsl.safety import SafetyModel, tip_masses
@@ -39,7 +39,7 @@ from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import Calibration, QueueItem, Run, utcnow
 from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RunOutcome
-from vsl_lab.services import artifacts, audit, calibration_fit, queue
+from vsl_lab.services import artifacts, audit, calibration_fit, calibration_verdict, queue
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.queue import item_event, offset
 from vsl_lab.services.recorded import load_motion_result
@@ -153,32 +153,6 @@ def _select_runs(session: Session, filter_text: str | None,
     return found
 
 
-def _holdout(session: Session, runs: list[Run],
-             holdout_run_ids: list[int] | None) -> tuple[list[Run], list[int]]:
-    """All runs (the selection, then named held-out runs not in it) and the held-out ids:
-    those named, else the last run when there are two or more (``[]``: hold none out)."""
-    if holdout_run_ids is None:
-        return runs, [runs[-1].id] if len(runs) >= 2 else []
-    named = list(dict.fromkeys(holdout_run_ids))
-    have = {r.id for r in runs}
-    extra = [i for i in named if i not in have]
-    if extra:
-        try:
-            runs = runs + _select_runs(session, None, extra)
-        except Invalid as exc:
-            raise Invalid(f"holdout_run_ids: {exc.message}",
-                          [{"path": "holdout_run_ids", "message": exc.message}]) from exc
-        if len(runs) > MAX_RUNS:
-            message = (f"{len(runs)} runs with the held-out ones; a calibration uses at most "
-                       f"{MAX_RUNS}")
-            raise Invalid(message, [{"path": "holdout_run_ids", "message": message}])
-    if len(named) >= len(runs):
-        message = ("every run would be held out: leave at least one run to fit (hold out "
-                   "fewer, or select more runs)")
-        raise Invalid(message, [{"path": "holdout_run_ids", "message": message}])
-    return runs, named
-
-
 def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
            filter_text: str | None = None, run_ids: list[int] | None = None,
            fit: list[str] | None = None, note: str | None = None,
@@ -190,8 +164,9 @@ def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
     """
     names = _check_fit(fit)
     with factory.begin() as session:
-        runs, held = _holdout(session, _select_runs(session, filter_text, run_ids),
-                              holdout_run_ids)
+        runs, held = calibration_verdict.holdout(
+            session, _select_runs(session, filter_text, run_ids), holdout_run_ids,
+            _select_runs, MAX_RUNS)
         lock_table(session, QueueItem.__tablename__)
         cal = Calibration(created_by=actor, status="queued", filter=filter_text or None,
                           run_ids=[r.id for r in runs], holdout_run_ids=held, fit=names,
@@ -336,30 +311,11 @@ def get(session: Session, cal_id: int) -> Calibration:
     return cal
 
 
-def verdict_problems(result: dict[str, Any]) -> list[str]:
-    """Why a completed calibration's own verdicts advise against activating it ([]: none):
-    a lack of fit, or held-out runs predicted worse than by the nominal model."""
-    out = []
-    if result.get("lack_of_fit"):
-        bad = {c: r for c, r in (result.get("noise_ratio") or {}).items()
-               if r is not None and r > LACK_OF_FIT_RATIO}
-        out.append("its fit shows a lack of fit (" + ", ".join(
-            f"{c}: residual {r:.3g}× the sensor noise" for c, r in bad.items())
-            + f"; test: {result.get('lack_of_fit_test', LACK_OF_FIT_TEST)})")
-    hold = result.get("holdout") or {}
-    if hold.get("worse_than_nominal"):
-        rms_c, rms_n = hold.get("rms_calibrated", {}), hold.get("rms_nominal", {})
-        out.append(f"it predicts the held-out run(s) {hold.get('run_ids')} worse than the "
-                   "nominal model (" + ", ".join(
-                       f"{c}: RMS {rms_c[c]:.3g} against {rms_n[c]:.3g}"
-                       for c in hold.get("worse_channels", [])) + ")")
-    return out
-
-
 def activate(factory: sessionmaker[Session], cal_id: int, actor: str,
              force: bool = False) -> Calibration:
     """Make ``cal_id`` the rig's model (one at a time); one whose verdicts advise against it
-    (:func:`verdict_problems`) only with ``force``, audited with the reasons overridden."""
+    (:func:`~vsl_lab.services.calibration_verdict.problems`) only with ``force``, audited
+    with the reasons overridden."""
     with factory.begin() as session:
         lock_table(session, Calibration.__tablename__)
         cal = get(session, cal_id)
@@ -370,7 +326,7 @@ def activate(factory: sessionmaker[Session], cal_id: int, actor: str,
         if problem is not None:
             raise Conflict(f"calibration {cal_id}'s model cannot be the rig's: {problem}; "
                            "calibrate again with other runs or parameters")
-        overridden = verdict_problems(cal.result or {})
+        overridden = calibration_verdict.problems(cal.result or {})
         if overridden and not force:
             raise Conflict(
                 f"calibration {cal_id} was not activated: " + "; ".join(overridden)
@@ -482,7 +438,7 @@ def public(cal: Calibration, previous: Calibration | None = None) -> dict[str, A
         "finished_at": cal.finished_at, "error": cal.error, "active": bool(cal.active),
         "activated_at": cal.activated_at, "activated_by": cal.activated_by,
         "result": cal.result or {}, "model": cal.model,
-        "activation_problems": verdict_problems(cal.result or {})
+        "activation_problems": calibration_verdict.problems(cal.result or {})
         if cal.status == "completed" else []}
     if previous is not None:
         out["previous"] = {"id": previous.id,
