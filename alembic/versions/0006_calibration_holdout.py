@@ -1,7 +1,7 @@
 """calibrations hold runs out of the fit to score the model on them
 
-Revision ID: 0005_calibration_holdout
-Revises: 0004_calibrations
+Revision ID: 0006_calibration_holdout
+Revises: 0005_pending_batches
 Create Date: 2027-01-10 12:00:00
 
 - ``calibrations.holdout_run_ids``: which of the calibration's runs the fit did not see (the
@@ -13,8 +13,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
-revision: str = "0005_calibration_holdout"
-down_revision: str | None = "0004_calibrations"
+revision: str = "0006_calibration_holdout"
+down_revision: str | None = "0005_pending_batches"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
