@@ -19,7 +19,7 @@ from functools import cache
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import optimize, signal
+from scipy import optimize
 
 from vsl._hic_kernel import hic_search
 from vsl._validate import InvalidParameter, check_finite, check_positive, finite_array
@@ -102,6 +102,10 @@ def cfc_filter(signal_in: ArrayLike, sample_rate_hz: float, cfc: float = 1000.0)
     a0 = wa * wa / den
     b1 = -2 * (wa * wa - 1) / den
     b2 = (-1 + math.sqrt(2) * wa - wa * wa) / den
+    # imported here: scipy.signal pulls in scipy.stats (~0.6 s), which every process that
+    # imports the app (server, worker, CLI) would otherwise pay at start
+    from scipy import signal
+
     return np.asarray(signal.filtfilt([a0, 2 * a0, a0], [1.0, -b1, -b2], x, padtype="odd"))
 
 
