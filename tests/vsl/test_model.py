@@ -56,8 +56,19 @@ def _symbolic_accelerations():
     subs = {q1.diff(t, 2): s[4], q2.diff(t, 2): s[5], q1.diff(t): s[2], q2.diff(t): s[3],
             q1: s[0], q2: s[1]}
     eqs = [e.subs(subs) for e in eqs]
-    sol = sp.solve(eqs, [s[4], s[5]], dict=True)[0]
-    return sp.lambdify((s[0], s[1], s[2], s[3], tau, k_l), [sol[s[4]], sol[s[5]]], "numpy")
+    # the equations are linear in q̈: A(q, q̇, τ, K_L) q̈ = b; solved numerically per state
+    # (sympy's symbolic solve of the 2×2 took 10–90 s for the same oracle)
+    a_mat, b_vec = sp.linear_eq_to_matrix(eqs, [s[4], s[5]])
+    args = (s[0], s[1], s[2], s[3], tau, k_l)
+    f_a, f_b = sp.lambdify(args, a_mat, "numpy"), sp.lambdify(args, b_vec, "numpy")
+
+    def accelerations(*state):
+        states = np.column_stack(np.broadcast_arrays(*(np.asarray(x, float) for x in state)))
+        acc = np.array([np.linalg.solve(np.array(f_a(*x), dtype=float),
+                                        np.array(f_b(*x), dtype=float).ravel()) for x in states])
+        return acc[:, 0], acc[:, 1]
+
+    return accelerations
 
 
 def _random_states(n):
