@@ -6,7 +6,7 @@ SERVE_STAMP := $(VENV)/.installed-serve
 TEST_STAMP := $(VENV)/.installed-test
 NPM_CI := npm ci --prefix frontend_static --ignore-scripts --no-audit --no-fund --loglevel=error
 
-.PHONY: serve test test-slow lint bench experiments clean
+.PHONY: serve test test-slow test-busy lint bench experiments clean
 
 # What serving needs: the package with its run-time dependencies, and the dashboard's browser
 # libraries (npm's dependencies, not the devDependencies such as ESLint).
@@ -36,14 +36,26 @@ serve: $(SERVE_STAMP)
 	$(BIN)/vsl-lab db upgrade
 	$(BIN)/vsl-lab serve
 
+# pytest-xdist: one worker per core (PYTEST_WORKERS=N to change); a module whose tests share a
+# module-scoped server, emulator or cluster runs on one worker (tests/conftest.py groups it).
+PYTEST_WORKERS ?= auto
+PYTEST := $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup
+
 test: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
 	npm --prefix frontend_static run lint
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 test-slow: $(TEST_STAMP)
-	$(BIN)/python -m pytest -q -m slow
+	$(PYTEST) -m slow
+
+# The fast suite with two CPU-bound processes beside it (a loaded machine); pytest's status.
+test-busy: $(TEST_STAMP)
+	@$(BIN)/python -c 'while True: pass' & a=$$!; \
+	 $(BIN)/python -c 'while True: pass' & b=$$!; \
+	 trap 'kill $$a $$b 2>/dev/null' EXIT INT TERM; \
+	 $(PYTEST) -m "not slow"
 
 lint: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks

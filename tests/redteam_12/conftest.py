@@ -4,5 +4,7 @@ from tests.vsl_lab.conftest import (  # noqa: F401 - fixtures and the parametris
     database_kind,
     database_url,
     postgres,
+    postgres_template,
     pytest_generate_tests,
+    sqlite_template,
 )

@@ -5,7 +5,9 @@ from tests.vsl_lab.conftest import (  # noqa: F401 - fixtures and the parametris
     database_kind,
     database_url,
     postgres,
+    postgres_template,
     pytest_generate_tests,
     server,
     settings,
+    sqlite_template,
 )

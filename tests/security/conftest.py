@@ -17,7 +17,9 @@ from tests.vsl_lab.conftest import (  # noqa: F401
     database_kind,
     database_url,
     postgres,
+    postgres_template,
     settings,
+    sqlite_template,
 )
 
 

@@ -5,6 +5,7 @@ each test gets its own database)."""
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -60,15 +61,42 @@ def database_kind(request: pytest.FixtureRequest) -> str:
     return str(getattr(request, "param", "sqlite"))
 
 
+@pytest.fixture(scope="session")
+def sqlite_template(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An SQLite file migrated to head once per session (per xdist worker), copied per test."""
+    from vsl_lab.db.migrate import upgrade
+
+    path = tmp_path_factory.mktemp("template") / "lab.sqlite3"
+    upgrade(f"sqlite:///{path}")
+    return path
+
+
+@pytest.fixture(scope="session")
+def postgres_template(postgres: PostgresServer) -> str:
+    """A database on the session's PostgreSQL migrated to head once, the template of each
+    test's database (``CREATE DATABASE … TEMPLATE``)."""
+    from vsl_lab.db.migrate import upgrade
+
+    name = postgres.create_database()
+    upgrade(postgres.url(name))
+    return name
+
+
 @pytest.fixture
 def database_url(database_kind: str, tmp_path: Path,
                  request: pytest.FixtureRequest) -> Iterator[str]:
-    """A fresh database: an SQLite file, or a new database on the session's PostgreSQL."""
+    """A fresh database: an SQLite file, or a new database on the session's PostgreSQL,
+    already migrated to head (a copy of the session's template) unless the test is marked
+    ``empty_database``."""
+    empty = request.node.get_closest_marker("empty_database") is not None
     if database_kind == "sqlite":
-        yield f"sqlite:///{tmp_path / 'lab.sqlite3'}"
+        path = tmp_path / "lab.sqlite3"
+        if not empty:
+            shutil.copyfile(request.getfixturevalue("sqlite_template"), path)
+        yield f"sqlite:///{path}"
         return
     pg: PostgresServer = request.getfixturevalue("postgres")
-    name = pg.create_database()
+    name = pg.create_database(None if empty else request.getfixturevalue("postgres_template"))
     yield pg.url(name)
     pg.drop_database(name)
 

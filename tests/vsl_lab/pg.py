@@ -45,7 +45,8 @@ def _free_port() -> int:
 
 
 class PostgresServer:
-    """One server for the test session; :meth:`create_database` gives each test its own."""
+    """One server for the test session (one per xdist worker: its own folder and free port);
+    :meth:`create_database` gives each test its own."""
 
     def __init__(self) -> None:
         self.bin_dir = Path(find_bin("initdb")).resolve().parent
@@ -99,10 +100,12 @@ class PostgresServer:
         return psycopg.connect(host="127.0.0.1", port=self.port, user=self.user,
                                dbname="postgres", autocommit=True)
 
-    def create_database(self) -> str:
+    def create_database(self, template: str | None = None) -> str:
+        """A new database, empty or a copy of ``template`` (which must have no sessions)."""
         name = f"t_{uuid.uuid4().hex[:16]}"
+        copy = f' TEMPLATE "{template}"' if template else ""
         with self.admin() as conn:
-            conn.execute(f'CREATE DATABASE "{name}"')
+            conn.execute(f'CREATE DATABASE "{name}"{copy}')
         return name
 
     def drop_database(self, name: str) -> None:

@@ -64,6 +64,7 @@ def _old_database(url: str) -> dict[int, np.ndarray]:
 
 
 @pytest.mark.both_databases
+@pytest.mark.empty_database
 def test_0003_moves_old_blobs_to_parquet_and_back(database_url, tmp_path):
     url = database_url
     series_dir = tmp_path / "moved.series"

@@ -1,0 +1,42 @@
+"""Suite-wide hooks for running under pytest-xdist (``make test`` runs ``-n auto``).
+
+- The numba cache is warmed once, in a subprocess, before the workers start
+  (``tests/warm_numba.py``), so that they do not compile the same kernels side by side.
+- A test that uses a module- or class-scoped fixture (a server, an emulator or a Dask cluster
+  started once for its module) is put in that module's ``xdist_group``: with
+  ``--dist loadgroup`` the module's tests run on one worker and the fixture starts once,
+  while every other test is spread one by one.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller has warmed it
+        return
+    if not config.getoption("numprocesses", None) or config.getoption("collectonly"):
+        return
+    env = {**os.environ}
+    backend = str(ROOT / "backend")
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (env.get("PYTHONPATH"), backend) if p)
+    subprocess.run([sys.executable, "-m", "tests.warm_numba"], cwd=ROOT, env=env, check=True,
+                   timeout=600)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        scopes = {d.scope for defs in info.name2fixturedefs.values() for d in defs}
+        if scopes & {"module", "class", "package"}:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
