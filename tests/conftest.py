@@ -6,6 +6,9 @@
   started once for its module) is put in that module's ``xdist_group``: with
   ``--dist loadgroup`` the module's tests run on one worker and the fixture starts once,
   while every other test is spread one by one.
+- After each test, the process-wide calibration cache is detached from that test's database:
+  under xdist the order of tests differs from run to run, and a test that reads the model
+  without starting an app must not read a database an earlier test dropped.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -40,3 +44,11 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         scopes = {d.scope for defs in info.name2fixturedefs.values() for d in defs}
         if scopes & {"module", "class", "package"}:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
+
+
+@pytest.fixture(autouse=True)
+def _detach_calibration_cache() -> Iterator[None]:
+    yield
+    calibration = sys.modules.get("vsl_lab.services.calibration")
+    if calibration is not None:
+        calibration.MODEL_CACHE.attach(None)
