@@ -39,11 +39,12 @@ def excite(truth_p: RigParams, truth_i: Imperfections, levels: tuple[float, ...]
 
 
 CASES = [
-    # (seed, payload, damping ×, Coulomb ×, viscous ×)
+    # (seed, payload, damping ×, Coulomb ×, viscous ×); ~11 s each: the first, which moves all
+    # four away from the defaults, in `make test`, the others in `make test-slow`
     (1, 0.10, 2.0, 1.5, 1.5),
-    (2, 0.08, 1.0, 1.0, 1.0),
-    (3, 0.12, 0.5, 1.5, 0.6),
-    (4, 0.09, 3.0, 0.7, 2.0),
+    pytest.param(2, 0.08, 1.0, 1.0, 1.0, marks=pytest.mark.slow),
+    pytest.param(3, 0.12, 0.5, 1.5, 0.6, marks=pytest.mark.slow),
+    pytest.param(4, 0.09, 3.0, 0.7, 2.0, marks=pytest.mark.slow),
 ]
 
 
