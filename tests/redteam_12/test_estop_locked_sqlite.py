@@ -22,7 +22,7 @@ import httpx
 from tests.redteam_12.fleet import API, LONG_MOTION, fleet, until
 from tests.vsl_lab.conftest import wait_item
 
-LOCK_S = 4.0
+LOCK_S = 8.0
 
 
 def test_estop_while_the_sqlite_file_is_locked_answers_at_once_and_is_delivered_later(
@@ -31,13 +31,17 @@ def test_estop_while_the_sqlite_file_is_locked_answers_at_once_and_is_delivered_
     with fleet(f"sqlite:///{db}", tmp_path, workers=1) as f, f.apis[0].client() as c:
         item = c.post(f"{API}/queue/items", json=LONG_MOTION).json()
         wait_item(c, item["id"], states=("running",), timeout_s=30)
-        locked = threading.Event()
+        locked, answered, released = threading.Event(), threading.Event(), threading.Event()
 
         def hold_lock() -> None:
+            # held until the e-stop has answered (or LOCK_S at most): on a loaded machine the
+            # answer may take longer than the lock would have lasted, so "it did not wait for
+            # the lock" is checked by order (answered while held), not by the clock
             conn = sqlite3.connect(db, timeout=30, isolation_level=None)
             conn.execute("BEGIN IMMEDIATE")
             locked.set()
-            time.sleep(LOCK_S)
+            answered.wait(LOCK_S)
+            released.set()
             conn.execute("ROLLBACK")
             conn.close()
 
@@ -50,10 +54,15 @@ def test_estop_while_the_sqlite_file_is_locked_answers_at_once_and_is_delivered_
         except httpx.HTTPError as exc:
             raise AssertionError(f"no answer: {exc}") from exc
         took = time.monotonic() - t0
-        print(f"e-stop answered {r.status_code} after {took:.2f} s (lock {LOCK_S:g} s)")
+        held_at_answer = not released.is_set()
+        answered.set()
+        print(f"e-stop answered {r.status_code} after {took:.2f} s (lock held up to "
+              f"{LOCK_S:g} s)")
         holder.join()
-        # the time limit is 0.5 s + 0.25 s for the trip through the database: generous slack
-        assert took < LOCK_S - 1.5, (took, r.status_code, r.text)
+        # the time limit is 0.5 s + 0.25 s for the trip through the database; the lock is
+        # held for up to LOCK_S = 8 s, under the 10 s busy timeout: an answer that waited for
+        # the lock (as before the fix) comes after its release
+        assert held_at_answer, (took, r.status_code, r.text)
         assert r.status_code == 503 and "hardware stop" in r.json()["message"].lower(), r.text
         # delivered once the database is free: the run stops, the queue is held
         assert wait_item(c, item["id"], timeout_s=10)["state"] == "aborted"

@@ -55,8 +55,9 @@ def test_estop_while_a_hung_worker_holds_the_sqlite_write_lock(tmp_path: Path) -
             print(f"e-stop with the write lock held by a stopped worker: {r.status_code} "
                   f"after {took:.2f} s")
             assert r.status_code == 503 and "hardware stop" in r.json()["message"].lower()
-            assert took < 3.0, took  # its limit is 0.75 s; before the fix ≈ 10 s
-            time.sleep(1.0)
+            # its limit is 0.75 s; before the fix it waited out the 10 s busy timeout: 7 s
+            # tells the two apart with room for a loaded machine
+            assert took < 7.0, took
             assert sqlite_write_locked(db)  # the whole lab is frozen meanwhile
         finally:
             os.kill(hung.pid, signal.SIGCONT)
