@@ -7,10 +7,22 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 
 import pytest
 
-from tests.vsl_lab.conftest import ADMIN
+from tests.vsl_lab.conftest import ADMIN, ServerProcess
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    """One server for the module: every test sends a request it must refuse (nothing is
+    written), so none sees another's traces."""
+    tmp = tmp_path_factory.mktemp("cli-calibrate")
+    srv = ServerProcess(tmp / "lab.sqlite3", tmp / "server.log")
+    srv.start()
+    yield srv
+    srv.stop()
 
 
 def _cli(server, *args: str, token: str = ADMIN) -> subprocess.CompletedProcess[str]:
