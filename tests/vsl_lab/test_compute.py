@@ -40,14 +40,19 @@ def _batch(c: TestClient, specs: list[dict]) -> list[dict]:
     return [wait_item(c, it["id"], timeout_s=120) for it in r.json()["items"]]
 
 
+@pytest.mark.parametrize("n_impacts", [
+    2,  # two impacts and two motions, more items than the two workers: `make test`
+    pytest.param(6, marks=pytest.mark.slow),  # six impacts and two motions: `make test-slow`
+])
 @pytest.mark.parametrize("where", ["local-dask", "dask://"])
-def test_a_batch_runs_on_the_cluster_with_the_same_results(settings, cluster, where):
+def test_a_batch_runs_on_the_cluster_with_the_same_results(settings, cluster, where,
+                                                           n_impacts):
     """local-dask: the tasks write the Parquet files; dask://: the samples come back and the
     server writes them. Either way each run equals the core's simulation bit for bit."""
     address = cluster.scheduler_address.removeprefix("tcp://")
     compute = "local-dask" if where == "local-dask" else f"dask://{address}"
     specs = [{"kind": "impact", "seed": s, "impact_speed_m_s": 0.2 + 0.05 * s}
-             for s in range(6)] + [{"kind": "motion", "seed": s} for s in range(2)]
+             for s in range(n_impacts)] + [{"kind": "motion", "seed": s} for s in range(2)]
     with _app(settings.model_copy(update={"compute": compute, "compute_workers": 2})) as c:
         items = _batch(c, specs)
         lab = c.app.state.lab
