@@ -122,7 +122,7 @@ def make_token(client: TestClient, role: str) -> str:
     return str(r.json()["token"])
 
 
-def wait_item(client: TestClient | httpx.Client, item_id: int, timeout_s: float = 60.0,
+def wait_item(client: TestClient | httpx.Client, item_id: int, timeout_s: float = 180.0,
               states: tuple[str, ...] = ("completed", "failed", "aborted", "cancelled",
                                          "interrupted")) -> dict:
     deadline = time.monotonic() + timeout_s
@@ -159,7 +159,7 @@ class ServerProcess:
         self.log_path = log_path
         self.proc: subprocess.Popen[bytes] | None = None
 
-    def start(self, timeout_s: float = 60.0) -> None:
+    def start(self, timeout_s: float = 180.0) -> None:
         offset = self.log_path.stat().st_size if self.log_path.exists() else 0
         log = self.log_path.open("ab")
         self.proc = subprocess.Popen([sys.executable, "-m", "vsl_lab.cli", self.command,

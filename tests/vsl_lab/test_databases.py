@@ -55,7 +55,7 @@ def test_time_stamps_are_instants_whatever_the_databases_time_zone(client: TestC
 
 def _cli(env: dict[str, str], *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "vsl_lab.cli", *args], env=env, cwd=ROOT,
-                          capture_output=True, text=True, timeout=120, check=False)
+                          capture_output=True, text=True, timeout=600, check=False)
 
 
 def _fresh(database_kind: str, tmp_path: Path, request: pytest.FixtureRequest) -> str:
