@@ -6,6 +6,7 @@
   started once for its module) is put in that module's ``xdist_group``: with
   ``--dist loadgroup`` the module's tests run on one worker and the fixture starts once,
   while every other test is spread one by one.
+- The tests that run fleets of processes on short leases share one group (``FLEETS``).
 - After each test, the process-wide calibration cache is detached from that test's database:
   under xdist the order of tests differs from run to run, and a test that reads the model
   without starting an app must not read a database an earlier test dropped.
@@ -36,8 +37,18 @@ def pytest_configure(config: pytest.Config) -> None:
                    timeout=600)
 
 
+FLEETS = ("tests/redteam_12/", "tests/vsl_lab/test_processes.py",
+          "tests/reliability/test_kill_loop.py")
+"""Tests that run several server and worker processes on short leases (seconds): two of them
+side by side on two cores starve each other's processes into lost leases, so they share one
+group and run one after the other, beside the rest of the suite."""
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
+        if item.nodeid.startswith(FLEETS):
+            item.add_marker(pytest.mark.xdist_group("fleets"))
+            continue
         info = getattr(item, "_fixtureinfo", None)
         if info is None:
             continue
