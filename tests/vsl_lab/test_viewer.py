@@ -99,9 +99,15 @@ def test_live_run_moves_a_signed_in_clients_arm_at_a_bounded_rate(lab):
     lab.worker.notify()
     _wait(lab, item.id, "running")
     start_frames, t0 = lab.viewer.frames_sent, time.monotonic()
-    deadline = t0 + 60.0  # at least 1 s and one frame, however loaded the machine is
-    while lab.viewer.frames_sent == start_frames or time.monotonic() - t0 < 1.0:
-        assert time.monotonic() < deadline, "no frame reached the client"
+    deadline = t0 + 60.0  # at least 1 s, a frame and a visible turn, however loaded
+
+    def turned() -> bool:
+        hub = view.scene.hub.wxyz
+        return abs(2 * math.atan2(hub[3], hub[0])) > 0.01
+
+    while (lab.viewer.frames_sent == start_frames or time.monotonic() - t0 < 1.0
+           or not turned()):
+        assert time.monotonic() < deadline, "the client's arm did not move"
         time.sleep(0.02)
     frames, elapsed = lab.viewer.frames_sent - start_frames, time.monotonic() - t0
     assert 1 <= frames <= 60 * elapsed + 2  # decimated to at most 60 Hz
