@@ -12,6 +12,8 @@ from vsl.params import RigParams
 from vsl.sim import CHANNELS, Imperfections, MotionExperiment, simulate_motion
 from vsl.stepper import MotionStepper, SpeedSupervisor, peak_speeds
 
+pytestmark = pytest.mark.safety
+
 QD1 = CHANNELS.index("q1_dot_rad_s")
 REF_V = CHANNELS.index("q1_dot_ref_rad_s")
 TAU = CHANNELS.index("torque_nm")

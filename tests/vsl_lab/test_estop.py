@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import httpx
+import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
@@ -19,6 +20,8 @@ from tests.vsl_lab.conftest import ADMIN, ServerProcess, auth, free_port, wait_i
 from vsl_lab.api.app import create_app
 from vsl_lab.db.models import KeyValue
 from vsl_lab.settings import Settings
+
+pytestmark = pytest.mark.safety
 
 API = "/api/v1"
 

@@ -23,6 +23,8 @@ from tests.vsl_lab.rig_peers import (
 )
 from vsl_lab.rig.bridge import BridgedRig
 
+pytestmark = pytest.mark.safety
+
 API = "/api/v1"
 START = {"type": "start", "run_id": "hostile", "spec": {"kind": "motion"},
          "speed_limit": {"hub_rad_s": 2.0, "margin": 0.05}}

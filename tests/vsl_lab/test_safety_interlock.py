@@ -20,6 +20,8 @@ from vsl_lab.rig.simulated import SimulatedRig
 from vsl_lab.services.validation import velocity_limit_rad_s
 from vsl_lab.specs import ImpactSpec, MotionSpec
 
+pytestmark = pytest.mark.safety
+
 API = "/api/v1"
 LIMIT = velocity_limit_rad_s(0.01, RigLimits())
 
