@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from typing import Any
 
@@ -18,7 +19,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from vsl_lab.db.engine import PG_APPLICATION, PG_MAX_OVERFLOW, PG_POOL_SIZE
 from vsl_lab.db.models import WorkerLease
 from vsl_lab.rig.base import EstopResult, Rig, RigLimits, RigStatus, RunOutcome, RunSink, SpeedLimit
-from vsl_lab.services import leases
+from vsl_lab.services import estop_barrier, leases
+from vsl_lab.services.leases import CommandAction
 from vsl_lab.specs import ImpactSpec, MotionSpec
 
 log = logging.getLogger(__name__)
@@ -35,20 +37,32 @@ DELIVERY_RETRY_S = 60.0
 retried in the background after its answer said it was not confirmed [s]."""
 
 
-def _deliver_estop(factory: sessionmaker[Session], actor: str, exclude: str | None
+def _deliver_estop(factory: sessionmaker[Session], actor: str, exclude: str | None,
+                   token: str, in_flight_s: float
                    ) -> tuple[list[WorkerLease], set[str], dict[str, str], list[int]]:
-    """The workers to stop (live and maybe hung), the hung ones' ids, the rigs' lease holders,
-    and the e-stop commands written for them."""
+    """Pause the queue and mark the e-stop in flight (committed first: a worker that
+    registers or claims from then on sees it, ``estop_barrier``), then read the workers to
+    stop (live and maybe hung), the hung ones' ids and the rigs' lease holders, and write
+    their e-stop commands. A pause the database refuses (a full disk, say) does not hold
+    back the commands: the caller writes it again after the answer."""
+    try:
+        with factory.begin() as session:
+            estop_barrier.pause_for_estop(session, actor, token, in_flight_s)
+    except Exception:
+        log.exception("the e-stop by %s could not pause the queue before telling the "
+                      "workers; it goes on", actor)
     with factory() as session:
         workers = leases.live_workers(session, exclude=exclude)
         hung = leases.silent_workers(session, exclude=exclude)
         rigs = leases.rig_holders(session)
     workers += hung
-    ids = leases.send(factory, "estop", [w.id for w in workers], actor) if workers else []
+    ids = (leases.send(factory, CommandAction.ESTOP, [w.id for w in workers], actor)
+           if workers else [])
     return workers, {w.id for w in hung}, rigs, ids
 
 
-def _deliver_in_background(factory: sessionmaker[Session], actor: str, exclude: str | None
+def _deliver_in_background(factory: sessionmaker[Session], actor: str, exclude: str | None,
+                           token: str, in_flight_s: float
                            ) -> tuple[threading.Event, dict[str, Any]]:
     """:func:`_deliver_estop` on a thread of its own, retried for ``DELIVERY_RETRY_S`` while
     the database refuses it (a late e-stop still stops the rigs and holds the queue)."""
@@ -61,7 +75,7 @@ def _deliver_in_background(factory: sessionmaker[Session], actor: str, exclude: 
         give_up = time.monotonic() + DELIVERY_RETRY_S
         while True:
             try:
-                box["delivery"] = _deliver_estop(factory, actor, exclude)
+                box["delivery"] = _deliver_estop(factory, actor, exclude, token, in_flight_s)
                 if box.get("late"):
                     log.warning("the e-stop by %s was written to the database late", actor)
                 return
@@ -80,7 +94,7 @@ def _deliver_in_background(factory: sessionmaker[Session], actor: str, exclude: 
 
 
 def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
-                  exclude: str | None = None) -> list[tuple[str, EstopResult]]:
+                  exclude: str | None = None, token: str = "") -> list[tuple[str, EstopResult]]:
     """E-stop every live worker's rig (but ``exclude``'s), and that of every worker that may
     be hung (``leases.silent_workers``: its lease expired, but it never retired and its
     process is not known to be gone, so it still holds its rig and obeys the e-stop first
@@ -91,9 +105,14 @@ def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
     time (SQLite's file locked by a long write, PostgreSQL slow to answer), the e-stop is
     not confirmed at once, and written in the background as soon as the database lets it.
     Raises the database's error when it refused the commands outright.
+
+    Before any worker is read or told, the queue is paused and the e-stop ``token`` marked
+    in flight until its answer's deadline (``estop_barrier``), so that no worker claims an
+    item meanwhile; the caller ends the marker with ``estop_barrier.estop_answered``.
     """
     deadline = time.monotonic() + timeout_s + ROUND_TRIP_S
-    written, box = _deliver_in_background(factory, actor, exclude)
+    written, box = _deliver_in_background(factory, actor, exclude, token or uuid.uuid4().hex,
+                                          timeout_s + ROUND_TRIP_S)
     written.wait(max(0.0, deadline - time.monotonic()))
     if "delivery" not in box:
         if "error" in box and not isinstance(box["error"], OperationalError):
@@ -140,7 +159,7 @@ def estop_workers(factory: sessionmaker[Session], actor: str, timeout_s: float,
     return out + orphans
 
 
-def broadcast(factory: sessionmaker[Session], action: str, actor: str,
+def broadcast(factory: sessionmaker[Session], action: CommandAction, actor: str,
               exclude: str | None = None, wait_s: float = 0.0) -> list[str]:
     """Send ``action`` (reset, resume) to every live worker; notes on those that did not
     answer within ``wait_s`` (no waiting when 0) or answered with a failure."""
@@ -217,7 +236,7 @@ class FleetRig(Rig):
         raise RuntimeError("use fleet.estop_workers, which knows who asked")
 
     def reset(self) -> None:  # pragma: no cover - see rig_control.reset
-        raise RuntimeError("use fleet.broadcast('reset')")
+        raise RuntimeError("use fleet.broadcast(CommandAction.RESET)")
 
 
 def connection_budget(engine: Engine) -> str | None:

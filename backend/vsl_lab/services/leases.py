@@ -27,6 +27,7 @@ import time
 import uuid
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
+from enum import StrEnum
 from typing import Any
 
 from sqlalchemy import delete, func, or_, select, update
@@ -39,7 +40,18 @@ log = logging.getLogger(__name__)
 
 COMMAND_POLL_S = 0.02
 """How often a worker looks for commands [s]: an abort or e-stop is obeyed well within 100 ms."""
-COMMAND_ACTIONS = ("abort", "estop", "reset", "resume")
+
+
+class CommandAction(StrEnum):
+    """What a command tells a worker to do (``commands.action``); a stored action is read
+    back through this enum, so an unknown one is refused where it is read."""
+
+    ABORT = "abort"
+    ESTOP = "estop"
+    RESET = "reset"
+    RESUME = "resume"
+
+
 FORGET_AFTER = timedelta(days=1)
 """Rows of workers stopped or dead for this long are deleted, with their commands."""
 
@@ -253,14 +265,14 @@ def holds_rig(session: Session, rig: str, worker_id: str) -> bool:
 
 # commands -------------------------------------------------------------------------------------
 
-def send(factory: sessionmaker[Session], action: str, worker_ids: list[str], actor: str,
-         item_id: int | None = None, reason: str | None = None) -> list[int]:
+def send(factory: sessionmaker[Session], action: CommandAction, worker_ids: list[str],
+         actor: str, item_id: int | None = None, reason: str | None = None) -> list[int]:
     """One pending command per worker; returns their ids."""
-    assert action in COMMAND_ACTIONS, action
+    action = CommandAction(action)  # a ValueError for anything else
     if not worker_ids:
         return []
     with factory.begin() as session:
-        rows = [Command(action=action, worker_id=w, item_id=item_id, actor=actor[:64],
+        rows = [Command(action=action.value, worker_id=w, item_id=item_id, actor=actor[:64],
                         reason=reason, state="pending", result={}) for w in worker_ids]
         session.add_all(rows)
         session.flush()
@@ -271,6 +283,13 @@ def pending(session: Session, worker_id: str) -> list[Command]:
     return list(session.scalars(select(Command).where(Command.worker_id == worker_id,
                                                       Command.state == "pending")
                                 .order_by(Command.id)))
+
+
+def has_pending(session: Session, worker_id: str, action: CommandAction) -> bool:
+    """Whether ``worker_id`` has an ``action`` command it has not answered yet."""
+    return session.scalar(select(Command.id).where(
+        Command.worker_id == worker_id, Command.state == "pending",
+        Command.action == action.value).limit(1)) is not None
 
 
 def complete(factory: sessionmaker[Session], command_id: int, result: dict[str, Any]) -> None:

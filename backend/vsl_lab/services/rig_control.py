@@ -3,10 +3,12 @@
 An e-stop is sent to this process's rig before anything touches the database, and to every
 other live worker through the database; it is reported as done only when every rig confirmed
 it within ``estop_timeout_s`` (a worker elsewhere: its answer recorded in the database within
-``estop_timeout_s + fleet.ROUND_TRIP_S``). The queue is then held — in memory at once,
-and in the database when it can be written — until an operator resumes it explicitly; a reset
-clears the rig's e-stop but not the hold. Storage failures after the stop (a full disk, a locked
-database) are reported in the answer's notes, never as a failed e-stop.
+``estop_timeout_s + fleet.ROUND_TRIP_S``). The queue is held — in memory at once, and in the
+database before any other worker is told (``estop_barrier``: no worker claims an item while
+the e-stop is in flight, not even one that starts meanwhile) — until an operator resumes it
+explicitly; a reset clears the rig's e-stop but not the hold. Storage failures after the stop
+(a full disk, a locked database) are reported in the answer's notes, never as a failed
+e-stop.
 """
 
 from __future__ import annotations
@@ -14,11 +16,13 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from vsl_lab.rig.base import EstopResult
-from vsl_lab.services import audit, fleet, leases, queue
+from vsl_lab.services import audit, estop_barrier, fleet, leases, queue
+from vsl_lab.services.leases import CommandAction
 
 if TYPE_CHECKING:
     from vsl_lab.lab import Lab
@@ -34,6 +38,7 @@ def estop(lab: Lab, actor: str) -> tuple[EstopResult, list[str]]:
     database and answers there; the answer is confirmed only when every rig confirmed.
     """
     results: list[tuple[str, EstopResult]] = []
+    token = uuid.uuid4().hex
     worker = lab.worker
     if worker is not None:
         worker.hold("e-stop: the queue stays paused until an operator resumes it")
@@ -43,7 +48,8 @@ def estop(lab: Lab, actor: str) -> tuple[EstopResult, list[str]]:
     notes: list[str] = []
     try:
         results += fleet.estop_workers(lab.factory, actor, lab.settings.estop_timeout_s,
-                                       exclude=worker.worker_id if worker else None)
+                                       exclude=worker.worker_id if worker else None,
+                                       token=token)
     except Exception as exc:
         log.exception("the e-stop could not reach the other workers")
         if worker is None:  # the database is the only way to the rigs
@@ -55,7 +61,7 @@ def estop(lab: Lab, actor: str) -> tuple[EstopResult, list[str]]:
     result = fleet.combine(results)
     log.warning("e-stop by %s: %s (%s)", actor, "confirmed" if result.confirmed
                 else "NOT CONFIRMED by the rig", result.detail)
-    _record_estop(lab, actor, result, notes)
+    _record_estop(lab, actor, token, result, notes)
     return result, notes
 
 
@@ -64,8 +70,10 @@ RECORD_WAIT_S = 0.5
 event) when the database is slow or locked [s]; the record is written anyway, later."""
 
 
-def _record_estop(lab: Lab, actor: str, result: EstopResult, notes: list[str]) -> None:
-    """Pause the queue in the database (retried for ``fleet.DELIVERY_RETRY_S`` while the
+def _record_estop(lab: Lab, actor: str, token: str, result: EstopResult,
+                  notes: list[str]) -> None:
+    """Pause the queue in the database again and end the e-stop's in-flight marker
+    (``estop_barrier.estop_answered``; retried for ``fleet.DELIVERY_RETRY_S`` while the
     database refuses it: the workers that got no e-stop must not start the next item once it
     is free), then the audit log and the event — on a thread of its own, waited for at most
     ``RECORD_WAIT_S``, so that a locked database does not hold back the e-stop's answer."""
@@ -74,7 +82,7 @@ def _record_estop(lab: Lab, actor: str, result: EstopResult, notes: list[str]) -
 
     def run() -> None:
         def pause() -> None:
-            queue.set_paused(lab.factory, lab.bus, True, actor)
+            estop_barrier.estop_answered(lab.factory, lab.bus, actor, token)
 
         try:
             give_up = time.monotonic() + fleet.DELIVERY_RETRY_S
@@ -114,7 +122,7 @@ def reset(lab: Lab, actor: str) -> list[str]:
     if worker is not None:
         lab.rig.reset()
     _try(notes, "resetting the other workers' rigs", lambda: notes.extend(fleet.broadcast(
-        lab.factory, "reset", actor, exclude=worker.worker_id if worker else None,
+        lab.factory, CommandAction.RESET, actor, exclude=worker.worker_id if worker else None,
         wait_s=RESET_WAIT_S)))
     _try(notes, "writing the audit log", lambda: _audit(lab, actor, "reset", None))
     _try(notes, "publishing the event", lambda: lab.bus.publish(
@@ -131,7 +139,8 @@ def resume(lab: Lab, actor: str) -> None:
     if worker is not None:
         worker.release()
         worker.notify()
-    fleet.broadcast(lab.factory, "resume", actor, exclude=worker.worker_id if worker else None)
+    fleet.broadcast(lab.factory, CommandAction.RESUME, actor,
+                    exclude=worker.worker_id if worker else None)
 
 
 def held(lab: Lab) -> str | None:
@@ -170,8 +179,8 @@ def abort_with_notes(lab: Lab, actor: str, wait_s: float = 1.0) -> tuple[list[in
         if worker is not None and worker.current_item_id == item_id:
             worker.abort(reason)
         elif worker_id is not None:
-            (cid,) = leases.send(lab.factory, "abort", [worker_id], actor, item_id=item_id,
-                                 reason=reason)
+            (cid,) = leases.send(lab.factory, CommandAction.ABORT, [worker_id], actor,
+                                 item_id=item_id, reason=reason)
             sent[cid] = (item_id, worker_id)
     if worker is not None and not items and worker.current_item_id is not None:
         ids.append(worker.current_item_id)  # claimed a moment ago

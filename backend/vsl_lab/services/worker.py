@@ -32,9 +32,18 @@ from sqlalchemy.orm import Session, sessionmaker
 import vsl_lab
 from vsl_lab.db.models import Command, QueueItem, Run, utcnow
 from vsl_lab.rig.base import Rig, RunOutcome
-from vsl_lab.services import artifacts, leases, queue, rig_runs, run_ends, series_sweep
+from vsl_lab.services import (
+    artifacts,
+    estop_barrier,
+    leases,
+    queue,
+    rig_runs,
+    run_ends,
+    series_sweep,
+)
 from vsl_lab.services.claims import Claim, Series
 from vsl_lab.services.events import EventBus
+from vsl_lab.services.leases import CommandAction
 from vsl_lab.services.recovery import recover_interrupted  # noqa: F401 - re-exported
 from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
     DbRunSink,
@@ -305,7 +314,11 @@ class Worker:
 
     def _obey(self, cmd: Command) -> dict[str, Any]:
         who = cmd.actor
-        if cmd.action == "estop":
+        try:
+            action = CommandAction(cmd.action)
+        except ValueError:
+            return {"detail": f"unknown command {cmd.action!r}"}
+        if action is CommandAction.ESTOP:
             self.hold("e-stop: the queue stays paused until an operator resumes it")
             self.abort(f"e-stop by {who}")  # a flag: the rig is told at once, next line
             result = self.rig.estop(self.estop_timeout_s)
@@ -313,18 +326,18 @@ class Worker:
                         "confirmed" if result.confirmed else "NOT CONFIRMED by the rig",
                         result.detail)
             return {"confirmed": result.confirmed, "detail": result.detail}
-        if cmd.action == "abort":
+        if action is CommandAction.ABORT:
             if self.abort(cmd.reason or f"aborted by {who}", cmd.item_id):
                 return {"aborted": True}
             return {"aborted": False, "detail": f"item {cmd.item_id} is not running here"}
-        if cmd.action == "reset":
+        if action is CommandAction.RESET:
             try:
                 self.rig.reset()
             except Exception as exc:
                 return {"reset": False, "detail": f"{type(exc).__name__}: {exc}"}
             self.notify()
             return {"reset": True}
-        if cmd.action == "resume":
+        if action is CommandAction.RESUME:
             self.release()
             self.notify()
             return {"resumed": True}
@@ -363,11 +376,12 @@ class Worker:
                 with self._claims_lock:  # before the commit: an abort from now on counts
                     self._claims.update((c.item_id, c) for c in claims)
                 # Read again now that the claim holds the queue's lock and abort() knows
-                # it: a pause or a lost rig lease while it waited for the lock is seen here,
-                # and an e-stop's hold (it holds, then aborts) is either seen here or finds
-                # these claims to abort. Either way the claim does not start.
-                if items and (self._held is not None or self._lost_rig
-                              or queue.is_paused_now(session)):
+                # it: a pause, an e-stop in flight (or one for this worker not yet obeyed)
+                # or a lost rig lease while it waited for the lock is seen here, and an
+                # e-stop's hold (it holds, then aborts) is either seen here or finds these
+                # claims to abort. Either way the claim does not start.
+                if items and (self._held is not None or self._lost_rig or
+                              estop_barrier.claims_barred(session, self.worker_id)):
                     raise _Withdrawn
         except _Withdrawn:
             self._forget(claims)
