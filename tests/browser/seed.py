@@ -13,7 +13,10 @@ SPEEDS = (0.2, 0.3, 0.4, 0.5)
 def seed(server: ServerProcess, motion_seeds: tuple[int, ...] = (0, 1)) -> dict[str, list[dict]]:
     """16 impact runs (4 groups × 4 speeds) and PD/PDESO/PDESODF motion runs per seed; the
     runs as the API answers them, by kind."""
-    specs: list[dict] = [{"kind": "impact", "link_mode": m, "covering": c, "impact_speed_m_s": v}
+    # foam at 0.2 m/s peaks near 4 N: the paper's 5 N would never cut the torque, which the
+    # interlock refuses (issue 19); those impacts cut at 1 N
+    specs: list[dict] = [{"kind": "impact", "link_mode": m, "covering": c, "impact_speed_m_s": v,
+                          "force_threshold_n": 1.0 if (c, v) == ("foam", 0.2) else 5.0}
                          for m, c in GROUPS for v in SPEEDS]
     specs += [{"kind": "motion", "controller": k, "seed": s} for s in motion_seeds
               for k in ("PD", "PDESO", "PDESODF")]
