@@ -231,6 +231,11 @@ def _niceness(text: str) -> int:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vsl-lab", description="VSL Lab: server, queue and runs.")
+    p.add_argument("--url", default=os.environ.get("VSL_LAB_URL", "http://127.0.0.1:8000"),
+                   help="the server of the commands that talk to one (default: $VSL_LAB_URL "
+                        "or http://127.0.0.1:8000); also accepted after the command")
+    p.add_argument("--token", default=None, help="default: $VSL_LAB_TOKEN; also accepted "
+                                                 "after the command")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("serve", help="run the server: API, one worker and the 3D viewer "
                    "(settings from VSL_LAB_* variables)").set_defaults(func=cmd_serve)
@@ -269,8 +274,11 @@ def parser() -> argparse.ArgumentParser:
 
     def remote(name: str, help_: str) -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=help_)
-        sp.add_argument("--url", default=os.environ.get("VSL_LAB_URL", "http://127.0.0.1:8000"))
-        sp.add_argument("--token", default=None, help="default: $VSL_LAB_TOKEN")
+        # the same options as before the command; SUPPRESS: given here, they override those
+        # (argparse would otherwise overwrite a value given before the command with None)
+        sp.add_argument("--url", default=argparse.SUPPRESS,
+                        help="the server (default: $VSL_LAB_URL or http://127.0.0.1:8000)")
+        sp.add_argument("--token", default=argparse.SUPPRESS, help="default: $VSL_LAB_TOKEN")
         return sp
 
     s = remote("submit", "queue an experiment spec (JSON: one spec, a list, or {items: [...]})")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from vsl_lab.cli_remote import _client
+from vsl_lab.cli_remote import PROGRESS, _client
 
 
 def _table(cal: dict[str, Any]) -> str:
@@ -56,7 +56,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             return 0
         from tqdm import tqdm
 
-        with tqdm(total=100, desc=f"calibration {cal['id']}", unit="%") as bar:
+        with tqdm(total=100, desc=f"calibration {cal['id']}", bar_format=PROGRESS) as bar:
             def show(fraction: float) -> None:
                 bar.update(round(100 * fraction) - bar.n)
 

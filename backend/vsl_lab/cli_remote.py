@@ -11,6 +11,9 @@ from typing import Any
 
 from vsl_lab import registry
 
+PROGRESS = "{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}]"
+"""tqdm's bar for a percentage: no rate (tqdm's would read "2.31%/s"), the time left instead."""
+
 
 def _client(args: argparse.Namespace) -> Any:
     from vsl_lab.client import LabClient
@@ -30,7 +33,7 @@ def _queue_and_wait(lab: Any, specs: Any, wait: bool) -> None:
     from tqdm import tqdm
 
     for it in items:
-        with tqdm(total=100, desc=f"item {it['id']}", unit="%") as bar:
+        with tqdm(total=100, desc=f"item {it['id']}", bar_format=PROGRESS) as bar:
             def show(fraction: float, bar: Any = bar) -> None:
                 bar.update(round(100 * fraction) - bar.n)
 

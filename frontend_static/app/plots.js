@@ -5,6 +5,9 @@
 import uPlot from "/vendor/uplot/uPlot.esm.js";
 import { h } from "./dom.js";
 
+/** Every y axis's width [CSS px]: the same on every chart, so that stacked charts line up. */
+export const AXIS_SIZE = 60;
+
 export const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
   "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"];
 
@@ -35,8 +38,9 @@ function seriesOptions(s, scale, i) {
 
 /** Draw a chart titled `title` into `container`: x = {label, categories?}, ys = [{label, scale?, fromZero?, log?,
     series: [{label, stroke?, dash?, bars?, points?}]}] (the 2nd axis goes on the right),
-    data = [xs, ...one array per series in order]. */
-export function plot(container, name, title, { x, ys, data, hooks = {}, sync = "run", runIds = [], height = 230 }) {
+    data = [xs, ...one array per series in order]; alignRight: leave a right axis's width
+    free on a chart with one y axis, to line up with charts that have two. */
+export function plot(container, name, title, { x, ys, data, hooks = {}, sync = "run", runIds = [], height = 230, alignRight = false }) {
   const div = h("div", { class: "plot", dataset: { plot: name } });
   container.append(div);
   const xo = xOptions(x);
@@ -47,9 +51,15 @@ export function plot(container, name, title, { x, ys, data, hooks = {}, sync = "
     const scale = axis.scale || (k === 0 ? "y" : `y${k}`);
     scales[scale] = yScale(axis);
     const color = ys.length > 1 ? { stroke: axis.series[0].stroke } : {};
-    axes.push({ scale, label: axis.label, side: k === 0 ? 3 : 1, grid: { show: k === 0 }, size: 60, ...color });
+    axes.push({ scale, label: axis.label, side: k === 0 ? 3 : 1, grid: { show: k === 0 }, size: AXIS_SIZE, ...color });
     for (const s of axis.series) series.push(seriesOptions(s, scale, series.length - 1));
   });
+  /* a blank right axis as wide as a real one, so that this chart's plotting area lines up
+     with charts of the same group (sync) that have a second y axis */
+  if (alignRight && ys.length === 1) {
+    axes.push({ scale: axes[1].scale, side: 1, size: AXIS_SIZE, grid: { show: false }, ticks: { show: false },
+      values: () => [], label: "" });
+  }
   /* the cursor's last x stays known after the mouse leaves (e.g. to press "Open in 3D") */
   const remember = (v) => {
     if (v.cursor.idx !== null && v.cursor.idx !== undefined) window.vsl.cursorX = v.data[0][v.cursor.idx];

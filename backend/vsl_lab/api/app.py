@@ -17,6 +17,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import vsl_lab
+from vsl_lab.api import openapi
 from vsl_lab.api.body_limit import BodyLimit
 from vsl_lab.api.routes import (
     audit,
@@ -111,6 +112,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
 
     app = FastAPI(title="VSL Lab", version=vsl_lab.__version__, lifespan=lifespan,
                   docs_url=None, redoc_url=None, openapi_url=f"{API}/openapi.json",
+                  generate_unique_id_function=openapi.operation_id,
                   description="Experiments on a variable-stiffness-link arm: queue, runs, rig.")
     if lab is not None:  # available before the lifespan runs (e.g. to ASGI test clients)
         app.state.lab = lab
@@ -160,6 +162,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
     for module in (queue, runs, rig, events, tokens, plan, viewer, audit, registry,
                    sweeps, calibrations):
         app.include_router(module.router, prefix=API, responses=ERRORS)
+    openapi.configure(app)
     _offline_docs(app)
     uplot = STATIC / "node_modules" / "uplot" / "dist"
     if uplot.exists():
@@ -170,6 +173,10 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
         @app.get("/", include_in_schema=False)
         def index() -> FileResponse:
             return FileResponse(STATIC / "index.html")
+
+        @app.get("/favicon.ico", include_in_schema=False)
+        def favicon() -> FileResponse:  # the dashboard's icon, also where browsers look first
+            return FileResponse(STATIC / "app" / "favicon.svg", media_type="image/svg+xml")
     return app
 
 

@@ -1,7 +1,9 @@
 /* Calibrations of the rig model: start one from a run filter (#/calibrations), follow it, and
    inspect one (#/calibration/3): the parameter table with standard errors beside the previous
    calibration, what could not be identified, and measured-against-model plots per channel with
-   residuals. An operator makes one active: the interlock and the simulated rig then use it. */
+   residuals per channel beside its noise level. The page says what its ids are, what making one
+   active does, and why a channel can fit worse. An operator makes one active: the interlock and
+   the simulated rig then use it. */
 
 import { api, post, reason } from "../api.js";
 import { $, fill, fmt, h } from "../dom.js";
@@ -16,6 +18,22 @@ const CHANNELS = {
 };
 let fittable = [];
 let follow = null;
+
+/* what the page's numbers are, and what making one active changes */
+const IDS_HELP = ["Each calibration has an id (#3). Its ", h("b", {}, "runs"), " are the ids of the stored runs it was ",
+  "fitted to (re-simulated on candidate models), its ", h("b", {}, "queue item"), " the worker's job that did the fit. ",
+  "Every run records in ", h("code", {}, "calibration_id"), " the calibration its safety prediction and simulated plant ",
+  "used (none: the nominal model), so ", h("code", {}, "calibration_id = 3"), " on the Runs page finds them."];
+const ACTIVATE_HELP = ["Making a calibration ", h("b", {}, "active"), " (an operator) makes its model the rig's: from the ",
+  "next submission the safety interlock predicts every experiment's peak speed and stability with it, and the ",
+  "simulated rig runs its plant. Runs already stored do not change. One calibration is active at a time; ",
+  "\"back to the nominal model\" undoes it."];
+const RESIDUAL_HELP = ["The fit minimises every channel at once, each weighted by 1/σ, its noise level (estimated ",
+  "from the residuals, so that no channel's unit decides). A channel can therefore end ", h("b", {}, "worse"),
+  " than on the nominal model when the other channels gain more: the parameters that explain, say, the torque ",
+  "shift the angle a little. A calibrated residual near σ (ratio ≈ 1) is as close as the measurements allow; well ",
+  "above 1, the model lacks something that channel shows."];
+const help = (id, parts) => h("p", { class: "hint", id }, parts.map((x) => (x instanceof Node ? x.cloneNode(true) : x)));
 
 function statusCell(c, activeId) {
   return h("td", { class: `state-${c.status}` }, c.status, c.id === activeId ? h("b", { class: "active-mark" }, " (active)") : null);
@@ -71,7 +89,7 @@ export async function showCalibrations() {
     : h("p", { id: "cal-active" }, "Calibration ", h("a", { href: `#/calibration/${listed.active_id}` }, String(listed.active_id)),
       " is the rig's model: the interlock predicts with it and the simulated rig runs its plant. ",
       h("button", { id: "cal-deactivate", onclick: deactivate }, "back to the nominal model"));
-  fill($("#calibrations"), activeNote, form(),
+  fill($("#calibrations"), activeNote, help("cal-ids-help", IDS_HELP), help("cal-activate-help", ACTIVATE_HELP), form(),
     h("h3", {}, `Calibrations (${listed.count})`),
     h("div", { class: "table-wrap" }, h("table", { id: "cal-table" },
       h("tr", {}, ["id", "status", "runs", "fit", "by", "created", ""].map((t) => h("th", {}, t))),
@@ -96,16 +114,28 @@ function paramTable(c) {
     }));
 }
 
-function residualTable(res) {
-  return h("table", { id: "cal-residuals" },
-    h("tr", {}, ["channel", "residual RMS, nominal model", "residual RMS, calibrated", "noise level fitted"].map((t) => h("th", {}, t))),
-    Object.keys(res.residual_rms || {}).map((ch) => {
+/** Per channel: the residual RMS on both models, its change, the noise level σ and residual/σ;
+    a channel the calibration fits worse than the nominal model is marked and says so. */
+function residualTable(id, rows, sigma) {
+  return h("table", { id },
+    h("tr", {}, ["channel", "residual RMS, nominal model", "residual RMS, calibrated", "change", "noise level σ",
+      "calibrated / σ"].map((t) => h("th", {}, t))),
+    rows.map(([ch, before, after]) => {
       const info = CHANNELS[ch] || { label: ch, unit: "", scale: 1 };
       const v = (x) => `${fmt(x * info.scale)} ${info.unit}`;
-      return h("tr", {}, h("td", {}, info.label), h("td", { class: "num" }, v(res.initial_residual_rms[ch])),
-        h("td", { class: "num" }, v(res.residual_rms[ch])), h("td", { class: "num" }, v((res.weights || {})[ch] || 0)));
+      const noise = sigma[ch];
+      const worse = after > before;
+      return h("tr", { dataset: { channel: ch }, class: worse ? "worse" : null }, h("td", {}, info.label),
+        h("td", { class: "num" }, v(before)), h("td", { class: "num" }, v(after)),
+        h("td", { class: "num change" }, before ? `${fmt(100 * (after / before - 1), 3)} %` : "–",
+          worse ? h("span", { class: "worse-note" }, " worse: the fit favoured the other channels") : null),
+        h("td", { class: "num noise" }, noise === undefined ? "–" : v(noise)),
+        h("td", { class: "num ratio" }, noise ? fmt(after / noise, 3) : "–"));
     }));
 }
+
+const resultRows = (res) => Object.keys(res.residual_rms || {})
+  .map((ch) => [ch, res.initial_residual_rms[ch], res.residual_rms[ch]]);
 
 async function fitPlots(c, runId, box) {
   fill(box, h("p", {}, `re-simulating run ${runId} on both models…`));
@@ -116,7 +146,9 @@ async function fitPlots(c, runId, box) {
     fill(box, h("p", { class: "error" }, reason(e)));
     return;
   }
-  fill(box);
+  fill(box, h("p", {}, `Residuals of run ${runId} (all its samples):`),
+    residualTable("cal-fit-residuals", Object.entries(view.channels).map(([ch, d]) => [ch, d.rms_nominal, d.rms_calibrated]),
+      c.result.weights || {}));
   for (const [ch, d] of Object.entries(view.channels)) {
     const info = CHANNELS[ch];
     const s = (xs) => xs.map((x) => x * info.scale);
@@ -165,9 +197,11 @@ export async function showCalibration(id) {
     c.run_ids.map((r) => h("option", { value: r }, `run ${r}`)));
   fill(box, head,
     c.active ? null : h("p", {}, h("button", { class: "activate", onclick: () => activate(c.id).then(() => showCalibration(id)) }, "make it the rig's model")),
+    help("cal-ids-help", IDS_HELP), help("cal-activate-help", ACTIVATE_HELP),
     h("h3", {}, "Parameters"), paramTable(c),
     h("p", { class: "hint" }, `${c.result.evaluations} simulations of the runs; standard errors allow for autocorrelated residuals and the encoder's resolution.`),
-    h("h3", {}, "Residuals per channel"), residualTable(c.result),
+    h("h3", {}, "Residuals per channel"), residualTable("cal-residuals", resultRows(c.result), c.result.weights || {}),
+    help("cal-residual-help", RESIDUAL_HELP),
     h("h3", {}, "Measured against model"), h("p", {}, "run: ", pick), plots);
   await fitPlots(c, c.run_ids[0], plots);
 }

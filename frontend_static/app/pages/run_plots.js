@@ -1,6 +1,7 @@
 /* The run page's charts: motion (angle, error, velocity vs VC, tip deflection, torque, stiffness
-   and pressure on their own axes) and impact (force and head acceleration with the HIC window
-   shaded, tip deflection). Every axis is labelled with its quantity and unit. */
+   and pressure on their own axes; every chart's plotting area lined up with the others') and
+   impact (force and head acceleration with the HIC window shaded, tip deflection). Every axis
+   is labelled with its quantity and unit. */
 
 import { fmt } from "../dom.js";
 import { plot, shade } from "../plots.js";
@@ -12,18 +13,18 @@ export function motionPlots(c, run, s) {
   const t = s.t_s, ch = s.channels, ids = [run.id];
   const x = { label: "time t [s]" };
   const err = ch.q1_rad.map((q, i) => ((q - ch.q1_ref_rad[i]) * 180) / Math.PI);
-  plot(c, "angle", `run ${run.id}: hub angle vs reference`, { x, runIds: ids, data: [t, deg(ch.q1_rad), deg(ch.q1_ref_rad)],
+  plot(c, "angle", `run ${run.id}: hub angle vs reference`, { x, runIds: ids, alignRight: true, data: [t, deg(ch.q1_rad), deg(ch.q1_ref_rad)],
     ys: [{ label: "hub angle [deg]", series: [{ label: "q1 [deg]", stroke: "blue" }, { label: "q_d [deg]", stroke: "black", dash: [5, 5] }] }] });
-  plot(c, "error", `run ${run.id}: tracking error`, { x, runIds: ids, data: [t, err],
+  plot(c, "error", `run ${run.id}: tracking error`, { x, runIds: ids, alignRight: true, data: [t, err],
     ys: [{ label: "error q1 − q_d [deg]", series: [{ label: "e [deg]", stroke: "red" }] }] });
   const vc = run.v_max_rad_s;
-  plot(c, "velocity", `run ${run.id}: hub velocity vs VC`, { x, runIds: ids, data: [t, ch.q1_dot_rad_s, t.map(() => vc)],
+  plot(c, "velocity", `run ${run.id}: hub velocity vs VC`, { x, runIds: ids, alignRight: true, data: [t, ch.q1_dot_rad_s, t.map(() => vc)],
     ys: [{ label: "hub velocity [rad/s]", series: [{ label: "q̇1 [rad/s]", stroke: "blue" }, { label: "VC [rad/s]", stroke: "red", dash: [4, 4] }] }] });
-  plot(c, "tip", `run ${run.id}: tip deflection, ψ = ${fmt(run.tip_deflection_rms_mm)} mm`, { x, runIds: ids,
+  plot(c, "tip", `run ${run.id}: tip deflection, ψ = ${fmt(run.tip_deflection_rms_mm)} mm`, { x, runIds: ids, alignRight: true,
     data: [t, ch.tip_deflection_m.map((v) => v * 1000)], ys: [{ label: "tip deflection δ_t [mm]", series: [{ label: "δ_t [mm]", stroke: "green" }] }] });
-  plot(c, "torque", `run ${run.id}: motor torque`, { x, runIds: ids, data: [t, ch.torque_nm],
+  plot(c, "torque", `run ${run.id}: motor torque`, { x, runIds: ids, alignRight: true, data: [t, ch.torque_nm],
     ys: [{ label: "torque τ [N·m]", series: [{ label: "τ [N·m]", stroke: "purple" }] }] });
-  plot(c, "stiffness", `run ${run.id}: link stiffness and pressure`, { x, runIds: ids,
+  plot(c, "stiffness", `run ${run.id}: link stiffness and pressure`, { x, runIds: ids, alignRight: true,
     data: [t, ch.k_link_n_per_m, ch.pressure_pa.map((v) => v / 1000)],
     ys: [{ label: "link stiffness K_L [N/m]", scale: "k", series: [{ label: "K_L [N/m]", stroke: "brown" }] },
       { label: "pressure p [kPa]", scale: "kpa", series: [{ label: "p [kPa]", stroke: "#555", dash: [6, 3] }] }] });

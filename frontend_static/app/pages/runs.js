@@ -90,12 +90,15 @@ function chooser() {
   fill($("#runs-columns"), boxes);
 }
 
+/** The kinds of run, in the registry's order (every kind produces some metric). */
+const kinds = () => [...new Set(registry.metrics.flatMap((m) => m.kinds || []))];
+
 function filterHelp() {
   const fields = [...registry.parameters, ...registry.metrics].map((f) => h("li", {}, h("code", {}, f.name), ` — ${label(f.name)}`,
     f.values ? `: ${f.values.map((v) => `'${v}'`).join(", ")}` : "", f.kinds ? ` (${f.kinds.join(", ")})` : ""));
   fill($("#runs-help-fields"), fields,
     h("li", {}, h("code", {}, "status"), `: ${registry.states.run.map((v) => `'${v}'`).join(", ")}`),
-    h("li", {}, h("code", {}, "kind"), ": 'motion', 'impact'; ", h("code", {}, "tag = 'name'"), "; ",
+    h("li", {}, h("code", {}, "kind"), `: ${kinds().map((k) => `'${k}'`).join(", ")}; `, h("code", {}, "tag = 'name'"), "; ",
       h("code", {}, "created_at >= '2026-12-01'")));
 }
 

@@ -1,8 +1,12 @@
 /* New experiment: the motion and impact forms (prefilled with the paper's values, the planned
-   duration and the safe velocity limit before submitting), and the sweep form (a batch). */
+   duration and the safe velocity limit before submitting), and the sweep form (a batch; its
+   field list is the chosen kind's numbers, from the OpenAPI document). */
 
 import { post } from "../api.js";
 import { $, $$, fill, h } from "../dom.js";
+import { field, label } from "../registry.js";
+
+let sweepFields = null; // kind → the fields a sweep may vary (the OpenAPI document's x-sweep-fields)
 
 /** The spec of a form: dotted names nest (gains.kp), degrees become radians. */
 export function readForm(form) {
@@ -47,6 +51,22 @@ async function previewMotion() {
       `safe velocity limit ${p.velocity_limit_rad_s.toFixed(3)} rad/s` +
       (p.within_limit ? "" : " — VC exceeds it: the server will refuse this");
   } catch (e) { $("#motion-preview").textContent = e.message; }
+}
+
+async function loadSweepFields() {
+  const r = await fetch("/api/v1/openapi.json");
+  if (!r.ok) throw new Error(`the API's OpenAPI document: ${r.status} ${r.statusText}`);
+  sweepFields = (await r.json()).components.schemas.SweepSpec.properties.field["x-sweep-fields"];
+}
+
+/** The field list of the sweep form: the chosen experiment's numbers, the current one kept. */
+function showSweepFields() {
+  const form = $("#form-sweep");
+  const select = form.elements.field;
+  const names = sweepFields[form.elements.base.value] || [];
+  const keep = names.includes(select.value) ? select.value : names[0];
+  fill(select, names.map((n) => h("option", { value: n }, field(n) ? `${n} — ${label(n)}` : n)));
+  select.value = keep;
 }
 
 /** The sweep as the server expands it (POST /sweeps/expand): values and validated specs. */
@@ -102,6 +122,7 @@ export function initSubmit() {
     });
   }
   $("#form-motion").addEventListener("input", previewMotion);
+  $("#form-sweep [name=base]").addEventListener("change", () => { if (sweepFields) showSweepFields(); });
   $("#form-sweep").addEventListener("change", previewSweep);
   for (const form of $$("form.spec")) {
     form.addEventListener("submit", async (ev) => {
@@ -111,4 +132,8 @@ export function initSubmit() {
   }
 }
 
-export function showSubmit() { previewMotion(); }
+export async function showSubmit() {
+  previewMotion();
+  if (!sweepFields) await loadSweepFields();
+  showSweepFields();
+}
