@@ -97,3 +97,49 @@ def test_the_excitation_form_queues_one_and_names_a_bad_field(page, live_server)
     assert run["kind"] == "excitation"
     assert run["spec"]["stiffness_levels_n_per_m"] == [1000.0]
     assert run["spec"]["moves_rad"] == [0.5]
+
+
+def test_a_calibration_explains_its_ids_activation_and_residuals_against_noise(
+        page, live_server, excited):
+    """Its ids, what activating does, and per channel the residual on both models beside the
+    noise level the fit weighted by; a channel fitted worse than the nominal model says so."""
+    with live_server.client() as c:
+        made = c.post(f"{API}/calibrations", json={"run_ids": excited,
+                                                   "fit": ["coulomb_friction_nm"]}).json()
+        wait_item(c, made["item_id"], timeout_s=180)
+        cal = c.get(f"{API}/calibrations/{made['id']}").json()
+        view = c.get(f"{API}/calibrations/{made['id']}/fit",
+                     params={"run_id": excited[0], "max_points": 1500}, timeout=180).json()
+    assert cal["status"] == "completed", cal
+    res = cal["result"]
+    page.goto(f"{live_server.url}/#/calibration/{cal['id']}")
+    page.wait_for_selector("#cal-fit-residuals")
+    ids = page.inner_text("#cal-ids-help")
+    assert "calibration_id" in ids and "queue item" in ids and "runs" in ids
+    activating = page.inner_text("#cal-activate-help")
+    assert "interlock" in activating and "simulated rig" in activating
+    assert "worse" in page.inner_text("#cal-residual-help")
+
+    def rows(table: str) -> dict[str, dict[str, object]]:
+        return page.evaluate("""(t) => Object.fromEntries([...document.querySelectorAll(
+            `${t} tr[data-channel]`)].map((r) => [r.dataset.channel, {
+                worse: r.classList.contains('worse'), note: r.querySelector('.change').innerText,
+                ratio: Number(r.querySelector('.ratio').innerText),
+                noise: parseFloat(r.querySelector('.noise').innerText)}]))""", table)
+
+    scale = {"tip_deflection_m": 1e3}  # shown in mm
+    shown = rows("#cal-residuals")
+    assert set(shown) == set(res["residual_rms"])
+    for ch, row in shown.items():
+        sigma = res["weights"][ch]
+        assert row["noise"] == pytest.approx(sigma * scale.get(ch, 1), rel=1e-3)
+        assert row["ratio"] == pytest.approx(res["residual_rms"][ch] / sigma, rel=1e-2)
+        worse = res["residual_rms"][ch] > res["initial_residual_rms"][ch]
+        assert row["worse"] is worse and ("worse" in row["note"]) is worse, (ch, row)
+    per_run = rows("#cal-fit-residuals")
+    assert set(per_run) == set(view["channels"])
+    for ch, d in view["channels"].items():
+        assert per_run[ch]["worse"] is (d["rms_calibrated"] > d["rms_nominal"]), (ch, d)
+        assert per_run[ch]["ratio"] == pytest.approx(d["rms_calibrated"] / res["weights"][ch],
+                                                     rel=1e-2)
+    screenshot(page, "42-calibration-explained")

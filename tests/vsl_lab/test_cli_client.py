@@ -37,6 +37,30 @@ def test_the_paper_specs_are_valid_and_submit_and_wait_works(server, tmp_path):
     assert "the queue is empty" in vsl_lab(server, "queue").stdout
 
 
+def test_global_options_work_before_and_after_the_command_and_progress_has_no_rate(server):
+    """``vsl-lab --url X --token T runs`` as well as ``vsl-lab runs --url X``; with no
+    $VSL_LAB_URL/$VSL_LAB_TOKEN, so only the options can reach the server. The progress bar
+    shows a percentage and the time left, never a rate in "%/s"."""
+    env = {k: v for k, v in server.env.items() if k not in ("VSL_LAB_URL", "VSL_LAB_TOKEN")}
+
+    def cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "vsl_lab.cli", *args], env=env, cwd=ROOT,
+                              capture_output=True, text=True, timeout=300, check=False)
+
+    before = cli("--url", server.url, "--token", ADMIN, "runs")
+    assert before.returncode == 0, before.stderr
+    assert "0 run(s) match" in before.stdout
+    after = cli("runs", "--url", server.url, "--token", ADMIN)
+    assert after.returncode == 0 and after.stdout == before.stdout, after.stderr
+    mixed = cli("--url", "http://127.0.0.1:9", "queue", "--url", server.url, "--token", ADMIN)
+    assert mixed.returncode == 0 and "the queue is empty" in mixed.stdout, mixed.stderr
+    wait = cli("--token", ADMIN, "--url", server.url, "submit",
+               str(SPECS / "motion_pd_pdeso_pdesodf.json"), "--wait")
+    assert wait.returncode == 0, wait.stderr
+    assert wait.stdout.count(": completed") == 3
+    assert "100%" in wait.stderr and "/s" not in wait.stderr, wait.stderr
+
+
 def test_cli_reports_a_user_error_in_one_line(server, tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"kind": "motion", "v_max_rad_s": 5.0}))

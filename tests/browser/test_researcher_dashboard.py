@@ -1,0 +1,176 @@
+"""The dashboard for researchers, in real Chromium at 1440×900: the rig panel and its E-STOP stay
+in view at the bottom of every page, ``/docs`` can authorise (a bearer scheme, clean operation
+ids), the sweep form offers each kind's fields (excitation's too), ``/favicon.ico`` is served and
+the run page's charts line up."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+
+import httpx
+import pytest
+
+from tests.browser.conftest import screenshot
+from tests.vsl_lab.conftest import ADMIN, wait_item
+
+pytestmark = pytest.mark.browser
+READY = "window.vsl && window.vsl.ready === true"
+VIEWPORT = {"width": 1440, "height": 900}
+FIELDS = "#form-sweep [name=field] option"
+
+
+@pytest.fixture
+def page(browser, live_server) -> Iterator[object]:
+    """Signed in as admin, at 1440×900 (the lab's screen)."""
+    context = browser.new_context(viewport=VIEWPORT)
+    pg = context.new_page()
+    pg.goto(live_server.url + "/")
+    pg.fill("#token", ADMIN)
+    pg.click("#signin-form button[type=submit]")
+    pg.wait_for_selector("#who:has-text('admin')")
+    yield pg
+    context.close()
+
+
+@pytest.fixture(scope="module")
+def runs(live_server) -> dict[str, int]:
+    """A motion run and an impact run, by kind."""
+    with live_server.client() as c:
+        c.timeout = httpx.Timeout(300)  # the interlock's first check of a kind compiles
+        r = c.post("/api/v1/queue/batch", json={"items": [
+            {"kind": "motion", "controller": "PDESO"}, {"kind": "impact"}]})
+        assert r.status_code == 201, r.text
+        done = [wait_item(c, it["id"], timeout_s=120) for it in r.json()["items"]]
+    assert [d["state"] for d in done] == ["completed", "completed"], done
+    return {"motion": done[0]["run_id"], "impact": done[1]["run_id"]}
+
+
+def _estop_in_view(page) -> dict:
+    """Where the E-STOP button is, and whether it is the element under its own centre."""
+    return page.evaluate("""() => {
+        const b = document.querySelector('#estop').getBoundingClientRect();
+        const x = b.left + b.width / 2, y = b.top + b.height / 2;
+        return { top: b.top, bottom: b.bottom, height: innerHeight,
+                 onTop: document.elementFromPoint(x, y) === document.querySelector('#estop'),
+                 rigTop: document.querySelector('#rig').getBoundingClientRect().top };
+    }""")
+
+
+@pytest.mark.safety
+def test_estop_and_rig_panel_stay_in_view_at_the_bottom_of_every_page(page, live_server, runs):
+    pages = {"new": "#page-new", "queue": "#page-queue", "runs": "#page-runs",
+             f"run/{runs['motion']}": "#run-plots .plot",
+             f"compare?ids={runs['motion']},{runs['impact']}": "#compare-table tr",
+             "calibrations": "#cal-form", "view": "#page-view"}
+    longest = 0
+    for route, ready in pages.items():
+        page.goto(f"{live_server.url}/#/{route}")
+        page.wait_for_function("(name) => window.vsl.page === name", arg=route.split("/")[0]
+                               .split("?")[0])
+        page.wait_for_selector(ready, state="attached")
+        if route.startswith(("run/", "compare")):
+            page.wait_for_function(READY)
+        longest = max(longest, page.evaluate("document.documentElement.scrollHeight"))
+        page.evaluate("window.scrollTo(0, document.documentElement.scrollHeight)")
+        page.wait_for_function("Math.abs(window.scrollY + innerHeight - "
+                               "document.documentElement.scrollHeight) < 2")
+        where = _estop_in_view(page)
+        assert 0 <= where["top"] and where["bottom"] <= where["height"], (route, where)
+        assert where["onTop"], (route, where)  # not covered by anything
+        assert where["rigTop"] >= 0, (route, where)  # the whole panel, from its title
+    assert longest > 2 * VIEWPORT["height"]  # the run page is long: the check meant something
+    page.goto(f"{live_server.url}/#/run/{runs['motion']}")
+    page.wait_for_selector("#run-plots .plot")
+    page.evaluate("window.scrollTo(0, document.documentElement.scrollHeight)")
+    screenshot(page, "60-estop-at-the-bottom-of-the-run-page")
+
+
+def test_openapi_has_a_bearer_scheme_and_clean_unique_operation_ids(page, live_server):
+    doc = page.request.get(live_server.url + "/api/v1/openapi.json").json()
+    schemes = doc["components"]["securitySchemes"]
+    assert {s["type"]: s["scheme"] for s in schemes.values()} == {"http": "bearer"}
+    name = next(iter(schemes))
+    ops = [(path, method, op) for path, item in doc["paths"].items()
+           for method, op in item.items()]
+    ids = [op["operationId"] for _p, _m, op in ops]
+    assert len(ids) > 30 and len(set(ids)) == len(ids)
+    for i in ids:
+        assert re.fullmatch(r"[a-z_]+-[a-z_]+", i), i
+    assert "queue-submit_item" in ids
+    for path, method, op in ops:
+        headers = [p["name"].lower() for p in op.get("parameters", []) if p["in"] == "header"]
+        assert "authorization" not in headers, (path, method)
+        if path != "/api/v1/health":  # every route but the health check takes a token
+            assert op.get("security") == [{name: []}], (path, method)
+
+
+def test_docs_authorize_button_signs_a_request_in(page, live_server):
+    page.goto(live_server.url + "/docs")
+    page.click("button.authorize")
+    page.fill(".modal-ux input[type=text], .modal-ux input[type=password]", ADMIN)
+    page.click(".modal-ux button.authorize[type=submit]")
+    page.click(".modal-ux button.btn-done")
+    op = "#operations-auth-auth-me"
+    page.click(f"{op} .opblock-summary")
+    page.click(f"{op} button.try-out__btn")
+    page.click(f"{op} button.execute")
+    status = page.locator(f"{op} .live-responses-table tbody .response-col_status").first
+    status.wait_for()
+    assert status.inner_text().strip() == "200"
+    assert '"role": "admin"' in page.inner_text(f"{op} .live-responses-table")
+    screenshot(page, "61-docs-authorized")
+
+
+def test_the_sweep_form_lists_the_chosen_kinds_fields_excitation_too(page, live_server):
+    page.goto(live_server.url + "/#/new")
+    page.wait_for_function(f"document.querySelectorAll('{FIELDS}').length > 1")
+    page.click(".tab[data-form=sweep]")
+    page.select_option("#form-sweep [name=base]", "excitation")
+    offered = page.eval_on_selector_all(FIELDS, "os => os.map(o => o.value)")
+    # the oracle: the excitation form's own number fields (its lists are not sweepable)
+    numbers = page.eval_on_selector_all("#form-excitation input[type=number]",
+                                        "els => els.map(e => e.name)")
+    assert {"multisine_s", "f_min_hz", "f_max_hz", "tones", "rest_s"} <= set(numbers)
+    assert set(numbers) <= set(offered), set(numbers) - set(offered)
+    assert "target_angle_rad" not in offered  # an excitation has no target angle
+    assert "impact_speed_m_s" not in offered
+    page.select_option("#form-sweep [name=field]", "tones")
+    for name, value in (("start", "4"), ("stop", "6"), ("step", "1")):
+        page.fill(f"#form-sweep [name={name}]", value)
+    page.dispatch_event("#form-sweep [name=step]", "change")
+    page.wait_for_selector("#sweep-preview:has-text('3 items')")
+    assert page.inner_text("#sweep-preview") == "3 items: tones = 4, 5, 6"
+    page.select_option("#form-sweep [name=base]", "impact")
+    assert "impact_speed_m_s" in page.eval_on_selector_all(FIELDS, "os => os.map(o => o.value)")
+    page.goto(live_server.url + "/#/runs")
+    page.click("#runs-help summary")
+    assert "'excitation'" in page.inner_text("#runs-help-fields")  # kind's words, all of them
+
+
+def test_favicon_is_served_and_shown(page, live_server):
+    r = page.request.get(live_server.url + "/favicon.ico")
+    assert r.status == 200 and r.headers["content-type"].startswith("image/svg+xml")
+    failed: list[str] = []
+    page.on("response", lambda resp: failed.append(resp.url) if resp.status >= 400 else None)
+    page.reload()
+    page.wait_for_selector("#who:has-text('admin')")
+    href = page.get_attribute("link[rel=icon]", "href")
+    width = page.evaluate("""(src) => new Promise((ok, bad) => {
+        const img = new Image(); img.onload = () => ok(img.naturalWidth); img.onerror = bad;
+        img.src = src; })""", href)
+    assert width > 0
+    assert not failed, failed
+
+
+def test_the_run_pages_charts_line_up_the_stiffness_one_too(page, live_server, runs):
+    page.goto(f"{live_server.url}/#/run/{runs['motion']}")
+    page.wait_for_function(READY)
+    page.wait_for_function("window.vsl.plots.stiffness && window.vsl.plots.angle")
+    areas = page.evaluate("""() => ['angle', 'error', 'velocity', 'tip', 'torque', 'stiffness']
+        .map((n) => { const r = window.vsl.plots[n].over.getBoundingClientRect();
+                      return [n, Math.round(r.left), Math.round(r.width),
+                              Math.round(window.vsl.plots[n].axes[1]._size)]; })""")
+    stiffness = areas[-1]
+    for name, left, width, axis in areas:
+        assert (left, width, axis) == tuple(stiffness[1:]), (name, areas)
