@@ -18,6 +18,8 @@ pytestmark = pytest.mark.browser
 READY = "window.vsl && window.vsl.ready === true"
 VIEWPORT = {"width": 1440, "height": 900}
 FIELDS = "#form-sweep [name=field] option"
+SCROLLED_TO_THE_BOTTOM = """() => { const end = document.documentElement.scrollHeight;
+    window.scrollTo(0, end); return Math.abs(window.scrollY + innerHeight - end) < 2; }"""
 
 
 @pytest.fixture
@@ -72,9 +74,7 @@ def test_estop_and_rig_panel_stay_in_view_at_the_bottom_of_every_page(page, live
         if route.startswith(("run/", "compare")):
             page.wait_for_function(READY)
         longest = max(longest, page.evaluate("document.documentElement.scrollHeight"))
-        page.evaluate("window.scrollTo(0, document.documentElement.scrollHeight)")
-        page.wait_for_function("Math.abs(window.scrollY + innerHeight - "
-                               "document.documentElement.scrollHeight) < 2")
+        page.wait_for_function(SCROLLED_TO_THE_BOTTOM)  # scrolls again if the page grew
         where = _estop_in_view(page)
         assert 0 <= where["top"] and where["bottom"] <= where["height"], (route, where)
         assert where["onTop"], (route, where)  # not covered by anything

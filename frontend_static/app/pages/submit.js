@@ -76,13 +76,18 @@ function expandSweep(form) {
     stop: sw.stop, step: sw.step });
 }
 
+let previews = 0; // an older preview's answer arriving late must not overwrite a newer one
+
 async function previewSweep() {
   const form = $("#form-sweep");
+  const mine = ++previews;
   try {
     const x = await expandSweep(form);
+    if (mine !== previews) return;
     showErrors(form, null);
     $("#sweep-preview").textContent = `${x.count} item${x.count === 1 ? "" : "s"}: ${x.field} = ${x.values.join(", ")}`;
   } catch (e) {
+    if (mine !== previews) return;
     $("#sweep-preview").textContent = "";
     showErrors(form, e);
   }
