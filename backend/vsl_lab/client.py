@@ -16,15 +16,30 @@ from typing import Any
 import httpx
 import numpy as np
 
+from vsl_lab.errors import ErrorCode, code_for_status
+
 FINISHED = ("completed", "failed", "cancelled", "aborted", "interrupted")
 
 
 class LabError(RuntimeError):
-    """An error answer of the server: ``status`` and the server's ``message``."""
+    """An error answer of the server: its HTTP ``status``, its stable ``code`` (one of
+    :class:`~vsl_lab.errors.ErrorCode`, listed in ``docs/api.md``: match on it, not on the
+    text), the ``message`` for people and the per-field ``errors``.
 
-    def __init__(self, status: int, message: str, errors: list[dict[str, Any]]) -> None:
+    >>> try:                                                # doctest: +SKIP
+    ...     lab.submit({"kind": "motion", "v_max_rad_s": 50})
+    ... except LabError as exc:
+    ...     if exc.code == ErrorCode.INTERLOCK_REFUSED: ...
+    """
+
+    def __init__(self, status: int, message: str, errors: list[dict[str, Any]],
+                 code: str | None = None) -> None:
         super().__init__(f"{status}: {message}")
         self.status, self.message, self.errors = status, message, errors
+        self.code: str = str(code or code_for_status(status))
+        """The answer's ``code``; from the status for an answer without one (an older
+        server, or a proxy in front of it). A plain ``str``, equal to the ``ErrorCode`` of
+        the same name, so that a code newer than this client still arrives."""
 
 
 class ServerUnreachable(ConnectionError):
@@ -62,8 +77,12 @@ class LabClient:
             try:
                 body = response.json()
             except ValueError:
+                body = None
+            if not isinstance(body, dict):
                 body = {"message": response.text}
-            raise LabError(response.status_code, body.get("message", ""), body.get("errors", []))
+            code = body.get("code")
+            raise LabError(response.status_code, str(body.get("message", "")),
+                           body.get("errors") or [], code if isinstance(code, str) else None)
         return response
 
     # queue ---------------------------------------------------------------------------
@@ -92,7 +111,7 @@ class LabClient:
             if item["state"] in FINISHED:
                 if item["state"] != "completed":
                     raise LabError(409, f"item {item_id} ended {item['state']}: {item['error']}",
-                                   [])
+                                   [], ErrorCode.NOT_COMPLETED)
                 return self.run(item["run_id"])
             if time.monotonic() > deadline:
                 raise TimeoutError(f"item {item_id} still {item['state']} after {timeout_s} s")
@@ -195,7 +214,7 @@ class LabClient:
             if cal["status"] in ("completed", "failed", "cancelled", "interrupted"):
                 if cal["status"] != "completed":
                     raise LabError(409, f"calibration {cal_id} ended {cal['status']}: "
-                                        f"{cal['error']}", [])
+                                        f"{cal['error']}", [], ErrorCode.NOT_COMPLETED)
                 return cal
             if time.monotonic() > deadline:
                 raise TimeoutError(f"calibration {cal_id} still {cal['status']} after "
@@ -222,7 +241,9 @@ class LabClient:
         run = self.run(run_id)
         exp = to_core(TypeAdapter(ExperimentSpec).validate_python(run["spec"]))
         if not isinstance(exp, MotionExperiment):
-            raise LabError(422, f"run {run_id} is an {run['kind']} run, not a motion run", [])
+            raise LabError(422, f"run {run_id} is an {run['kind']} run, not a motion run",
+                           [{"path": "run_id", "message": "a motion or excitation run"}],
+                           ErrorCode.INVALID)
         _, channels = self.series(run_id, list(CHANNELS))
         data = np.column_stack([channels[c] for c in CHANNELS]).astype(np.float32)
         traj = MotionStepper(exp).trajectory

@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, Json, TypeAdapter, create_mod
 
 from vsl_lab import registry
 from vsl_lab.db.models import RUN_JSON_COLUMNS
+from vsl_lab.errors import ErrorCode
 
 
 class _Public(BaseModel):
@@ -280,7 +281,11 @@ class RegistryPublic(BaseModel):
 
 
 class ErrorBody(BaseModel):
-    """Every error answer: a message a person can act on, and per-field details."""
+    """Every error answer: a stable code for programs, a message a person can act on, and
+    per-field details."""
 
+    code: ErrorCode = Field(description="what went wrong, stable across versions and "
+                                        "languages: match on this, not on the message "
+                                        "(docs/api.md lists every code)")
     message: str
     errors: list[FieldError] = []

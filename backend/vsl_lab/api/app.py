@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Mapping
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -32,7 +33,7 @@ from vsl_lab.api.routes import (
     tokens,
     viewer,
 )
-from vsl_lab.errors import LabError
+from vsl_lab.errors import ErrorCode, LabError, code_for_status
 from vsl_lab.lab import Lab, Role
 from vsl_lab.schemas import ErrorBody, Health
 from vsl_lab.services.budgets import RequestBudget, StreamSlots
@@ -42,12 +43,20 @@ log = logging.getLogger("vsl_lab")
 API = "/api/v1"
 ERRORS: dict[int | str, dict[str, object]] = {
     code: {"model": ErrorBody, "description": text} for code, text in (
-        (401, "no or unknown token"), (403, "the token's role is too low"),
-        (404, "unknown id"), (409, "the item's state does not allow this"),
-        (413, "request body too large"), (422, "invalid input; errors name the fields"),
-        (429, "too many failed sign-ins, or the token is past its budget of expensive "
-              "requests or event streams; retry after Retry-After seconds"),
-        (503, "too many event streams open; retry after Retry-After seconds"))}
+        (401, "`unauthorized`: no or unknown token"),
+        (403, "`forbidden`: the token's role is too low"),
+        (404, "`not_found`: unknown id"),
+        (409, "`conflict`: the item's state does not allow this"),
+        (413, "`too_large`: request body too large"),
+        (422, "`invalid`: invalid input, errors name the fields; `interlock_refused`: the "
+              "safety interlock refused the spec"),
+        (429, "`too_many_requests`: too many failed sign-ins; `budget_exceeded`: the token "
+              "is past its budget of expensive requests or event streams; retry after "
+              "Retry-After seconds"),
+        (503, "`unavailable`: too many event streams open, retry after Retry-After seconds"
+              "; `rig_unconfirmed`: the rig did not confirm an e-stop"))}
+"""The error answers every route may give, each an :class:`ErrorBody` whose ``code`` is one of
+those listed (``docs/api.md`` has them all)."""
 STATIC = Path(os.environ.get("VSL_LAB_STATIC_DIR")
               or Path(__file__).resolve().parents[3] / "frontend_static")
 
@@ -64,6 +73,13 @@ def _validation_errors(exc: RequestValidationError) -> list[dict[str, str]]:
             msg = f"{msg} ({', '.join(f'{k}={v}' for k, v in allowed.items())})"
         out.append({"path": ".".join(loc) or "body", "message": msg})
     return out
+
+
+def error_answer(status: int, code: ErrorCode, message: str, errors: list[dict[str, Any]],
+                 headers: Mapping[str, str] | None = None) -> JSONResponse:
+    """An error answer, shaped as :class:`~vsl_lab.schemas.ErrorBody`."""
+    return JSONResponse(status_code=status, headers=headers,
+                        content={"code": str(code), "message": message, "errors": errors})
 
 
 def write_secret_file(path: Path, secret: str) -> None:
@@ -130,30 +146,29 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
         headers: dict[str, str] = dict(getattr(exc, "headers", None) or {})
         if exc.status == 401:
             headers["WWW-Authenticate"] = "Bearer"
-        return JSONResponse(status_code=exc.status, headers=headers,
-                            content={"message": exc.message, "errors": exc.errors})
+        return error_answer(exc.status, exc.code, exc.message, exc.errors, headers)
 
     @app.exception_handler(RequestValidationError)
     async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
         errors = _validation_errors(exc)
         first = errors[0] if errors else {"path": "body", "message": "invalid"}
-        return JSONResponse(status_code=422, content={
-            "message": f"{first['path']}: {first['message']}", "errors": errors})
+        return error_answer(422, ErrorCode.INVALID, f"{first['path']}: {first['message']}",
+                            errors)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
         if exc.status_code == 400 and "parsing the body" in str(exc.detail):
-            return JSONResponse(status_code=422, content={
-                "message": "body: not valid JSON (or nested too deeply)",
-                "errors": [{"path": "body", "message": "send a JSON object"}]})
-        return JSONResponse(status_code=exc.status_code, content={"message": str(exc.detail),
-                                                                  "errors": []})
+            return error_answer(422, ErrorCode.INVALID,
+                                "body: not valid JSON (or nested too deeply)",
+                                [{"path": "body", "message": "send a JSON object"}])
+        return error_answer(exc.status_code, code_for_status(exc.status_code),
+                            str(exc.detail), [], exc.headers)
 
     @app.exception_handler(Exception)
     async def unexpected(_: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error")
-        return JSONResponse(status_code=500, content={
-            "message": "internal error; the server log has the details", "errors": []})
+        return error_answer(500, ErrorCode.INTERNAL,
+                            "internal error; the server log has the details", [])
 
     @app.get(f"{API}/health", response_model=Health, tags=["health"])
     def health() -> Health:

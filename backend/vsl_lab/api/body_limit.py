@@ -19,11 +19,15 @@ from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from vsl_lab.errors import ErrorCode
+
 _SURROGATE_ESCAPE = re.compile(rb"\\u[dD][89a-fA-F]")
 
 
-async def _answer(send: Send, status: int, message: str, errors: list[dict[str, str]]) -> None:
-    body = json.dumps({"message": message, "errors": errors}).encode()
+async def _answer(send: Send, status: int, code: ErrorCode, message: str,
+                  errors: list[dict[str, str]]) -> None:
+    """An error answer shaped as the app's (``vsl_lab.schemas.ErrorBody``)."""
+    body = json.dumps({"code": str(code), "message": message, "errors": errors}).encode()
     await send({"type": "http.response.start", "status": status, "headers": [
         (b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
         (b"connection", b"close")]})
@@ -87,7 +91,7 @@ class BodyLimit:
         for name, value in scope.get("headers", ()):
             if name == b"content-length" and value.strip().isdigit() and \
                     int(value) > self.max_bytes:
-                await _answer(send, 413, *self._too_large())
+                await _answer(send, 413, ErrorCode.TOO_LARGE, *self._too_large())
                 return
             framed = framed or name in (b"content-length", b"transfer-encoding")
         if not framed:
@@ -101,7 +105,7 @@ class BodyLimit:
             chunk = message.get("body", b"")
             size += len(chunk)
             if size > self.max_bytes:
-                await _answer(send, 413, *self._too_large())
+                await _answer(send, 413, ErrorCode.TOO_LARGE, *self._too_large())
                 return
             chunks.append(chunk)
             if not message.get("more_body", False):
@@ -109,7 +113,8 @@ class BodyLimit:
         body = b"".join(chunks)
         bad = surrogate_paths(body)
         if bad:
-            await _answer(send, 422, f"{bad[0]}: text must be valid Unicode; it holds a lone "
+            await _answer(send, 422, ErrorCode.INVALID,
+                          f"{bad[0]}: text must be valid Unicode; it holds a lone "
                           "surrogate escape such as \\ud800 (send UTF-8 text)",
                           [{"path": p, "message": "valid Unicode text (no lone surrogates)"}
                            for p in bad[:20]])

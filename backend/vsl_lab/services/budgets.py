@@ -8,7 +8,7 @@ import threading
 from collections.abc import Callable
 from typing import ClassVar
 
-from vsl_lab.errors import LabError, TooManyRequests
+from vsl_lab.errors import ErrorCode, LabError, TooManyRequests
 from vsl_lab.services.auth import Principal
 
 PRIVILEGED = ("operator", "admin")
@@ -17,6 +17,8 @@ PRIVILEGED = ("operator", "admin")
 
 class OverBudget(TooManyRequests):
     """A token holds as many as its budget allows (429; ``Retry-After`` says when to retry)."""
+
+    code = ErrorCode.BUDGET_EXCEEDED
 
     def __init__(self, message: str, retry_after_s: int) -> None:
         super().__init__(message, [{"path": "Authorization", "message": message}])

@@ -10,7 +10,7 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Request
 
 from vsl_lab.api.deps import LabDep, Operator, Viewer, authorize
-from vsl_lab.errors import Unavailable
+from vsl_lab.errors import ErrorCode, Unavailable
 from vsl_lab.lab import Lab
 from vsl_lab.schemas import ErrorBody, Message, RigStatusPublic
 from vsl_lab.services import rig_control
@@ -40,7 +40,8 @@ reads (a viewer downloading large series, say), and an e-stop must not wait behi
 
 
 @router.post("/estop", response_model=RigStatusPublic,
-             responses={503: {"model": ErrorBody, "description": "the rig did not confirm"}})
+             responses={503: {"model": ErrorBody,
+                             "description": "`rig_unconfirmed`: the rig did not confirm"}})
 async def estop(request: Request,
                 authorization: Annotated[str | None, Header()] = None) -> RigStatusPublic:
     """Stop the rig now (torque off). 200 only when the rig confirmed the stop within
@@ -68,7 +69,8 @@ def _estop(lab: Lab, request: Request, authorization: str | None,
             f"the command, {answered_s:.2f} s after your request arrived ({result.detail}); "
             "USE THE HARDWARE STOP. The queue is paused.",
             [{"path": "rig", "message": result.detail}, {"path": "timing", "message": timing},
-             *({"path": "storage", "message": n} for n in notes)])
+             *({"path": "storage", "message": n} for n in notes)],
+            code=ErrorCode.RIG_UNCONFIRMED)
     return _status(lab, notes=[result.detail, timing, *notes]).model_copy(
         update={"answered_after_s": answered_s})
 
