@@ -1,5 +1,5 @@
 """Generated hostile requests against every route of the OpenAPI schema: no 5xx, ever, and
-every error answer is ``{"message", "errors": [...]}``.
+every error answer is ``{"code", "message", "errors": [...]}`` with a documented code.
 
 Where schemathesis (``test_fuzz_schemathesis.py``) draws inputs that fit the schema, this draws
 the classes that broke routes before: header values of arbitrary latin-1 bytes and huge digit
@@ -28,11 +28,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.vsl_lab.conftest import ADMIN, auth, wait_item
+from tests.vsl_lab.test_error_codes import documented
 from vsl_lab import filters
 from vsl_lab.api.app import create_app
 from vsl_lab.settings import Settings
 
 API = "/api/v1"
+CODES = documented()
 EXAMPLES = int(os.environ.get("VSL_FUZZ_GENERATED", "60"))
 
 
@@ -284,6 +286,7 @@ def _check(lab: dict[str, Any], req: dict[str, Any]) -> None:
     assert r.status_code < 500, (req, r.status_code, r.text[:500])
     if r.status_code >= 400 and r.headers.get("content-type", "").startswith("application/json"):
         body = r.json()
+        assert body.get("code") in CODES, (req, body)
         assert isinstance(body.get("message"), str) and body["message"], (req, body)
         assert isinstance(body.get("errors"), list), (req, body)
         for err in body["errors"]:

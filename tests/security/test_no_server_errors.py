@@ -13,6 +13,7 @@ import pytest
 
 from tests.security.conftest import raw_request
 from tests.vsl_lab.conftest import ADMIN, ServerProcess, wait_item
+from tests.vsl_lab.test_error_codes import documented
 
 API = "/api/v1"
 JSON_BOUND = 20_000
@@ -39,6 +40,7 @@ def _is_4xx_naming(r, path: str | None = None) -> dict:
     assert 400 <= r.status_code < 500, (r.status_code, r.text[:300])
     body = r.json()
     assert body["message"] and isinstance(body["errors"], list)
+    assert body["code"] in documented(), body
     if path is not None:
         assert path in [e["path"] for e in body["errors"]], body
     return body
