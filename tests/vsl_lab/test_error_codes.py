@@ -45,8 +45,8 @@ BACKEND = ROOT / "backend"
 ROW = re.compile(r"^\| `([a-z_]+)` \| (\d{3}) \|", re.MULTILINE)
 
 PENDING = {ErrorCode.INTERLOCK_REFUSED: (
-    "services/validation.py (the lead's, and being rewritten on branch batch-interlock) must "
-    "raise the interlock's refusal with code=ErrorCode.INTERLOCK_REFUSED")}
+    "services/validation.py (the lead's) must raise the interlock's refusals (check_specs and "
+    "_check_interlock) with code=ErrorCode.INTERLOCK_REFUSED")}
 """Codes declared and documented whose raise sits in a file outside this change's scope."""
 
 
