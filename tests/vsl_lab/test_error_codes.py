@@ -44,9 +44,7 @@ DOC = ROOT / "docs" / "api.md"
 BACKEND = ROOT / "backend"
 ROW = re.compile(r"^\| `([a-z_]+)` \| (\d{3}) \|", re.MULTILINE)
 
-PENDING = {ErrorCode.INTERLOCK_REFUSED: (
-    "services/validation.py (the lead's) must raise the interlock's refusals (check_specs and "
-    "_check_interlock) with code=ErrorCode.INTERLOCK_REFUSED")}
+PENDING: dict[ErrorCode, str] = {}
 """Codes declared and documented whose raise sits in a file outside this change's scope."""
 
 
@@ -117,7 +115,6 @@ def test_a_lone_surrogate_refused_by_the_body_limit_is_invalid(client: TestClien
 
 
 @pytest.mark.safety
-@pytest.mark.xfail(strict=True, reason=PENDING[ErrorCode.INTERLOCK_REFUSED])
 def test_a_spec_the_interlock_refuses_is_interlock_refused(client: TestClient) -> None:
     # VC at 1.04 rad/s overshoots the HIC-derived limit: refused by the interlock's simulation
     r = client.post(f"{API}/queue/items", json={"kind": "motion", "v_max_rad_s": 1.04})

@@ -32,7 +32,7 @@ from vsl.stability import closed_loop_spectral_radius
 from vsl.stepper import PeakSpeeds, peak_speeds
 from vsl.stiffness import link_stiffness_from_pressure
 from vsl.twin import RigModel
-from vsl_lab.errors import Invalid
+from vsl_lab.errors import ErrorCode, Invalid
 from vsl_lab.rig.base import RigLimits, SpeedLimit
 from vsl_lab.rig.limit_checks import limit_errors
 from vsl_lab.services.impact_interlock import impact_problem
@@ -172,7 +172,8 @@ def check_specs(specs: list[MotionSpec | ImpactSpec], limits: RigLimits, hic_max
     for problem, prefix in zip(problems, prefixes, strict=True):
         if problem is not None:
             path, message = problem
-            raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}])
+            raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}],
+                          code=ErrorCode.INTERLOCK_REFUSED)
 
 
 def batch_errors(specs: Sequence[MotionSpec | ImpactSpec], limits: RigLimits, hic_max: float,
@@ -304,7 +305,8 @@ def _check_interlock(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: 
     problem = interlock(spec, limit, model, max_contact_force_n=limits.max_contact_force_n)
     if problem is not None:
         path, message = problem
-        raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}])
+        raise Invalid(message, [{"path": f"{prefix}{path}", "message": message}],
+                      code=ErrorCode.INTERLOCK_REFUSED)
 
 
 def _duration_s(spec: MotionSpec) -> float:
