@@ -4,7 +4,8 @@ bounded."""
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from collections.abc import Sequence
+from dataclasses import fields, replace
 from typing import Any
 
 from vsl._validate import InvalidParameter
@@ -19,6 +20,17 @@ ZERO_SCALES = {
     "hub_radius_m": 0.05, "pressure_lag_s": 0.02,
 }
 """Step scale of a parameter whose starting value is 0 (its relative scale is undefined)."""
+
+
+def with_values(names: Sequence[str], theta: Sequence[float], params: RigParams,
+                imperfections: Imperfections) -> tuple[RigParams, Imperfections]:
+    """``params`` and ``imperfections`` with each of ``names`` set to its value in ``theta``
+    (raises :class:`InvalidParameter` if a value is not valid for its field)."""
+    pv: dict[str, Any] = {}
+    iv: dict[str, Any] = {}
+    for name, value in zip(names, theta, strict=True):
+        (pv if owner(name) == "params" else iv)[name] = float(value)
+    return replace(params, **pv), replace(imperfections, **iv)
 
 
 def owner(name: str) -> str:

@@ -155,6 +155,9 @@ class Identification:
     """Residual RMS / σ per channel (≈ 1 for a correct model; None: not judged)."""
     warnings: tuple[str, ...] = ()
     """Plain sentences on what the verdict found (and on channels it could not judge)."""
+    method: str = "closed_loop"
+    """How the runs were fitted: ``closed_loop`` (the controller re-simulated) or
+    ``output_error`` (the open-loop plant on the recorded torque; :mod:`vsl.output_error`)."""
 
     def model(self) -> RigModel:
         """The identified plant as a :class:`vsl.twin.RigModel` (fitted plant imperfections
@@ -178,6 +181,7 @@ class Identification:
             lines.append(f"  {c:24s} {self.initial_residual_rms[c]:.4g} → "
                          f"{self.residual_rms[c]:.4g}"
                          + (f"  ({ratio:.3g}× noise)" if ratio is not None else ""))
-        lines.append(f"lack of fit: {'YES' if self.lack_of_fit else 'no'} ({LACK_OF_FIT_TEST})")
+        lines.append(f"lack of fit: {'YES' if self.lack_of_fit else 'no'} ({LACK_OF_FIT_TEST})"
+                     f"; method: {self.method}")
         lines.extend(f"warning: {w}" for w in self.warnings)
         return "\n".join(lines)

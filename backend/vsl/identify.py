@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from vsl._fitparams import ZERO_SCALES, bounds, owner, start_value
+from vsl._fitparams import ZERO_SCALES, bounds, owner, start_value, with_values
 from vsl._fitstats import blocks_of, hac_covariance, null_space_names
 from vsl._validate import InvalidParameter
 from vsl.identification import (
@@ -56,6 +56,7 @@ from vsl.identification import (
     fit_verdict,
     sensor_noise,
 )
+from vsl.output_error import DEFAULT_WINDOW_S, OE_CHANNELS, identify_output_error
 from vsl.params import RigParams
 from vsl.sensors import SensorNoise
 from vsl.sim import CHANNELS, Imperfections, MotionResult
@@ -81,11 +82,7 @@ class _Problem:
     evaluations: int = 0
 
     def models(self, theta: FloatArray) -> tuple[RigParams, Imperfections]:
-        pv: dict[str, Any] = {}
-        iv: dict[str, Any] = {}
-        for name, value in zip(self.names, theta, strict=True):
-            (pv if owner(name) == "params" else iv)[name] = float(value)
-        return replace(self.params, **pv), replace(self.imperfections, **iv)
+        return with_values(self.names, theta, self.params, self.imperfections)
 
     def simulate(self, theta: FloatArray,
                  encoder_offsets: Sequence[float] | None = None) -> list[FloatArray] | None:
@@ -229,6 +226,8 @@ def identify(
     encoder_replicates: int = 12,
     sensors: SensorNoise | None = None,
     progress: Callable[[int, float], None] | None = None,
+    method: str = "closed_loop",
+    window_s: float = DEFAULT_WINDOW_S,
 ) -> Identification:
     """Fit the plant parameters named in ``fit`` to recorded motion (or excitation) runs.
 
@@ -255,6 +254,12 @@ def identify(
         verdict compares the residuals with (:mod:`vsl.identification`).
     progress : callable, optional
         Called as ``progress(evaluations, cost)`` after every simulation of the set.
+    method : {"closed_loop", "output_error"}
+        ``closed_loop`` re-simulates each run's controller (this module's doc);
+        ``output_error`` drives the open-loop plant with the recorded torque over windows of
+        ``window_s`` [s] whose initial states are fitted too (:mod:`vsl.output_error`): it is
+        not biased by what the controller did with the sensors' noise (an ESO's), and fits
+        the outputs ``q1_rad``, ``q1_dot_rad_s``, ``tip_deflection_m`` by default.
     """
     params = RigParams() if params is None else params
     imperfections = Imperfections() if imperfections is None else imperfections
@@ -278,6 +283,13 @@ def identify(
     for c in chans:
         if c not in CHANNELS:
             raise InvalidParameter("channels", f"unknown channel {c!r}; one of {CHANNELS}")
+    if method == "output_error":
+        return identify_output_error(
+            runs, names, params, imperfections, sensors=sensors, window_s=window_s,
+            channels=OE_CHANNELS if channels is MEASURED_CHANNELS else chans, progress=progress)
+    if method != "closed_loop":
+        raise InvalidParameter("method", f"method must be 'closed_loop' or 'output_error', "
+                               f"got {method!r}")
     cols = [CHANNELS.index(c) for c in chans]
     measured = [np.asarray(r.data, dtype=np.float64)[:, cols] for r in runs]
     start = np.array([start_value(n, params, imperfections) for n in names])
