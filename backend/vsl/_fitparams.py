@@ -4,7 +4,7 @@ bounded."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import fields, replace
 from typing import Any
 
@@ -22,7 +22,7 @@ ZERO_SCALES = {
 """Step scale of a parameter whose starting value is 0 (its relative scale is undefined)."""
 
 
-def with_values(names: Sequence[str], theta: Sequence[float], params: RigParams,
+def with_values(names: Sequence[str], theta: Iterable[float], params: RigParams,
                 imperfections: Imperfections) -> tuple[RigParams, Imperfections]:
     """``params`` and ``imperfections`` with each of ``names`` set to its value in ``theta``
     (raises :class:`InvalidParameter` if a value is not valid for its field)."""
