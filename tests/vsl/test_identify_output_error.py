@@ -121,24 +121,31 @@ def test_the_open_loop_plant_replays_the_closed_loop_from_its_recorded_torque() 
     assert CHANNELS[6] == "torque_nm"
 
 
-def test_the_open_loop_plant_keeps_its_energy_and_restarts_each_window() -> None:
-    """Frictionless, undamped, no torque, constant stiffness: the energy of eqs. (7), (9)
-    stays constant in every window, and each window starts where it is told to."""
+def _energy_drift(substeps: int) -> list[float]:
     p = replace(NOMINAL, link_damping_nms_per_rad=0.0)
-    exp = MotionExperiment(imperfections=replace(IMP, coulomb_friction_nm=0.0,
-                                                 viscous_friction_nms_per_rad=0.0,
-                                                 pressure_lag_s=0.0))
+    exp = MotionExperiment(plant_substeps=substeps, imperfections=replace(
+        IMP, coulomb_friction_nm=0.0, viscous_friction_nms_per_rad=0.0, pressure_lag_s=0.0))
     n, starts = 4000, np.array([0, 1500, 2600], dtype=np.int64)
     x0 = np.array([[0.0, 0.02, 0.5, 0.0], [1.0, -0.01, -0.3, 0.4], [0.2, 0.0, 0.0, 1.0]])
     out = np.empty((n, 4))
-    cfg = plant_config(exp, p)
-    open_loop_windows(cfg, np.zeros(n), np.full(n, 20_000.0), 20_000.0, starts, x0, out)
+    open_loop_windows(plant_config(exp, p), np.zeros(n), np.full(n, 20_000.0), 20_000.0,
+                      starts, x0, out)
     coeffs, k_link = model_coefficients(p), float(k.link_stiffness.py_func(20_000.0))
     e = k.energy.py_func(coeffs, out[:, 1], out[:, 2], out[:, 3], k_link)
+    drift = []
     for w, a in enumerate(starts):
         b = starts[w + 1] if w + 1 < len(starts) else n
-        assert np.allclose(out[a], x0[w])
-        assert np.max(np.abs(e[a:b] / e[a] - 1)) < 1e-6
+        assert np.array_equal(out[a], x0[w])  # each window starts where it is told to
+        drift.append(float(np.max(np.abs(e[a:b] / e[a] - 1))))
+    return drift
+
+
+def test_the_open_loop_plant_keeps_its_energy_and_restarts_each_window() -> None:
+    """Frictionless, undamped, no torque, constant stiffness: the energy of eqs. (7), (9)
+    is constant in every window up to RK4's error, which falls as h⁴ or faster."""
+    coarse, fine = _energy_drift(2), _energy_drift(4)
+    for c, f in zip(coarse, fine, strict=True):
+        assert f < 1e-6 and c / f > 16.0, (c, f)
 
 
 @pytest.mark.slow
