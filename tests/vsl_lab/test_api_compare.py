@@ -12,7 +12,10 @@ pytestmark = pytest.mark.both_databases
 @pytest.fixture
 def runs(client):
     """Four impact runs (CSL/VSL × rigid/foam) and one motion run, with their queue items."""
-    specs = [{"kind": "impact", "link_mode": m, "covering": c, "impact_speed_m_s": 0.25}
+    # foam at 0.25 m/s peaks near 5 N: it cuts at 2 N (the interlock refuses a threshold the
+    # contact may never reach, issue 19)
+    specs = [{"kind": "impact", "link_mode": m, "covering": c, "impact_speed_m_s": 0.25,
+              "force_threshold_n": 2.0 if c == "foam" else 5.0}
              for m in ("CSL", "VSL") for c in ("rigid", "foam")]
     specs.append({"kind": "motion", "controller": "PD"})
     items = client.post(f"{API}/queue/batch", json={"items": specs}).json()["items"]

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -111,8 +112,14 @@ def test_a_large_batch_is_accepted_and_audited_on_both(client: TestClient) -> No
     client.post(f"{API}/queue/pause")
     r = client.post(f"{API}/queue/batch", json={"items": [{"kind": "impact", "seed": s}
                                                           for s in range(150)]})
-    assert r.status_code == 201, r.text
-    ids = [it["id"] for it in r.json()["items"]]
+    assert r.status_code == 202, r.text  # over batch_check_inline_max: a pending batch
+    batch_id = r.json()["id"]
+    deadline = time.monotonic() + 300
+    while (body := client.get(f"{API}/queue/batches/{batch_id}").json())["state"] == "checking":
+        assert time.monotonic() < deadline, body
+        time.sleep(0.05)
+    assert body["state"] == "queued", body
+    ids = body["item_ids"]
     submit = next(e for e in client.get(f"{API}/audit").json()["items"]
                   if e["action"] == "submit")
     assert submit["target"] == f"{ids[0]}-{ids[-1]}" and submit["detail"]["count"] == 150
