@@ -30,10 +30,11 @@ from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
 from vsl_lab.services.compute import DaskCompute
 from vsl_lab.services.events import EventBus
+from vsl_lab.services.execution import SafetyPolicy
 from vsl_lab.services.fleet import FleetRig
 from vsl_lab.services.interlock_pool import interlock_executor
 from vsl_lab.services.validation import RunBounds
-from vsl_lab.services.worker import Worker, recover_interrupted
+from vsl_lab.services.worker import Worker, WorkerConfig, recover_interrupted
 from vsl_lab.settings import Settings
 from vsl_lab.viewer import Viewer, start_viewer
 
@@ -76,6 +77,10 @@ class Lab:
             log.warning("marked %d run(s) interrupted: their worker had stopped", interrupted)
         self.run_bounds = RunBounds(settings.max_run_duration_s, settings.max_samples_per_run,
                                     settings.max_submission_run_s)
+        self.safety_policy = SafetyPolicy(settings.hic_max, settings.speed_margin,
+                                          self.run_bounds)
+        """The safety settings every item is checked against at its start (at the rig's
+        limits then)."""
         self.rig: Rig
         self.worker: Worker | None = None
         """This process's worker (None in an ``api`` process)."""
@@ -84,11 +89,12 @@ class Lab:
             self.rig = FleetRig(self.factory, limits)
         else:
             self.rig = make_rig(settings)
-            self.worker = Worker(self.factory, self.rig, self.bus, settings.chunk_seconds,
-                                 settings.hic_max, self.run_bounds, settings.speed_margin,
-                                 rig_name=settings.rig, exclusive_rig=settings.rig != "sim",
-                                 lease_s=settings.worker_lease_s,
-                                 estop_timeout_s=settings.estop_timeout_s)
+            self.worker = Worker(self.factory, self.rig, self.bus, self.safety_policy,
+                                 WorkerConfig(settings.chunk_seconds, settings.rig,
+                                              exclusive_rig=settings.rig != "sim",
+                                              lease_s=settings.worker_lease_s,
+                                              estop_timeout_s=settings.estop_timeout_s),
+                                 store=self.series)
             self.worker.handlers[calibration.KIND] = calibration.run_job
         self.viewer: Viewer | None = None
         self.bootstrap_secret = (ensure_bootstrap_token(self.factory, settings.bootstrap_token)

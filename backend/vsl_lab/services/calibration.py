@@ -39,7 +39,7 @@ from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import Calibration, QueueItem, Run, utcnow
 from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RunOutcome
-from vsl_lab.services import artifacts, audit, calibration_fit, calibration_verdict, queue
+from vsl_lab.services import audit, calibration_fit, calibration_verdict, queue
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.queue import item_event, offset
 from vsl_lab.services.recorded import load_motion_result
@@ -47,7 +47,7 @@ from vsl_lab.services.validation import NOMINAL, ActiveModel
 
 if TYPE_CHECKING:
     from vsl_lab.services.claims import Claim
-    from vsl_lab.services.worker import Worker
+    from vsl_lab.services.execution.context import JobContext
 
 log = logging.getLogger("vsl_lab.calibration")
 KIND = "calibration"
@@ -189,10 +189,10 @@ def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
 
 
 # -- the job -----------------------------------------------------------------------------------
-def run_job(worker: Worker, claim: Claim) -> RunOutcome:
+def run_job(job: JobContext, claim: Claim) -> RunOutcome:
     """The worker's handler of ``calibration`` items."""
     cal_id = int(claim.spec["calibration_id"])
-    factory, bus = worker.factory, worker.bus
+    factory, bus = job.factory, job.bus
     with factory.begin() as session:
         cal = session.get(Calibration, cal_id)
         if cal is None:
@@ -254,20 +254,20 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
         "warnings": list(result.warnings),
         "holdout": None if holdout is None else {"run_ids": held, **holdout}}
     model = result.model().to_dict()
-    _store_fits(worker, claim, Calibration(id=cal_id, run_ids=run_ids, model=model,
+    _store_fits(job, claim, Calibration(id=cal_id, run_ids=run_ids, model=model,
                                            status="completed"))
     _end(factory, cal_id, "completed", None, summary, model)
     return RunOutcome("completed", {}, None)
 
 
-def _store_fits(worker: Worker, claim: Claim, cal: Calibration) -> None:
+def _store_fits(job: JobContext, claim: Claim, cal: Calibration) -> None:
     """Simulate each run's fit view once, here, so that no request has to (see
     :mod:`~vsl_lab.services.calibration_fit`)."""
-    worker.bus.progress(claim.item_id, {"run_id": None, "percent": 99.0, "stage": KIND,
+    job.bus.progress(claim.item_id, {"run_id": None, "percent": 99.0, "stage": KIND,
                                         "message": "storing the fit of each run"})
     try:
-        fits = calibration_fit.FitStore(artifacts.store_of(worker.factory))
-        with worker.factory() as session:
+        fits = calibration_fit.FitStore(job.store)
+        with job.factory() as session:
             calibration_fit.precompute(session, fits, cal)
     except Exception:  # a cache: the first request computes what is missing
         log.exception("calibration %s: storing the fits failed", cal.id)

@@ -5,14 +5,16 @@ With ``VSL_LAB_COMPUTE=dask://host:port`` (a running scheduler) or ``local-dask`
 ``VSL_LAB_COMPUTE_WORKERS`` processes that the server starts on 127.0.0.1), a worker whose rig
 is simulated claims the items of the queue in order and hands them to the cluster, a few per
 task (``ITEMS_PER_TASK``) and up to ``ITEMS_PER_THREAD`` per cluster thread in flight. Each
-task runs, for each item, the interlock's check at start and then the very
-:class:`~vsl_lab.rig.simulated.SimulatedRig` the worker would (same plant, speed supervisor and
+task runs, for each item, the pipeline the worker runs (``services.execution``: the
+interlock's check at start, then) on the very :class:`~vsl_lab.rig.simulated.SimulatedRig` the
+worker would (same plant, speed supervisor and
 metrics, so the same samples bit for bit). Where the store is reachable from the cluster (a
 ``local-dask`` cluster, or any non-local URL such as ``s3://``) the task writes each run's
 sealed Parquet file itself and returns only its metrics; otherwise the samples travel back and
 the server writes them. An item paced in real time, or any item of a bridged rig, still runs
-on the worker's rig, one at a time. The worker's public surface (``Worker.claim``,
-``execute``, ``finish_many``) does the claiming and recording; an aborted item (each claim has
+on the worker's rig, one at a time. The worker, seen through
+:class:`~vsl_lab.services.execution.ports.ClaimQueue` (``claim``, ``execute``, ``finish_many``),
+does the claiming and recording; an aborted item (each claim has
 its own flag) ends ``aborted`` at once, without samples: its task is cancelled when all of its
 items are aborted, else what the task returns for it is dropped."""
 
@@ -20,37 +22,29 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import TypeAdapter
 
 from vsl.params import RigParams
-from vsl_lab.errors import Invalid
-from vsl_lab.rig.base import RigLimits, RunOutcome, RunSink
+from vsl_lab.rig.base import RunOutcome, RunSink, SpeedLimit
 from vsl_lab.rig.simulated import SimulatedRig
 from vsl_lab.services import artifacts
 from vsl_lab.services.claims import Series
-from vsl_lab.services.validation import (
-    NOMINAL,
-    ActiveModel,
-    RunBounds,
-    active_model,
-    check_spec,
-    speed_limit_for,
-)
-from vsl_lab.specs import ExperimentSpec
+from vsl_lab.services.execution.context import RunContext
+from vsl_lab.services.execution.pipeline import run_item
+from vsl_lab.services.execution.ports import ClaimQueue
+from vsl_lab.services.validation import ActiveModel
 
 if TYPE_CHECKING:
     from distributed import Client, Future, LocalCluster
 
     from vsl_lab.services.claims import Claim
-    from vsl_lab.services.worker import Worker
     from vsl_lab.settings import Settings
 
 log = logging.getLogger(__name__)
-SPEC: TypeAdapter[Any] = TypeAdapter(ExperimentSpec)
 ITEMS_PER_THREAD = 8
 """Items in flight per cluster thread: enough queued behind the running ones that the cluster
 keeps busy while the server stores results."""
@@ -98,51 +92,65 @@ class ItemResult:
 
 @dataclass(frozen=True)
 class RigContext:
-    """What a cluster task needs to run items as the worker would."""
+    """What a cluster task needs to run items as the worker would: the pipeline's context
+    (policy, model, chunk length), the simulated rig's parameters and where to store."""
 
+    run: RunContext
     params: RigParams
-    limits: RigLimits
-    hic_max: float
-    bounds: RunBounds | None
-    speed_margin: float
-    chunk_seconds: float
     store_url: str | None
     """Where the task stores each run's series; None: it returns them."""
-    model: ActiveModel = NOMINAL
-    """The active calibration when the items were claimed: the interlock's model and the
-    simulated plant (a cluster worker has no database to read it from)."""
+
+
+@dataclass
+class _Simulated:
+    """The executor of a cluster task: a simulated rig with the item's model as its plant."""
+
+    params: RigParams
+    chunk_seconds: float
+
+    def run(self, spec: Any, sink: RunSink, aborted: Callable[[], bool], limit: SpeedLimit,
+            model: ActiveModel) -> RunOutcome:
+        rig = SimulatedRig(self.params, chunk_seconds=self.chunk_seconds, model=model.model)
+        return rig.run(spec, sink, aborted, limit)
+
+
+@dataclass
+class _InMemory:
+    """The recorder of a cluster task: samples kept in memory, then stored at ``store_url``
+    by the task (sealed) or returned in :attr:`result`."""
+
+    store_url: str | None
+    keep: bool
+    kind: str
+    run_id: int
+    result: ItemResult | None = None
+
+    def open(self) -> RunSink:
+        return _MemorySink()
+
+    def seal(self, sink: RunSink, outcome: RunOutcome) -> RunOutcome:
+        assert isinstance(sink, _MemorySink)
+        data = sink.samples()
+        n = data.shape[0] if self.keep else 0
+        kept: np.ndarray | None = data if self.keep else None
+        if self.keep and self.store_url is not None and n:
+            artifacts.SeriesStore(self.store_url).write_run(self.kind, self.run_id,
+                                                            sink.channels, data)
+            kept = None
+        self.result = ItemResult(outcome, sink.channels, sink.sample_rate_hz, n, kept)
+        return outcome
 
 
 def simulate_item(context: RigContext, spec: dict[str, Any], kind: str,
                   run_id: int) -> ItemResult:
-    """Run one item on a simulated rig (in a cluster worker), after the interlock's check at
-    start; store its series at ``context.store_url`` if given, else return them."""
-    parsed = SPEC.validate_python(spec)
-    try:  # defence in depth, as in the worker
-        check_spec(parsed, context.limits, context.hic_max, bounds=context.bounds,
-                   model=context.model)
-    except Invalid as exc:
-        return ItemResult(RunOutcome("failed", {}, "refused at start by the safety interlock: "
-                                     f"{exc.message}"), (), 0.0, 0, None)
-    limit = speed_limit_for(parsed, context.limits, context.hic_max, context.speed_margin,
-                            model=context.model)
-    rig = SimulatedRig(context.params, chunk_seconds=context.chunk_seconds,
-                       model=context.model.model)
-    sink = _MemorySink()
-    outcome = rig.run(parsed, sink, lambda: False, limit)
-    data = sink.samples()
-    if not spec.get("store_series", True):
-        return ItemResult(outcome, sink.channels, sink.sample_rate_hz, 0, None)
-    if context.store_url is not None and data.shape[0]:
-        artifacts.SeriesStore(context.store_url).write_run(kind, run_id, sink.channels, data)
-        return ItemResult(outcome, sink.channels, sink.sample_rate_hz, data.shape[0], None)
-    return ItemResult(outcome, sink.channels, sink.sample_rate_hz, data.shape[0], data)
-
-
-def _local(worker: Worker, claim: Claim) -> bool:
-    """Items the worker runs itself: paced ones (on its rig) and jobs that are no simulation
-    (e.g. a calibration, :attr:`Worker.handlers`)."""
-    return bool(claim.spec.get("realtime", False)) or claim.kind in worker.handlers
+    """Run one item through the pipeline on a simulated rig (in a cluster worker); store its
+    series at ``context.store_url`` if given, else return them."""
+    recorder = _InMemory(context.store_url, bool(spec.get("store_series", True)), kind, run_id)
+    end = run_item(context.run, spec,
+                   _Simulated(context.params, context.run.chunk_seconds), recorder)
+    if recorder.result is None:  # refused at start
+        return ItemResult(end.outcome, (), 0.0, 0, None)
+    return recorder.result
 
 
 def simulate_items(context: RigContext, items: list[tuple[dict[str, Any], str, int]]
@@ -195,7 +203,7 @@ class DaskCompute:
         """The ids of the items on the cluster now."""
         return [c.item_id for claims in self._inflight.values() for c in claims]
 
-    def shutdown(self, worker: Worker) -> None:
+    def shutdown(self, worker: ClaimQueue) -> None:
         """End what is still on the cluster (``aborted``), then close the client and cluster."""
         if self._inflight:
             self._end_aborted(worker, [f for f in self._inflight],
@@ -205,7 +213,7 @@ class DaskCompute:
             self.cluster.close()
 
     # -- one turn of the worker's loop -----------------------------------------------
-    def step(self, worker: Worker) -> bool:
+    def step(self, worker: ClaimQueue) -> bool:
         """One turn of the worker's loop: store what finished, hand the next items to the
         cluster (running a paced one on the rig), and wait a little for results; False (the
         worker goes on as usual) when the rig is not simulated."""
@@ -218,7 +226,7 @@ class DaskCompute:
             time.sleep(0.5)
             return bool(self._inflight)
 
-    def _step(self, worker: Worker) -> bool:
+    def _step(self, worker: ClaimQueue) -> bool:
         if self._inflight:
             self._obey_aborts(worker)
         done = [f for f in self._inflight if f.done()]
@@ -228,7 +236,7 @@ class DaskCompute:
         room = self.capacity - len(self.in_flight)
         while not worker.stopping and submitted < room:
             claimed = worker.claim(min(ITEMS_PER_TASK, room - submitted))
-            if any(_local(worker, c) for c in claimed):
+            if any(worker.runs_itself(c) for c in claimed):
                 self._run_in_order(worker, claimed)  # paced ones on the rig, in queue order
                 return True
             self._submit(worker, claimed)
@@ -242,12 +250,12 @@ class DaskCompute:
             worker.idle()
         return True
 
-    def _run_in_order(self, worker: Worker, claimed: list[Claim]) -> None:
+    def _run_in_order(self, worker: ClaimQueue, claimed: list[Claim]) -> None:
         """Items paced in real time run on the worker's rig (one at a time, as any rig
         runs them); the others go to the cluster, those after a paced one once it ended."""
         pending: list[Claim] = []
         for claim in claimed:
-            if _local(worker, claim):
+            if worker.runs_itself(claim):
                 self._submit(worker, pending)
                 pending = []
                 worker.execute(claim)
@@ -255,7 +263,7 @@ class DaskCompute:
                 pending.append(claim)
         self._submit(worker, pending)
 
-    def _obey_aborts(self, worker: Worker) -> None:
+    def _obey_aborts(self, worker: ClaimQueue) -> None:
         """End the aborted claims on the cluster at once (``aborted``, without samples):
         a task whose items are all aborted is cancelled, and what a task still returns for
         an aborted item is dropped (``_store_all``)."""
@@ -264,7 +272,7 @@ class DaskCompute:
         if aborted:
             self._end_aborted(worker, aborted, None)
 
-    def _end_aborted(self, worker: Worker, futures: list[Future], reason: str | None) -> None:
+    def _end_aborted(self, worker: ClaimQueue, futures: list[Future], reason: str | None) -> None:
         for future in futures:
             claims = self._inflight[future]
             if reason is not None:
@@ -290,16 +298,15 @@ class DaskCompute:
         except TimeoutError:
             pass
 
-    def _submit(self, worker: Worker, claimed: list[Claim]) -> None:
+    def _submit(self, worker: ClaimQueue, claimed: list[Claim]) -> None:
         """Hand claimed items to the cluster as one task."""
         if not claimed:
             return
         assert isinstance(worker.rig, SimulatedRig)
-        store = artifacts.store_of(worker.factory)
+        store = worker.store
         shared = self.cluster is not None or not store.local
-        context = RigContext(worker.rig.params, worker.rig.limits, worker.hic_max,
-                             worker.bounds, worker.speed_margin, worker.chunk_seconds,
-                             store.url if shared else None, active_model())
+        context = RigContext(worker.run_context(), worker.rig.params,
+                             store.url if shared else None)
         try:
             future = self.client.submit(simulate_items, context,
                                         [(c.spec, c.kind, c.run_id) for c in claimed],
@@ -312,7 +319,7 @@ class DaskCompute:
             return
         self._inflight[future] = list(claimed)
 
-    def _store_all(self, worker: Worker, done: list[Future]) -> None:
+    def _store_all(self, worker: ClaimQueue, done: list[Future]) -> None:
         """Store the results of finished tasks (fetched together) and end their items."""
         batches = [self._inflight.pop(f) for f in done]
         try:
@@ -340,11 +347,11 @@ class DaskCompute:
             if ended:
                 self._store(worker, ended)
 
-    def _store(self, worker: Worker, results: list[tuple[Claim, ItemResult]]) -> None:
+    def _store(self, worker: ClaimQueue, results: list[tuple[Claim, ItemResult]]) -> None:
         """Store each result's samples (if they came back) and end the items: one
         transaction for the records of the whole task."""
         outcomes: list[tuple[Claim, RunOutcome, ItemResult | None]] = []
-        store = artifacts.store_of(worker.factory)
+        store = worker.store
         for claim, result in results:
             outcome = result.outcome
             kept: ItemResult | None = result
@@ -362,16 +369,16 @@ class DaskCompute:
             tuple(r.channels), r.sample_rate_hz, r.n_samples)) for c, o, r in outcomes])
         self.completed += len(outcomes)
 
-    def _drop_series(self, worker: Worker, claim: Claim) -> None:
+    def _drop_series(self, worker: ClaimQueue, claim: Claim) -> None:
         """Remove what a dropped task may have stored for an aborted item."""
         if claim.run_id is None or not claim.spec.get("store_series", True):
             return
         try:
-            artifacts.store_of(worker.factory).delete_run(claim.kind, claim.run_id)
+            worker.store.delete_run(claim.kind, claim.run_id)
         except Exception:  # the sweep (artifacts.sweep_orphans) removes it later
             log.exception("run %s: could not remove the series of an aborted item",
                           claim.run_id)
 
-    def _end(self, worker: Worker, claim: Claim, outcome: RunOutcome) -> None:
+    def _end(self, worker: ClaimQueue, claim: Claim, outcome: RunOutcome) -> None:
         self.completed += 1
         worker.finish(claim, outcome)

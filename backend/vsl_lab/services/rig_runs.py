@@ -1,31 +1,28 @@
-"""The worker's handler of experiments: the interlock's check at start, then the rig, the
-samples stored as they arrive (:class:`~vsl_lab.services.run_sink.DbRunSink`), and a notice
-while the simulator compiles."""
+"""The worker's handler of experiments: the pipeline (``services.execution``) on the worker's
+rig, the samples stored as they arrive (:class:`~vsl_lab.services.run_sink.DbRunSink`), and a
+notice while the simulator compiles."""
 
 from __future__ import annotations
 
 import logging
 import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass, field
+from typing import Any
 
-from pydantic import TypeAdapter
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.models import Run
-from vsl_lab.errors import Invalid
-from vsl_lab.rig.base import RunOutcome
+from vsl_lab.rig.base import Rig, RunOutcome, RunSink, SpeedLimit
 from vsl_lab.services.claims import Claim
-from vsl_lab.services.run_sink import DbRunSink, StorageFailed
-from vsl_lab.services.validation import active_model, check_spec, speed_limit_for
-from vsl_lab.specs import ExperimentSpec
-
-if TYPE_CHECKING:
-    from vsl_lab.services.worker import Worker
+from vsl_lab.services.execution.context import JobContext, RunContext
+from vsl_lab.services.execution.pipeline import BEFORE_START, run_item
+from vsl_lab.services.execution.policy import SafetyPolicy
+from vsl_lab.services.run_sink import DbRunSink, SampleObserver, StorageFailed
+from vsl_lab.services.validation import ActiveModel
 
 log = logging.getLogger(__name__)
-SPEC: TypeAdapter[Any] = TypeAdapter(ExperimentSpec)
 COMPILING_AFTER_S = 0.5
 """The first item of a kind in a process: if no progress came this long after it started, a
 progress event says the simulator is being compiled (numba, once per process and kind)."""
@@ -33,65 +30,88 @@ COMPILING_MESSAGE = ("compiling the simulator (first run of this kind since the 
                      "started; up to a minute after an update, then cached)")
 
 
-def run_on_rig(worker: Worker, claim: Claim) -> RunOutcome:
-    """The handler of experiments: the interlock's check at start, then the rig."""
-    assert claim.run_id is not None
-    spec = SPEC.validate_python(claim.spec)
-    compiling = _compiling_notice(worker, claim)
-    try:
-        outcome, sink = _check_and_run(worker, claim, spec, compiling.cancel)
-    finally:
-        compiling.cancel()
-    if sink is None:
-        return outcome
-    worker.warm_kinds.add(claim.kind)
-    try:
-        sink.flush()
-    except Exception as exc:
-        log.exception("run %s: the last samples could not be stored", claim.run_id)
-        outcome = RunOutcome("failed", outcome.metrics, str(exc) if isinstance(
-            exc, StorageFailed) else f"storing samples failed: {exc}")
-    if outcome.status == "aborted" and claim.abort_reason and outcome.error and \
-            outcome.error.startswith("aborted"):
-        outcome.error = (claim.abort_reason if outcome.error != "aborted before it started"
-                         else f"{claim.abort_reason} (before it started)")
-    return outcome
+@dataclass
+class RigRunner:
+    """What the handler of experiments uses: the rig, the safety policy, where the active
+    calibration is read, the job's context (database, bus, store), and the sample observer."""
+
+    rig: Rig
+    policy: SafetyPolicy
+    models: Callable[[], ActiveModel]
+    job: JobContext
+    chunk_seconds: float = 0.25
+    observer: SampleObserver | None = None
+    warm_kinds: set[str] = field(default_factory=set)
+    """The kinds this process has run (their simulator is compiled)."""
+
+    def context(self) -> RunContext:
+        """The context of an item starting now (the active model read once)."""
+        return RunContext(self.policy.at(self.rig.limits), self.models(), self.chunk_seconds)
 
 
-def _check_and_run(worker: Worker, claim: Claim, spec: Any, started: Callable[[], object]
-                   ) -> tuple[RunOutcome, DbRunSink | None]:
-    """The interlock's check at start, then the rig (``started`` at its first progress);
-    the sink is None when the item was refused before the rig was asked."""
-    assert claim.run_id is not None
-    rig = worker.rig
-    model = active_model()  # read once: the check, the limit, the plant and the record agree
-    _record_calibration(worker.factory, claim.run_id, model.calibration_id)
-    try:  # defence in depth: the queue may be older than the rules
-        check_spec(spec, rig.limits, worker.hic_max, bounds=worker.bounds, model=model)
-    except Invalid as exc:
-        return RunOutcome("failed", {}, "refused at start by the safety interlock: "
-                          f"{exc.message}"), None
-    sink = DbRunSink(worker.factory, worker.bus, claim.item_id, claim.run_id, worker.observer,
-                     worker.chunk_seconds, on_progress=started)
-    try:
-        limit = speed_limit_for(spec, rig.limits, worker.hic_max, worker.speed_margin,
-                                model=model)
-        if claim.aborted:  # aborted (or e-stopped) between its claim and here
-            return RunOutcome("aborted", {}, "aborted before it started"), sink
-        pin = getattr(rig, "pin_model", None)  # the simulated rig runs this model
+@dataclass
+class _OnRig:
+    """The executor of the worker's own rig: the simulated one runs the item's model."""
+
+    rig: Rig
+
+    def run(self, spec: Any, sink: RunSink, aborted: Callable[[], bool], limit: SpeedLimit,
+            model: ActiveModel) -> RunOutcome:
+        pin = getattr(self.rig, "pin_model", None)
         if pin is not None:
             pin(model.model)
         try:
-            return rig.run(spec, sink, lambda: claim.aborted, limit), sink
+            return self.rig.run(spec, sink, aborted, limit)
         finally:
             if pin is not None:
                 pin(None, pinned=False)
-    except StorageFailed as exc:  # the sink could not store a chunk: the run ends here
-        log.error("run %s: %s", claim.run_id, exc)
-        return RunOutcome("failed", {}, str(exc)), sink
-    except Exception as exc:
-        log.exception("run %s failed", claim.run_id)
-        return RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}"), sink
+
+
+@dataclass
+class _IntoDatabase:
+    """The recorder of the worker: samples stored as they arrive, sealed at the end."""
+
+    runner: RigRunner
+    claim: Claim
+    started: Callable[[], object]
+
+    def open(self) -> RunSink:
+        job = self.runner.job
+        assert self.claim.run_id is not None
+        return DbRunSink(job.factory, job.bus, self.claim.item_id, self.claim.run_id,
+                         self.runner.observer, self.runner.chunk_seconds, store=job.store,
+                         on_progress=self.started)
+
+    def seal(self, sink: RunSink, outcome: RunOutcome) -> RunOutcome:
+        assert isinstance(sink, DbRunSink)
+        try:
+            sink.flush()
+        except Exception as exc:
+            log.exception("run %s: the last samples could not be stored", self.claim.run_id)
+            return RunOutcome("failed", outcome.metrics, str(exc) if isinstance(
+                exc, StorageFailed) else f"storing samples failed: {exc}")
+        return outcome
+
+
+def run_on_rig(runner: RigRunner, claim: Claim) -> RunOutcome:
+    """The handler of experiments: the pipeline on the worker's rig."""
+    assert claim.run_id is not None
+    context = runner.context()
+    _record_calibration(runner.job.factory, claim.run_id, context.model.calibration_id)
+    compiling = _compiling_notice(runner, claim)
+    try:
+        end = run_item(context, claim.spec, _OnRig(runner.rig),
+                       _IntoDatabase(runner, claim, compiling.cancel), lambda: claim.aborted)
+    finally:
+        compiling.cancel()
+    outcome = end.outcome
+    if end.ran:
+        runner.warm_kinds.add(claim.kind)
+    if outcome.status == "aborted" and claim.abort_reason and outcome.error and \
+            outcome.error.startswith("aborted"):
+        outcome.error = (claim.abort_reason if outcome.error != BEFORE_START
+                         else f"{claim.abort_reason} (before it started)")
+    return outcome
 
 
 def _record_calibration(factory: sessionmaker[Session], run_id: int,
@@ -106,12 +126,12 @@ def _record_calibration(factory: sessionmaker[Session], run_id: int,
                             .values(calibration_id=calibration_id))
 
 
-def _compiling_notice(worker: Worker, claim: Claim) -> threading.Timer:
+def _compiling_notice(runner: RigRunner, claim: Claim) -> threading.Timer:
     """A timer that, unless cancelled by the run's first progress, publishes that the
     simulator is compiling (the first item of each kind in this process only)."""
     def notice() -> None:
         try:
-            worker.bus.progress(claim.item_id, {
+            runner.job.bus.progress(claim.item_id, {
                 "run_id": claim.run_id, "percent": 0.0, "live": {}, "stage": "compiling",
                 "message": COMPILING_MESSAGE}, final=True)
         except Exception:
@@ -119,6 +139,6 @@ def _compiling_notice(worker: Worker, claim: Claim) -> threading.Timer:
 
     timer = threading.Timer(COMPILING_AFTER_S, notice)
     timer.daemon = True
-    if claim.kind not in worker.warm_kinds:
+    if claim.kind not in runner.warm_kinds:
         timer.start()
     return timer

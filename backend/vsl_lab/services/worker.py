@@ -5,15 +5,18 @@ atomically (:func:`vsl_lab.services.queue.claim_next`), holds a lease renewed by
 (:mod:`vsl_lab.services.leases`), and obeys the commands (abort, e-stop, reset, resume) that
 any API process sends it through the database within ``COMMAND_POLL_S``.
 
-The public surface, which the Dask path (``services.compute``) uses as the loop does:
-:meth:`Worker.claim` (items become :class:`Claim` objects, each with its own abort flag, known
-to :meth:`Worker.abort` from the moment the claim commits), :meth:`Worker.execute` (one claim
-on the rig), :meth:`Worker.finish` (record how a claim ended), :attr:`Worker.stopping` and
-:meth:`Worker.idle`. A new kind of queued job is one entry of :attr:`Worker.handlers`.
+The public surface, which the Dask path (``services.compute``) uses as the loop does, through
+:class:`~vsl_lab.services.execution.ports.ClaimQueue`: :meth:`Worker.claim` (items become
+:class:`Claim` objects, each with its own abort flag, known to :meth:`Worker.abort` from the
+moment the claim commits), :meth:`Worker.execute` (one claim on the rig),
+:meth:`Worker.finish` (record how a claim ended), :attr:`Worker.stopping` and
+:meth:`Worker.idle`. A new kind of queued job is one entry of :attr:`Worker.handlers`; it sees
+a :class:`~vsl_lab.services.execution.context.JobContext`, not the worker.
 
 Beside it: :mod:`~vsl_lab.services.claims` (the claim and series records),
-:mod:`~vsl_lab.services.rig_runs` (the handler of experiments: check at start, then the rig),
-:mod:`~vsl_lab.services.run_ends` (recording how items ended).
+:mod:`~vsl_lab.services.rig_runs` (the handler of experiments: the pipeline of
+``services.execution`` on the rig), :mod:`~vsl_lab.services.run_ends` (recording how items
+ended).
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import select
@@ -41,21 +45,23 @@ from vsl_lab.services import (
     run_ends,
     series_sweep,
 )
+from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.claims import Claim, Series
 from vsl_lab.services.events import EventBus
+from vsl_lab.services.execution.context import JobContext, RunContext
+from vsl_lab.services.execution.policy import SafetyPolicy
+from vsl_lab.services.execution.ports import Stepper
 from vsl_lab.services.leases import CommandAction
 from vsl_lab.services.recovery import recover_interrupted  # noqa: F401 - re-exported
+from vsl_lab.services.rig_runs import RigRunner
 from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
     DbRunSink,
     SampleObserver,
     decode_chunk,
     encode_chunk,
 )
-from vsl_lab.services.validation import DEFAULT_SPEED_MARGIN, RunBounds, active_model
+from vsl_lab.services.validation import ActiveModel, active_model
 from vsl_lab.specs import ExperimentSpec, summary_columns
-
-if TYPE_CHECKING:
-    from vsl_lab.services.compute import DaskCompute
 
 log = logging.getLogger(__name__)
 SPEC = TypeAdapter(ExperimentSpec)
@@ -68,8 +74,24 @@ class _Withdrawn(Exception):
     transaction is rolled back."""
 
 
-Handler = Callable[["Worker", Claim], RunOutcome]
-"""Runs one claimed item to its end (the worker records the outcome)."""
+Handler = Callable[[JobContext, Claim], RunOutcome]
+"""Runs one claimed job to its end (the worker records the outcome)."""
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """How a worker holds its rig and reports: settings ``rig``, ``chunk_seconds``,
+    ``worker_lease_s``, ``estop_timeout_s``."""
+
+    chunk_seconds: float = 0.25
+    """Seconds of samples per block from the rig, and per chunk stored [s]."""
+    rig_name: str = "sim"
+    exclusive_rig: bool = False
+    """A bridged rig has exactly one worker: this one holds its lease (see ``leases``)."""
+    lease_s: float = 10.0
+    """How long the worker's lease (and the rig's) lasts without a heartbeat [s]."""
+    estop_timeout_s: float = 0.5
+    """How long the rig may take to confirm an e-stop [s]."""
 
 
 class Worker:
@@ -81,24 +103,26 @@ class Worker:
     """
 
     def __init__(self, factory: sessionmaker[Session], rig: Rig, bus: EventBus,
-                 chunk_seconds: float = 0.25, hic_max: float = 0.01,
-                 bounds: RunBounds | None = None,
-                 speed_margin: float = DEFAULT_SPEED_MARGIN, *, rig_name: str = "sim",
-                 exclusive_rig: bool = False, lease_s: float = 10.0,
-                 estop_timeout_s: float = 0.5) -> None:
+                 policy: SafetyPolicy | None = None, config: WorkerConfig | None = None, *,
+                 store: SeriesStore | None = None,
+                 models: Callable[[], ActiveModel] | None = None) -> None:
+        """``policy``: every item is checked again against it just before it starts, and the
+        rig supervises the speed limit that follows; ``store``: where runs' series go (default:
+        the one attached to ``factory``); ``models``: the active calibration's model."""
         self.factory, self.rig, self.bus = factory, rig, bus
-        self.chunk_seconds = chunk_seconds
-        self.hic_max = hic_max
-        """Every item is checked again against the interlock just before it starts, and the
-        rig supervises the speed limit that follows from it."""
-        self.bounds = bounds
-        self.speed_margin = speed_margin
-        self.rig_name = rig_name
-        self.exclusive_rig = exclusive_rig
-        """A bridged rig has exactly one worker: this one holds its lease (see ``leases``)."""
-        self.lease_s = lease_s
-        self.heartbeat_s = min(1.0, lease_s / 5)
-        self.estop_timeout_s = estop_timeout_s
+        self.config = config = config or WorkerConfig()
+        self.policy = policy or SafetyPolicy(limits=rig.limits)
+        self.rig_name = config.rig_name
+        self.exclusive_rig = config.exclusive_rig
+        self.lease_s = config.lease_s
+        self.heartbeat_s = min(1.0, config.lease_s / 5)
+        self.estop_timeout_s = config.estop_timeout_s
+        self.job = JobContext(factory, bus, store if store is not None
+                              else artifacts.store_of(factory))
+        """What a job handler sees."""
+        self.models: Callable[[], ActiveModel] = models or active_model
+        self.runner = RigRunner(rig, self.policy, self.models, self.job, config.chunk_seconds)
+        """The handler of experiments' context (``services.rig_runs``)."""
         self.worker_id: str | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -111,14 +135,34 @@ class Worker:
         self.let_go_of_rig = False
         """True once this worker closed its rig after another worker took the rig's lease
         (``vsl-lab worker`` then exits)."""
-        self.warm_kinds: set[str] = set()
-        """The kinds this process has run (their simulator is compiled)."""
-        self.observer: SampleObserver | None = None
-        self.compute: DaskCompute | None = None
+        self.compute: Stepper | None = None
         """A Dask cluster for the simulated items (``services.compute``), if configured."""
         self.handlers: dict[str, Handler] = {}
         """Queued jobs that are not an experiment on the rig, by kind: each runs a claim to
         its end; any other kind runs on the rig (:func:`~vsl_lab.services.rig_runs.run_on_rig`)."""
+
+    @property
+    def store(self) -> SeriesStore:
+        """Where the runs' series are stored."""
+        return self.job.store
+
+    @property
+    def observer(self) -> SampleObserver | None:
+        """Shown every block of samples as it arrives (the 3D viewer)."""
+        return self.runner.observer
+
+    @observer.setter
+    def observer(self, observer: SampleObserver | None) -> None:
+        self.runner.observer = observer
+
+    def run_context(self) -> RunContext:
+        """The pipeline's context for an item starting now."""
+        return self.runner.context()
+
+    def runs_itself(self, claim: Claim) -> bool:
+        """Items this worker runs itself rather than hand to a cluster: paced ones (on its
+        rig) and jobs that are no simulation (e.g. a calibration, :attr:`handlers`)."""
+        return bool(claim.spec.get("realtime", False)) or claim.kind in self.handlers
 
     def register(self) -> str:
         """Make this worker known in the database (and take the rig's lease if exclusive;
@@ -274,7 +318,7 @@ class Worker:
         while not self._stop.wait(wait_s):
             wait_s = SWEEP_EVERY_S
             try:
-                series_sweep.sweep(artifacts.store_of(self.factory), self.factory)
+                series_sweep.sweep(self.store, self.factory)
             except Exception:  # the store or the database is away: try again next time
                 log.exception("the sweep for orphaned series files failed")
 
@@ -402,7 +446,7 @@ class Worker:
             raise
         return Run(status="running", spec=item.spec, rig_mode=rig_mode,
                    software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
-                   sample_rate_hz=0.0, calibration_id=active_model().calibration_id,
+                   sample_rate_hz=0.0, calibration_id=self.models().calibration_id,
                    **summary_columns(spec))
 
     def _forget(self, claims: list[Claim]) -> None:
@@ -412,9 +456,10 @@ class Worker:
 
     def execute(self, claim: Claim) -> None:
         """Run a claimed item to its end and record how it ended."""
-        handler = self.handlers.get(claim.kind, rig_runs.run_on_rig)
+        handler = self.handlers.get(claim.kind)
         try:
-            outcome = handler(self, claim)
+            outcome = (handler(self.job, claim) if handler is not None
+                       else rig_runs.run_on_rig(self.runner, claim))
         except Exception as exc:
             log.exception("item %s failed", claim.item_id)
             outcome = RunOutcome("failed", {}, f"{type(exc).__name__}: {exc}")
