@@ -17,7 +17,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -57,9 +56,3 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
 
 
-@pytest.fixture(autouse=True)
-def _detach_calibration_cache() -> Iterator[None]:
-    yield
-    calibration = sys.modules.get("vsl_lab.services.calibration")
-    if calibration is not None:
-        calibration.MODEL_CACHE.attach(None)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import Literal
 
@@ -24,7 +25,6 @@ from vsl_lab.services import (
     fleet,
     leases,
     pending_batches,
-    validation,
 )
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
@@ -33,7 +33,7 @@ from vsl_lab.services.events import EventBus
 from vsl_lab.services.execution import SafetyPolicy
 from vsl_lab.services.fleet import FleetRig
 from vsl_lab.services.interlock_pool import interlock_executor
-from vsl_lab.services.validation import RunBounds
+from vsl_lab.services.validation import ActiveModel, RunBounds
 from vsl_lab.services.worker import Worker, WorkerConfig, recover_interrupted
 from vsl_lab.settings import Settings
 from vsl_lab.viewer import Viewer, start_viewer
@@ -41,9 +41,9 @@ from vsl_lab.viewer import Viewer, start_viewer
 log = logging.getLogger("vsl_lab")
 
 
-def make_rig(settings: Settings) -> Rig:
+def make_rig(settings: Settings, models: Callable[[], ActiveModel]) -> Rig:
     if settings.rig == "sim":  # the twin: the active calibration's plant, if one is active
-        return SimulatedRig(model=lambda: calibration.MODEL_CACHE().model)
+        return SimulatedRig(model=lambda: models().model)
     from vsl_lab.rig.bridge import bridged_rig_from_settings
 
     return bridged_rig_from_settings(settings)  # needs the rig secret (ValueError otherwise)
@@ -70,8 +70,8 @@ class Lab:
         self.fits = calibration_fit.FitStore(self.series)
         """Calibrations' fit views, simulated once and stored."""
         self.bus = EventBus(self.factory)
-        calibration.MODEL_CACHE.attach(self.factory)  # the interlock's and the twin's model
-        validation.set_model_source(calibration.MODEL_CACHE)
+        self.models = calibration.ModelCache(self.factory)
+        """This lab's view of the active calibration: the interlock's and the twin's model."""
         interrupted = recover_interrupted(self.factory, bus=self.bus)
         if interrupted:
             log.warning("marked %d run(s) interrupted: their worker had stopped", interrupted)
@@ -88,13 +88,13 @@ class Lab:
             limits = SimulatedRig().limits if settings.rig == "sim" else RigLimits()
             self.rig = FleetRig(self.factory, limits)
         else:
-            self.rig = make_rig(settings)
+            self.rig = make_rig(settings, self.models)
             self.worker = Worker(self.factory, self.rig, self.bus, self.safety_policy,
                                  WorkerConfig(settings.chunk_seconds, settings.rig,
                                               exclusive_rig=settings.rig != "sim",
                                               lease_s=settings.worker_lease_s,
                                               estop_timeout_s=settings.estop_timeout_s),
-                                 store=self.series)
+                                 store=self.series, models=self.models)
             self.worker.handlers[calibration.KIND] = calibration.run_job
         self.viewer: Viewer | None = None
         self.bootstrap_secret = (ensure_bootstrap_token(self.factory, settings.bootstrap_token)
@@ -109,7 +109,7 @@ class Lab:
         pending_batches.fail_orphans(self.factory)
         self.batch_checks = pending_batches.BatchChecks(
             self.factory, self.bus, self.rig.limits, settings.hic_max, self.run_bounds,
-            self.interlock_executor, self._notify_worker)
+            self.interlock_executor, self._notify_worker, self.models)
 
     def interlock_executor(self) -> Executor | None:
         """The process pool of the interlock's batch predictions, started on first use

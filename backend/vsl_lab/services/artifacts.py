@@ -48,7 +48,7 @@ from vsl_lab.services.atomic_files import (
     fsync_directory,
     makedirs_durable,
 )
-from vsl_lab.settings import Settings, default_url
+from vsl_lab.settings import default_url
 
 log = logging.getLogger(__name__)
 
@@ -382,22 +382,16 @@ def attach(factory: sessionmaker[Session], store: SeriesStore) -> None:
 
 
 def store_of(session_or_factory: Session | sessionmaker[Session]) -> SeriesStore:
-    """The store attached to a session's factory, else the one the settings name for its
-    database (``VSL_LAB_ARTIFACTS_URL``, or beside the SQLite file)."""
-    bind: Any
-    if isinstance(session_or_factory, Session):
-        info = session_or_factory.info
-        bind = session_or_factory.get_bind()
-    else:
-        info = session_or_factory.kw.get("info", {})
-        bind = session_or_factory.kw.get("bind")
+    """The store attached to a session's factory (:func:`attach`; the lab attaches the one its
+    settings name at start). ``LookupError`` if none is: the store is never guessed from the
+    environment here."""
+    info: Any = (session_or_factory.info if isinstance(session_or_factory, Session)
+                 else session_or_factory.kw.get("info", {}))
     store = info.get(INFO_KEY)
-    if isinstance(store, SeriesStore):
-        return store
-    url = bind.engine.url.render_as_string(hide_password=False) if bind is not None else ""
-    store = SeriesStore(Settings().artifacts_url or default_url(url))
-    if not isinstance(session_or_factory, Session):
-        attach(session_or_factory, store)
+    if not isinstance(store, SeriesStore):
+        raise LookupError("no series store is attached to this database's sessions: build "
+                          "the Lab (it attaches the store of VSL_LAB_ARTIFACTS_URL), or call "
+                          "artifacts.attach(factory, SeriesStore(url)) first")
     return store
 
 

@@ -312,7 +312,7 @@ def get(session: Session, cal_id: int) -> Calibration:
 
 
 def activate(factory: sessionmaker[Session], cal_id: int, actor: str,
-             force: bool = False) -> Calibration:
+             force: bool = False, cache: ModelCache | None = None) -> Calibration:
     """Make ``cal_id`` the rig's model (one at a time); one whose verdicts advise against it
     (:func:`~vsl_lab.services.calibration_verdict.problems`) only with ``force``, audited
     with the reasons overridden."""
@@ -343,7 +343,8 @@ def activate(factory: sessionmaker[Session], cal_id: int, actor: str,
             audit.record(session, actor, "calibration_activate", str(cal_id))
         session.flush()
         session.expunge(cal)
-    MODEL_CACHE.invalidate()
+    if cache is not None:  # this process sees it at once; the others within their TTL
+        cache.invalidate()
     return cal
 
 
@@ -364,14 +365,16 @@ def unusable(model: dict[str, Any]) -> str | None:
     return None
 
 
-def deactivate(factory: sessionmaker[Session], actor: str) -> None:
+def deactivate(factory: sessionmaker[Session], actor: str,
+               cache: ModelCache | None = None) -> None:
     """Back to the nominal model."""
     with factory.begin() as session:
         lock_table(session, Calibration.__tablename__)
         session.execute(update(Calibration).where(Calibration.active.is_(True))
                         .values(active=False))
         audit.record(session, actor, "calibration_deactivate", None)
-    MODEL_CACHE.invalidate()
+    if cache is not None:
+        cache.invalidate()
 
 
 def read_active(session: Session) -> ActiveModel:
@@ -383,19 +386,21 @@ def read_active(session: Session) -> ActiveModel:
 
 
 class ModelCache:
-    """The active calibration's model, read from the database at most every ``ttl_s``: every
+    """A lab's view of the active calibration's model (``Lab.models``; one per lab, passed to
+    whatever checks or simulates), read from its database at most every ``ttl_s``: every
     process (API and workers) sees an activation within that time. If the database cannot be
     read, the last model read is kept; before any read succeeded the error propagates (the
     interlock never guesses)."""
 
-    def __init__(self, ttl_s: float = 1.0) -> None:
+    def __init__(self, factory: sessionmaker[Session] | None = None,
+                 ttl_s: float = 1.0) -> None:
         self.ttl_s = ttl_s
-        self.factory: sessionmaker[Session] | None = None
+        self.factory: sessionmaker[Session] | None = factory
         self._value: ActiveModel | None = None
         self._at = 0.0
         self._lock = threading.Lock()
 
-    def attach(self, factory: sessionmaker[Session]) -> None:
+    def attach(self, factory: sessionmaker[Session] | None) -> None:
         with self._lock:
             self.factory, self._value, self._at = factory, None, 0.0
 
@@ -422,8 +427,6 @@ class ModelCache:
             return self._value
 
 
-MODEL_CACHE = ModelCache()
-"""This process's view of the active calibration (attached by the lab at start)."""
 
 
 # -- views ---------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from vsl_lab.errors import NotFound
 from vsl_lab.rig.base import RigLimits
 from vsl_lab.services import queue
 from vsl_lab.services.events import EventBus
-from vsl_lab.services.validation import RunBounds, active_model, batch_errors
+from vsl_lab.services.validation import NOMINAL, ActiveModel, RunBounds, batch_errors
 from vsl_lab.specs import ImpactSpec, MotionSpec
 
 log = logging.getLogger(__name__)
@@ -54,6 +54,8 @@ class BatchChecks:
     """The pool the interlock's predictions run on (created on first use; None: this thread)."""
     notify: Callable[[], None] = lambda: None
     """Told when items were queued (the local worker's wake-up)."""
+    models: Callable[[], ActiveModel] = lambda: NOMINAL
+    """The lab's active calibration (``Lab.models``), read when a batch's checks start."""
 
 
 def start(checks: BatchChecks, specs: list[MotionSpec | ImpactSpec], actor: str) -> str:
@@ -73,7 +75,7 @@ def run(checks: BatchChecks, batch_id: str, specs: list[MotionSpec | ImpactSpec]
     """Check every item of the batch, then queue them all or refuse the batch."""
     try:
         errors = batch_errors(specs, checks.limits, checks.hic_max, checks.bounds,
-                              model=active_model(), executor=checks.executor(),
+                              model=checks.models(), executor=checks.executor(),
                               progress=_progress_writer(checks.factory, batch_id))
         refused = [{"index": i, "path": e[0]["path"], "message": e[0]["message"]}
                    for i, e in enumerate(errors) if e]

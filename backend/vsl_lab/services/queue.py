@@ -26,7 +26,7 @@ from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RigLimits
 from vsl_lab.services import audit
 from vsl_lab.services.events import EventBus
-from vsl_lab.services.validation import RunBounds, check_specs
+from vsl_lab.services.validation import ActiveModel, RunBounds, check_specs
 from vsl_lab.specs import ExperimentSpec, ImpactSpec, MotionSpec
 
 PAUSED_KEY = "queue_paused"
@@ -86,9 +86,11 @@ def submit(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec
            actor: str, limits: RigLimits, hic_max: float, batch: bool = False,
            bounds: RunBounds | None = None, audit_action: str = "submit",
            audit_extra: dict[str, Any] | None = None,
-           executor: Executor | None = None) -> list[QueueItem]:
-    """Validate every spec, then append them all in one transaction (all or nothing)."""
-    check_specs(specs, limits, hic_max, batch, bounds, executor=executor)
+           executor: Executor | None = None,
+           model: ActiveModel | None = None) -> list[QueueItem]:
+    """Validate every spec (predicting with ``model``, the lab's active calibration; None:
+    the nominal model), then append them all in one transaction (all or nothing)."""
+    check_specs(specs, limits, hic_max, batch, bounds, executor=executor, model=model)
     return append(factory, bus, specs, actor, str(uuid.uuid4()) if batch else None,
                   audit_action, audit_extra)
 
@@ -123,7 +125,8 @@ def append(factory: sessionmaker[Session], bus: EventBus, specs: list[MotionSpec
 
 def resubmit(factory: sessionmaker[Session], bus: EventBus, item_id: int,
              spec: MotionSpec | ImpactSpec | None, actor: str, limits: RigLimits,
-             hic_max: float, bounds: RunBounds | None = None) -> QueueItem:
+             hic_max: float, bounds: RunBounds | None = None,
+             model: ActiveModel | None = None) -> QueueItem:
     """Queue a new item with the spec of item ``item_id`` (any state), or with ``spec`` (an
     edited copy); checked by the interlock as any submission. The audit log records the
     source item."""
@@ -139,7 +142,7 @@ def resubmit(factory: sessionmaker[Session], bus: EventBus, item_id: int,
     else:
         with factory() as session:
             get(session, item_id)  # 404 for an unknown item
-    (item,) = submit(factory, bus, [spec], actor, limits, hic_max, bounds=bounds,
+    (item,) = submit(factory, bus, [spec], actor, limits, hic_max, bounds=bounds, model=model,
                      audit_action="resubmit", audit_extra={"source_item_id": item_id})
     return item
 

@@ -106,24 +106,14 @@ class ActiveModel:
 
 
 NOMINAL = ActiveModel()
-_model_source: Callable[[], ActiveModel] = lambda: NOMINAL  # noqa: E731
-
-
-def set_model_source(source: Callable[[], ActiveModel] | None) -> None:
-    """Where this process learns the active calibration (``None``: the nominal model)."""
-    global _model_source
-    _model_source = source if source is not None else (lambda: NOMINAL)
-
-
-def active_model() -> ActiveModel:
-    """The model the interlock predicts with now."""
-    return _model_source()
+"""The nominal model (Table 1): what every function here predicts with when given no model; a
+lab passes its active calibration's (``Lab.models``)."""
 
 
 def velocity_limit_rad_s(hic_max: float, limits: RigLimits,
                          model: ActiveModel | None = None) -> float:
     """VC allowed by eq. (62) for HIC_max at the rig's softest stiffness."""
-    return (model or active_model()).velocity_limit_rad_s(hic_max, limits.k_min_n_per_m)
+    return (model or NOMINAL).velocity_limit_rad_s(hic_max, limits.k_min_n_per_m)
 
 
 def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float,
@@ -138,7 +128,7 @@ def motion_limit_rad_s(spec: MotionSpec, limits: RigLimits, hic_max: float,
     else:
         k = max(spec.k_min_n_per_m, limits.k_min_n_per_m,
                 float(link_stiffness_from_pressure(0.0)))
-    return (model or active_model()).velocity_limit_rad_s(hic_max, k)
+    return (model or NOMINAL).velocity_limit_rad_s(hic_max, k)
 
 
 def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
@@ -151,7 +141,7 @@ def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: f
     if isinstance(spec, ImpactSpec):
         # the longer of the nominal and the calibrated arm: the slower hub speed for the
         # planned tip speed (a calibration tightens the limit, never loosens it)
-        radius = max((params or (model or active_model()).params).total_length_m,
+        radius = max((params or (model or NOMINAL).params).total_length_m,
                      _NOMINAL_PARAMS.total_length_m if params is None else 0.0)
         return SpeedLimit(spec.impact_speed_m_s / radius * (1 + IMPACT_SPEED_ALLOWANCE), margin)
     return SpeedLimit(motion_limit_rad_s(spec, limits, hic_max, model), margin)
@@ -159,13 +149,14 @@ def speed_limit_for(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: f
 
 def check_specs(specs: list[MotionSpec | ImpactSpec], limits: RigLimits, hic_max: float,
                 batch: bool = False, bounds: RunBounds | None = None, *,
-                executor: Executor | None = None) -> None:
+                executor: Executor | None = None, model: ActiveModel | None = None) -> None:
     """:func:`check_spec` for a submission: first the cheap checks of every item, then the
     interlock's simulations, so that a bad item refuses a batch before any work is done. The
     simulations of distinct specs run on ``executor`` (default: in this thread); the first
-    refused item, in the batch's order, is the error, as if they had run one after another."""
+    refused item, in the batch's order, is the error, as if they had run one after another.
+    ``model``: the lab's active calibration (``Lab.models``; None: the nominal model)."""
     prefixes = [f"items.{i}." if batch else "" for i in range(len(specs))]
-    model = active_model()
+    model = model or NOMINAL
     for spec, prefix in zip(specs, prefixes, strict=True):
         check_spec(spec, limits, hic_max, prefix, bounds, simulate=False, model=model)
     problems = interlock_many(specs, limits, model, hic_max, executor=executor)
@@ -182,7 +173,7 @@ def batch_errors(specs: Sequence[MotionSpec | ImpactSpec], limits: RigLimits, hi
     """Every item's errors (``[]``: accepted), each ``{"path": "items.<i>.<field>", ...}``:
     the checks of :func:`check_spec` on each item, the interlock's predictions of those that
     pass them on ``executor``; ``progress(n)``: n of ``specs`` have their verdict so far."""
-    model = model or active_model()
+    model = model or NOMINAL
     errors: list[list[dict[str, str]]] = []
     for i, spec in enumerate(specs):
         try:
@@ -271,8 +262,8 @@ def check_spec(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
                simulate: bool = True, model: ActiveModel | None = None) -> None:
     """Raise :class:`Invalid` (422) naming the field if the rig must not run ``spec``
     (``simulate=False``: everything but the interlock's simulation), predicting with ``model``
-    (default: the active calibration's, see :func:`active_model`)."""
-    model = model or active_model()
+    (the lab's active calibration, ``Lab.models``; None: the nominal model)."""
+    model = model or NOMINAL
     errors = limit_errors(spec, limits, prefix)
     if isinstance(spec, ExcitationSpec):
         if spec.f_max_hz < spec.f_min_hz:
@@ -346,10 +337,10 @@ def interlock(spec: MotionSpec | ImpactSpec, limit_rad_s: float,
               max_contact_force_n: float = RigLimits().max_contact_force_n,
               ) -> tuple[str, str] | None:
     """(field, message) if the predicted run is unstable or faster than ``limit_rad_s`` on
-    ``model`` (default: the active one: its plant, the controller built on the nominal rig)
+    ``model`` (None: the nominal one; its plant, the controller built on the nominal rig)
     or on the nominal model; for an impact, also if what follows the first contact breaks a
     bound of :func:`impact_problem`."""
-    model = model or active_model()
+    model = model or NOMINAL
     return _predict(spec.model_dump_json(exclude={"realtime"}), type(spec), limit_rad_s,
                     model.key, model.calibration_id, max_contact_force_n)
 

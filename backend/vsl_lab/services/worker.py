@@ -60,7 +60,7 @@ from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
     decode_chunk,
     encode_chunk,
 )
-from vsl_lab.services.validation import ActiveModel, active_model
+from vsl_lab.services.validation import NOMINAL, ActiveModel
 from vsl_lab.specs import ExperimentSpec, summary_columns
 
 log = logging.getLogger(__name__)
@@ -108,7 +108,8 @@ class Worker:
                  models: Callable[[], ActiveModel] | None = None) -> None:
         """``policy``: every item is checked again against it just before it starts, and the
         rig supervises the speed limit that follows; ``store``: where runs' series go (default:
-        the one attached to ``factory``); ``models``: the active calibration's model."""
+        the one attached to ``factory``); ``models``: the lab's active calibration (default:
+        the nominal model)."""
         self.factory, self.rig, self.bus = factory, rig, bus
         self.config = config = config or WorkerConfig()
         self.policy = policy or SafetyPolicy(limits=rig.limits)
@@ -120,7 +121,7 @@ class Worker:
         self.job = JobContext(factory, bus, store if store is not None
                               else artifacts.store_of(factory))
         """What a job handler sees."""
-        self.models: Callable[[], ActiveModel] = models or active_model
+        self.models: Callable[[], ActiveModel] = models or (lambda: NOMINAL)
         self.runner = RigRunner(rig, self.policy, self.models, self.job, config.chunk_seconds)
         """The handler of experiments' context (``services.rig_runs``)."""
         self.worker_id: str | None = None

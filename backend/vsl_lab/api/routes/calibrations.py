@@ -142,11 +142,11 @@ def activate(cal_id: Id, lab: LabDep, who: Operator,
     """Make this calibration the rig's model: the interlock and the simulated rig use it.
     Refused (409, saying why) when its verdicts advise against it, unless ``force``."""
     return CalibrationPublic.model_validate(calibration.public(
-        calibration.activate(lab.factory, cal_id, who.name, force=force)))
+        calibration.activate(lab.factory, cal_id, who.name, force=force, cache=lab.models)))
 
 
 @router.post("/deactivate", response_model=Message)
 def deactivate(lab: LabDep, who: Operator) -> Message:
     """Back to the nominal model."""
-    calibration.deactivate(lab.factory, who.name)
+    calibration.deactivate(lab.factory, who.name, cache=lab.models)
     return Message(message="the rig's nominal model is in use")

@@ -32,7 +32,7 @@ class PlanPreview(BaseModel):
 def plan(body: PlanRequest, lab: LabDep, _: Viewer) -> PlanPreview:
     tr = plan_rest_to_rest(body.target_angle_rad, body.v_max_rad_s, body.a_max_rad_s2,
                            body.j_max_rad_s3)
-    limit = velocity_limit_rad_s(lab.settings.hic_max, lab.rig.limits)
+    limit = velocity_limit_rad_s(lab.settings.hic_max, lab.rig.limits, lab.models())
     return PlanPreview(duration_s=tr.duration_s, profile=int(tr.profile),
                        peak_velocity_rad_s=tr.peak_velocity_rad_s, velocity_limit_rad_s=limit,
                        within_limit=body.v_max_rad_s <= limit)

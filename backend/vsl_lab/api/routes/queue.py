@@ -45,7 +45,7 @@ def _submit(lab: LabDep, who: Operator, specs: list, batch: bool) -> list[QueueI
     pool = lab.interlock_executor() if len(specs) >= POOL_MIN_SPECS else None
     items = queue.submit(lab.factory, lab.bus, specs, who.name, lab.rig.limits,
                          lab.settings.hic_max, batch=batch, bounds=lab.run_bounds,
-                         executor=pool)
+                         executor=pool, model=lab.models())
     if lab.worker is not None:  # other workers find it within their poll (0.25 s)
         lab.worker.notify()
     with lab.factory() as session:
@@ -119,7 +119,7 @@ def resubmit_item(item_id: Id, lab: LabDep, who: Operator,
     if spec is not None:
         check_submission_size([spec], lab.run_bounds)
     item = queue.resubmit(lab.factory, lab.bus, item_id, spec, who.name, lab.rig.limits,
-                          lab.settings.hic_max, bounds=lab.run_bounds)
+                          lab.settings.hic_max, bounds=lab.run_bounds, model=lab.models())
     if lab.worker is not None:
         lab.worker.notify()
     with lab.factory() as session:

@@ -25,7 +25,8 @@ def _status(lab: LabDep, notes: list[str] | None = None) -> RigStatusPublic:
                            k_link_n_per_m=s.k_link_n_per_m, pressure_pa=s.pressure_pa,
                            detail=s.detail, hic_max=lab.settings.hic_max,
                            velocity_limit_rad_s=velocity_limit_rad_s(lab.settings.hic_max,
-                                                                     lab.rig.limits),
+                                                                     lab.rig.limits,
+                                                                     lab.models()),
                            queue_held=rig_control.held(lab), notes=notes or [])
 
 
