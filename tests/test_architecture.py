@@ -85,11 +85,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [  # top to bottom, as in docs/archi
 """A module may import modules of its own layer and of the layers below it, nothing above.
 ``vsl_lab`` alone (its ``__init__``) is a leaf; its submodules each belong to a named layer."""
 KNOWN_CIRCLES: list[set[str]] = []
-KNOWN_UPWARD: set[tuple[str, str]] = {
-    # Issue 20: the e-stop service types its argument as the Lab (TYPE_CHECKING only); it
-    # wants an interface of what it uses (rig, worker, factory, bus, settings) owned by services.
-    ("vsl_lab.services.rig_control", "vsl_lab.lab"),
-}
+KNOWN_UPWARD: set[tuple[str, str]] = set()
 
 
 def _modules(root: Path) -> dict[str, Path]:

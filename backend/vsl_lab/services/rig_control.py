@@ -18,16 +18,41 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from vsl_lab.rig.base import EstopResult
 from vsl_lab.services import audit, estop_barrier, fleet, leases, queue
 from vsl_lab.services.leases import CommandAction
 
 if TYPE_CHECKING:
-    from vsl_lab.lab import Lab
+    from sqlalchemy.orm import Session, sessionmaker
+
+    from vsl_lab.rig.base import Rig
+    from vsl_lab.services.events import EventBus
+    from vsl_lab.services.worker import Worker
+    from vsl_lab.settings import Settings
 
 log = logging.getLogger(__name__)
+
+
+class Lab(Protocol):
+    """What the e-stop, reset, resume and abort use of the running lab (``vsl_lab.lab.Lab``
+    is one): its database, bus, rig, worker (None in an ``api`` process) and settings."""
+
+    @property
+    def factory(self) -> sessionmaker[Session]: ...
+
+    @property
+    def bus(self) -> EventBus: ...
+
+    @property
+    def rig(self) -> Rig: ...
+
+    @property
+    def worker(self) -> Worker | None: ...
+
+    @property
+    def settings(self) -> Settings: ...
 
 
 def estop(lab: Lab, actor: str) -> tuple[EstopResult, list[str]]:
