@@ -19,7 +19,6 @@ from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.rig import Rig, RigLimits, SimulatedRig
 from vsl_lab.services import (
-    artifacts,
     calibration,
     calibration_fit,
     fleet,
@@ -66,7 +65,6 @@ class Lab:
         self.factory = make_sessionmaker(self.engine)
         fleet.check_connection_budget(self.engine)  # PostgreSQL: pools vs max_connections
         self.series = SeriesStore(settings.series_url)
-        artifacts.attach(self.factory, self.series)  # where sinks and readers find it
         self.fits = calibration_fit.FitStore(self.series)
         """Calibrations' fit views, simulated once and stored."""
         self.bus = EventBus(self.factory)

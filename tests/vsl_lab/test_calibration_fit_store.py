@@ -40,7 +40,7 @@ def test_the_fit_is_stored_once_and_served_as_a_fresh_simulation_gives_it(fitted
     assert first["computed_at"] == again["computed_at"]
     with lab.factory() as session:  # the oracle: re-simulate the run here, on both models
         run = session.get(Run, run_id)
-        recorded = load_motion_result(session, run)
+        recorded = load_motion_result(session, lab.series, run)
         model = RigModel.from_dict(session.get(Calibration, cal["id"]).model)
         after = resimulate(recorded, model.params,
                            model.apply(recorded.experiment).imperfections)

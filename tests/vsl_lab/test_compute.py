@@ -125,7 +125,7 @@ def test_an_abort_of_one_item_on_the_cluster_ends_it_alone(cluster, tmp_path):
     from vsl_lab.db.migrate import upgrade
     from vsl_lab.db.models import QueueItem, Run
     from vsl_lab.rig.simulated import SimulatedRig
-    from vsl_lab.services import artifacts, queue
+    from vsl_lab.services import queue
     from vsl_lab.services.compute import DaskCompute
     from vsl_lab.services.events import EventBus
     from vsl_lab.services.worker import Worker
@@ -135,12 +135,11 @@ def test_an_abort_of_one_item_on_the_cluster_ends_it_alone(cluster, tmp_path):
     upgrade(url)
     engine = make_engine(url)
     factory = make_sessionmaker(engine)
-    artifacts.attach(factory, SeriesStore(str(tmp_path / "series")))
     rig = SimulatedRig()
     items = queue.submit(factory, EventBus(factory), [ImpactSpec(seed=s) for s in range(4)],
                          "test", rig.limits, 0.01, batch=True)
     ids = [it.id for it in items]
-    w = Worker(factory, rig, EventBus(factory))
+    w = Worker(factory, rig, EventBus(factory), store=SeriesStore(str(tmp_path / "series")))
     w.register()
     compute = DaskCompute(cluster.scheduler_address)
     try:

@@ -18,7 +18,7 @@ from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.db.models import Command
 from vsl_lab.rig.simulated import SimulatedRig
-from vsl_lab.services import artifacts, estop_barrier, fleet, leases, queue
+from vsl_lab.services import estop_barrier, fleet, leases, queue
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.leases import CommandAction
@@ -33,9 +33,14 @@ def factory(database_url: str, tmp_path) -> Iterator[sessionmaker[Session]]:
     upgrade(database_url)
     engine = make_engine(database_url)
     made = make_sessionmaker(engine)
-    artifacts.attach(made, SeriesStore(str(tmp_path / "series")))
     yield made
     engine.dispose()
+
+
+@pytest.fixture
+def store(tmp_path) -> SeriesStore:
+    """Where the workers of a test store their runs' series (passed to each)."""
+    return SeriesStore(str(tmp_path / "series"))
 
 
 def _submit(factory: sessionmaker[Session]) -> int:
@@ -44,8 +49,8 @@ def _submit(factory: sessionmaker[Session]) -> int:
     return item.id
 
 
-def _worker(factory: sessionmaker[Session]) -> Worker:
-    w = Worker(factory, SimulatedRig(), EventBus(factory))
+def _worker(factory: sessionmaker[Session], store: SeriesStore) -> Worker:
+    w = Worker(factory, SimulatedRig(), EventBus(factory), store=store)
     w.register()  # known to the database, no threads: the test drives it (it never answers)
     return w
 
@@ -68,9 +73,9 @@ def _sent_to(factory: sessionmaker[Session], worker_id: str) -> bool:
             is not None
 
 
-def test_a_worker_registered_while_an_estop_waits_claims_nothing(factory):
+def test_a_worker_registered_while_an_estop_waits_claims_nothing(factory, store):
     item_id = _submit(factory)
-    silent = _worker(factory)  # the e-stop waits for its answer, which never comes
+    silent = _worker(factory, store)  # the e-stop waits for its answer, which never comes
     answer: list[tuple[str, Any]] = []
     presser = threading.Thread(target=lambda: answer.extend(
         fleet.estop_workers(factory, "alice", timeout_s=5.0)))
@@ -78,7 +83,7 @@ def test_a_worker_registered_while_an_estop_waits_claims_nothing(factory):
     try:
         assert silent.worker_id is not None
         _until(lambda: _sent_to(factory, silent.worker_id), 10.0, "the e-stop's command")
-        late = _worker(factory)  # registers while the e-stop waits
+        late = _worker(factory, store)  # registers while the e-stop waits
         assert late.claim() == []
         assert _state(factory, item_id) == "queued"
     finally:
@@ -90,9 +95,9 @@ def test_a_worker_registered_while_an_estop_waits_claims_nothing(factory):
         assert queue.is_paused(session)
 
 
-def test_no_claim_while_an_estop_is_in_flight_even_once_resumed(factory):
+def test_no_claim_while_an_estop_is_in_flight_even_once_resumed(factory, store):
     item_id = _submit(factory)
-    w = _worker(factory)
+    w = _worker(factory, store)
     with factory.begin() as session:
         estop_barrier.pause_for_estop(session, "alice", "press-1", in_flight_s=60.0)
     queue.set_paused(factory, EventBus(factory), False, "bob")  # resumed at once
@@ -109,9 +114,9 @@ def test_no_claim_while_an_estop_is_in_flight_even_once_resumed(factory):
     assert [c.item_id for c in w.claim()] == [item_id]
 
 
-def test_an_estop_that_never_answered_bars_claims_only_until_its_deadline(factory):
+def test_an_estop_that_never_answered_bars_claims_only_until_its_deadline(factory, store):
     item_id = _submit(factory)
-    w = _worker(factory)
+    w = _worker(factory, store)
     with factory.begin() as session:  # its process died before the answer: deadline passed
         estop_barrier.pause_for_estop(session, "alice", "press-1", in_flight_s=0.0)
     assert w.claim() == []  # paused
@@ -119,11 +124,11 @@ def test_an_estop_that_never_answered_bars_claims_only_until_its_deadline(factor
     assert [c.item_id for c in w.claim()] == [item_id]
 
 
-def test_a_worker_with_an_estop_to_obey_claims_nothing(factory):
+def test_a_worker_with_an_estop_to_obey_claims_nothing(factory, store):
     """An operator resumed after a 503; the hung worker wakes: its loop must not claim before
     its control thread obeyed the e-stop waiting for it."""
     item_id = _submit(factory)
-    woken, other = _worker(factory), _worker(factory)
+    woken, other = _worker(factory, store), _worker(factory, store)
     assert woken.worker_id is not None
     leases.send(factory, CommandAction.ESTOP, [woken.worker_id], "alice")
     assert woken.claim() == []
@@ -132,8 +137,8 @@ def test_a_worker_with_an_estop_to_obey_claims_nothing(factory):
     assert woken.held is not None
 
 
-def test_commands_are_validated_where_written_and_where_read(factory):
-    w = _worker(factory)
+def test_commands_are_validated_where_written_and_where_read(factory, store):
+    w = _worker(factory, store)
     assert w.worker_id is not None
     with pytest.raises(ValueError, match="explode"):
         leases.send(factory, "explode", [w.worker_id], "alice")  # type: ignore[arg-type]

@@ -16,7 +16,7 @@ from vsl_lab.db.engine import make_engine, make_sessionmaker
 from vsl_lab.db.migrate import upgrade
 from vsl_lab.db.models import QueueItem, Run
 from vsl_lab.rig.simulated import SimulatedRig
-from vsl_lab.services import artifacts, leases, queue
+from vsl_lab.services import leases, queue
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.worker import Worker
@@ -30,9 +30,14 @@ def factory(database_url: str, tmp_path) -> Iterator[sessionmaker[Session]]:
     upgrade(database_url)
     engine = make_engine(database_url)
     made = make_sessionmaker(engine)
-    artifacts.attach(made, SeriesStore(str(tmp_path / "series")))
     yield made
     engine.dispose()
+
+
+@pytest.fixture
+def store(tmp_path) -> SeriesStore:
+    """Where the workers of a test store their runs' series (passed to each)."""
+    return SeriesStore(str(tmp_path / "series"))
 
 
 def _submit(factory: sessionmaker[Session], n: int, **spec: Any) -> list[int]:
@@ -42,8 +47,8 @@ def _submit(factory: sessionmaker[Session], n: int, **spec: Any) -> list[int]:
     return [it.id for it in items]
 
 
-def _worker(factory: sessionmaker[Session]) -> Worker:
-    w = Worker(factory, SimulatedRig(), EventBus(factory))
+def _worker(factory: sessionmaker[Session], store: SeriesStore) -> Worker:
+    w = Worker(factory, SimulatedRig(), EventBus(factory), store=store)
     w.register()  # known to the database, no threads: the test drives it
     return w
 
@@ -97,9 +102,9 @@ def test_claims_in_turn_take_every_item_once_in_order(factory):
         assert queue.offset(session) == 0 and queue.active(session)[-1].state == "running"
 
 
-def test_an_abort_between_claim_and_start_is_obeyed_before_the_rig_moves(factory):
+def test_an_abort_between_claim_and_start_is_obeyed_before_the_rig_moves(factory, store):
     item_id = _submit(factory, 1)[0]
-    w = _worker(factory)
+    w = _worker(factory, store)
     (claim,) = w.claim()
     assert claim.item_id == item_id and not claim.aborted
     # the abort comes through the database, as from another API process
@@ -119,9 +124,9 @@ def test_an_abort_between_claim_and_start_is_obeyed_before_the_rig_moves(factory
     assert w.claims == []
 
 
-def test_an_abort_is_not_lost_when_the_worker_claims_another_item(factory):
+def test_an_abort_is_not_lost_when_the_worker_claims_another_item(factory, store):
     first, second = _submit(factory, 2)
-    w = _worker(factory)
+    w = _worker(factory, store)
     (a,) = w.claim()
     assert w.abort("aborted by bob", item_id=first)
     (b,) = w.claim()  # the old worker cleared its one abort flag here
@@ -135,9 +140,9 @@ def test_an_abort_is_not_lost_when_the_worker_claims_another_item(factory):
     assert states == {first: "aborted", second: "completed"}
 
 
-def test_an_abort_for_an_item_the_worker_does_not_hold_is_refused(factory):
+def test_an_abort_for_an_item_the_worker_does_not_hold_is_refused(factory, store):
     _submit(factory, 1)
-    w = _worker(factory)
+    w = _worker(factory, store)
     assert w.abort("nothing") is False
     (claim,) = w.claim()
     assert w.abort("not that one", item_id=claim.item_id + 1) is False
@@ -146,7 +151,7 @@ def test_an_abort_for_an_item_the_worker_does_not_hold_is_refused(factory):
     assert w.abort("after the end", item_id=claim.item_id) is False
 
 
-def test_items_ended_without_their_worker_are_told_to_the_listeners(factory):
+def test_items_ended_without_their_worker_are_told_to_the_listeners(factory, store):
     """Cancel, clear and the recovery of a dead worker's item call the ``on_items_ended``
     listeners inside their transaction, with each item's final state."""
     from vsl_lab.services.recovery import recover_interrupted
@@ -160,7 +165,7 @@ def test_items_ended_without_their_worker_are_told_to_the_listeners(factory):
     try:
         ids = _submit(factory, 4)
         queue.cancel(factory, EventBus(factory), ids[0], "test")
-        w = _worker(factory)
+        w = _worker(factory, store)
         (claim,) = w.claim()  # ids[1] runs; its worker then vanishes without a trace
         assert claim.item_id == ids[1]
         leases.retire(factory, w.worker_id)  # type: ignore[arg-type]

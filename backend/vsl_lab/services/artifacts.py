@@ -40,7 +40,6 @@ import pyarrow.parquet as pq
 from fsspec import AbstractFileSystem
 from fsspec.core import url_to_fs
 from fsspec.implementations.local import LocalFileSystem
-from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.services.atomic_files import (
     AtomicLocalFile,
@@ -62,7 +61,6 @@ ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 6
 """zstd levels: fast for the chunks written while a run goes, tighter for the sealed file (12
 makes a motion run 1.5 % smaller, 19 3.4 %, at 2–15× the write time; no lossless Parquet
 lever reaches 0.2 MB: ``benchmarks/bench_store.py --explore``)."""
-INFO_KEY = "vsl_lab.series_store"
 OBJECT_STORES = {"s3", "s3a", "gs", "gcs", "abfs", "abfss", "az", "adl"}
 """fsspec protocols of object stores (flat keys, no directories to make)."""
 WHOLE_GET_BYTES = 8 << 20
@@ -373,26 +371,6 @@ def _options(channels: Sequence[str], level: int) -> dict[str, Any]:
             "column_encoding": {INDEX: "DELTA_BINARY_PACKED",
                                 **dict.fromkeys(channels, "BYTE_STREAM_SPLIT")},
             "write_statistics": [INDEX]}
-
-
-# -- where a process finds its store ---------------------------------------------------------
-def attach(factory: sessionmaker[Session], store: SeriesStore) -> None:
-    """Make ``store`` the series store of every session ``factory`` makes (``Session.info``)."""
-    factory.kw.setdefault("info", {})[INFO_KEY] = store
-
-
-def store_of(session_or_factory: Session | sessionmaker[Session]) -> SeriesStore:
-    """The store attached to a session's factory (:func:`attach`; the lab attaches the one its
-    settings name at start). ``LookupError`` if none is: the store is never guessed from the
-    environment here."""
-    info: Any = (session_or_factory.info if isinstance(session_or_factory, Session)
-                 else session_or_factory.kw.get("info", {}))
-    store = info.get(INFO_KEY)
-    if not isinstance(store, SeriesStore):
-        raise LookupError("no series store is attached to this database's sessions: build "
-                          "the Lab (it attaches the store of VSL_LAB_ARTIFACTS_URL), or call "
-                          "artifacts.attach(factory, SeriesStore(url)) first")
-    return store
 
 
 def backup(store: SeriesStore, destination: str) -> tuple[int, int]:

@@ -207,7 +207,7 @@ def run_job(job: JobContext, claim: Claim) -> RunOutcome:
                 run = session.get(Run, rid)
                 if run is None:
                     raise Invalid(f"run {rid} was deleted")
-                loaded[rid] = load_motion_result(session, run)
+                loaded[rid] = load_motion_result(session, job.store, run)
         runs = [loaded[i] for i in run_ids if i not in held]
         last = [0.0]
 

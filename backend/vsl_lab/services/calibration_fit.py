@@ -146,7 +146,7 @@ def view(session: Session, fits: FitStore, cal: Calibration, run_id: int,
     run = session.get(Run, run_id)
     if run is None:
         raise NotFound(f"run {run_id} was deleted")
-    recorded = load_motion_result(session, run)
+    recorded = load_motion_result(session, fits.store, run)
     found = fits.get(cal, run, recorded)
     n = recorded.data.shape[0]
     step = max(1, -(-n // max_points))
@@ -172,7 +172,7 @@ def precompute(session: Session, fits: FitStore, cal: Calibration) -> None:
         if run is None:
             continue
         try:
-            fits.get(cal, run, load_motion_result(session, run))
+            fits.get(cal, run, load_motion_result(session, fits.store, run))
         except (Conflict, Invalid, OSError, ValueError):
             log.warning("calibration %s: the fit of run %s was not stored", cal.id, run_id,
                         exc_info=True)

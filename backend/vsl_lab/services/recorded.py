@@ -11,13 +11,13 @@ from vsl.sim import CHANNELS, MotionExperiment, MotionResult, motion_metrics
 from vsl.stepper import MotionStepper
 from vsl_lab.db.models import Run
 from vsl_lab.errors import Invalid
-from vsl_lab.services import artifacts
+from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.specs import ExperimentSpec, to_core
 
 SPEC = TypeAdapter(ExperimentSpec)
 
 
-def load_motion_result(session: Session, run: Run) -> MotionResult:
+def load_motion_result(session: Session, store: SeriesStore, run: Run) -> MotionResult:
     """A stored motion or excitation run as the core's :class:`MotionResult` (its controller
     built on the nominal rig, as the lab's rigs build it)."""
     exp = to_core(SPEC.validate_python(run.spec))
@@ -26,7 +26,7 @@ def load_motion_result(session: Session, run: Run) -> MotionResult:
     missing = [c for c in CHANNELS if c not in (run.channels or [])]
     if missing:
         raise Invalid(f"run {run.id} lacks channels {missing}")
-    data = artifacts.store_of(session).read_all(run.kind, run.id, run.n_samples, CHANNELS)
+    data = store.read_all(run.kind, run.id, run.n_samples, CHANNELS)
     traj = MotionStepper(exp).trajectory
     return MotionResult(exp, traj, run.sample_rate_hz, np.asarray(data, dtype=np.float32),
                         motion_metrics(np.asarray(data, dtype=np.float64), traj),

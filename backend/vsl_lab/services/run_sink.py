@@ -12,7 +12,6 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.models import Run
 from vsl_lab.rig.base import RunSink
-from vsl_lab.services import artifacts
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.events import EventBus
 
@@ -53,12 +52,12 @@ class DbRunSink(RunSink):
 
     def __init__(self, factory: sessionmaker[Session], bus: EventBus, item_id: int,
                  run_id: int, observer: SampleObserver | None = None,
-                 chunk_seconds: float = 0.25, store: SeriesStore | None = None,
+                 chunk_seconds: float = 0.25, *, store: SeriesStore,
                  on_progress: Callable[[], object] | None = None) -> None:
         self.factory, self.bus, self.item_id, self.run_id = factory, bus, item_id, run_id
         self.observer = observer
         self.chunk_seconds = chunk_seconds
-        self.store = store if store is not None else artifacts.store_of(factory)
+        self.store = store
         self._pending: list[np.ndarray] = []
         self._pending_rows = 0
         self.received = 0

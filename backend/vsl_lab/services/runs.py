@@ -17,7 +17,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from vsl_lab import filters
 from vsl_lab.db.models import RUN_JSON_COLUMNS, QueueItem, Run
 from vsl_lab.errors import Invalid, NotFound
-from vsl_lab.services import artifacts, audit
+from vsl_lab.services import audit
+from vsl_lab.services.artifacts import SeriesStore
 
 MAX_SERIES_VALUES = 5_000_000
 TAG_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,32}$")
@@ -235,9 +236,10 @@ def _check_size(n_rows: int, n_channels: int, decimate: int, max_values: int,
                   [{"path": "decimate", "message": f"≥ {need} for this range and channels"}])
 
 
-def series(session: Session, run_id: int, channels: list[str] | None, t_start: float | None,
-           t_end: float | None, decimate: int, max_values: int = MAX_SERIES_VALUES,
-           fmt: str = "json") -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def series(session: Session, store: SeriesStore, run_id: int, channels: list[str] | None,
+           t_start: float | None, t_end: float | None, decimate: int,
+           max_values: int = MAX_SERIES_VALUES, fmt: str = "json"
+           ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Time [s] and the chosen channels of a run, over [t_start, t_end], every decimate-th.
 
     At most ``max_values`` values (samples × (channels + 1)) are returned, else ``Invalid``
@@ -263,7 +265,7 @@ def series(session: Session, run_id: int, channels: list[str] | None, t_start: f
     i1 = n if t_end is None else _index(t_end * fs - offset + 1e-9 + 1, n, up=False)
     i1 = max(i0, i1)
     _check_size(i1 - i0, len(chosen), decimate, max_values, fmt)
-    data = artifacts.store_of(session).read(run.kind, run.id, n, i0, i1, decimate, chosen)
+    data = store.read(run.kind, run.id, n, i0, i1, decimate, chosen)
     t = (offset + i0 + decimate * np.arange(data.shape[0])) / fs
     return t, {c: data[:, k] for k, c in enumerate(chosen)}
 

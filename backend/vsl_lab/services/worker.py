@@ -37,7 +37,6 @@ import vsl_lab
 from vsl_lab.db.models import Command, QueueItem, Run, utcnow
 from vsl_lab.rig.base import Rig, RunOutcome
 from vsl_lab.services import (
-    artifacts,
     estop_barrier,
     leases,
     queue,
@@ -104,12 +103,11 @@ class Worker:
 
     def __init__(self, factory: sessionmaker[Session], rig: Rig, bus: EventBus,
                  policy: SafetyPolicy | None = None, config: WorkerConfig | None = None, *,
-                 store: SeriesStore | None = None,
+                 store: SeriesStore,
                  models: Callable[[], ActiveModel] | None = None) -> None:
         """``policy``: every item is checked again against it just before it starts, and the
-        rig supervises the speed limit that follows; ``store``: where runs' series go (default:
-        the one attached to ``factory``); ``models``: the lab's active calibration (default:
-        the nominal model)."""
+        rig supervises the speed limit that follows; ``store``: where runs' series go;
+        ``models``: the lab's active calibration (default: the nominal model)."""
         self.factory, self.rig, self.bus = factory, rig, bus
         self.config = config = config or WorkerConfig()
         self.policy = policy or SafetyPolicy(limits=rig.limits)
@@ -118,8 +116,7 @@ class Worker:
         self.lease_s = config.lease_s
         self.heartbeat_s = min(1.0, config.lease_s / 5)
         self.estop_timeout_s = config.estop_timeout_s
-        self.job = JobContext(factory, bus, store if store is not None
-                              else artifacts.store_of(factory))
+        self.job = JobContext(factory, bus, store)
         """What a job handler sees."""
         self.models: Callable[[], ActiveModel] = models or (lambda: NOMINAL)
         self.runner = RigRunner(rig, self.policy, self.models, self.job, config.chunk_seconds)

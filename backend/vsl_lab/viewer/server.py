@@ -35,6 +35,7 @@ from vsl_lab.db.models import ApiToken
 from vsl_lab.errors import Conflict, NotFound
 from vsl_lab.schemas import RunPublic
 from vsl_lab.services import runs
+from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import Principal
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.tickets import TicketBook
@@ -360,6 +361,9 @@ class ViewerHost(Protocol):
     @property
     def bus(self) -> EventBus: ...
 
+    @property
+    def series(self) -> SeriesStore: ...
+
 
 def start_viewer(lab: ViewerHost) -> Viewer | None:
     """Start viser on the configured host and port with the arm scene (None on failure)."""
@@ -374,7 +378,7 @@ def start_viewer(lab: ViewerHost) -> Viewer | None:
     def loader(run_id: int) -> tuple[dict[str, Any], np.ndarray, dict[str, np.ndarray]]:
         with lab.factory() as session:
             run = RunPublic.model_validate(runs.get_run(session, run_id)).model_dump()
-            t, data = runs.series(session, run_id, None, None, None, 1)
+            t, data = runs.series(session, lab.series, run_id, None, None, None, 1)
         return run, t, {k: v.astype(float) for k, v in data.items()}
 
     def token_valid(token_id: int) -> bool:

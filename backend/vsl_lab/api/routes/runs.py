@@ -82,7 +82,8 @@ def series(run_id: Id, session: SessionDep, lab: LabDep, _: ExpensiveViewer,
     chosen = [c.strip() for c in channels.split(",") if c.strip()] if channels else None
     bound = (lab.settings.series_max_values_json if format == "json"
              else lab.settings.series_max_values_binary)
-    t, data = runs.series(session, run_id, chosen, t_start, t_end, decimate, bound, format)
+    t, data = runs.series(session, lab.series, run_id, chosen, t_start, t_end, decimate, bound,
+                          format)
     if format == "csv":
         return Response(runs.series_csv(t, data), media_type="text/csv", headers={
             "Content-Disposition": f'attachment; filename="run-{run_id}.csv"'})
