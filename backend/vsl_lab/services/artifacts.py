@@ -40,7 +40,6 @@ import pyarrow.parquet as pq
 from fsspec import AbstractFileSystem
 from fsspec.core import url_to_fs
 from fsspec.implementations.local import LocalFileSystem
-from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.services.atomic_files import (
     AtomicLocalFile,
@@ -48,7 +47,7 @@ from vsl_lab.services.atomic_files import (
     fsync_directory,
     makedirs_durable,
 )
-from vsl_lab.settings import Settings, default_url
+from vsl_lab.settings import default_url
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +61,6 @@ ZSTD_LEVEL_PART, ZSTD_LEVEL_SEALED = 3, 6
 """zstd levels: fast for the chunks written while a run goes, tighter for the sealed file (12
 makes a motion run 1.5 % smaller, 19 3.4 %, at 2–15× the write time; no lossless Parquet
 lever reaches 0.2 MB: ``benchmarks/bench_store.py --explore``)."""
-INFO_KEY = "vsl_lab.series_store"
 OBJECT_STORES = {"s3", "s3a", "gs", "gcs", "abfs", "abfss", "az", "adl"}
 """fsspec protocols of object stores (flat keys, no directories to make)."""
 WHOLE_GET_BYTES = 8 << 20
@@ -373,32 +371,6 @@ def _options(channels: Sequence[str], level: int) -> dict[str, Any]:
             "column_encoding": {INDEX: "DELTA_BINARY_PACKED",
                                 **dict.fromkeys(channels, "BYTE_STREAM_SPLIT")},
             "write_statistics": [INDEX]}
-
-
-# -- where a process finds its store ---------------------------------------------------------
-def attach(factory: sessionmaker[Session], store: SeriesStore) -> None:
-    """Make ``store`` the series store of every session ``factory`` makes (``Session.info``)."""
-    factory.kw.setdefault("info", {})[INFO_KEY] = store
-
-
-def store_of(session_or_factory: Session | sessionmaker[Session]) -> SeriesStore:
-    """The store attached to a session's factory, else the one the settings name for its
-    database (``VSL_LAB_ARTIFACTS_URL``, or beside the SQLite file)."""
-    bind: Any
-    if isinstance(session_or_factory, Session):
-        info = session_or_factory.info
-        bind = session_or_factory.get_bind()
-    else:
-        info = session_or_factory.kw.get("info", {})
-        bind = session_or_factory.kw.get("bind")
-    store = info.get(INFO_KEY)
-    if isinstance(store, SeriesStore):
-        return store
-    url = bind.engine.url.render_as_string(hide_password=False) if bind is not None else ""
-    store = SeriesStore(Settings().artifacts_url or default_url(url))
-    if not isinstance(session_or_factory, Session):
-        attach(session_or_factory, store)
-    return store
 
 
 def backup(store: SeriesStore, destination: str) -> tuple[int, int]:

@@ -39,7 +39,7 @@ from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import Calibration, QueueItem, Run, utcnow
 from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RunOutcome
-from vsl_lab.services import artifacts, audit, calibration_fit, calibration_verdict, queue
+from vsl_lab.services import audit, calibration_fit, calibration_verdict, queue
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.queue import item_event, offset
 from vsl_lab.services.recorded import load_motion_result
@@ -47,7 +47,7 @@ from vsl_lab.services.validation import NOMINAL, ActiveModel
 
 if TYPE_CHECKING:
     from vsl_lab.services.claims import Claim
-    from vsl_lab.services.worker import Worker
+    from vsl_lab.services.execution.context import JobContext
 
 log = logging.getLogger("vsl_lab.calibration")
 KIND = "calibration"
@@ -189,10 +189,10 @@ def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
 
 
 # -- the job -----------------------------------------------------------------------------------
-def run_job(worker: Worker, claim: Claim) -> RunOutcome:
+def run_job(job: JobContext, claim: Claim) -> RunOutcome:
     """The worker's handler of ``calibration`` items."""
     cal_id = int(claim.spec["calibration_id"])
-    factory, bus = worker.factory, worker.bus
+    factory, bus = job.factory, job.bus
     with factory.begin() as session:
         cal = session.get(Calibration, cal_id)
         if cal is None:
@@ -207,7 +207,7 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
                 run = session.get(Run, rid)
                 if run is None:
                     raise Invalid(f"run {rid} was deleted")
-                loaded[rid] = load_motion_result(session, run)
+                loaded[rid] = load_motion_result(session, job.store, run)
         runs = [loaded[i] for i in run_ids if i not in held]
         last = [0.0]
 
@@ -254,20 +254,20 @@ def run_job(worker: Worker, claim: Claim) -> RunOutcome:
         "warnings": list(result.warnings),
         "holdout": None if holdout is None else {"run_ids": held, **holdout}}
     model = result.model().to_dict()
-    _store_fits(worker, claim, Calibration(id=cal_id, run_ids=run_ids, model=model,
+    _store_fits(job, claim, Calibration(id=cal_id, run_ids=run_ids, model=model,
                                            status="completed"))
     _end(factory, cal_id, "completed", None, summary, model)
     return RunOutcome("completed", {}, None)
 
 
-def _store_fits(worker: Worker, claim: Claim, cal: Calibration) -> None:
+def _store_fits(job: JobContext, claim: Claim, cal: Calibration) -> None:
     """Simulate each run's fit view once, here, so that no request has to (see
     :mod:`~vsl_lab.services.calibration_fit`)."""
-    worker.bus.progress(claim.item_id, {"run_id": None, "percent": 99.0, "stage": KIND,
+    job.bus.progress(claim.item_id, {"run_id": None, "percent": 99.0, "stage": KIND,
                                         "message": "storing the fit of each run"})
     try:
-        fits = calibration_fit.FitStore(artifacts.store_of(worker.factory))
-        with worker.factory() as session:
+        fits = calibration_fit.FitStore(job.store)
+        with job.factory() as session:
             calibration_fit.precompute(session, fits, cal)
     except Exception:  # a cache: the first request computes what is missing
         log.exception("calibration %s: storing the fits failed", cal.id)
@@ -312,7 +312,7 @@ def get(session: Session, cal_id: int) -> Calibration:
 
 
 def activate(factory: sessionmaker[Session], cal_id: int, actor: str,
-             force: bool = False) -> Calibration:
+             force: bool = False, cache: ModelCache | None = None) -> Calibration:
     """Make ``cal_id`` the rig's model (one at a time); one whose verdicts advise against it
     (:func:`~vsl_lab.services.calibration_verdict.problems`) only with ``force``, audited
     with the reasons overridden."""
@@ -343,7 +343,8 @@ def activate(factory: sessionmaker[Session], cal_id: int, actor: str,
             audit.record(session, actor, "calibration_activate", str(cal_id))
         session.flush()
         session.expunge(cal)
-    MODEL_CACHE.invalidate()
+    if cache is not None:  # this process sees it at once; the others within their TTL
+        cache.invalidate()
     return cal
 
 
@@ -364,14 +365,16 @@ def unusable(model: dict[str, Any]) -> str | None:
     return None
 
 
-def deactivate(factory: sessionmaker[Session], actor: str) -> None:
+def deactivate(factory: sessionmaker[Session], actor: str,
+               cache: ModelCache | None = None) -> None:
     """Back to the nominal model."""
     with factory.begin() as session:
         lock_table(session, Calibration.__tablename__)
         session.execute(update(Calibration).where(Calibration.active.is_(True))
                         .values(active=False))
         audit.record(session, actor, "calibration_deactivate", None)
-    MODEL_CACHE.invalidate()
+    if cache is not None:
+        cache.invalidate()
 
 
 def read_active(session: Session) -> ActiveModel:
@@ -383,19 +386,21 @@ def read_active(session: Session) -> ActiveModel:
 
 
 class ModelCache:
-    """The active calibration's model, read from the database at most every ``ttl_s``: every
+    """A lab's view of the active calibration's model (``Lab.models``; one per lab, passed to
+    whatever checks or simulates), read from its database at most every ``ttl_s``: every
     process (API and workers) sees an activation within that time. If the database cannot be
     read, the last model read is kept; before any read succeeded the error propagates (the
     interlock never guesses)."""
 
-    def __init__(self, ttl_s: float = 1.0) -> None:
+    def __init__(self, factory: sessionmaker[Session] | None = None,
+                 ttl_s: float = 1.0) -> None:
         self.ttl_s = ttl_s
-        self.factory: sessionmaker[Session] | None = None
+        self.factory: sessionmaker[Session] | None = factory
         self._value: ActiveModel | None = None
         self._at = 0.0
         self._lock = threading.Lock()
 
-    def attach(self, factory: sessionmaker[Session]) -> None:
+    def attach(self, factory: sessionmaker[Session] | None) -> None:
         with self._lock:
             self.factory, self._value, self._at = factory, None, 0.0
 
@@ -422,8 +427,6 @@ class ModelCache:
             return self._value
 
 
-MODEL_CACHE = ModelCache()
-"""This process's view of the active calibration (attached by the lab at start)."""
 
 
 # -- views ---------------------------------------------------------------------------------------
