@@ -13,7 +13,7 @@ import numpy as np
 
 from vsl import _kernels as k
 from vsl._jit import njit
-from vsl._sim_kernel import rk4_step
+from vsl._sim_kernel import regulator_substep, rk4_step
 
 
 @njit
@@ -48,17 +48,8 @@ def open_loop_windows(plant, tau, p_cmd, p0, starts, x0, out):
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = q1, q2, w1, w2
         target = p_cmd[i]
         for _ in range(n_sub):
-            # the regulator as in _sim_kernel.run_motion: p(s) = p_cmd + (p0 − p_cmd) e^(−s/lag)
-            gap = p - target
-            if gap == 0.0:
-                k_mid = k_end = k_now
-            elif lag <= 0.0:
-                p = target
-                k_mid = k_end = k_now = k.link_stiffness(target)
-            else:
-                k_mid = k.link_stiffness(target + gap * decay_mid)
-                p = target + gap * decay_end
-                k_end = k.link_stiffness(p)
+            p, k_now, k_mid, k_end = regulator_substep(p, target, k_now, lag, decay_mid,
+                                                       decay_end)
             q1, q2, w1, w2 = rk4_step(coeffs, q1, q2, w1, w2, tau[i] + tau_dist, fc, fv, veps,
                                       k_now, k_mid, k_end, h)
             k_now = k_end

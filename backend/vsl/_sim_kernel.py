@@ -198,19 +198,26 @@ def run_motion(plant, ctl_cfg, ctl_state, state, ref, p_cmd, gauge_noise, out, s
         r.pressure_pa, r.disturbance_estimate_rad_s2 = p, ctl_state[0].x3
         target = p_cmd[i]
         for _ in range(n_sub):
-            # first-order regulator, solved exactly: p(s) = p_cmd + (p0 − p_cmd) e^(−s/lag)
-            gap = p - target
-            if gap == 0.0:
-                k_mid = k_end = k_now
-            elif lag <= 0.0:
-                p = target
-                k_mid = k_end = k_now = k.link_stiffness(target)
-            else:
-                k_mid = k.link_stiffness(target + gap * decay_mid)
-                p = target + gap * decay_end
-                k_end = k.link_stiffness(p)
+            p, k_now, k_mid, k_end = regulator_substep(p, target, k_now, lag, decay_mid,
+                                                       decay_end)
             q1, q2, w1, w2 = rk4_step(coeffs, q1, q2, w1, w2, tau + tau_dist, fc, fv, veps,
                                       k_now, k_mid, k_end, h)
             k_now = k_end
     s.q1, s.q2, s.qd1, s.qd2, s.pressure_pa = q1, q2, w1, w2, p
     return done
+
+
+@njit
+def regulator_substep(p, target, k_now, lag, decay_mid, decay_end):
+    """One plant sub-step of the first-order pressure regulator, solved exactly:
+    p(s) = p_cmd + (p0 − p_cmd) e^(−s/lag). Returns (p at its end, K_L at its start, middle
+    and end) for the RK4 step over it."""
+    gap = p - target
+    if gap == 0.0:
+        return p, k_now, k_now, k_now
+    if lag <= 0.0:
+        k_target = k.link_stiffness(target)
+        return target, k_target, k_target, k_target
+    k_mid = k.link_stiffness(target + gap * decay_mid)
+    p_end = target + gap * decay_end
+    return p_end, k_now, k_mid, k.link_stiffness(p_end)
