@@ -4,9 +4,13 @@ bounded."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import fields, replace
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
 
 from vsl._validate import InvalidParameter
 from vsl.identification import SENSOR_FIELDS
@@ -65,3 +69,28 @@ def bounds(name: str) -> tuple[float, float]:
                 "viscous_friction_nms_per_rad", "pressure_lag_s"):
         return 0.0, math.inf
     return 1e-9, math.inf  # strictly positive fields
+
+
+def relative_stage(residuals: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+                   theta: NDArray[np.float64], free: list[int], scale: NDArray[np.float64],
+                   lo: NDArray[np.float64], hi: NDArray[np.float64], max_evaluations: int, *,
+                   jacobian: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None,
+                   tol: float = 1e-10, diff_step: float | None = None,
+                   ) -> tuple[NDArray[np.float64], Any]:
+    """One ``least_squares`` stage over ``theta[free]`` in steps relative to ``scale``, within
+    [lo, hi]; ``residuals`` and ``jacobian`` take the whole parameter vector. Returns the new
+    vector and scipy's result."""
+    base = theta.copy()
+
+    def at(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        th = base.copy()
+        th[free] = base[free] + scale[free] * x
+        return th
+
+    jac: Any = "2-point" if jacobian is None else (lambda x: jacobian(at(x)))
+    result = least_squares(lambda x: residuals(at(x)), np.zeros(len(free)), jac=jac,
+                           bounds=((lo[free] - base[free]) / scale[free],
+                                   (hi[free] - base[free]) / scale[free]),
+                           method="trf", diff_step=diff_step, x_scale=1.0,
+                           max_nfev=max_evaluations, xtol=tol, ftol=tol, gtol=tol)
+    return at(result.x), result

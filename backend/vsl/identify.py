@@ -38,13 +38,20 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
-from vsl._fitparams import ZERO_SCALES, bounds, owner, start_value, with_values
+from vsl._fitparams import (
+    ZERO_SCALES,
+    bounds,
+    owner,
+    relative_stage,
+    start_value,
+    with_values,
+)
 from vsl._fitstats import blocks_of, hac_covariance, null_space_names
 from vsl._validate import InvalidParameter
 from vsl.identification import (
@@ -162,25 +169,6 @@ class _Problem:
         sq = sum(np.sum((s - m) ** 2, axis=0) for s, m in zip(sim, self.measured, strict=True))
         n = sum(m.shape[0] for m in self.measured)
         return np.asarray(np.sqrt(sq / n))
-
-
-def _least_squares(prob: _Problem, theta: FloatArray, free: list[int], scale: FloatArray,
-                   lo: FloatArray, hi: FloatArray, sigma: FloatArray,
-                   max_evaluations: int) -> tuple[FloatArray, Any]:
-    """One ``least_squares`` stage over the ``free`` entries of ``theta`` (relative steps)."""
-    base = theta.copy()
-
-    def at(x: FloatArray) -> FloatArray:
-        th = base.copy()
-        th[free] = base[free] + scale[free] * x
-        return th
-
-    result = least_squares(lambda x: prob.residuals(at(x), sigma), np.zeros(len(free)),
-                           bounds=((lo[free] - base[free]) / scale[free],
-                                   (hi[free] - base[free]) / scale[free]),
-                           method="trf", diff_step=1e-4, x_scale=1.0, max_nfev=max_evaluations,
-                           xtol=1e-10, ftol=1e-10, gtol=1e-10)
-    return at(result.x), result
 
 
 def resimulate(run: MotionResult, params: RigParams, imperfections: Imperfections, *,
@@ -335,8 +323,8 @@ def identify(
         for stage in range(stages):
             if stages == 2 and stage == 1:  # weight each channel by its own residual level
                 sigma = np.maximum(prob.channel_rms(theta), 1e-9 * np.maximum(spread, 1e-12))
-            theta, result = _least_squares(prob, theta, free, scale, lo, hi, sigma,
-                                           max_evaluations)
+            theta, result = relative_stage(partial(prob.residuals, sigma=sigma), theta, free,
+                                           scale, lo, hi, max_evaluations, diff_step=1e-4)
         stages = 1
         jac = result.jac / scale[free]  # d(residual)/dθ
         cov, _ = hac_covariance(jac, result.fun, blocks_of(measured), len(chans))

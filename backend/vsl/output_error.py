@@ -23,14 +23,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from vsl import _sim_kernel as sk
-from vsl._fitparams import ZERO_SCALES, bounds, start_value, with_values
+from vsl._fitparams import ZERO_SCALES, bounds, relative_stage, start_value, with_values
 from vsl._fitstats import blocks_of, hac_covariance, null_space_names
 from vsl._oe_kernel import open_loop_windows
 from vsl._validate import InvalidParameter
@@ -285,26 +284,6 @@ class _Problem:
         return np.asarray(np.sqrt(sq / n))
 
 
-def _stage(prob: _Problem, theta: FloatArray, free: list[int], scale: FloatArray,
-           lo: FloatArray, hi: FloatArray, sigma: FloatArray,
-           max_evaluations: int) -> tuple[FloatArray, Any]:
-    """One ``least_squares`` stage over ``theta[free]`` in steps relative to ``scale``."""
-    base = theta.copy()
-
-    def at(x: FloatArray) -> FloatArray:
-        th = base.copy()
-        th[free] = base[free] + scale[free] * x
-        return th
-
-    result = least_squares(lambda x: prob.residuals(at(x), sigma), np.zeros(len(free)),
-                           jac=lambda x: prob.jacobian(at(x), free, scale, sigma),
-                           bounds=((lo[free] - base[free]) / scale[free],
-                                   (hi[free] - base[free]) / scale[free]),
-                           method="trf", x_scale=1.0, max_nfev=max_evaluations,
-                           xtol=1e-8, ftol=1e-8, gtol=1e-8)
-    return at(result.x), result
-
-
 def identify_output_error(
     runs: Sequence[MotionResult], names: list[str], params: RigParams,
     imperfections: Imperfections, *, channels: tuple[str, ...], sensors: SensorNoise,
@@ -351,7 +330,11 @@ def identify_output_error(
         if not free:
             break
         for _ in range(2 if rounds == 0 else 1):  # second stage: weights by residual level
-            theta, result = _stage(prob, theta, free, scale, lo, hi, sigma, max_evaluations)
+            theta, result = relative_stage(
+                partial(prob.residuals, sigma=sigma), theta, free, scale, lo, hi,
+                max_evaluations,
+                jacobian=partial(prob.jacobian, free=free, step=scale, sigma=sigma),
+                tol=1e-8)
             sigma = np.maximum(prob.channel_rms(theta, sigma), 1e-9 * spread)
         prob.residuals(theta, sigma)
         jac = prob.jacobian(theta, free, scale, sigma) / scale[free]
