@@ -43,8 +43,15 @@ side by side on two cores starve each other's processes into lost leases, so the
 group and run one after the other, beside the rest of the suite."""
 
 
+TOGETHER = ("tests/security/test_fuzz_schemathesis.py",)
+"""Modules whose last test reads what the others counted (a report): one worker for each."""
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
+        if item.nodeid.startswith(TOGETHER):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
+            continue
         if item.nodeid.startswith(FLEETS):
             item.add_marker(pytest.mark.xdist_group("fleets"))
             continue

@@ -105,8 +105,11 @@ def test_the_rig_enforces_its_own_limits(tmp_path):
 def test_emulator_killed_mid_run_then_restarted(bridged, emulator):
     with bridged.client() as c:
         item = c.post(f"{API}/queue/items", json={"kind": "motion", "settle_s": 20.0}).json()
-        wait_item(c, item["id"], states=("running",))
-        time.sleep(0.5)
+        running = wait_item(c, item["id"], states=("running",))
+        deadline = time.monotonic() + 120  # samples stored before the kill (a loaded machine
+        while c.get(f"{API}/runs/{running['run_id']}").json()["n_samples"] == 0:  # is slow)
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
         emulator.kill()
         ended = wait_item(c, item["id"])
         assert ended["state"] == "failed"
