@@ -130,3 +130,29 @@ def test_03_calibration_recovers_the_hidden_rig_and_tightens_the_interlock(tmp_p
         assert calibrated == ("accepts" if within == "yes" else "refuses"), decisions
     assert any(d[4] == "NO" for d in decisions)  # the nominal model lets an unsafe one through
     assert (tmp_path / "calibration_prediction.png").stat().st_size > 10_000
+
+
+def test_04_second_contact_follows_the_link_stiffness_at_the_impact(tmp_path):
+    """The VSL rigid impact's second contact is late with the defaults (eq. 88's K_min at VC)
+    and comes at the paper's ≈ 10 ms once the link is still stiff at the contact; the payload
+    does not bring it there. The half period π√(m_p/K_L) of the payload on the link is the
+    independent scale."""
+    import importlib.util
+    import math
+
+    spec = importlib.util.spec_from_file_location("e04", ROOT / "experiments" /
+                                                  "04_second_contact.py")
+    e04 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(e04)
+    csl, _ = e04.second_contact_ms("CSL")
+    vsl, k_vsl = e04.second_contact_ms("VSL")
+    assert 7.0 <= csl <= 13.0
+    half_period_ms = 1e3 * math.pi * math.sqrt(0.08 / k_vsl)
+    assert vsl > 40.0 and 0.5 * half_period_ms < vsl < 1.5 * half_period_ms
+    stiff, _ = e04.second_contact_ms("VSL", k_min_n_per_m=3000.0)
+    assert 7.0 <= stiff <= 13.0
+    assert e04.main(["--out", str(tmp_path)]) == 0
+    doc = (ROOT / "docs" / "paper-reproduction.md").read_text()
+    for line in (tmp_path / "second_contact.md").read_text().splitlines():
+        if line.startswith("| ") and not line.startswith("| change"):
+            assert line in doc, f"docs/paper-reproduction.md lacks the script's row {line!r}"
