@@ -80,8 +80,8 @@ def _cut_problem(core: ImpactExperiment, params: RigParams, result: ImpactResult
         return "force_threshold_n", f"{head}; {hint}"
     return "detection_delay_s", (
         f"{head}; the threshold {core.force_threshold_n:g} N is crossed, but too late: lower "
-        f"detection_delay_s (now {core.detection_delay_s:g} s) so that the cut comes within "
-        f"{1e3 * CUT_WITHIN_S:g} ms")
+        f"detection_delay_s (now {core.detection_delay_s:g} s), or force_threshold_n, so that "
+        f"the cut comes within {1e3 * CUT_WITHIN_S:g} ms of the first contact")
 
 
 def _threshold_that_works(core: ImpactExperiment, params: RigParams,
