@@ -174,3 +174,27 @@ def test_the_run_pages_charts_line_up_the_stiffness_one_too(page, live_server, r
     stiffness = areas[-1]
     for name, left, width, axis in areas:
         assert (left, width, axis) == tuple(stiffness[1:]), (name, areas)
+
+
+def test_an_idle_lab_reads_idle_and_a_paused_one_paused(page, live_server) -> None:
+    """Issue 21 item 5: the queue's header said "running · 0 queued" for an idle lab; it now
+    says what the API's ``GET /queue`` says, and nothing else."""
+    import time
+
+    with live_server.client() as c:
+        deadline = time.monotonic() + 180
+        while (q := c.get("/api/v1/queue").json())["running_item_id"] is not None or q["queued"]:
+            assert time.monotonic() < deadline, q
+            time.sleep(0.1)
+        assert q["paused"] is False
+        page.goto(live_server.url + "/#/queue")
+        page.wait_for_selector("#queue-state:has-text('queued')")
+        assert page.inner_text("#queue-state") == "idle · 0 queued"
+        assert c.post("/api/v1/queue/pause").status_code == 200
+        try:
+            page.goto(live_server.url + "/#/runs")
+            page.goto(live_server.url + "/#/queue")
+            page.wait_for_selector("#queue-state:has-text('paused')")
+            assert page.inner_text("#queue-state") == "paused · 0 queued"
+        finally:
+            c.post("/api/v1/queue/resume")

@@ -57,9 +57,17 @@ function render() {
   fill($("#queue-table tbody"), items.map((it) => row(it, nQueued)));
 }
 
+/** The queue's state as the API says it: paused, running an item, starting one, or idle. */
+export function queueStateText(q) {
+  const what = q.paused ? "paused"
+    : q.running_item_id !== null && q.running_item_id !== undefined ? `running item ${q.running_item_id}`
+      : q.queued ? "starting the next item" : "idle";
+  return `${what} · ${q.queued} queued`;
+}
+
 export async function loadQueue() {
   const [q, list] = await Promise.all([api("/queue"), api("/queue/items")]);
-  $("#queue-state").textContent = `${q.paused ? "paused" : "running"} · ${q.queued} queued`;
+  $("#queue-state").textContent = queueStateText(q);
   items = list.items;
   render();
 }
