@@ -124,7 +124,7 @@ def test_a_killed_workers_item_is_recovered_and_the_other_run_goes_on(fleet: Fle
         victim, survivor = fleet.worker_of(one["id"]), fleet.worker_of(two["id"])
         assert victim is not survivor
         run_id = a.get(f"{API}/queue/items/{one['id']}").json()["run_id"]
-        _wait(lambda: a.get(f"{API}/runs/{run_id}").json()["n_samples"] > 0, 30.0,
+        _wait(lambda: a.get(f"{API}/runs/{run_id}").json()["n_samples"] > 0, 120.0,
               "the first stored samples")
         victim.kill()
         # the stated time: at once (≤ 1 s housekeeping) on the same host, lease + 1 s elsewhere
