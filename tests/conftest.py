@@ -53,6 +53,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
             continue
         if item.nodeid.startswith(FLEETS):
+            item.add_marker(pytest.mark.fleet)
             item.add_marker(pytest.mark.xdist_group("fleets"))
             continue
         info = getattr(item, "_fixtureinfo", None)
