@@ -167,5 +167,6 @@ class Lab:
             self.viewer.stop()
         if self._interlock_pool is not None:
             self._interlock_pool.shutdown(wait=False, cancel_futures=True)
+        pending_batches.stop(self.batch_checks)  # before the database closes under them
         self.rig.close()
         self.engine.dispose()

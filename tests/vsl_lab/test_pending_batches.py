@@ -108,3 +108,27 @@ def test_a_server_killed_while_checking_queues_nothing(tmp_path):
             assert c.get(f"{API}/queue/items").json()["count"] == 0
     finally:
         srv.stop()
+
+
+@pytest.mark.safety
+def test_a_lab_stopped_while_checking_queues_nothing_and_leaves_no_thread(settings):
+    s = settings.model_copy(update={"batch_check_inline_max": 2, "interlock_workers": 1})
+    app = create_app(s)
+    with TestClient(app) as c:
+        c.headers.update(auth(ADMIN))
+        c.post(f"{API}/queue/pause")
+        items = [{"kind": "motion", "v_max_rad_s": 0.2 + 0.001 * i, "seed": i}
+                 for i in range(400)]
+        r = c.post(f"{API}/queue/batch", json={"items": items})
+        assert r.status_code == 202, r.text
+        batch_id = r.json()["id"]
+        lab = app.state.lab
+        (thread,) = lab.batch_checks.threads
+    # the lab stopped with the client: the check ended before the database closed
+    assert not thread.is_alive()
+    with TestClient(create_app(s)) as c:
+        c.headers.update(auth(ADMIN))
+        body = c.get(f"{API}/queue/batches/{batch_id}").json()
+        assert body["state"] == "failed" and body["item_ids"] == [], body
+        assert "stopped while checking" in body["error"]
+        assert c.get(f"{API}/queue/items").json()["count"] == 0

@@ -30,10 +30,11 @@ def test_runs_survive_a_restart(server):
 def test_a_hard_kill_mid_run_leaves_it_interrupted_with_its_samples(server):
     with server.client() as c:
         running = c.post(f"{API}/queue/items", json={"kind": "motion", "realtime": True}).json()
+        # paused only once the worker holds it (a pause before its claim would keep it queued)
+        wait_item(c, running["id"], states=("running",))
         c.post(f"{API}/queue/pause")  # the running item finishes; the rest wait
         queued = [c.post(f"{API}/queue/items", json={"kind": "impact", "seed": s}).json()["id"]
                   for s in range(3)]
-        wait_item(c, running["id"], states=("running",))
         time.sleep(1.5)
     server.kill()
     server.start()

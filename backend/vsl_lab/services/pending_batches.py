@@ -19,7 +19,7 @@ import threading
 import uuid
 from collections.abc import Callable
 from concurrent.futures import Executor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
@@ -56,6 +56,21 @@ class BatchChecks:
     """Told when items were queued (the local worker's wake-up)."""
     models: Callable[[], ActiveModel] = lambda: NOMINAL
     """The lab's active calibration (``Lab.models``), read when a batch's checks start."""
+    stopping: threading.Event = field(default_factory=threading.Event)
+    """Set by ``stop``: a batch still checking ends ``failed``, nothing of it queued."""
+    threads: list[threading.Thread] = field(default_factory=list)
+
+
+class _Stopped(Exception):
+    """The process is shutting down while a batch is being checked."""
+
+
+def stop(checks: BatchChecks, timeout_s: float = 10.0) -> None:
+    """End the batch checks of this process: each still running ends ``failed`` (nothing of
+    it queued) and its thread is joined, before the lab closes its database."""
+    checks.stopping.set()
+    for thread in list(checks.threads):
+        thread.join(timeout_s)
 
 
 def start(checks: BatchChecks, specs: list[MotionSpec | ImpactSpec], actor: str) -> str:
@@ -65,8 +80,10 @@ def start(checks: BatchChecks, specs: list[MotionSpec | ImpactSpec], actor: str)
         session.add(PendingBatch(id=batch_id, state="checking", total=len(specs), checked=0,
                                  refused=[], item_ids=[], submitted_by=actor,
                                  checker=_checker()))
-    threading.Thread(target=run, args=(checks, batch_id, specs, actor), daemon=True,
-                     name=f"vsl-lab-batch-{batch_id[:8]}").start()
+    thread = threading.Thread(target=run, args=(checks, batch_id, specs, actor), daemon=True,
+                              name=f"vsl-lab-batch-{batch_id[:8]}")
+    checks.threads[:] = [t for t in checks.threads if t.is_alive()] + [thread]
+    thread.start()
     return batch_id
 
 
@@ -76,9 +93,11 @@ def run(checks: BatchChecks, batch_id: str, specs: list[MotionSpec | ImpactSpec]
     try:
         errors = batch_errors(specs, checks.limits, checks.hic_max, checks.bounds,
                               model=checks.models(), executor=checks.executor(),
-                              progress=_progress_writer(checks.factory, batch_id))
+                              progress=_progress_writer(checks, batch_id))
         refused = [{"index": i, "path": e[0]["path"], "message": e[0]["message"]}
                    for i, e in enumerate(errors) if e]
+        if checks.stopping.is_set():
+            raise _Stopped
         if refused:
             _finish(checks.factory, batch_id, "refused", refused=refused)
         else:
@@ -87,20 +106,29 @@ def run(checks: BatchChecks, batch_id: str, specs: list[MotionSpec | ImpactSpec]
 
             queue.append(checks.factory, checks.bus, specs, actor, batch_id, also=mark)
             checks.notify()
-    except Exception as exc:  # a full disk, a dead pool: nothing was queued
-        log.exception("checking batch %s failed", batch_id)
+    except Exception as exc:  # a full disk, a dead pool, a shutdown: nothing was queued
+        stopped = isinstance(exc, _Stopped) or checks.stopping.is_set()
+        if not stopped:
+            log.exception("checking batch %s failed", batch_id)
+        error = ("the server stopped while checking this batch; nothing was queued: resubmit it"
+                 if stopped else
+                 f"the checks did not finish ({exc}); nothing was queued: resubmit")
         try:
-            _finish(checks.factory, batch_id, "failed",
-                    error=f"the checks did not finish ({exc}); nothing was queued: resubmit")
+            _finish(checks.factory, batch_id, "failed", error=error)
         except Exception:
             log.exception("could not record batch %s as failed", batch_id)
-    checks.bus.publish("batch", {"batch_id": batch_id})
+    try:
+        checks.bus.publish("batch", {"batch_id": batch_id})
+    except Exception:  # the batch's row tells its end; the event only wakes the watchers
+        log.warning("could not publish the end of batch %s", batch_id, exc_info=True)
 
 
-def _progress_writer(factory: sessionmaker[Session], batch_id: str) -> Callable[[int], None]:
-    last = [0]
+def _progress_writer(checks: BatchChecks, batch_id: str) -> Callable[[int], None]:
+    factory, last = checks.factory, [0]
 
     def write(n: int) -> None:
+        if checks.stopping.is_set():
+            raise _Stopped
         if n - last[0] < PROGRESS_EVERY and n < _total(factory, batch_id):
             return
         last[0] = n
