@@ -160,6 +160,19 @@ def heartbeat(factory: sessionmaker[Session], worker_id: str, lease_s: float,
             stopped_at=None, status={"identity": HERE.as_dict(), **status}))
 
 
+def renew_for_claim(session: Session, worker_id: str, lease_s: float) -> bool:
+    """Inside a claim's transaction: renew the claimer's lease, so that what it claims is not
+    recovered at once because its last heartbeat is older than the lease (a worker that was
+    starting, or starved, for longer than its lease). False, and nothing may be claimed, when
+    the worker has no lease or it was ended (``retire``)."""
+    now = db_now(session)
+    done = session.execute(
+        update(WorkerLease).where(WorkerLease.id == worker_id, WorkerLease.stopped_at.is_(None))
+        .values(heartbeat_at=now, lease_expires_at=now + timedelta(seconds=lease_s))
+        .execution_options(synchronize_session=False))
+    return bool(getattr(done, "rowcount", 0))
+
+
 def retire(factory: sessionmaker[Session], worker_id: str) -> None:
     """The worker stopped cleanly: end its lease and give up its rig."""
     with factory.begin() as session:

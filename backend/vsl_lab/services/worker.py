@@ -406,6 +406,8 @@ class Worker:
                                                                self.worker_id):
                     return []
                 items = queue.claim_next(session, self.worker_id, limit)
+                if items and not leases.renew_for_claim(session, self.worker_id, self.lease_s):
+                    raise _Withdrawn  # this worker's lease was ended: it claims nothing
                 mode = self.rig.status().mode
                 runs = [self._new_run(item, mode) for item in items]
                 session.add_all(r for r in runs if r is not None)
