@@ -45,8 +45,8 @@ test: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
 	npm --prefix frontend_static run lint
-	$(PYTEST) -m "not slow and not fleet"
-	$(BIN)/python -m pytest -q -n 0 -m "fleet and not slow"
+	$(PYTEST) --durations=15 -m "not slow and not fleet"
+	$(BIN)/python -m pytest -q -n 0 --durations=10 -m "fleet and not slow"
 
 test-slow: $(TEST_STAMP)
 	$(PYTEST) -m slow
