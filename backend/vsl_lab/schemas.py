@@ -33,8 +33,15 @@ class QueueItemPublic(_Public):
 
 
 class QueueItemList(BaseModel):
+    """The live queue (running, then queued in order) and its state, read in one snapshot, so
+    that a page showing both never shows them disagreeing."""
+
     items: list[QueueItemPublic]
     count: int
+    paused: bool = False
+    queued: int = 0
+    """How many of ``items`` are queued (the rest are running)."""
+    running_item_ids: list[int] = []
 
 
 class RefusedItem(BaseModel):

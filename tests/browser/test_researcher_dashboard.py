@@ -198,3 +198,46 @@ def test_an_idle_lab_reads_idle_and_a_paused_one_paused(page, live_server) -> No
             assert page.inner_text("#queue-state") == "paused · 0 queued"
         finally:
             c.post("/api/v1/queue/resume")
+
+
+QUEUE_VIEW = """() => {
+    const rows = [...document.querySelectorAll('#queue-table tbody tr')].map((tr) => ({
+        id: tr.dataset.item, state: tr.querySelector('.state').textContent,
+        position: tr.children[2].textContent, bar: tr.querySelector('progress') !== null }));
+    return { header: document.querySelector('#queue-state').textContent, rows };
+}"""
+
+
+def test_the_live_queue_during_a_sweep_agrees_with_itself(page, live_server) -> None:
+    """Issue 21 item 5: during a sweep an item was listed twice at position 1, queued items
+    showed full progress bars and the header's count disagreed with the table. Sampled while
+    24 impacts run: each item once, positions 1…n for the queued ones, bars only on running
+    items, and the header's count is the table's."""
+    import time
+
+    with live_server.client() as c:
+        c.timeout = httpx.Timeout(300)
+        c.post("/api/v1/queue/pause")
+        r = c.post("/api/v1/queue/batch", json={"items": [
+            {"kind": "impact", "seed": s, "covering": "foam" if s % 2 else "rigid"}
+            for s in range(24)]})
+        assert r.status_code == 201, r.text
+        ids = [it["id"] for it in r.json()["items"]]
+        page.goto(live_server.url + "/#/queue")
+        page.wait_for_selector(f"#queue-table tr[data-item='{ids[-1]}']")
+        c.post("/api/v1/queue/resume")
+        seen_running, deadline = 0, time.monotonic() + 300
+        while c.get(f"/api/v1/queue/items/{ids[-1]}").json()["state"] in ("queued", "running"):
+            assert time.monotonic() < deadline
+            view = page.evaluate(QUEUE_VIEW)
+            rows = view["rows"]
+            assert len({r["id"] for r in rows}) == len(rows), view
+            queued = [r for r in rows if r["state"] == "queued"]
+            assert [r["position"] for r in queued] == [str(i + 1) for i in range(len(queued))], view
+            assert not any(r["bar"] for r in queued), view
+            assert view["header"].endswith(f" · {len(queued)} queued"), view
+            seen_running += any(r["state"] == "running" for r in rows)
+            time.sleep(0.05)
+        assert seen_running > 0  # the samples saw the queue move
+        for item_id in ids:
+            wait_item(c, item_id)

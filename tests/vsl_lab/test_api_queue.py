@@ -208,3 +208,30 @@ def test_the_audit_log_records_who_did_what(client):
     only = client.get(f"{API}/audit", params={"action": "estop"}).json()["items"]
     assert [e["action"] for e in only] == ["estop"]
     assert client.get(f"{API}/audit", headers=auth(operator)).status_code == 403
+
+
+@pytest.mark.both_databases
+def test_the_item_list_carries_the_queue_state_of_the_same_snapshot(client, database_url):
+    """One answer for a page that shows both (issue 21 item 5): each live item once, running
+    first, the queued in order, with the state that ``GET /queue`` gives."""
+    from sqlalchemy.orm import Session
+
+    from vsl_lab.db.engine import make_engine
+    from vsl_lab.db.models import QueueItem
+
+    client.post(f"{API}/queue/pause")
+    ids = [client.post(f"{API}/queue/items", json={"kind": "impact", "seed": s}).json()["id"]
+           for s in range(4)]
+    engine = make_engine(database_url)
+    with Session(engine) as s, s.begin():  # as a worker's claim leaves it: running, no position
+        it = s.get(QueueItem, ids[0])  # claims take the head
+        assert it is not None
+        it.state, it.position, it.worker_id = "running", None, "w-test"
+    engine.dispose()
+    body = client.get(f"{API}/queue/items").json()
+    assert [it["id"] for it in body["items"]] == [ids[0], ids[1], ids[2], ids[3]]
+    assert [it["position"] for it in body["items"]] == [None, 1, 2, 3]
+    assert body["queued"] == 3 and body["running_item_ids"] == [ids[0]]
+    q = client.get(f"{API}/queue").json()
+    assert (q["paused"], q["queued"], q["running_item_id"]) == (True, 3, ids[0])
+    assert body["paused"] is True

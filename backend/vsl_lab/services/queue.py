@@ -155,10 +155,15 @@ def get(session: Session, item_id: int) -> QueueItem:
 
 
 def active(session: Session) -> list[QueueItem]:
-    """The running items (if any), then the queued ones in order."""
-    queued = list(session.scalars(select(QueueItem).where(QueueItem.state == "queued")
-                                  .order_by(QueueItem.position)))
-    return running(session) + queued
+    """The running items (if any, oldest first), then the queued ones in order — read in one
+    statement: two (queued, then running) could both list an item claimed between them, as
+    PostgreSQL's read-committed statements see different moments."""
+    rows = list(session.scalars(select(QueueItem).where(QueueItem.state.in_(("running",
+                                                                              "queued")))))
+    run = sorted((it for it in rows if it.state == "running"),
+                 key=lambda it: (it.started_at or utcnow(), it.id))
+    return run + sorted((it for it in rows if it.state == "queued"),
+                        key=lambda it: (it.position if it.position is not None else 0, it.id))
 
 
 def history(session: Session, limit: int, before_id: int | None) -> list[QueueItem]:

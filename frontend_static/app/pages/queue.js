@@ -20,6 +20,7 @@ const visible = () => !$("#page-queue").hidden;
 /* The worker says "compiling the simulator" (progress stage "compiling") when the first run of a
    kind compiles; a page opened after that notice sees a running item at 0 % for a while. */
 function progressCell(it) {
+  if (it.state !== "running") return h("td", { class: "progress-none" }, "–");  // not started
   const waiting = it.state === "running" && it.progress === 0 && runningSince.has(it.id) &&
     Date.now() - runningSince.get(it.id) > COMPILING_AFTER_MS;
   const note = compiling.get(it.id);
@@ -57,17 +58,23 @@ function render() {
   fill($("#queue-table tbody"), items.map((it) => row(it, nQueued)));
 }
 
-/** The queue's state as the API says it: paused, running an item, starting one, or idle. */
+/** The queue's state as the API says it (`GET /queue/items`, one snapshot with its items):
+    paused, running an item, starting one, or idle. */
 export function queueStateText(q) {
+  const running = q.running_item_ids || [];
   const what = q.paused ? "paused"
-    : q.running_item_id !== null && q.running_item_id !== undefined ? `running item ${q.running_item_id}`
+    : running.length ? `running item ${running.join(", ")}`
       : q.queued ? "starting the next item" : "idle";
   return `${what} · ${q.queued} queued`;
 }
 
+let asked = 0; // the newest request: an older answer arriving later is dropped
+
 export async function loadQueue() {
-  const [q, list] = await Promise.all([api("/queue"), api("/queue/items")]);
-  $("#queue-state").textContent = queueStateText(q);
+  const mine = ++asked;
+  const list = await api("/queue/items");
+  if (mine !== asked) return;
+  $("#queue-state").textContent = queueStateText(list);
   items = list.items;
   render();
 }
@@ -78,6 +85,7 @@ function onProgress(data) {
   else compiling.delete(data.item_id);
   const it = items.find((x) => x.id === data.item_id);
   if (!it) return;
+  if (it.state !== "running") { loadQueue(); return; }  // it started since: read the queue again
   it.progress = data.percent / 100;
   if (data.percent > 0) runningSince.delete(it.id);
   const bar = $(`#queue-table progress[data-item="${data.item_id}"]`);

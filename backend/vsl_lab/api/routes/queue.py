@@ -88,8 +88,11 @@ def get_batch(batch_id: str, session: SessionDep, _: Viewer) -> PendingBatchPubl
 @router.get("/items", response_model=QueueItemList)
 def list_items(session: SessionDep, _: Viewer) -> QueueItemList:
     k = queue.offset(session)
-    items = [_public(it, k) for it in queue.active(session)]
-    return QueueItemList(items=items, count=len(items))
+    active = queue.active(session)
+    items = [_public(it, k) for it in active]
+    return QueueItemList(items=items, count=len(items), paused=queue.is_paused(session),
+                         queued=sum(1 for it in active if it.state == "queued"),
+                         running_item_ids=[it.id for it in active if it.state == "running"])
 
 
 @router.get("/items/{item_id}", response_model=QueueItemPublic)
