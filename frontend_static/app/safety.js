@@ -4,6 +4,7 @@
 
 import { api, reason } from "./api.js";
 import { $, $$, h } from "./dom.js";
+import { on } from "./events.js";
 
 const PAUSED_NOTE = "The queue is paused: new items will wait until an operator resumes it.";
 let rig = null;
@@ -94,4 +95,5 @@ export function initSafety() {
   $("#estop-alert-dismiss").addEventListener("click", () => { $("#estop-alert").hidden = true; });
   $("#action-error-dismiss").addEventListener("click", succeeded);
   window.vsl.onEstop = onEstop;
+  on("queue", () => window.vsl.refreshRig());  // a pause or an e-stop elsewhere: the banner now, not at the next poll
 }
