@@ -13,7 +13,8 @@ single-quoted strings (``''`` escapes a quote), ``true``/``false``, or ``null`` 
 ``not in`` included. Fields come from :mod:`vsl_lab.registry`; enum fields (``controller``,
 ``covering``, …) match their words case-insensitively and compare with ``= != in`` only; an
 unknown word is refused with the words that exist. ``tag = 'name'`` (or ``!=``, ``in``) tests a
-run's tags. Values are bound as parameters: nothing a user writes becomes SQL.
+run's tags; ``campaign = N`` is short for ``campaign_id = N``. Values are bound as
+parameters: nothing a user writes becomes SQL.
 """
 
 from __future__ import annotations
@@ -30,14 +31,18 @@ from vsl_lab.db.models import Run
 from vsl_lab.errors import Invalid
 
 _ALL = (*registry.RUN_FIELDS, *registry.PARAMETERS)
-NUMERIC = (*(p.name for p in _ALL if p.type in ("number", "integer")), *registry.METRIC_NAMES)
+CAMPAIGN = "campaign"
+"""``campaign = N``: the runs of campaign N (the short name of ``campaign_id``)."""
+NUMERIC = (*(p.name for p in _ALL if p.type in ("number", "integer")), *registry.METRIC_NAMES,
+           CAMPAIGN)
 TEXT = tuple(p.name for p in _ALL if p.type in ("enum", "string"))
 ENUMS: dict[str, tuple[str, ...]] = {p.name: p.values for p in _ALL if p.values is not None}
 """The words of each enum field, as stored."""
 TIME = registry.TIME_FIELDS
 """Compared with ISO 8601 strings, e.g. ``created_at >= '2026-12-01'``."""
-FIELDS: dict[str, InstrumentedAttribute[Any]] = {name: getattr(Run, name)
-                                                 for name in (*NUMERIC, *TEXT, *TIME)}
+FIELDS: dict[str, InstrumentedAttribute[Any]] = {
+    name: getattr(Run, "campaign_id" if name == CAMPAIGN else name)
+    for name in (*NUMERIC, *TEXT, *TIME)}
 """Every field a filter or a sort may name."""
 TAG_FIELD = "tag"
 MAX_DEPTH = 20

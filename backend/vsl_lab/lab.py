@@ -27,6 +27,7 @@ from vsl_lab.services import (
 )
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.auth import FailureLimiter, ensure_bootstrap_token
+from vsl_lab.services.campaigns import CampaignDriver, Gate
 from vsl_lab.services.compute import DaskCompute
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.execution import SafetyPolicy
@@ -51,6 +52,8 @@ def make_rig(settings: Settings, models: Callable[[], ActiveModel]) -> Rig:
 Role = Literal["serve", "api", "worker"]
 HOUSEKEEPING_S = 1.0
 """How often every process recovers the items of dead workers [s]."""
+CAMPAIGN_ROUND_S = 0.5
+"""How often an API process steps the live campaigns (tells ended trials, proposes) [s]."""
 
 
 class Lab:
@@ -108,6 +111,14 @@ class Lab:
         self.batch_checks = pending_batches.BatchChecks(
             self.factory, self.bus, self.rig.limits, settings.hic_max, self.run_bounds,
             self.interlock_executor, self._notify_worker, self.models)
+        self.campaigns: CampaignDriver | None = None
+        """Drives the live campaigns (in the processes that serve the API)."""
+        if role != "worker":
+            self.campaigns = CampaignDriver(
+                self.factory, self.bus,
+                Gate(self.rig.limits, settings.hic_max, self.run_bounds, self.models),
+                self._notify_worker)
+        self._campaigner: threading.Thread | None = None
 
     def interlock_executor(self) -> Executor | None:
         """The process pool of the interlock's batch predictions, started on first use
@@ -138,6 +149,20 @@ class Lab:
         self._housekeeper = threading.Thread(target=self._housekeeping, daemon=True,
                                              name="vsl-lab-housekeeping")
         self._housekeeper.start()
+        if self.campaigns is not None:
+            self._campaigner = threading.Thread(target=self._drive_campaigns, daemon=True,
+                                                name="vsl-lab-campaigns")
+            self._campaigner.start()
+
+    def _drive_campaigns(self) -> None:
+        """Step the live campaigns (``services.campaigns``), in a thread of their own so
+        that a round's interlock predictions never delay the recovery of dead workers."""
+        assert self.campaigns is not None
+        while not self._stopping.wait(CAMPAIGN_ROUND_S):
+            try:
+                self.campaigns.round()
+            except Exception:  # a locked database, say: next round
+                log.debug("campaign round failed", exc_info=True)
 
     def _housekeeping(self) -> None:
         """Recover the items of dead workers, whichever process notices first."""
@@ -163,6 +188,8 @@ class Lab:
             self.compute.shutdown(self.worker)
         if self._housekeeper is not None:
             self._housekeeper.join(5.0)
+        if self._campaigner is not None:
+            self._campaigner.join(30.0)  # its round may be queueing a trial
         if self.viewer is not None:
             self.viewer.stop()
         if self._interlock_pool is not None:

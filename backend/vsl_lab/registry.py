@@ -96,6 +96,7 @@ RUN_FIELDS: tuple[Parameter, ...] = (
     Parameter("n_samples", "samples", "", BOTH, "integer"),
     Parameter("sample_rate_hz", "sample rate", "Hz", BOTH, "number"),
     Parameter("calibration_id", "calibration", "", BOTH, "integer"),
+    Parameter("campaign_id", "campaign", "", BOTH, "integer"),
     Parameter("rig_mode", "rig", "", BOTH, "string"),
     Parameter("software_version", "software version", "", BOTH, "string"),
 )

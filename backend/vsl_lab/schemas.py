@@ -30,6 +30,8 @@ class QueueItemPublic(_Public):
     progress: float
     error: str | None
     run_id: int | None
+    campaign_id: int | None = None
+    """The campaign that proposed it (null: submitted by hand)."""
 
 
 class QueueItemList(BaseModel):
@@ -94,7 +96,9 @@ def _run_model() -> type[BaseModel]:
                                                               "(in GET /runs/{id} and compare)")),
         "calibration_id": (int | None, Field(None, description=(
             "the calibration active when it was claimed: the model its interlock predicted "
-            "with (and the simulated rig's plant); null: the nominal model")))}
+            "with (and the simulated rig's plant); null: the nominal model"))),
+        "campaign_id": (int | None, Field(None, description=(
+            "the campaign whose trial it is (GET /campaigns/{id}); null: not a campaign's")))}
     for p in registry.PARAMETERS:
         fields[p.name] = (_PARAM_TYPES[p.type] | None,
                           Field(description=f"{p.label}{_unit(p.unit)}"))

@@ -23,6 +23,7 @@ from vsl_lab.api.body_limit import BodyLimit
 from vsl_lab.api.routes import (
     audit,
     calibrations,
+    campaigns,
     events,
     plan,
     queue,
@@ -175,7 +176,7 @@ def create_app(settings: Settings | None = None, lab: Lab | None = None,
         return Health(status="ok", version=vsl_lab.__version__)
 
     for module in (queue, runs, rig, events, tokens, plan, viewer, audit, registry,
-                   sweeps, calibrations):
+                   sweeps, calibrations, campaigns):
         app.include_router(module.router, prefix=API, responses=ERRORS)
     openapi.configure(app)
     _offline_docs(app)

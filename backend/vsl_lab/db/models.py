@@ -79,6 +79,8 @@ class QueueItem(Base):
     run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id", ondelete="SET NULL"))
     worker_id: Mapped[str | None] = mapped_column(String(32), index=True)
     """The worker that claimed the item (see :class:`WorkerLease`)."""
+    campaign_id: Mapped[int | None] = mapped_column(Integer, index=True)
+    """The campaign that proposed it (see :class:`CampaignTrial`); None: submitted by hand."""
 
 
 class Run(Base):
@@ -130,6 +132,8 @@ class Run(Base):
     calibration_id: Mapped[int | None] = mapped_column(Integer, index=True)
     """The calibration active when the run was claimed: the model its interlock predicted with
     (and, on the simulated rig, the plant it ran on); None: the nominal model."""
+    campaign_id: Mapped[int | None] = mapped_column(Integer, index=True)
+    """The campaign whose trial it is (its queue item's); None: not a campaign's."""
 
     __table_args__ = (Index("ix_runs_kind_covering_hic15", "kind", "covering", "hic15"),
                       Index("ix_runs_kind_controller_psi", "kind", "controller",
@@ -288,3 +292,55 @@ class PendingBatch(Base):
     """``host:pid`` of the process that checks it (a batch whose checker died is failed)."""
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+
+CAMPAIGN_STATES = ("running", "paused", "completed", "cancelled")
+TRIAL_STATES = ("running", "complete", "infeasible", "failed", "cancelled")
+
+
+class Campaign(Base):
+    """An optimisation over a spec's fields (``services.campaigns``): its spec, its state, and
+    which API process drives it while its lease lasts."""
+
+    __tablename__ = "campaigns"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(128))
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON)
+    """The :class:`~vsl_lab.services.campaigns.spec.CampaignSpec` it was created with."""
+    created_by: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+    driver: Mapped[str | None] = mapped_column(String(96))
+    """``host:pid`` of the process that drives it, until ``driver_until``."""
+    driver_until: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+
+class CampaignTrial(Base):
+    """One proposal of a campaign: its parameters, the queue items that run it (written in the
+    transaction that queues them) and, once they ended, its objective and constraint values."""
+
+    __tablename__ = "campaign_trials"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"))
+    number: Mapped[int] = mapped_column(Integer)
+    """0, 1, …: the optimiser's trial number (unique per campaign)."""
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    params: Mapped[dict[str, Any]] = mapped_column(JSON)
+    item_ids: Mapped[list[int]] = mapped_column(JSON, default=list)
+    """The trial's queue items: its run, then its paired impact (if any); [] if refused."""
+    run_ids: Mapped[list[int]] = mapped_column(JSON, default=list)
+    values: Mapped[list[float] | None] = mapped_column(JSON)
+    """The objectives' values, in the campaign's order."""
+    constraints: Mapped[list[float] | None] = mapped_column(JSON)
+    """Each constraint's violation (≤ 0: met), in the campaign's order."""
+    refused_field: Mapped[str | None] = mapped_column(String(128))
+    refused_message: Mapped[str | None] = mapped_column(Text)
+    error: Mapped[str | None] = mapped_column(Text)
+    retry_of: Mapped[int | None] = mapped_column(Integer)
+    """The number of the failed trial this one retries with the same parameters."""
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime())
+
+    __table_args__ = (Index("ux_campaign_trials_number", "campaign_id", "number",
+                            unique=True),)

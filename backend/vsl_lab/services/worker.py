@@ -445,7 +445,7 @@ class Worker:
         return Run(status="running", spec=item.spec, rig_mode=rig_mode,
                    software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
                    sample_rate_hz=0.0, calibration_id=self.models().calibration_id,
-                   **summary_columns(spec))
+                   campaign_id=item.campaign_id, **summary_columns(spec))
 
     def _forget(self, claims: list[Claim]) -> None:
         with self._claims_lock:
