@@ -1,0 +1,58 @@
+"""A campaign survives a hard kill of its server (API, driver and worker in one process) and
+goes on without repeating or losing a trial: a trial whose run was killed is failed once and
+run again as a new trial with the same parameters, never counted twice."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.vsl_lab.campaigns.helpers import assert_exact, motion_campaign, wait_campaign
+from tests.vsl_lab.conftest import ServerProcess
+
+
+def _items(client, campaign_id: int) -> list[dict]:  # type: ignore[no-untyped-def]
+    items = client.get("/api/v1/queue/history", params={"limit": 500}).json()["items"]
+    return [it for it in items if it.get("campaign_id") == campaign_id]
+
+
+def test_campaign_survives_a_killed_server(tmp_path: Path) -> None:
+    db = tmp_path / "lab.sqlite3"
+    body = motion_campaign(6, 0.9, parallel=2)
+    body["base"] = {**body["base"], "realtime": True}  # a run lasts a second or two
+    first = ServerProcess(db, tmp_path / "first.log")
+    first.start()
+    try:
+        with first.client() as c:
+            campaign_id = c.post("/api/v1/campaigns", json=body).json()["id"]
+
+            def killable(view: dict) -> bool:
+                running = [t for t in view["trials"] if t["state"] == "running"]
+                return view["counts"]["complete"] >= 1 and any(
+                    c.get(f"/api/v1/queue/items/{t['item_ids'][0]}").json()["state"]
+                    == "running" for t in running)
+
+            before = wait_campaign(c, campaign_id, killable)
+        first.kill()
+    finally:
+        first.stop()
+    second = ServerProcess(db, tmp_path / "second.log")
+    second.start()
+    try:
+        with second.client() as c:
+            view = wait_campaign(c, campaign_id)
+            items = _items(c, campaign_id)
+    finally:
+        second.stop()
+    assert view["state"] == "completed"
+    assert_exact(view, items)
+    trials = {t["number"]: t for t in view["trials"]}
+    for t in before["trials"]:  # what was told before the kill stays as it was
+        if t["state"] == "complete":
+            assert trials[t["number"]]["values"] == t["values"]
+    killed = [t for t in view["trials"] if t["state"] == "failed"]
+    assert killed, "a run was in flight at the kill"
+    for t in killed:
+        assert "interrupted" in t["error"]
+        (retry,) = [r for r in view["trials"] if r["retry_of"] == t["number"]]
+        assert retry["params"] == t["params"] and retry["state"] == "complete"
+    assert view["counts"]["complete"] == 6
