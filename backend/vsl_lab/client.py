@@ -228,6 +228,45 @@ class LabClient:
     def deactivate_calibration(self) -> dict[str, Any]:
         return self._call("POST", "/calibrations/deactivate").json()
 
+    # campaigns ----------------------------------------------------------------------
+    def create_campaign(self, spec: dict[str, Any]) -> dict[str, Any]:
+        """Start a campaign (``POST /campaigns``): the lab proposes, gates, queues and tells
+        its trials from then on."""
+        return self._call("POST", "/campaigns", json=spec).json()
+
+    def campaign(self, campaign_id: int) -> dict[str, Any]:
+        """State, counts, ``best`` (trial numbers: the best or the Pareto front), trials."""
+        return self._call("GET", f"/campaigns/{campaign_id}").json()
+
+    def campaigns(self, limit: int = 50) -> dict[str, Any]:
+        """``{"count", "items"}``, newest first."""
+        return self._call("GET", "/campaigns", params={"limit": limit}).json()
+
+    def pause_campaign(self, campaign_id: int) -> dict[str, Any]:
+        return self._call("POST", f"/campaigns/{campaign_id}/pause").json()
+
+    def resume_campaign(self, campaign_id: int) -> dict[str, Any]:
+        return self._call("POST", f"/campaigns/{campaign_id}/resume").json()
+
+    def cancel_campaign(self, campaign_id: int) -> dict[str, Any]:
+        return self._call("POST", f"/campaigns/{campaign_id}/cancel").json()
+
+    def wait_campaign(self, campaign_id: int, timeout_s: float = 3600.0, poll_s: float = 0.5,
+                      progress: Callable[[dict[str, Any]], None] | None = None
+                      ) -> dict[str, Any]:
+        """Wait until the campaign is no longer running (completed, paused or cancelled)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            view = self.campaign(campaign_id)
+            if progress is not None:
+                progress(view)
+            if view["state"] != "running":
+                return view
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"campaign {campaign_id} still running after {timeout_s} s "
+                                   f"({view['proposed']} of {view['n_trials']} trials)")
+            time.sleep(poll_s)
+
     def motion_result(self, run_id: int) -> Any:
         """A stored motion or excitation run as ``vsl.sim.MotionResult``, e.g. to run
         ``vsl.identify.identify`` on this machine."""

@@ -5,6 +5,7 @@
 - :mod:`~vsl_lab.cli.remote`: the commands that talk to a running server through
   :class:`vsl_lab.client.LabClient`: submit, sweep, queue, runs, export.
 - :mod:`~vsl_lab.cli.calibrate`: calibrate and calibrations.
+- :mod:`~vsl_lab.cli.campaign`: campaign create, list, show, pause, resume, cancel.
 """
 
 from vsl_lab.cli.commands import DEFAULT_COLUMNS, main, parser, run_columns

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from vsl_lab.cli.calibrate import add_commands as add_calibration_commands
+from vsl_lab.cli.campaign import add_commands as add_campaign_commands
 from vsl_lab.cli.remote import (
     DEFAULT_COLUMNS,
     cmd_export,
@@ -313,6 +314,7 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("--out")
     e.set_defaults(func=cmd_export)
     add_calibration_commands(remote)
+    add_campaign_commands(remote)
     return p
 
 
