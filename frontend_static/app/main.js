@@ -1,6 +1,6 @@
 /* VSL Lab dashboard: sign in and out, the page router (#/new, #/queue, #/runs, #/run/12,
    #/compare?ids=1,2, #/view,
-   #/calibrations, #/calibration/3), and the start of the rig panel and the event stream. */
+   #/calibrations, #/calibration/3, #/campaigns, #/campaign/4), and the start of the rig panel and the event stream. */
 
 import { api, session } from "./api.js";
 import { $, $$ } from "./dom.js";
@@ -9,6 +9,7 @@ import { loadRegistry } from "./registry.js";
 import { initRig, pollRig } from "./rig.js";
 import { fail, initSafety } from "./safety.js";
 import { showCalibration, showCalibrations } from "./pages/calibrations.js";
+import { showCampaign, showCampaigns } from "./pages/campaign.js";
 import { initCompare, showCompare } from "./pages/compare.js";
 import { initHistory } from "./pages/history.js";
 import { initQueue, showQueue } from "./pages/queue.js";
@@ -28,6 +29,8 @@ const PAGES = {
   view: ["#page-view", () => showView()],
   calibrations: ["#page-calibrations", () => showCalibrations()],
   calibration: ["#page-calibration", (arg) => showCalibration(Number(arg))],
+  campaigns: ["#page-campaigns", () => showCampaigns()],
+  campaign: ["#page-campaign", (arg, params) => showCampaign(Number(arg), params)],
 };
 
 function route() {
