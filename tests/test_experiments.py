@@ -156,3 +156,16 @@ def test_04_second_contact_follows_the_link_stiffness_at_the_impact(tmp_path):
     for line in (tmp_path / "second_contact.md").read_text().splitlines():
         if line.startswith("| ") and not line.startswith("| change"):
             assert line in doc, f"docs/paper-reproduction.md lacks the script's row {line!r}"
+
+
+def test_05_tradeoff_campaign_shows_vsl_below_csl(tmp_path):
+    """The two lab campaigns end, and at an equal HIC15 the VSL front has less ψ than every
+    CSL trial where the links differ (the script's own comparison line), with the figure."""
+    import re
+
+    out = _run("05_tradeoff_campaign.py", tmp_path, "--trials", "10")
+    assert out.count("10 trials complete of 10") == 2, out
+    wins, compared = map(int, re.search(r"in (\d+) of (\d+) CSL trials", out).groups())
+    assert compared >= 3 and wins == compared, out
+    png = tmp_path / "tradeoff_pareto.png"
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

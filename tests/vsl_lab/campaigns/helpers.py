@@ -64,3 +64,22 @@ def assert_exact(view: dict[str, Any], items: list[dict[str, Any]]) -> None:
     for t in trials:
         if t["state"] == "complete":
             assert t["values"] is not None and len(t["run_ids"]) == len(t["item_ids"])
+
+
+TRADEOFF_V_MAX = 0.9
+"""Both links' motions cruise at this VC [rad/s]: equal motion time, so ψ and HIC trade."""
+
+
+def tradeoff_campaign(link: str, n_trials: int, parallel: int = 3) -> dict[str, Any]:
+    """ψ of the paper's motion test against the HIC15 of its paired impact (foam covering, at
+    the cruise tip speed): CSL over its constant K, VSL (eq. 88, K_max = 3900 N/m) over the
+    K_min it cruises at."""
+    field = "k_constant_n_per_m" if link == "CSL" else "k_min_n_per_m"
+    return {"name": f"{link}: psi vs HIC", "base": {
+        "kind": "motion", "stiffness_mode": "constant" if link == "CSL" else "scheduled",
+        "v_max_rad_s": TRADEOFF_V_MAX, "settle_s": 0.2, "store_series": False},
+        "paired_impact": {"kind": "impact", "covering": "foam", "store_series": False},
+        "space": [{"field": field, "low": 140.0, "high": 3800.0, "log": True}],
+        "objectives": [{"metric": "tip_deflection_rms_mm"},
+                       {"metric": "hic15", "of": "paired"}],
+        "n_trials": n_trials, "parallel": parallel, "sampler": "tpe"}

@@ -1,0 +1,49 @@
+"""The paper's trade-off as two campaigns: tip deflection ψ of the motion test against the HIC15
+of its paired impact, for a constant-stiffness link (CSL, over its K) and the variable one
+(VSL, eq. 88, over the K_min it cruises at). At an equal HIC bound the VSL moves with less ψ:
+its link is soft only while it is fast, stiff at rest and in the approach to it.
+
+Where the two links are the same link (K near the rig's K_max, where eq. 88 has nothing to
+vary) they tie; the check is on the CSL trials softer than ``DIFFERENT_BELOW_N_PER_M``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from fastapi.testclient import TestClient
+
+from tests.vsl_lab.campaigns.helpers import assert_exact, tradeoff_campaign, wait_campaign
+
+DIFFERENT_BELOW_N_PER_M = 1500.0
+N_TRIALS = 10
+
+
+def _front(view: dict) -> list[tuple[float, float]]:
+    """(HIC15, ψ) of the campaign's Pareto front, by HIC."""
+    best = {t["number"]: t for t in view["trials"] if t["number"] in view["best"]}
+    return sorted((t["values"][1], t["values"][0]) for t in best.values())
+
+
+def test_vsl_has_less_deflection_than_csl_at_equal_hic(client: TestClient) -> None:
+    ids = {link: client.post("/api/v1/campaigns", json=tradeoff_campaign(link, N_TRIALS))
+           .json()["id"] for link in ("CSL", "VSL")}
+    views = {link: wait_campaign(client, i) for link, i in ids.items()}
+    items = client.get("/api/v1/queue/history", params={"limit": 500}).json()["items"]
+    for link, view in views.items():
+        assert view["state"] == "completed", view
+        assert_exact(view, [it for it in items if it["campaign_id"] == ids[link]])
+        for t in view["trials"]:  # each trial: its motion, then its paired impact
+            assert len(t["run_ids"]) == 2
+    vsl = _front(views["VSL"])
+    hic, psi = np.array([h for h, _ in vsl]), np.array([p for _, p in vsl])
+    compared = 0
+    for t in views["CSL"]["trials"]:
+        if t["params"]["k_constant_n_per_m"] >= DIFFERENT_BELOW_N_PER_M:
+            continue
+        csl_psi, csl_hic = t["values"]
+        # the VSL front at this HIC (linear between front points: above a convex front, so
+        # the comparison favours the CSL); below the front's range, its softest point
+        vsl_psi = float(np.interp(csl_hic, hic, psi))
+        assert vsl_psi < csl_psi, (t, vsl)
+        compared += 1
+    assert compared >= 3
