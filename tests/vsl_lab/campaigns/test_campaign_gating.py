@@ -11,7 +11,7 @@ from vsl.safety import SafetyModel
 from vsl_lab.rig.simulated import SimulatedRig
 from vsl_lab.settings import Settings
 
-pytestmark = pytest.mark.safety
+pytestmark = [pytest.mark.safety, pytest.mark.both_databases]
 
 
 def _items(client: TestClient, campaign_id: int) -> list[dict]:
