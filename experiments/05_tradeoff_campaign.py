@@ -12,7 +12,8 @@ cruise tip speed (a paired impact):
 both minimising ψ (``tip_deflection_rms_mm``) and the paired impact's HIC15. Every proposal
 passes the interlock and runs as an ordinary queue item (``campaign = N`` on the Runs page).
 It prints both Pareto fronts and, for each CSL trial where the links differ (K < 1500 N/m), the
-VSL front's ψ at the same HIC, and writes ``tradeoff_pareto.png`` to DIR.
+least ψ of the VSL trials whose HIC15 is at most that trial's (an equal HIC bound), and writes
+``tradeoff_pareto.png`` to DIR.
 
     python experiments/05_tradeoff_campaign.py [--out DIR] [--trials N]
 """
@@ -24,8 +25,6 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from vsl_lab.lab import Lab
 from vsl_lab.services.campaigns import store, views
@@ -81,18 +80,19 @@ def report(views_: dict[str, dict[str, Any]]) -> str:
         for t in front(view):
             lines.append(f"  {t['params'][FIELDS[link]]:20.1f} {t['values'][0]:9.4f} "
                          f"{t['values'][1]:11.4e}  {t['run_ids']}")
-    vsl = front(views_["VSL"])
-    hic = np.array([t["values"][1] for t in vsl])
-    psi = np.array([t["values"][0] for t in vsl])
-    lines.append(f"At equal HIC15, CSL (K < {DIFFERENT_BELOW_N_PER_M:g} N/m) against the VSL "
-                 "front:")
+    vsl = [(t["values"][1], t["values"][0]) for t in views_["VSL"]["trials"] if t["feasible"]]
+    lines.append(f"At an equal HIC15 bound, each CSL trial (K < {DIFFERENT_BELOW_N_PER_M:g} "
+                 "N/m) against the least ψ of the VSL trials within its HIC15:")
     lines.append(f"  {'K [N/m]':>9s} {'HIC15':>11s} {'ψ CSL':>8s} {'ψ VSL':>8s}  VSL/CSL")
     wins = compared = 0
     for t in sorted(views_["CSL"]["trials"], key=lambda t: t["params"][FIELDS["CSL"]]):
         k = t["params"][FIELDS["CSL"]]
         if k >= DIFFERENT_BELOW_N_PER_M or not t["values"]:
             continue
-        v = float(np.interp(t["values"][1], hic, psi))
+        within = [psi for hic, psi in vsl if hic <= t["values"][1]]
+        if not within:  # no VSL trial as soft: not comparable at this bound
+            continue
+        v = min(within)
         compared += 1
         wins += v < t["values"][0]
         lines.append(f"  {k:9.1f} {t['values'][1]:11.4e} {t['values'][0]:8.4f} {v:8.4f}  "

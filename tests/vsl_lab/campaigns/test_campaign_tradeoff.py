@@ -9,19 +9,12 @@ vary) they tie; the check is on the CSL trials softer than ``DIFFERENT_BELOW_N_P
 
 from __future__ import annotations
 
-import numpy as np
 from fastapi.testclient import TestClient
 
 from tests.vsl_lab.campaigns.helpers import assert_exact, tradeoff_campaign, wait_campaign
 
 DIFFERENT_BELOW_N_PER_M = 1500.0
 N_TRIALS = 10
-
-
-def _front(view: dict) -> list[tuple[float, float]]:
-    """(HIC15, ψ) of the campaign's Pareto front, by HIC."""
-    best = {t["number"]: t for t in view["trials"] if t["number"] in view["best"]}
-    return sorted((t["values"][1], t["values"][0]) for t in best.values())
 
 
 def test_vsl_has_less_deflection_than_csl_at_equal_hic(client: TestClient) -> None:
@@ -34,16 +27,16 @@ def test_vsl_has_less_deflection_than_csl_at_equal_hic(client: TestClient) -> No
         assert_exact(view, [it for it in items if it["campaign_id"] == ids[link]])
         for t in view["trials"]:  # each trial: its motion, then its paired impact
             assert len(t["run_ids"]) == 2
-    vsl = _front(views["VSL"])
-    hic, psi = np.array([h for h, _ in vsl]), np.array([p for _, p in vsl])
+    vsl = [(t["values"][1], t["values"][0]) for t in views["VSL"]["trials"] if t["feasible"]]
     compared = 0
     for t in views["CSL"]["trials"]:
         if t["params"]["k_constant_n_per_m"] >= DIFFERENT_BELOW_N_PER_M:
             continue
         csl_psi, csl_hic = t["values"]
-        # the VSL front at this HIC (linear between front points: above a convex front, so
-        # the comparison favours the CSL); below the front's range, its softest point
-        vsl_psi = float(np.interp(csl_hic, hic, psi))
-        assert vsl_psi < csl_psi, (t, vsl)
+        # the HIC bound this CSL trial meets: the least ψ of the VSL trials that meet it too
+        within = [psi for hic, psi in vsl if hic <= csl_hic]
+        if not within:  # no VSL trial this soft: not comparable at this bound
+            continue
+        assert min(within) < csl_psi, (t, sorted(vsl))
         compared += 1
-    assert compared >= 3
+    assert compared >= 3, (compared, sorted(vsl))
