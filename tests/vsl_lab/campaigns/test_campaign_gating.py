@@ -59,3 +59,37 @@ def test_campaign_runs_are_filterable_by_campaign(client: TestClient) -> None:
         assert sorted(run["id"] for run in page["items"]) == run_ids, text
         assert all(run["campaign_id"] == campaign_id for run in page["items"])
     assert client.get("/api/v1/runs", params={"filter": "campaign = 999"}).json()["items"] == []
+
+
+def test_a_campaign_over_the_gains_gates_each_proposal(client: TestClient) -> None:
+    """``gains.kd`` reaches each queued spec; proposals whose loop the interlock finds unstable
+    (``vsl.stability``: spectral radius ≥ 1 at either end of the stiffness range, checked here
+    directly as the oracle) are refused naming ``gains``."""
+    from vsl.control import ControllerGains
+    from vsl.sim import MotionExperiment
+    from vsl.stability import closed_loop_spectral_radius
+    from vsl.stiffness import link_stiffness_from_pressure
+
+    body = motion_campaign(8, 0.9, parallel=4)
+    body["space"] = [{"field": "gains.kd", "low": 1.0, "high": 100.0, "log": True}]
+    body["base"] = {**body["base"], "controller": "PDESO"}
+    ends = (max(140.0, float(link_stiffness_from_pressure(0.0))), 3900.0)
+    rate_hz = MotionExperiment().control_rate_hz
+    r = client.post("/api/v1/campaigns", json=body)
+    assert r.status_code == 201, r.text
+    view = wait_campaign(client, r.json()["id"])
+    items = {it["id"]: it for it in _items(client, view["id"])}
+    assert_exact(view, list(items.values()))
+    for t in view["trials"]:
+        kd = t["params"]["gains.kd"]
+        unstable = any(closed_loop_spectral_radius("PDESO", k, rate_hz, ControllerGains(kd=kd))
+                       >= 1.0 for k in ends)
+        if unstable:
+            assert t["state"] == "infeasible" and t["refused_field"] == "gains", t
+        if t["state"] != "infeasible":
+            assert items[t["item_ids"][0]]["spec"]["gains"]["kd"] == kd
+    assert any(t["state"] == "complete" for t in view["trials"])
+    assert any(t["state"] == "infeasible" for t in view["trials"])
+    bad = client.post("/api/v1/campaigns", json={**body, "space": [
+        {"field": "gains.colour", "low": 1, "high": 2}]})
+    assert bad.status_code == 422 and "gains.kd" in bad.json()["message"]

@@ -8,7 +8,7 @@ from pydantic import ValidationError
 
 from vsl.params import RigParams
 from vsl_lab.errors import Invalid
-from vsl_lab.services.campaigns.spec import SPEC, CampaignSpec
+from vsl_lab.services.campaigns.spec import SPEC, CampaignSpec, with_params
 from vsl_lab.specs import ImpactSpec, MotionSpec
 
 ARM_LENGTH_M = RigParams().total_length_m
@@ -43,7 +43,7 @@ def specs_for(spec: CampaignSpec, params: dict[str, Any]) -> list[MotionSpec | I
     """The trial's specs: the base with ``params``, then (if asked) its paired impact; a value
     the spec refuses is a 422 naming the field."""
     try:
-        main = SPEC.validate_python({**spec.base.model_dump(), **params})
+        main = SPEC.validate_python(with_params(spec.base.model_dump(), params))
     except ValidationError as exc:
         error = exc.errors()[0]
         field = ".".join(str(p) for p in error["loc"][1:] or error["loc"])

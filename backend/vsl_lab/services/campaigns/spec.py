@@ -25,7 +25,8 @@ class Dimension(_Spec):
     """One field of the base spec that the optimiser varies."""
 
     field: str = Field(min_length=1, max_length=64, description=(
-        "a top-level field of the base spec, e.g. v_max_rad_s"))
+        "a field of the base spec, e.g. v_max_rad_s, or of its gains or imperfections, "
+        "e.g. gains.kp"))
     type: Literal["float", "int", "categorical"] = "float"
     low: float | None = Field(None, description="lowest value (float, int), in the field's unit")
     high: float | None = Field(None, description="highest value (float, int)")
@@ -82,6 +83,28 @@ class CampaignSpec(_Spec):
         "(a new trial, same parameters)"))
 
 
+def searchable_fields(kind: str) -> tuple[str, ...]:
+    """The number fields a campaign may vary: a sweep's (:func:`numeric_fields`), and those of
+    the spec's nested groups (``gains.kp``, ``imperfections.coulomb_friction_nm``)."""
+    cls = spec_class(kind)
+    nested = [f"{name}.{sub}" for name, f in cls.model_fields.items()
+              if isinstance(f.annotation, type) and issubclass(f.annotation, _Spec)
+              for sub, g in f.annotation.model_fields.items() if g.annotation in (float, int)]
+    return (*numeric_fields(kind), *nested)
+
+
+def with_params(fields: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:
+    """A spec's fields (``model_dump()``) with ``params`` set, ``gains.kp`` in ``gains``."""
+    out = dict(fields)
+    for name, value in params.items():
+        group, _, sub = name.partition(".")
+        if sub:
+            out[group] = {**out.get(group, {}), sub: value}
+        else:
+            out[name] = value
+    return out
+
+
 def _invalid(path: str, message: str) -> Invalid:
     return Invalid(message, [{"path": path, "message": message}])
 
@@ -109,9 +132,9 @@ def _check_dimension(d: Dimension, i: int, base: MotionSpec | ImpactSpec) -> Non
         if bad:
             raise _invalid(f"{path}.choices", f"{bad[0]!r} is not one of {list(words or [])}")
         return
-    if d.field not in numeric_fields(base.kind):
+    if d.field not in searchable_fields(base.kind):
         raise _invalid(f"{path}.field", f"{d.field!r} is not a numeric field of a {base.kind} "
-                                        f"spec; one of {', '.join(numeric_fields(base.kind))}")
+                                        f"spec; one of {', '.join(searchable_fields(base.kind))}")
     if d.low is None or d.high is None:
         raise _invalid(f"{path}.low", "give low and high")
     if not d.low < d.high:
@@ -123,8 +146,8 @@ def _check_dimension(d: Dimension, i: int, base: MotionSpec | ImpactSpec) -> Non
     for end in ("low", "high"):
         value = getattr(d, end)
         try:
-            SPEC.validate_python({**base.model_dump(), d.field: int(value) if d.type == "int"
-                                  else value})
+            SPEC.validate_python(with_params(base.model_dump(), {
+                d.field: int(value) if d.type == "int" else value}))
         except ValidationError as exc:
             raise _invalid(f"{path}.{end}", f"{d.field} = {value:g} is not a valid value: "
                                             f"{exc.errors()[0]['msg']}") from exc
