@@ -1,5 +1,6 @@
 """The schema comes from the migrations, and it matches the models."""
 
+import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
@@ -40,3 +41,28 @@ def test_upgrade_is_idempotent(tmp_path):
         version = conn.execute(text("SELECT version_num FROM alembic_version")).scalar()
     head = ScriptDirectory.from_config(alembic_config(url)).get_current_head()
     assert version == head
+
+
+@pytest.mark.both_databases
+@pytest.mark.empty_database
+def test_a_migration_longer_than_the_idle_timeout_keeps_its_lock(database_url, monkeypatch):
+    """The connection holding PostgreSQL's migration lock waited idle in a transaction: a
+    migration longer than the engine's 5 s idle_in_transaction_session_timeout (a loaded
+    machine) lost the connection, the lock with it, and the unlock failed. A slow migration is
+    injected: it is 6 s long before the real one runs."""
+    import time
+
+    from vsl_lab.db import migrate
+
+    real = migrate.command.upgrade
+
+    def slow(cfg, revision):  # type: ignore[no-untyped-def]
+        time.sleep(6.0)  # the injected fault: a migration that takes this long
+        real(cfg, revision)
+
+    monkeypatch.setattr(migrate.command, "upgrade", slow)
+    upgrade(database_url)  # raised OperationalError from the unlock when its session was ended
+    engine = make_engine(database_url)
+    with engine.connect() as conn:
+        assert "runs" in inspect(conn).get_table_names()
+    engine.dispose()

@@ -53,13 +53,16 @@ def upgrade(url: str, revision: str = "head", artifacts_url: str | None = None) 
     engine = make_engine(url)  # creates the folder of an SQLite file
     try:
         if is_postgres(url):
-            with engine.connect() as conn:
+            # autocommit: the lock is the session's, and the connection that holds it waits
+            # outside any transaction (idle in one, the server would end it after the
+            # engine's idle_in_transaction_session_timeout — a migration on a loaded machine
+            # took longer — and with it the lock, while the migration went on)
+            with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
                 conn.execute(text("SELECT pg_advisory_lock(:k)"), {"k": MIGRATION_LOCK})
                 try:
                     command.upgrade(cfg, revision)
                 finally:
                     conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": MIGRATION_LOCK})
-                    conn.commit()
             return
         path = url.split("///", 1)[-1] if url.startswith("sqlite") else ""
         if not path or path == ":memory:" or path.startswith("file:"):
