@@ -83,10 +83,13 @@ class Verdict:
 
 def fit_verdict(residual_rms: Mapping[str, float], sensor_sigma: Mapping[str, float],
                 loop_sigma: Mapping[str, float] | None = None,
-                threshold: float = LACK_OF_FIT_RATIO) -> Verdict:
+                threshold: float = LACK_OF_FIT_RATIO, *, advice: str | None = None,
+                sources: Mapping[str, str] | None = None) -> Verdict:
     """The lack-of-fit verdict on per-channel residual RMS values.
 
     σ_c = √(sensor_sigma_c² + loop_sigma_c²); a channel with σ_c = 0 is not judged.
+    ``advice`` replaces the warning's closing sentence (what to change; the default speaks of
+    the plant's parameters) and ``sources`` names where each channel's σ comes from.
     """
     loop = loop_sigma or {}
     sigma = {c: math.hypot(sensor_sigma.get(c, 0.0), loop.get(c, 0.0)) for c in residual_rms}
@@ -100,15 +103,15 @@ def fit_verdict(residual_rms: Mapping[str, float], sensor_sigma: Mapping[str, fl
             continue
         ratio[c] = float(rms / sigma[c]) if math.isfinite(rms) else math.inf
         if not ratio[c] <= threshold:  # type: ignore[operator]
-            source = _NOISE_SOURCE.get(c, "the sensor's noise")
+            source = {**_NOISE_SOURCE, **(sources or {})}.get(c, "the sensor's noise")
             warnings.append(
                 f"lack of fit on {c}: its residual RMS {rms:.3g} is {ratio[c]:.3g}× the noise "
                 f"σ = {sigma[c]:.3g} ({source}), above the {threshold:g}× a correct model "
                 "stays within. The fitted parameters cannot explain these runs: a parameter "
                 "that is not fitted (or a dynamic the model lacks) differs on the rig, so the "
-                "estimates and their standard errors are not to be trusted; fit more of "
-                "the plant's parameters (any RigParams or plant Imperfections field), or "
-                "check the rig")
+                "estimates and their standard errors are not to be trusted; "
+                + (advice or "fit more of the plant's parameters (any RigParams or plant "
+                   "Imperfections field), or check the rig"))
     lack = any(r is not None and not r <= threshold for r in ratio.values())
     return Verdict(lack, sigma, ratio, tuple(warnings))
 
