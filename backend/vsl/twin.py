@@ -7,7 +7,9 @@ model it was built on (the rig's nominal one); only the plant changes.
 
 It is what ``vsl.identify`` returns (``Identification.model()``), what the lab's simulated rig
 and safety interlock run once a calibration is active, and what the rig emulator plays when it
-is given a hidden "true" rig (``vsl-lab rig-emulator --truth FILE``).
+is given a hidden "true" rig (``vsl-lab rig-emulator --truth FILE``). ``contacts`` holds the
+contact laws identified from impact runs (``vsl.identify_contact``), by covering: an impact
+with that covering and no contact of its own is predicted with the identified law.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from vsl._validate import InvalidParameter
+from vsl.contact import CONTACTS, ContactLaw
 from vsl.params import RigParams
 from vsl.sensors import SensorNoise
 from vsl.sim import Imperfections, MotionExperiment
@@ -39,8 +42,15 @@ class RigModel:
     """Plant imperfections (names of :data:`PLANT_IMPERFECTIONS`) that replace a run's own."""
     sensors: SensorNoise | None = None
     """What the rig records: ``None`` records the plant's state (as the simulator does)."""
+    contacts: dict[str, ContactLaw] = field(default_factory=dict)
+    """Identified contact laws by covering (keys of :data:`vsl.contact.CONTACTS`)."""
 
     def __post_init__(self) -> None:
+        for covering, law in self.contacts.items():
+            if covering not in CONTACTS or not isinstance(law, ContactLaw):
+                raise InvalidParameter("contacts", f"contacts maps a covering (one of "
+                                       f"{sorted(CONTACTS)}) to a ContactLaw, got "
+                                       f"{covering!r}: {type(law).__name__}")
         for name, value in self.imperfections.items():
             if name not in PLANT_IMPERFECTIONS:
                 raise InvalidParameter("imperfections", f"{name!r} is not a plant imperfection; "
@@ -64,6 +74,10 @@ class RigModel:
                                "imperfections": dict(self.imperfections)}
         if self.sensors is not None:
             out["sensors"] = asdict(self.sensors)
+        if self.contacts:
+            out["contacts"] = {c: {"stiffness": law.stiffness, "exponent": law.exponent,
+                                   "restitution": law.restitution}
+                               for c, law in sorted(self.contacts.items())}
         return out
 
     @classmethod
@@ -72,17 +86,21 @@ class RigModel:
         optional, unknown keys are refused by name."""
         if not isinstance(data, dict):
             raise InvalidParameter("model", "a rig model must be a JSON object")
-        unknown = set(data) - {"params", "imperfections", "sensors"}
+        unknown = set(data) - {"params", "imperfections", "sensors", "contacts"}
         if unknown:
             raise InvalidParameter("model", f"unknown keys {sorted(unknown)}; a rig model has "
-                                   "params, imperfections and sensors")
+                                   "params, imperfections, sensors and contacts")
         params = _build(RigParams, data.get("params") or {}, "params")
         sensors = (_build(SensorNoise, data["sensors"], "sensors")
                    if data.get("sensors") is not None else None)
         imps = data.get("imperfections") or {}
         if not isinstance(imps, dict):
             raise InvalidParameter("imperfections", "imperfections must be a JSON object")
-        return cls(params, dict(imps), sensors)
+        contacts = data.get("contacts") or {}
+        if not isinstance(contacts, dict):
+            raise InvalidParameter("contacts", "contacts must be a JSON object of coverings")
+        laws = {c: _build(ContactLaw, v, f"contacts.{c}") for c, v in contacts.items()}
+        return cls(params, dict(imps), sensors, laws)
 
     @classmethod
     def load(cls, path: str | Path) -> RigModel:

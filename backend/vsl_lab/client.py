@@ -189,11 +189,15 @@ class LabClient:
 
     # calibrations --------------------------------------------------------------------
     def calibrate(self, filter: str | None = None, fit: list[str] | None = None,
-                  run_ids: list[int] | None = None, note: str | None = None
-                  ) -> dict[str, Any]:
-        """Queue a calibration of the rig model from the runs a filter (or ids) select."""
+                  run_ids: list[int] | None = None, note: str | None = None, *,
+                  kind: str | None = None, method: str | None = None,
+                  covering: str | None = None) -> dict[str, Any]:
+        """Queue a calibration of the rig model from the runs a filter (or ids) select
+        (``kind="contact"`` with a ``covering``: its contact law from impact runs;
+        ``method="output_error"``: a motion fit by output error)."""
         body = {k: v for k, v in {"filter": filter, "fit": fit, "run_ids": run_ids,
-                                  "note": note}.items() if v is not None}
+                                  "note": note, "kind": kind, "method": method,
+                                  "covering": covering}.items() if v is not None}
         return self._call("POST", "/calibrations", json=body).json()
 
     def calibration(self, cal_id: int) -> dict[str, Any]:

@@ -12,7 +12,9 @@ def _table(cal: dict[str, Any]) -> str:
     res = cal.get("result") or {}
     est, err, start = res.get("estimates", {}), res.get("stderr", {}), res.get("initial", {})
     prev = (cal.get("previous") or {}).get("estimates", {})
-    lines = [f"calibration {cal['id']}: {cal['status']}"
+    kind = (f"contact law of the {cal.get('covering')} covering" if cal.get("kind") == "contact"
+            else f"motion, {cal.get('method') or 'closed_loop'}")
+    lines = [f"calibration {cal['id']} ({kind}): {cal['status']}"
              f"{' (active)' if cal.get('active') else ''}, runs {cal['run_ids']}"]
     if cal.get("error"):
         lines.append(f"  error: {cal['error']}")
@@ -49,7 +51,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     fit = [f.strip() for f in args.fit.split(",") if f.strip()] if args.fit else None
     ids = args.runs
     with _client(args) as lab:
-        cal = lab.calibrate(filter=args.filter, fit=fit, run_ids=ids, note=args.note)
+        cal = lab.calibrate(filter=args.filter, fit=fit, run_ids=ids, note=args.note,
+                            method=args.method, kind="contact" if args.contact else None,
+                            covering=args.contact)
         print(f"queued calibration {cal['id']} (queue item {cal['item_id']}) on runs "
               f"{cal['run_ids']}, fitting {', '.join(cal['fit'])}")
         if not (args.wait or args.activate):
@@ -103,6 +107,12 @@ def add_commands(remote: Any) -> None:
     c.add_argument("--fit", default=None, help="comma-separated parameters (default: Coulomb "
                    "and viscous friction, payload mass, link damping)")
     c.add_argument("--note", default=None)
+    c.add_argument("--method", default=None, choices=("closed_loop", "output_error"),
+                   help="how a motion calibration fits: closed_loop (default, the controller "
+                   "re-simulated) or output_error (the open-loop plant on the recorded torque)")
+    c.add_argument("--contact", default=None, choices=("rigid", "foam"), metavar="COVERING",
+                   help="fit this covering's contact law (stiffness, exponent, restitution) "
+                   "from its impact runs instead of the plant")
     c.add_argument("--wait", action="store_true", help="wait, with progress, and print it")
     c.add_argument("--activate", action="store_true",
                    help="wait, then make it the rig's model")

@@ -12,6 +12,14 @@ did not see (``holdout_run_ids``: by default the last of two or more runs), the 
 per channel of the calibrated and of the nominal model (:mod:`vsl.holdout`). Activation refuses
 a calibration with a lack of fit or a worse-than-nominal held-out score unless forced, and a
 forced activation is audited with the reasons it overrode.
+
+Two kinds: ``motion`` (the default) fits the plant to motion or excitation runs, by
+re-simulating each run's closed loop (``method="closed_loop"``) or by output error on the
+open-loop plant driven by the recorded torque (``method="output_error"``, not biased by what an
+ESO did with the sensors' noise; :mod:`vsl.output_error`); ``contact`` fits a covering's contact
+law to impact runs (:mod:`~vsl_lab.services.calibration_contact`). One calibration of each kind
+(and, for contact, of each covering) is active at a time; the active model merges them. The
+kind, method and covering are kept in the calibration's ``result`` from its creation on.
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import func, select, update
@@ -39,7 +47,13 @@ from vsl_lab.db.engine import lock_table
 from vsl_lab.db.models import Calibration, QueueItem, Run, utcnow
 from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RunOutcome
-from vsl_lab.services import audit, calibration_fit, calibration_verdict, queue
+from vsl_lab.services import (
+    audit,
+    calibration_contact,
+    calibration_fit,
+    calibration_verdict,
+    queue,
+)
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.queue import item_event, offset
 from vsl_lab.services.recorded import load_motion_result
@@ -58,6 +72,9 @@ MAX_SAMPLES = 2_000_000
 """Most samples (per channel, over its runs) one calibration may fit: 1000 s at 2 kHz, about a
 quarter of an hour of a worker's time."""
 MOTION_KINDS = ("motion", "excitation")
+METHODS = ("closed_loop", "output_error")
+"""How a motion calibration fits its runs (``vsl.identify``'s ``method``)."""
+KINDS = ("motion", calibration_contact.KIND)
 FITTABLE: tuple[str, ...] = tuple(
     [f.name for f in fields(RigParams) if f.name not in ("k_link_min_n_per_m",
                                                           "k_link_max_n_per_m")]
@@ -153,24 +170,51 @@ def _select_runs(session: Session, filter_text: str | None,
     return found
 
 
+def _request(kind: str, method: str | None, covering: str | None,
+             fit: list[str] | None) -> tuple[list[str], dict[str, Any]]:
+    """The fit's names and what the calibration keeps of its request (in ``result``)."""
+    if kind not in KINDS:
+        message = f"kind must be one of {list(KINDS)}, got {kind!r}"
+        raise Invalid(message, [{"path": "kind", "message": message}])
+    if kind == calibration_contact.KIND:
+        if method is not None:
+            message = "method applies to motion calibrations; a contact calibration has none"
+            raise Invalid(message, [{"path": "method", "message": message}])
+        return (calibration_contact.check_fit(fit),
+                {"kind": kind, "covering": calibration_contact.check_covering(covering)})
+    if covering is not None:
+        message = "covering applies to contact calibrations (kind = contact)"
+        raise Invalid(message, [{"path": "covering", "message": message}])
+    method = method or "closed_loop"
+    if method not in METHODS:
+        message = f"method must be one of {list(METHODS)}, got {method!r}"
+        raise Invalid(message, [{"path": "method", "message": message}])
+    return _check_fit(fit), {"kind": kind, "method": method}
+
+
 def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
            filter_text: str | None = None, run_ids: list[int] | None = None,
            fit: list[str] | None = None, note: str | None = None,
-           holdout_run_ids: list[int] | None = None) -> Calibration:
+           holdout_run_ids: list[int] | None = None, kind: str = "motion",
+           method: str | None = None, covering: str | None = None) -> Calibration:
     """Validate, then store the calibration and queue its job (one transaction).
 
     ``holdout_run_ids``: runs to score the model on and not fit (selected runs, or further
     eligible runs); ``None``: the last selected run when there are two or more; ``[]``: none.
+    ``kind``: ``motion`` (``method``: ``closed_loop`` or ``output_error``) or ``contact``
+    (``covering``: the law to fit, from that covering's impact runs).
     """
-    names = _check_fit(fit)
+    names, request = _request(kind, method, covering, fit)
+    select_runs = (_select_runs if kind == "motion"
+                   else calibration_contact.select_runs(request["covering"], MAX_RUNS))
     with factory.begin() as session:
         runs, held = calibration_verdict.holdout(
-            session, _select_runs(session, filter_text, run_ids), holdout_run_ids,
-            _select_runs, MAX_RUNS)
+            session, select_runs(session, filter_text, run_ids), holdout_run_ids,
+            select_runs, MAX_RUNS)
         lock_table(session, QueueItem.__tablename__)
         cal = Calibration(created_by=actor, status="queued", filter=filter_text or None,
                           run_ids=[r.id for r in runs], holdout_run_ids=held, fit=names,
-                          note=note, result={}, active=False)
+                          note=note, result=dict(request), active=False)
         session.add(cal)
         session.flush()
         last = session.scalar(select(func.max(QueueItem.position))
@@ -181,7 +225,7 @@ def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
         session.flush()
         cal.item_id = item.id
         audit.record(session, actor, "calibrate", str(cal.id), runs=cal.run_ids, fit=names,
-                     holdout=held)
+                     holdout=held, **request)
         event = item_event(item, offset(session))
         session.expunge(cal)
     bus.publish("item", event)
@@ -200,6 +244,11 @@ def run_job(job: JobContext, claim: Claim) -> RunOutcome:
         cal.status = "running"
         run_ids, names = list(cal.run_ids), list(cal.fit)
         held = list(cal.holdout_run_ids or [])
+        request = {k: v for k, v in (cal.result or {}).items()
+                   if k in ("kind", "method", "covering")}
+    if request.get("kind") == calibration_contact.KIND:
+        return _run_contact_job(job, claim, cal_id, run_ids, held, names, request)
+    method = str(request.get("method") or "closed_loop")
     try:
         with factory() as session:
             loaded = {}
@@ -230,7 +279,7 @@ def run_job(job: JobContext, claim: Claim) -> RunOutcome:
                                                     f"of {len(runs)} run(s)"})
 
         result = identify(runs, fit=names, params=RigParams(), imperfections=Imperfections(),
-                          progress=progress)
+                          progress=progress, method=method)
         holdout = (score_holdout([loaded[i] for i in held], result.model()).to_dict()
                    if held else None)
     except _Aborted as exc:
@@ -251,11 +300,44 @@ def run_job(job: JobContext, claim: Claim) -> RunOutcome:
         "weights": result.weights, "channels": list(result.channels),
         "lack_of_fit": result.lack_of_fit, "lack_of_fit_test": LACK_OF_FIT_TEST,
         "noise_sigma": result.noise_sigma, "noise_ratio": result.noise_ratio,
-        "warnings": list(result.warnings),
+        "warnings": list(result.warnings), "kind": "motion", "method": result.method,
         "holdout": None if holdout is None else {"run_ids": held, **holdout}}
     model = result.model().to_dict()
     _store_fits(job, claim, Calibration(id=cal_id, run_ids=run_ids, model=model,
                                            status="completed"))
+    _end(factory, cal_id, "completed", None, summary, model)
+    return RunOutcome("completed", {}, None)
+
+
+def _run_contact_job(job: JobContext, claim: Claim, cal_id: int, run_ids: list[int],
+                     held: list[int], names: list[str], request: dict[str, Any]) -> RunOutcome:
+    """A contact calibration's job: the law fitted on the active motion model's arm."""
+    factory = job.factory
+    job.bus.progress(claim.item_id, {"run_id": None, "percent": 5.0, "stage": KIND,
+                                     "message": f"identifying the {request['covering']} "
+                                                f"contact law from {len(run_ids)} impact(s)"})
+    try:
+        with factory() as session:
+            params = read_active(session).params
+            loaded = {}
+            for rid in run_ids:
+                run = session.get(Run, rid)
+                if run is None:
+                    raise Invalid(f"run {rid} was deleted")
+                loaded[rid] = calibration_contact.load_impact_result(session, job.store, run)
+        if claim.aborted:
+            raise _Aborted(claim.abort_reason or "aborted")
+        summary, model = calibration_contact.fit(loaded, run_ids, held, names,
+                                                 str(request["covering"]), params)
+    except _Aborted as exc:
+        _end(factory, cal_id, "cancelled", str(exc))
+        return RunOutcome("aborted", {}, str(exc))
+    except Exception as exc:  # any failure ends the calibration with its item, saying why
+        if not isinstance(exc, Invalid | InvalidParameter | FloatingPointError | ValueError):
+            log.exception("calibration %s failed", cal_id)
+        message = exc.message if isinstance(exc, Invalid) else f"{type(exc).__name__}: {exc}"
+        _end(factory, cal_id, "failed", message)
+        return RunOutcome("failed", {}, f"calibration {cal_id}: {message}")
     _end(factory, cal_id, "completed", None, summary, model)
     return RunOutcome("completed", {}, None)
 
@@ -333,8 +415,10 @@ def activate(factory: sessionmaker[Session], cal_id: int, actor: str,
                 + ". Calibrate again (fit the parameter that differs, or use other runs), or "
                 f"activate it anyway with POST /api/v1/calibrations/{cal_id}/activate"
                 "?force=true (audited)")
-        session.execute(update(Calibration).where(Calibration.active.is_(True))
-                        .values(active=False))
+        slot = _slot(cal)
+        for other in session.scalars(select(Calibration).where(Calibration.active.is_(True))):
+            if _slot(other) == slot:  # one active calibration per kind (and covering)
+                other.active = False
         cal.active, cal.activated_at, cal.activated_by = True, utcnow(), actor
         if overridden:
             audit.record(session, actor, "calibration_activate", str(cal_id), forced=True,
@@ -377,12 +461,34 @@ def deactivate(factory: sessionmaker[Session], actor: str,
         cache.invalidate()
 
 
+def _slot(cal: Calibration) -> tuple[str, str]:
+    """What an active calibration stands for: the plant, or one covering's contact law."""
+    res = cal.result or {}
+    if res.get("kind") == calibration_contact.KIND:
+        return calibration_contact.KIND, str(res.get("covering"))
+    return "motion", ""
+
+
 def read_active(session: Session) -> ActiveModel:
-    cal = session.scalar(select(Calibration).where(Calibration.active.is_(True))
-                         .order_by(Calibration.activated_at.desc()).limit(1))
-    if cal is None or not cal.model:
+    """The active model: the active motion calibration's plant (or the nominal one) with the
+    contact laws of the active contact calibrations."""
+    motion: Calibration | None = None
+    contacts: dict[str, Any] = {}
+    for cal in session.scalars(select(Calibration).where(Calibration.active.is_(True))
+                               .order_by(Calibration.activated_at.desc())):
+        if not cal.model:
+            continue
+        kind, covering = _slot(cal)
+        if kind == "motion":
+            motion = motion or cal
+        else:
+            contacts.setdefault(covering, RigModel.from_dict(cal.model).contacts[covering])
+    if motion is None and not contacts:
         return NOMINAL
-    return ActiveModel(cal.id, RigModel.from_dict(cal.model))
+    base = RigModel.from_dict(motion.model) if motion is not None and motion.model else RigModel()
+    if not contacts:
+        return ActiveModel(motion.id if motion else None, base)
+    return ActiveModel(motion.id if motion else None, replace(base, contacts=contacts))
 
 
 class ModelCache:
@@ -438,6 +544,10 @@ def public(cal: Calibration, previous: Calibration | None = None) -> dict[str, A
         "run_ids": cal.run_ids, "holdout_run_ids": list(cal.holdout_run_ids or []),
         "fit_run_ids": [i for i in cal.run_ids if i not in (cal.holdout_run_ids or [])],
         "fit": cal.fit, "note": cal.note,
+        "kind": (cal.result or {}).get("kind", "motion"),
+        "method": (cal.result or {}).get("method", "closed_loop")
+        if (cal.result or {}).get("kind", "motion") == "motion" else None,
+        "covering": (cal.result or {}).get("covering"),
         "finished_at": cal.finished_at, "error": cal.error, "active": bool(cal.active),
         "activated_at": cal.activated_at, "activated_by": cal.activated_by,
         "result": cal.result or {}, "model": cal.model,

@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 from vsl.identification import LACK_OF_FIT_RATIO, LACK_OF_FIT_TEST
 from vsl_lab.db.models import Run
 from vsl_lab.errors import Invalid
+from vsl_lab.services.calibration_contact import holdout_problem
 
 
 def holdout(session: Session, runs: list[Run], holdout_run_ids: list[int] | None,
@@ -43,7 +44,8 @@ def holdout(session: Session, runs: list[Run], holdout_run_ids: list[int] | None
 
 def problems(result: dict[str, Any]) -> list[str]:
     """Why a completed calibration's own verdicts advise against activating it ([]: none):
-    a lack of fit, or held-out runs predicted worse than by the nominal model."""
+    a lack of fit, held-out runs predicted worse than by the nominal model, or (a contact
+    calibration) held-out impacts its law does not reproduce."""
     out = []
     if result.get("lack_of_fit"):
         bad = {c: r for c, r in (result.get("noise_ratio") or {}).items()
@@ -52,6 +54,9 @@ def problems(result: dict[str, Any]) -> list[str]:
             f"{c}: residual {r:.3g}× the sensor noise" for c, r in bad.items())
             + f"; test: {result.get('lack_of_fit_test', LACK_OF_FIT_TEST)})")
     hold = result.get("holdout") or {}
+    missed = holdout_problem(result)
+    if missed is not None:
+        out.append(missed)
     if hold.get("worse_than_nominal"):
         rms_c, rms_n = hold.get("rms_calibrated", {}), hold.get("rms_nominal", {})
         out.append(f"it predicts the held-out run(s) {hold.get('run_ids')} worse than the "

@@ -101,8 +101,12 @@ class ActiveModel:
 
     @property
     def name(self) -> str:
-        return (f"the rig's calibrated model (calibration {self.calibration_id})"
-                if self.model else "the rig's nominal model")
+        if self.model is None:
+            return "the rig's nominal model"
+        parts = [f"calibration {self.calibration_id}"] if self.calibration_id is not None else []
+        if self.model.contacts:
+            parts.append("identified contact law(s): " + ", ".join(sorted(self.model.contacts)))
+        return f"the rig's calibrated model ({'; '.join(parts)})"
 
 
 NOMINAL = ActiveModel()
@@ -371,6 +375,11 @@ def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
     if isinstance(core, ImpactExperiment):
         if model.model is not None:
             core = replace(core, imperfections=motion.imperfections)
+            law = model.model.contacts.get(core.covering)
+            if law is not None and core.contact is None:
+                # the identified law; the nominal model's prediction (the default law) must
+                # pass as well (_predict), so it tightens the interlock, never loosens it
+                core = replace(core, contact=law)
         try:  # the whole impact, contact and after, predicted on this model
             problem = impact_problem(core, params, max_contact_force_n, model.name)
         except (FloatingPointError, ValueError, ZeroDivisionError) as exc:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, status
 from pydantic import BaseModel, ConfigDict, Field
@@ -31,6 +31,16 @@ class CalibrationRequest(BaseModel):
             "selected runs, or others); default: the last selected run when there are two "
             "or more; [] holds none out"))
     note: str | None = Field(None, max_length=2000)
+    kind: Literal["motion", "contact"] = Field("motion", description=(
+        "motion: the plant from motion or excitation runs; contact: a covering's contact law "
+        "(stiffness, exponent, restitution) from its impact runs"))
+    method: Literal["closed_loop", "output_error"] | None = Field(None, description=(
+        "how a motion calibration fits (default closed_loop: each run's controller "
+        "re-simulated; output_error: the open-loop plant driven by the recorded torque, not "
+        "biased by an ESO's use of the sensors' noise)"))
+    covering: Literal["rigid", "foam"] | None = Field(None, description=(
+        "the covering whose contact law a contact calibration fits (required for kind "
+        "contact)"))
 
 
 class CalibrationPublic(BaseModel):
@@ -46,6 +56,10 @@ class CalibrationPublic(BaseModel):
     fit_run_ids: list[int] = Field(description="the runs fitted")
     fit: list[str]
     note: str | None
+    kind: str = Field("motion", description="motion or contact")
+    method: str | None = Field(None, description=(
+        "a motion calibration's fit: closed_loop or output_error (null for contact)"))
+    covering: str | None = Field(None, description="a contact calibration's covering")
     finished_at: datetime | None
     error: str | None
     active: bool
@@ -90,7 +104,8 @@ def create(body: CalibrationRequest, lab: LabDep, who: Operator) -> CalibrationP
     """Queue a calibration: a worker re-simulates the runs and fits the parameters."""
     cal = calibration.create(lab.factory, lab.bus, who.name, filter_text=body.filter,
                              run_ids=body.run_ids, fit=body.fit, note=body.note,
-                             holdout_run_ids=body.holdout_run_ids)
+                             holdout_run_ids=body.holdout_run_ids, kind=body.kind,
+                             method=body.method, covering=body.covering)
     return CalibrationPublic.model_validate(calibration.public(cal))
 
 
