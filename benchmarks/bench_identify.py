@@ -4,16 +4,20 @@ controller (PD, PDESO, PDESODF) and each method (closed loop, output error).
 The runs are simulated on a rig with hidden parameters (issue 23: payload −20 %, link damping
 ×0.7, Coulomb friction ×2) and recorded through noisy sensors (``vsl.sensors``);
 ``vsl.identify.identify`` fits the default four parameters from the nominal model. Prints, per
-controller and method, the wall time of the fit (target: a PDESODF output-error fit under
-30 s), each estimate's error against the truth, and each channel's residual ÷ its noise.
+controller and method, the median wall time of ``--repeat`` fits (target: a PDESODF
+output-error fit under 30 s) and their median CPU time (what the wall time is on a quiet
+machine: other processes on a shared one stretch the wall time, not the CPU time), each
+estimate's error against the truth, and each channel's residual ÷ its noise.
 
 Run:  python benchmarks/bench_identify.py [--controllers PD PDESODF] [--methods output_error]
+      [--repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import time
 from dataclasses import replace
 
@@ -52,18 +56,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controllers", nargs="+", default=["PD", "PDESO", "PDESODF"])
     ap.add_argument("--methods", nargs="+", default=["closed_loop", "output_error"])
+    ap.add_argument("--repeat", type=int, default=1, help="fits per controller and method "
+                    "(the times printed are their medians)")
     args = ap.parse_args()
     for method in args.methods:  # compile
         identify(runs("PD")[:1], fit=("coulomb_friction_nm",), max_evaluations=2,
                  method=method)
-    print(f"{'controller':10s} {'method':13s} {'time [s]':>8s} "
+    print(f"{'controller':10s} {'method':13s} {'wall [s]':>8s} {'cpu [s]':>7s} "
           + " ".join(f"{n[:14]:>14s}" for n in TRUTH) + "   residual/noise per channel")
     for controller in args.controllers:
         recorded = runs(controller)
         for method in args.methods:
-            t0 = time.perf_counter()
-            res = identify(recorded, params=NOMINAL, imperfections=IMP, method=method)
-            seconds = time.perf_counter() - t0
+            walls, cpus = [], []
+            for _ in range(max(1, args.repeat)):
+                t0, c0 = time.perf_counter(), time.process_time()
+                res = identify(recorded, params=NOMINAL, imperfections=IMP, method=method)
+                walls.append(time.perf_counter() - t0)
+                cpus.append(time.process_time() - c0)
+            seconds, cpu = statistics.median(walls), statistics.median(cpus)
             errors = " ".join(f"{100 * (res.estimates[n] / v - 1):+13.2f}%"
                               if n in res.estimates else f"{'n/a':>14s}"
                               for n, v in TRUTH.items())
@@ -72,7 +82,7 @@ def main() -> None:
                 for r in recorded])
             ratios = ", ".join(f"{c} {res.residual_rms[c] / stated[c]:.2f}"
                                for c in res.channels if stated[c] > 0)
-            print(f"{controller:10s} {method:13s} {seconds:8.1f} {errors}   {ratios}",
+            print(f"{controller:10s} {method:13s} {seconds:8.1f} {cpu:7.1f} {errors}   {ratios}",
                   flush=True)
     print("residual/noise: RMS(measured − model) ÷ the sensor's stated noise (the encoder's "
           "step/√12, 1 mrad/s, 1 mN·m, the gauges' 5 µm), "

@@ -100,9 +100,25 @@ def _prepare(run: MotionResult, index: int, params: RigParams, chans: tuple[str,
                 x0, run, x0.copy())
 
 
+def _window_products(a: FloatArray, b: FloatArray, run: _Run) -> FloatArray:
+    """Σ over each window's samples and channels of aᵀb (windows × p × q) for a (n × channels
+    × p) and b (n × channels × q): one batched product over the windows (all but the last are
+    ``lengths[0]`` samples long) instead of one per sample."""
+    n_win, size = len(run.starts), int(run.lengths[0])
+    full = n_win if run.lengths[-1] == size else n_win - 1
+    split = full * size
+    a_w = a[:split].reshape(full, -1, a.shape[-1])
+    b_w = b[:split].reshape(full, -1, b.shape[-1])
+    out = np.matmul(a_w.transpose(0, 2, 1), b_w)
+    if full < n_win:
+        tail = a[split:].reshape(-1, a.shape[-1]).T @ b[split:].reshape(-1, b.shape[-1])
+        out = np.concatenate([out, tail[None]])
+    return np.asarray(out)
+
+
 def _window_inverse(jx: FloatArray, run: _Run) -> FloatArray:
     """(JᵀJ)⁻¹ of each window's states (windows × 4 × 4), regularised by a hair."""
-    g = np.add.reduceat(np.matmul(jx.transpose(0, 2, 1), jx), run.starts)
+    g = _window_products(jx, jx, run)
     tr = np.trace(g, axis1=1, axis2=2)[:, None, None]
     return np.asarray(np.linalg.inv(g + 1e-12 * tr * np.eye(4)))
 
@@ -117,6 +133,9 @@ class _Problem:
         self.chans, self.progress = chans, progress
         self.evaluations = 0
         self.last: tuple[FloatArray, list[FloatArray], list[FloatArray]] | None = None
+        """θ, the weighted residuals and the states' Jacobians of the last evaluation ..."""
+        self.last_sigma = np.zeros(0)
+        """... and the channel weights it used."""
 
     def configs(self, theta: FloatArray) -> list[sk.PlantConfig] | None:
         try:
@@ -149,7 +168,8 @@ class _Problem:
 
     def descend(self, cfg: sk.PlantConfig, run: _Run, x: FloatArray, sigma: FloatArray,
                 tau: FloatArray | None, jx: FloatArray | None,
-                iterations: int = 25) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+                iterations: int = 25,
+                max_fresh: int = 3) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Gauss–Newton per window from the states ``x``, the states' Jacobian ``jx`` kept
         while it lowers every window's misfit (a chord method) and re-computed when not.
         Returns the states, the weighted residuals, each window's cost and the Jacobian."""
@@ -160,20 +180,29 @@ class _Problem:
             jx = self.state_jacobian(cfg, run, x, r, sigma, tau)
         ginv = _window_inverse(jx, run)
         alpha = np.ones(len(run.starts))  # step length per window (cut on a failure)
+        fresh = 0  # Jacobians computed afresh (each costs four simulations)
         for _ in range(iterations):
-            b = np.add.reduceat(np.matmul(r[:, None, :], jx)[:, 0], run.starts)
+            b = _window_products(jx, r[..., None], run)[..., 0]
             dx = -np.matmul(ginv, b[..., None])[..., 0]
-            if -float(np.sum(b * dx)) < 1e-10 * float(np.sum(cost)) + 1e-12:
+            gain = -np.sum(b * dx, axis=1)  # what Gauss–Newton expects to gain per window
+            total = float(np.sum(cost))
+            # windows not at their minimum and not stalled (steps cut four times running,
+            # e.g. where friction holds the hub: the restart of solve_states takes them)
+            live = (gain > 1e-9 * total / len(cost)) & (alpha > 0.01)
+            if float(np.sum(gain[live])) < 1e-9 * total + 1e-12:
                 break  # what Gauss–Newton could still gain is negligible
-            dx *= alpha[:, None]
+            dx *= (alpha * live)[:, None]
             rn = (self.outputs(cfg, run, x + dx, tau) - run.meas) / sigma
             cn = np.add.reduceat(np.sum(rn * rn, axis=1), run.starts)
-            ok = cn <= cost
+            ok = live & (cn <= cost)
             rows = np.repeat(ok, run.lengths)
             x[ok] += dx[ok]
             r[rows], cost[ok] = rn[rows], cn[ok]
-            alpha = np.where(ok, np.minimum(2.0 * alpha, 1.0), 0.25 * alpha)
-            if not np.all(ok):  # the kept Jacobian no longer serves: a fresh one
+            alpha = np.where(ok | ~live, np.minimum(2.0 * alpha, 1.0), 0.25 * alpha)
+            failed = float(np.sum(gain[live & ~ok]))
+            if failed > 0.1 * float(np.sum(gain[live])) and fresh < max_fresh:
+                fresh += 1
+                # the kept Jacobian no longer serves where most is to gain: a fresh one
                 jx = self.state_jacobian(cfg, run, x, r, sigma, tau)
                 ginv = _window_inverse(jx, run)
         return x, r, cost, jx
@@ -215,7 +244,7 @@ class _Problem:
             self.last = None
             return np.concatenate([np.full(r.meas.size, 1e3) for r in self.runs])  # a wall
         rs, jxs = self.solve_states(cfgs, sigma)
-        self.last = (theta.copy(), rs, jxs)
+        self.last, self.last_sigma = (theta.copy(), rs, jxs), sigma.copy()
         res = np.concatenate([r.ravel() for r in rs])
         if not np.all(np.isfinite(res)):
             self.last = None
@@ -248,14 +277,16 @@ class _Problem:
         parts = []
         for k, (run, jx) in enumerate(zip(self.runs, jxs, strict=True)):
             jt = np.stack([c[k] for c in cols], axis=-1)  # n × channels × free
-            b = np.add.reduceat(np.matmul(jx.transpose(0, 2, 1), jt), run.starts)
+            b = _window_products(jx, jt, run)
             coef = np.matmul(_window_inverse(jx, run), b)  # windows × 4 × free
             jt = jt - np.matmul(jx, np.repeat(coef, run.lengths, axis=0))
             parts.append(jt.reshape(-1, len(free)))
         return np.concatenate(parts)
 
     def channel_rms(self, theta: FloatArray, sigma: FloatArray) -> FloatArray:
-        self.residuals(theta, sigma)
+        if self.last is None or not np.array_equal(self.last[0], theta) \
+                or not np.array_equal(self.last_sigma, sigma):
+            self.residuals(theta, sigma)
         if self.last is None:
             return np.full(len(self.chans), np.inf)
         rs = self.last[1]
