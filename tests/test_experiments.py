@@ -156,3 +156,42 @@ def test_04_second_contact_follows_the_link_stiffness_at_the_impact(tmp_path):
     for line in (tmp_path / "second_contact.md").read_text().splitlines():
         if line.startswith("| ") and not line.startswith("| change"):
             assert line in doc, f"docs/paper-reproduction.md lacks the script's row {line!r}"
+
+
+def test_06_contact_identification_recovers_the_hidden_law_and_the_doc_quotes_it(tmp_path):
+    """The hidden contact law (its truth is the script's `hidden`, the defaults moved by a
+    stated amount) is recovered within 3 standard errors on both coverings, with residuals at
+    the noise; the wrong form is flagged; held out, the fitted law is within 3 σ and the
+    default law misses by more than 10 σ; the doc quotes the script's rows."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("e06", ROOT / "experiments" /
+                                                  "06_contact_identification.py")
+    e06 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(e06)
+    assert e06.main(["--out", str(tmp_path)]) == 0
+    rows = [[c.strip() for c in line.strip("|").split("|")]
+            for line in (tmp_path / "contact_identification.md").read_text().splitlines()
+            if line.startswith("| rigid") or line.startswith("| foam")]
+    laws = [r for r in rows if r[1] in ("stiffness", "exponent", "restitution")]
+    assert len(laws) == 6
+    for r in laws:
+        truth = getattr(e06.hidden(r[0]), r[1])
+        assert float(r[3]) == pytest.approx(truth, rel=1e-4)
+        assert abs(float(r[5])) <= 3.0
+    verdicts = {(r[0], r[1]): r for r in rows if len(r) == 7}
+    for covering in ("rigid", "foam"):
+        fitted = verdicts[covering, "fitted law"]
+        assert fitted[6] == "no" and all(0.8 < float(x) < 1.25 for x in fitted[2:6])
+        wrong = [v for k, v in verdicts.items() if k[0] == covering and k[1] != "fitted law"]
+        assert len(wrong) == 1 and wrong[0][6] == "YES"
+    held = [r for r in rows if r[2] in ("peak_force_n", "hic15")]
+    assert len(held) == 8
+    for r in held:
+        fitted_sigma = float(r[4].split("(")[1].split()[0])
+        default_sigma = float(r[5].split("(")[1].split()[0])
+        assert fitted_sigma <= 3.0 < 10.0 < default_sigma
+    doc = (ROOT / "docs" / "paper-reproduction.md").read_text()
+    for line in (tmp_path / "contact_identification.md").read_text().splitlines():
+        if line.startswith("| rigid") or line.startswith("| foam"):
+            assert line in doc, f"docs/paper-reproduction.md lacks the script's row {line!r}"
