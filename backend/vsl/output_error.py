@@ -32,6 +32,8 @@ from vsl import _sim_kernel as sk
 from vsl._fitparams import ZERO_SCALES, bounds, relative_stage, start_value, with_values
 from vsl._fitstats import blocks_of, hac_covariance, null_space_names
 from vsl._oe_kernel import open_loop_windows
+from vsl._shooting import window_inverse as _window_inverse
+from vsl._shooting import window_products as _window_products
 from vsl._validate import InvalidParameter
 from vsl.experiment import plant_config, prepare_motion
 from vsl.identification import Identification, fit_verdict, sensor_noise
@@ -98,29 +100,6 @@ def _prepare(run: MotionResult, index: int, params: RigParams, chans: tuple[str,
                 data[:, [CHANNELS.index(c) for c in chans]], starts, lengths,
                 np.ascontiguousarray(setup.pressure_command_pa), setup.initial_pressure_pa,
                 x0, run, x0.copy())
-
-
-def _window_products(a: FloatArray, b: FloatArray, run: _Run) -> FloatArray:
-    """Σ over each window's samples and channels of aᵀb (windows × p × q) for a (n × channels
-    × p) and b (n × channels × q): one batched product over the windows (all but the last are
-    ``lengths[0]`` samples long) instead of one per sample."""
-    n_win, size = len(run.starts), int(run.lengths[0])
-    full = n_win if run.lengths[-1] == size else n_win - 1
-    split = full * size
-    a_w = a[:split].reshape(full, -1, a.shape[-1])
-    b_w = b[:split].reshape(full, -1, b.shape[-1])
-    out = np.matmul(a_w.transpose(0, 2, 1), b_w)
-    if full < n_win:
-        tail = a[split:].reshape(-1, a.shape[-1]).T @ b[split:].reshape(-1, b.shape[-1])
-        out = np.concatenate([out, tail[None]])
-    return np.asarray(out)
-
-
-def _window_inverse(jx: FloatArray, run: _Run) -> FloatArray:
-    """(JᵀJ)⁻¹ of each window's states (windows × 4 × 4), regularised by a hair."""
-    g = _window_products(jx, jx, run)
-    tr = np.trace(g, axis1=1, axis2=2)[:, None, None]
-    return np.asarray(np.linalg.inv(g + 1e-12 * tr * np.eye(4)))
 
 
 class _Problem:

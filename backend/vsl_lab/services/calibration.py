@@ -482,7 +482,9 @@ def read_active(session: Session) -> ActiveModel:
         if kind == "motion":
             motion = motion or cal
         else:
-            contacts.setdefault(covering, RigModel.from_dict(cal.model).contacts[covering])
+            law = RigModel.from_dict(cal.model).contacts.get(covering)
+            if law is not None:
+                contacts.setdefault(covering, law)
     if motion is None and not contacts:
         return NOMINAL
     base = RigModel.from_dict(motion.model) if motion is not None and motion.model else RigModel()
