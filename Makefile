@@ -78,6 +78,9 @@ experiments: $(TEST_STAMP)
 	MPLBACKEND=Agg $(BIN)/python experiments/01_motion_test.py --sensitivity
 	MPLBACKEND=Agg $(BIN)/python experiments/02_impact_test.py --calibrate --fit --sensitivity
 	MPLBACKEND=Agg $(BIN)/python experiments/03_calibration.py
+	MPLBACKEND=Agg $(BIN)/python experiments/04_second_contact.py
+	MPLBACKEND=Agg $(BIN)/python experiments/05_tradeoff_campaign.py
+	MPLBACKEND=Agg $(BIN)/python experiments/06_contact_identification.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
