@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import re
 from datetime import UTC, datetime
+from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import ColumnElement, String, and_, cast, not_, or_
+from sqlalchemy import ColumnElement, String, and_, cast, not_, or_, true
 from sqlalchemy.orm import InstrumentedAttribute
 
 from vsl_lab import registry
@@ -57,16 +58,42 @@ _OPS = {"=": "__eq__", "!=": "__ne__", "<": "__lt__", "<=": "__le__", ">": "__gt
 Token = tuple[str, str, int]
 
 
-def _error(message: str) -> Invalid:
-    return Invalid(message, [{"path": "filter", "message": message}])
+MAX_ERRORS = 20
+"""Most errors one answer lists (a filter of garbage need not list every character)."""
 
 
-def _tokens(text: str) -> list[Token]:
+class FilterError(Invalid):
+    """One mistake of a filter at a position; :func:`parse` gathers every one it finds."""
+
+    def __init__(self, message: str, position: int | None = None) -> None:
+        super().__init__(message, [{"path": "filter", "message": message,
+                                    "position": position}])
+        self.position = position
+
+
+def _error(message: str, position: int | None = None) -> FilterError:
+    return FilterError(message, position)
+
+
+def _invalid(found: list[FilterError]) -> Invalid:
+    """Every error of a filter in one answer: one ``errors`` entry each, in position order."""
+    found = sorted(found, key=lambda e: e.position if e.position is not None else -1)
+    shown = found[:MAX_ERRORS]
+    more = f"; and {len(found) - MAX_ERRORS} more" if len(found) > MAX_ERRORS else ""
+    message = shown[0].message if len(found) == 1 else (
+        f"{len(found)} errors in the filter: " + "; ".join(
+            f"{i + 1}) {e.message}" for i, e in enumerate(shown)) + more)
+    return Invalid(message, [err for e in shown for err in e.errors])
+
+
+def _tokens(text: str, found: list[FilterError]) -> list[Token]:
     out, pos = [], 0
     while pos < len(text):
         m = _TOKEN.match(text, pos)
         if m is None:
-            raise _error(f"unexpected character {text[pos]!r} at position {pos}")
+            found.append(_error(f"unexpected character {text[pos]!r} at position {pos}", pos))
+            pos += 1
+            continue
         kind = m.lastgroup or ""
         if kind != "ws":
             out.append((kind, m.group(), pos))
@@ -78,27 +105,39 @@ def _value(kind: str, raw: str, pos: int) -> Any:
     if kind == "num":
         value = float(raw)
         if value != value or value in (float("inf"), float("-inf")):
-            raise _error(f"the number at position {pos} must be finite")
+            raise _error(f"the number at position {pos} must be finite", pos)
         return value
     if kind == "str":
         text = raw[1:-1].replace("''", "'")
         if "\x00" in text or _SURROGATE.search(text):
             raise _error(f"the string at position {pos} holds a NUL character or an unpaired "
-                         "surrogate, which no stored value can contain")
+                         "surrogate, which no stored value can contain", pos)
         return text
     low = raw.lower()
     if kind == "word" and low in ("true", "false"):
         return low == "true"
     if kind == "word" and low == "null":
         return None
-    raise _error(f"expected a value at position {pos}, got {raw!r} (quote strings: 'text')")
+    raise _error(f"expected a value at position {pos}, got {raw!r} (quote strings: 'text')", pos)
 
 
 class _Parser:
-    """Recursive descent over the tokens; each method returns a SQLAlchemy condition."""
+    """Recursive descent over the tokens; each method returns a SQLAlchemy condition.
+
+    A mistake does not stop the parse: it is recorded in ``found`` and the parser carries on
+    (a bad condition is skipped up to the next ``and``, ``or`` or ``)``), so that one answer
+    names every mistake of the filter with its position.
+    """
 
     def __init__(self, text: str) -> None:
-        self.text, self.toks, self.i = text, _tokens(text), 0
+        self.found: list[FilterError] = []
+        self.text, self.toks, self.i = text, _tokens(text, self.found), 0
+        self.abandoned = False  # too deeply nested: the rest is not parsed
+
+    def record(self, error: FilterError) -> ColumnElement[bool]:
+        if not self.abandoned:
+            self.found.append(error)
+        return true()
 
     def peek(self) -> Token | None:
         return self.toks[self.i] if self.i < len(self.toks) else None
@@ -107,7 +146,7 @@ class _Parser:
         tok = self.peek()
         if tok is None:
             raise _error(f"expected {what} at position {len(self.text)}, but the filter ends "
-                         "(a condition is field op value, e.g. hic15 < 20)")
+                         "(a condition is field op value, e.g. hic15 < 20)", len(self.text))
         self.i += 1
         return tok
 
@@ -125,12 +164,31 @@ class _Parser:
             return True
         return False
 
+    def skip(self, through_close: bool = False) -> None:
+        """Past a bad condition: up to the next ``and``/``or``/``)`` outside parentheses (or
+        through the ``)`` that closes a list, with ``through_close``)."""
+        balance = 0
+        while (tok := self.peek()) is not None:
+            if tok[0] == "punct" and tok[1] == "(":
+                balance += 1
+            elif tok[0] == "punct" and tok[1] == ")":
+                if balance == 0:
+                    self.i += through_close
+                    return
+                balance -= 1
+            elif balance == 0 and tok[0] == "word" and tok[1].lower() in ("and", "or"):
+                return
+            self.i += 1
+
     def parse(self) -> ColumnElement[bool]:
         cond = self.disjunction(0)
-        tok = self.peek()
-        if tok is not None:
+        while (tok := self.peek()) is not None:
             hint = "a ')' without its '('" if tok[1] == ")" else "'and', 'or' or the end"
-            raise _error(f"expected {hint} at position {tok[2]}, got {tok[1]!r}")
+            self.record(_error(f"expected {hint} at position {tok[2]}, got {tok[1]!r}", tok[2]))
+            self.i += 1
+            self.skip()
+            if self.keyword("and") or self.keyword("or"):
+                self.disjunction(0)
         return cond
 
     def disjunction(self, depth: int) -> ColumnElement[bool]:
@@ -149,67 +207,107 @@ class _Parser:
         tok = self.peek()
         if tok is not None and tok[0] == "punct" and tok[1] == "(":
             if depth >= MAX_DEPTH:
-                raise _error(f"at most {MAX_DEPTH} nested parentheses (position {tok[2]})")
+                self.record(_error(f"at most {MAX_DEPTH} nested parentheses "
+                                   f"(position {tok[2]})", tok[2]))
+                self.abandoned, self.i = True, len(self.toks)
+                return true()
             self.i += 1
             cond = self.disjunction(depth + 1)
             if not self.punct(")"):
-                raise _error(f"the '(' at position {tok[2]} is never closed")
+                self.record(_error(f"the '(' at position {tok[2]} is never closed", tok[2]))
             return cond
-        return self.condition()
+        try:
+            return self.condition()
+        except FilterError as exc:
+            self.skip()
+            return self.record(exc)
 
     def condition(self) -> ColumnElement[bool]:
         fk, field, fpos = self.next("a field")
-        if fk != "word" or (field not in FIELDS and field != TAG_FIELD):
-            raise _error(f"unknown field {field!r} at position {fpos}; fields: "
-                         f"{', '.join(sorted([*FIELDS, TAG_FIELD]))}")
+        known = fk == "word" and (field in FIELDS or field == TAG_FIELD)
+        if not known:
+            unknown = _error(f"unknown field {field!r} at position {fpos}; fields: "
+                             f"{', '.join(sorted([*FIELDS, TAG_FIELD]))}", fpos)
+            if fk != "word":
+                raise unknown
+            self.record(unknown)  # and read on: the operator and value may be wrong too
         negate = self.keyword("not")
         if negate or self.keyword("in"):
             if negate and not self.keyword("in"):
-                raise _error(f"expected 'in' after '{field} not' (position {fpos})")
-            return _membership(field, self.value_list(), negate)
+                raise _error(f"expected 'in' after '{field} not' (position {fpos})", fpos)
+            values = self.value_list()
+            if not known:
+                return true()
+            return self.checked(lambda: _membership(field, values, negate, self.found))
         ok, op, opos = self.next("an operator")
         if ok != "op":
             raise _error(f"expected an operator (= != < <= > >= in) after {field!r} at "
-                         f"position {opos}, got {op!r}")
+                         f"position {opos}, got {op!r}", opos)
         vk, raw, vpos = self.next("a value")
-        return _compare(field, op, opos, _value(vk, raw, vpos), raw, vpos)
+        try:
+            value = _value(vk, raw, vpos)
+        except FilterError as exc:
+            return self.record(exc)
+        return self.checked(lambda: _compare(field, op, opos, value, raw, vpos)) if known \
+            else true()
+
+    def checked(self, make: Callable[[], ColumnElement[bool]]) -> ColumnElement[bool]:
+        """``make()``, or its (semantic) error recorded: the structure around it was sound."""
+        try:
+            return make()
+        except FilterError as exc:
+            return self.record(exc)
 
     def value_list(self) -> list[tuple[Any, str, int]]:
         start = self.peek()
         if not self.punct("("):
             pos = start[2] if start else len(self.text)
             raise _error(f"'in' takes a list in parentheses, e.g. in ('PD', 'PDESO') "
-                         f"(position {pos})")
+                         f"(position {pos})", pos)
         values = []
         while True:
-            vk, raw, vpos = self.next("a value")
-            value = _value(vk, raw, vpos)
-            if value is None:
-                raise _error(f"null cannot be in a list (position {vpos}); use field = null")
-            values.append((value, raw, vpos))
+            try:
+                vk, raw, vpos = self.next("a value")
+            except FilterError as exc:
+                self.record(exc)
+                return values
+            try:
+                value = _value(vk, raw, vpos)
+                if value is None:
+                    raise _error(f"null cannot be in a list (position {vpos}); use "
+                                 "field = null", vpos)
+                values.append((value, raw, vpos))
+            except FilterError as exc:
+                self.record(exc)
+                if vk == "punct":  # not a value at all, e.g. in ('a',)
+                    self.i -= 1
+                    self.skip(through_close=True)
+                    return values
             if self.punct(")"):
                 return values
             if not self.punct(","):
                 tok = self.peek()
                 pos = tok[2] if tok else len(self.text)
-                raise _error(f"expected ',' or ')' in the list at position {pos}")
+                self.record(_error(f"expected ',' or ')' in the list at position {pos}", pos))
+                self.skip(through_close=True)
+                return values
 
 
 def _checked(field: str, value: Any, raw: str, pos: int) -> Any:
     """``value`` as the column stores it: enum words canonical, times as naive UTC."""
     if field in NUMERIC:
         if not isinstance(value, float):
-            raise _error(f"{field} is a number; got {raw!r} at position {pos}")
+            raise _error(f"{field} is a number; got {raw!r} at position {pos}", pos)
         return value
     if not isinstance(value, str):
-        raise _error(f"{field} is text; quote the value at position {pos}: '{raw}'")
+        raise _error(f"{field} is text; quote the value at position {pos}: '{raw}'", pos)
     if field in TIME:
         return parse_time(value, pos)
     if field in ENUMS:
         words = {w.lower(): w for w in ENUMS[field]}
         if value.lower() not in words:
             raise _error(f"{field} has no value {value!r} (position {pos}); its values: "
-                         f"{', '.join(ENUMS[field])}")
+                         f"{', '.join(ENUMS[field])}", pos)
         return words[value.lower()]
     return value
 
@@ -219,15 +317,25 @@ def _has_tag(name: str) -> ColumnElement[bool]:
     return cast(Run.tags, String).like(f'%"{escaped}"%', escape="\\")
 
 
-def _membership(field: str, values: list[tuple[Any, str, int]], negate: bool
-                ) -> ColumnElement[bool]:
+def _membership(field: str, values: list[tuple[Any, str, int]], negate: bool,
+                found: list[FilterError]) -> ColumnElement[bool]:
+    """``field [not] in (values)``; the error of each bad value is added to ``found``."""
     if field == TAG_FIELD:
-        if any(not isinstance(v, str) for v, _, _ in values):
-            raise _error("tag takes quoted names: tag in ('a', 'b')")
+        bad = [pos for v, _, pos in values if not isinstance(v, str)]
+        if bad:
+            raise _error(f"tag takes quoted names: tag in ('a', 'b') (position {bad[0]})",
+                         bad[0])
         cond = or_(*(_has_tag(v) for v, _, _ in values))
         return not_(cond) if negate else cond
     column = FIELDS[field]
-    checked = [_checked(field, v, raw, pos) for v, raw, pos in values]
+    checked = []
+    for v, raw, pos in values:
+        try:
+            checked.append(_checked(field, v, raw, pos))
+        except FilterError as exc:
+            found.append(exc)
+    if len(checked) < len(values) or not values:
+        return true()
     return column.not_in(checked) if negate else column.in_(checked)
 
 
@@ -235,25 +343,29 @@ def _compare(field: str, op: str, opos: int, value: Any, raw: str, vpos: int
              ) -> ColumnElement[bool]:
     if field == TAG_FIELD:
         if op not in ("=", "!=") or not isinstance(value, str):
-            raise _error("tag takes = 'name', != 'name' or in ('a', 'b')")
+            raise _error(f"tag takes = 'name', != 'name' or in ('a', 'b') (position {opos})",
+                         opos)
         return _has_tag(value) if op == "=" else not_(_has_tag(value))
     column = FIELDS[field]
     if value is None:
         if op not in ("=", "!="):
-            raise _error(f"null compares only with = or != (position {opos})")
+            raise _error(f"null compares only with = or != (position {opos})", opos)
         return column.is_(None) if op == "=" else column.is_not(None)
     if field in ENUMS and op not in ("=", "!="):
         raise _error(f"{field} is one of {', '.join(ENUMS[field])}: compare it with =, != "
-                     f"or in (...), not {op} (position {opos})")
+                     f"or in (...), not {op} (position {opos})", opos)
     return getattr(column, _OPS[op])(_checked(field, value, raw, vpos))
 
 
 def parse(text: str) -> ColumnElement[bool] | None:
     """A SQLAlchemy condition for ``text``; None for an empty filter."""
     if len(text) > 2000:
-        raise _error("a filter may be at most 2000 characters")
+        raise _error("a filter may be at most 2000 characters", 2000)
     parser = _Parser(text)
-    return parser.parse() if parser.toks else None
+    cond = parser.parse() if parser.toks else None
+    if parser.found:
+        raise _invalid(parser.found)
+    return cond
 
 
 def to_utc_naive(t: datetime) -> datetime:
@@ -265,10 +377,10 @@ def parse_time(value: str, pos: int = 0) -> datetime:
     try:
         return to_utc_naive(datetime.fromisoformat(value))
     except ValueError as exc:
-        raise _error(f"expected an ISO 8601 time at position {pos}, got {value!r}") from exc
+        raise _error(f"expected an ISO 8601 time at position {pos}, got {value!r}", pos) from exc
     except OverflowError as exc:
         raise _error(f"the time {value!r} at position {pos} is outside years 1–9999 in UTC; "
-                     "use a time from 0001-01-02 to 9999-12-30") from exc
+                     "use a time from 0001-01-02 to 9999-12-30", pos) from exc
 
 
 def sort_key(text: str) -> tuple[str, bool]:

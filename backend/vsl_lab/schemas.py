@@ -248,6 +248,8 @@ class Health(BaseModel):
 class FieldError(BaseModel):
     path: str = Field(description="Dotted path of the invalid field, e.g. items.0.v_max_rad_s")
     message: str
+    position: int | None = Field(None, description="where in a filter's text the mistake is "
+                                                   "(0-based), for errors of a filter")
 
 
 class MetricPublic(BaseModel):
