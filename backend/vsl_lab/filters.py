@@ -19,8 +19,8 @@ run's tags. Values are bound as parameters: nothing a user writes becomes SQL.
 from __future__ import annotations
 
 import re
-from datetime import UTC, datetime
 from collections.abc import Callable
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import ColumnElement, String, and_, cast, not_, or_, true
@@ -264,7 +264,7 @@ class _Parser:
             pos = start[2] if start else len(self.text)
             raise _error(f"'in' takes a list in parentheses, e.g. in ('PD', 'PDESO') "
                          f"(position {pos})", pos)
-        values = []
+        values: list[tuple[Any, str, int]] = []
         while True:
             try:
                 vk, raw, vpos = self.next("a value")

@@ -162,6 +162,21 @@ class RunAnnotation(BaseModel):
     _note = field_validator("note")(_no_nul)
 
 
+class RunTagsBulk(BaseModel):
+    """Add and remove tags on many runs at once: the runs of ``ids``, or every run ``filter``
+    matches (the runs table's "select all N matching")."""
+
+    model_config = ConfigDict(extra="forbid")
+    ids: list[int] | None = Field(None, max_length=100_000, description="these runs, or…")
+    filter: str | None = Field(None, max_length=2000, description="…every run it matches")
+    add: list[str] = Field([], max_length=50, description="tags to add")
+    remove: list[str] = Field([], max_length=50, description="tags to remove")
+
+
+class RunTagsChanged(BaseModel):
+    count: int = Field(description="how many runs the change reached")
+
+
 class SeriesJson(BaseModel):
     run_id: int
     sample_rate_hz: float

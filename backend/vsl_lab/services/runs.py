@@ -11,7 +11,18 @@ from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import ColumnElement, Select, Text, and_, cast, func, literal, select, tuple_
+from sqlalchemy import (
+    ColumnElement,
+    Select,
+    Text,
+    and_,
+    cast,
+    func,
+    literal,
+    select,
+    true,
+    tuple_,
+)
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab import filters
@@ -93,9 +104,11 @@ def _segments(column: Any, desc: bool, cursor: tuple[Any, int] | None
 
 
 def list_runs(session: Session, filter_text: str, sort: str, limit: int,
-              cursor: str | None) -> tuple[list[Run], int, str | None]:
-    """A page of runs, the total count matching the filter, and the next page's cursor."""
-    return _page(session, select(Run), filter_text, sort, limit, cursor, orm=True)
+              cursor: str | None, offset: int = 0) -> tuple[list[Run], int, str | None]:
+    """A page of runs, the total count matching the filter, and the next page's cursor
+    (``offset``: skip that many matching runs first, instead of a cursor)."""
+    return _page(session, select(Run), filter_text, sort, limit, cursor, orm=True,
+                 offset=offset)
 
 
 PAGE_COLUMNS = tuple(c.name for c in Run.__table__.c)
@@ -106,31 +119,45 @@ _PAGE_SELECT = select(*(cast(Run.__table__.c[n], Text).label(n) if n in RUN_JSON
 
 
 def list_page(session: Session, filter_text: str, sort: str, limit: int,
-              cursor: str | None) -> tuple[list[dict[str, Any]], int, str | None]:
+              cursor: str | None, offset: int = 0, *, count: bool = True,
+              max_limit: int = 1000) -> tuple[list[dict[str, Any]], int, str | None]:
     """:func:`list_runs` as one dict per run (keys :data:`PAGE_COLUMNS`), the JSON columns as
-    their stored text, for an answer serialised without loading ORM objects."""
-    return _page(session, _PAGE_SELECT, filter_text, sort, limit, cursor)
+    their stored text, for an answer serialised without loading ORM objects (``count=False``:
+    the count is not queried and reads -1, for a reader that walks every page)."""
+    return _page(session, _PAGE_SELECT, filter_text, sort, limit, cursor, offset=offset,
+                 count=count, max_limit=max_limit)
 
 
 def _page(session: Session, source: Select[Any], filter_text: str, sort: str, limit: int,
-          cursor: str | None, orm: bool = False) -> tuple[list[Any], int, str | None]:
+          cursor: str | None, orm: bool = False, offset: int = 0, count: bool = True,
+          max_limit: int = 1000) -> tuple[list[Any], int, str | None]:
     """The rows of ``source`` (``select(Run)`` with ``orm``, else columns of the runs) on one
     page, the total count matching the filter, and the next page's cursor."""
-    if not 1 <= limit <= 1000:
-        raise Invalid(f"limit must be in [1, 1000], got {limit}",
-                      [{"path": "limit", "message": "1 to 1000"}])
+    if not 1 <= limit <= max_limit:
+        raise Invalid(f"limit must be in [1, {max_limit}], got {limit}",
+                      [{"path": "limit", "message": f"1 to {max_limit}"}])
+    if offset and cursor:
+        raise Invalid("give a cursor or an offset, not both (offset=40 is page 3 of 20)",
+                      [{"path": "offset", "message": "0 with a cursor"}])
     cond = filters.parse(filter_text)
     name, desc = filters.sort_key(sort)
     column = filters.FIELDS[name]
     base = source if cond is None else source.where(cond)
     matching = select(Run.id) if cond is None else select(Run.id).where(cond)
-    total = session.scalar(select(func.count()).select_from(matching.subquery())) or 0
+    total = (session.scalar(select(func.count()).select_from(matching.subquery())) or 0
+             ) if count else -1
     by_id = [Run.id.desc() if desc else Run.id.asc()]
-    if name == "id":
+    if offset:
+        # the order of the parts below in one query: NULLs the smallest values
+        by = [] if name == "id" else [column.desc().nulls_last() if desc
+                                      else column.asc().nulls_first()]
+        parts: list[tuple[ColumnElement[bool], list[Any]]] = [(true(), [*by, *by_id])]
+        base = base.offset(offset)
+    elif name == "id":
         run_id = _decode_cursor(cursor, name)[1] if cursor else None
         where = Run.id.is_not(None) if run_id is None else (
             Run.id < run_id if desc else Run.id > run_id)
-        parts: list[tuple[ColumnElement[bool], list[Any]]] = [(where, by_id)]
+        parts = [(where, by_id)]
     else:
         parts = _segments(column, desc, _decode_cursor(cursor, name) if cursor else None)
     rows: list[Any] = []
@@ -214,6 +241,41 @@ def annotate(factory: sessionmaker[Session], run_id: int, tags: list[str] | None
             run.note = note
         audit.record(session, actor, "annotate", str(run_id))
     return run
+
+
+BULK_MAX = 100_000
+"""Most runs one bulk change of tags reaches."""
+
+
+def tag_many(factory: sessionmaker[Session], ids: list[int] | None, filter_text: str | None,
+             add: list[str], remove: list[str], actor: str) -> int:
+    """Add ``add`` and remove ``remove`` from the tags of the runs of ``ids`` or of every run
+    ``filter_text`` matches, in one transaction, audited once; the number of runs reached."""
+    if (ids is None) == (filter_text is None):
+        raise Invalid("give either ids (e.g. [1, 2, 3]) or a filter (e.g. kind = 'impact')",
+                      [{"path": "ids", "message": "ids or filter, not both and not neither"}])
+    bad = [t for t in [*add, *remove] if not TAG_RE.match(t)]
+    if bad or not (add or remove):
+        raise Invalid(f"add or remove 1–32 characters of letters, digits, '_', '.', '-'; "
+                      f"bad: {bad[:3]}", [{"path": "add", "message": "e.g. ['paper-fig14']"}])
+    cond = Run.id.in_(ids) if ids is not None else filters.parse(filter_text or "")
+    with factory.begin() as session:
+        matching = select(Run) if cond is None else select(Run).where(cond)
+        n = session.scalar(select(func.count()).select_from(matching.subquery())) or 0
+        if n > BULK_MAX:
+            raise Invalid(f"the change would reach {n} runs, more than {BULK_MAX}: narrow the "
+                          "filter", [{"path": "filter", "message": "narrower filter"}])
+        for run in session.scalars(matching.order_by(Run.id)):
+            tags = sorted((set(run.tags) | set(add)) - set(remove))
+            if len(tags) > 50:
+                raise Invalid(f"run {run.id} would have {len(tags)} tags, more than 50",
+                              [{"path": "add", "message": "fewer tags"}])
+            if tags != list(run.tags):
+                run.tags = tags
+        audit.record(session, actor, "tag_runs", filter_text if ids is None else
+                     f"{len(ids)} ids", count=n, add=add, remove=remove, filter=filter_text,
+                     ids=ids if ids is not None and len(ids) <= 100 else None)
+    return int(n)
 
 
 def _index(x: float, n: int, up: bool) -> int:

@@ -1,10 +1,12 @@
-"""Runs: query with the filter language, one run, its time series, compare, tags and notes."""
+"""Runs: query with the filter language, export, one run, its time series, compare, tags and
+notes (one run's or many runs' at once)."""
 
 from __future__ import annotations
 
 from typing import Any, Literal
 
 from fastapi import APIRouter, Query, Response
+from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
 
 from vsl_lab.api.deps import ExpensiveViewer, Id, LabDep, Operator, SessionDep, Viewer
@@ -13,11 +15,13 @@ from vsl_lab.schemas import (
     RunAnnotation,
     RunList,
     RunPublic,
+    RunTagsBulk,
+    RunTagsChanged,
     SeriesJson,
     run_list_json,
     series_json,
 )
-from vsl_lab.services import runs
+from vsl_lab.services import run_export, runs
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 
@@ -28,10 +32,43 @@ def list_runs(session: SessionDep, _: ExpensiveViewer,
                                   description="e.g. kind = 'impact' and hic15 < 20"),
               sort: str = Query("-id", description="a field, '-' for descending"),
               limit: int = Query(50, ge=1, le=1000),
-              cursor: str | None = Query(None, max_length=500)) -> Response:
+              cursor: str | None = Query(None, max_length=500),
+              offset: int = Query(0, ge=0, le=10_000_000,
+                                  description="skip this many runs (instead of a cursor): "
+                                              "page p of size limit is offset=(p-1)·limit")
+              ) -> Response:
     """A page of runs (``RunList``), serialised straight from the rows (no ORM objects)."""
-    rows, count, next_cursor = runs.list_page(session, filter, sort, limit, cursor)
+    rows, count, next_cursor = runs.list_page(session, filter, sort, limit, cursor, offset)
     return Response(run_list_json(rows, count, next_cursor), media_type="application/json")
+
+
+@router.get("/export", response_class=StreamingResponse, responses={200: {"content": {
+    "text/csv": {}, "application/vnd.apache.parquet": {}}}})
+def export(session: SessionDep, lab: LabDep, _: ExpensiveViewer,
+           format: Literal["csv", "parquet"] = "csv",
+           filter: str = Query("", max_length=2000),
+           sort: str = Query("-id", description="a field, '-' for descending"),
+           columns: str | None = Query(None, max_length=4000,
+                                       description="comma-separated; default every plain "
+                                                   "column, tags and queue_item_id")
+           ) -> StreamingResponse:
+    """Every run the filter matches (not one page), in the order of ``sort``, as CSV or
+    Parquet, streamed in chunks of rows (a Parquet row group each); ``X-Total-Count`` is the
+    number of runs."""
+    chosen = run_export.columns_of(columns)
+    count = run_export.check(session, filter, sort)
+    write = run_export.csv_stream if format == "csv" else run_export.parquet_stream
+    return StreamingResponse(write(lab.factory, filter, sort, chosen),
+                             media_type=run_export.MEDIA[format], headers={
+                                 "Content-Disposition": f'attachment; filename="runs.{format}"',
+                                 "X-Total-Count": str(count)})
+
+
+@router.post("/tags", response_model=RunTagsChanged)
+def tag_runs(body: RunTagsBulk, lab: LabDep, who: Operator) -> RunTagsChanged:
+    """Add and remove tags on the runs of ``ids``, or on every run ``filter`` matches."""
+    return RunTagsChanged(count=runs.tag_many(lab.factory, body.ids, body.filter, body.add,
+                                              body.remove, who.name))
 
 
 @router.get("/compare", response_model=list[RunPublic])
