@@ -42,7 +42,8 @@ function row(it, nQueued) {
       h("button", { class: "cancel", onclick: () => attempt("Cancel", () => post(`/queue/items/${it.id}/cancel`)).then(loadQueue) }, "cancel"));
   }
   return h("tr", { dataset: { item: it.id } },
-    h("td", {}, h("a", { href: `#/queue?item=${it.id}` }, String(it.id))), h("td", { class: "state" }, it.state),
+    h("td", {}, h("a", { href: `#/queue?item=${it.id}` }, String(it.id))),
+    h("td", { class: "state" }, it.state, it.run_id ? [" → ", h("a", { class: "run-link", href: `#/run/${it.run_id}` }, `run ${it.run_id}`)] : null),
     h("td", {}, it.position ?? "–"), h("td", {}, it.kind), progressCell(it), h("td", {}, specSummary(it.spec)),
     h("td", {}, buttons, actions(it)));
 }

@@ -5,6 +5,7 @@
 import { api, ApiError, post } from "../api.js";
 import { $, $$, fill, h } from "../dom.js";
 import { field, label } from "../registry.js";
+import { followItems, initFollow } from "./submit_follow.js";
 
 let sweepFields = null; // kind → the fields a sweep may vary (the OpenAPI document's x-sweep-fields)
 
@@ -137,9 +138,11 @@ async function submit(form) {
   fill($("#submitted"), "queued item(s) ",
     items.map((it, i) => [i ? ", " : "", h("a", { href: `#/queue?item=${it.id}` }, String(it.id))]),
     window.vsl.queuePaused ? " — the queue is paused: they wait until an operator resumes it" : "");
+  followItems(items);
 }
 
 export function initSubmit() {
+  initFollow();
   for (const tab of $$(".tab")) {
     tab.addEventListener("click", () => {
       for (const t of $$(".tab")) t.classList.toggle("active", t === tab);
