@@ -19,7 +19,7 @@ from vsl_lab.errors import Invalid
 from vsl_lab.specs import ExperimentSpec, ImpactSpec, MotionSpec, _Spec, spec_class
 
 MAX_DECIMALS = 12
-_SPEC: TypeAdapter[MotionSpec | ImpactSpec] = TypeAdapter(ExperimentSpec)
+SPEC_ADAPTER: TypeAdapter[MotionSpec | ImpactSpec] = TypeAdapter(ExperimentSpec)
 
 
 class SweepSpec(_Spec):
@@ -47,7 +47,8 @@ def numeric_fields(kind: str) -> tuple[str, ...]:
                  if f.annotation in (float, int) and name not in model.unused_fields)
 
 
-def _decimals(x: float) -> int:
+def decimals(x: float) -> int:
+    """The decimals ``x`` was written with (at most MAX_DECIMALS)."""
     exponent = Decimal(repr(x)).normalize().as_tuple().exponent
     return min(MAX_DECIMALS, max(0, -exponent)) if isinstance(exponent, int) else 0
 
@@ -57,7 +58,12 @@ def _invalid(path: str, message: str) -> Invalid:
 
 
 def _points(sweep: SweepSpec, max_points: int) -> list[float]:
-    start, stop, step = sweep.start, sweep.stop, sweep.step
+    return range_points(sweep.start, sweep.stop, sweep.step, max_points)
+
+
+def range_points(start: float, stop: float, step: float, max_points: int) -> list[float]:
+    """start, start + step, … up to stop, rounded to the precision of start and step; a bad
+    range is refused naming ``step`` or ``stop``."""
     if step == 0:
         raise _invalid("step", "step must not be 0 (e.g. 0.1)")
     if stop == start:
@@ -74,7 +80,7 @@ def _points(sweep: SweepSpec, max_points: int) -> list[float]:
     if n < 2:
         raise _invalid("step", f"a step of {step:g} passes stop ({stop:g}) at once: "
                                "use a smaller step")
-    digits = max(_decimals(start), _decimals(step))
+    digits = max(decimals(start), decimals(step))
     return [round(start + i * step, digits) for i in range(n)]
 
 
@@ -96,7 +102,7 @@ def expand(sweep: SweepSpec, max_points: int) -> SweepExpanded:
             raise _invalid("start", f"value {i + 1} of the sweep is a 0 rad move, which does "
                                     "not move the arm: choose start and step to skip 0")
         try:
-            spec = _SPEC.validate_python({**base, sweep.field: int(value) if integer
+            spec = SPEC_ADAPTER.validate_python({**base, sweep.field: int(value) if integer
                                           else value})
         except ValidationError as exc:
             path = "start" if i == 0 else "stop"

@@ -318,6 +318,12 @@ def _duration_s(spec: MotionSpec) -> float:
     return traj.duration_s + spec.settle_s
 
 
+def planned_duration_s(spec: MotionSpec | ImpactSpec) -> float:
+    """How long the run lasts on the rig [s]: a move (or an excitation) with its settle; an
+    impact's record (inf: limits too small to plan a move at all)."""
+    return spec.record_s if isinstance(spec, ImpactSpec) else _duration_s(spec)
+
+
 def _size_errors(spec: MotionSpec, bounds: RunBounds, prefix: str) -> list[dict[str, str]]:
     """A run longer than the bounds (a 35-hour move at 1e-4 rad/s, say) is refused."""
     duration = _duration_s(spec)
