@@ -77,7 +77,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [  # top to bottom, as in docs/archi
     ("services", ("vsl_lab.services",)),
     ("rig", ("vsl_lab.rig",)),
     ("vocabulary", ("vsl_lab.schemas", "vsl_lab.filters", "vsl_lab.registry", "vsl_lab.sweeps",
-                    "vsl_lab.specs")),
+                    "vsl_lab.sweep_design", "vsl_lab.specs")),
     ("db", ("vsl_lab.db",)),
     ("leaves", ("vsl_lab.errors", "vsl_lab.settings", "vsl_lab")),
     ("core", ("vsl",)),
