@@ -2,9 +2,11 @@
    duration and the safe velocity limit before submitting), and the sweep form (a batch; its
    field list is the chosen kind's numbers, from the OpenAPI document). */
 
-import { api, ApiError, post } from "../api.js";
+import { post } from "../api.js";
 import { $, $$, fill, h } from "../dom.js";
 import { field, label } from "../registry.js";
+import { followBatch } from "./submit_batch.js";
+import { initDesign, showDesign } from "./submit_design.js";
 import { followItems, initFollow } from "./submit_follow.js";
 
 let sweepFields = null; // kind → the fields a sweep may vary (the OpenAPI document's x-sweep-fields)
@@ -94,25 +96,6 @@ async function previewSweep() {
   }
 }
 
-/** A large batch is checked in the background (202): show its progress where it was
-    submitted until it is queued (its item ids) or refused (an ApiError listing each item). */
-async function followBatch(batch) {
-  for (;;) {
-    fill($("#submitted"), h("span", { class: "checking" },
-      `checking with the safety interlock: ${batch.checked} of ${batch.total} items…`));
-    if (batch.state === "queued") return batch.item_ids;
-    if (batch.state === "refused") {
-      const n = batch.refused.length;
-      throw new ApiError(`the interlock refused ${n} item${n === 1 ? "" : "s"} of ${batch.total}; ` +
-        "nothing was queued: " + batch.refused.map((r) => `${r.path}: ${r.message}`).join("; "),
-        422, batch.refused);
-    }
-    if (batch.state === "failed") throw new ApiError(batch.error, 500, []);
-    await new Promise((done) => setTimeout(done, 500));
-    batch = await api(`/queue/batches/${batch.id}`);
-  }
-}
-
 async function submit(form) {
   let items;
   const button = form.querySelector("button[type=submit]");
@@ -143,6 +126,7 @@ async function submit(form) {
 
 export function initSubmit() {
   initFollow();
+  initDesign(readForm);
   for (const tab of $$(".tab")) {
     tab.addEventListener("click", () => {
       for (const t of $$(".tab")) t.classList.toggle("active", t === tab);
@@ -164,4 +148,5 @@ export async function showSubmit() {
   previewMotion();
   if (!sweepFields) await loadSweepFields();
   showSweepFields();
+  showDesign(sweepFields);
 }
