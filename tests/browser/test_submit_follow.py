@@ -72,3 +72,17 @@ def test_the_form_follows_the_item_to_its_results_and_run(page, server):
     page.wait_for_selector(f"#history-table tr[data-item='{item_id}'] a.run-link")
     assert page.get_attribute(f"#history-table tr[data-item='{item_id}'] a.run-link",
                               "href") == f"#/run/{run['id']}"
+
+
+def test_a_running_queue_item_links_to_its_run(page, server):
+    with server.client() as c:  # real time: it runs for seconds, long enough to be seen
+        item = c.post("/api/v1/queue/items", json={"kind": "motion", "realtime": True,
+                                                    "target_angle_rad": 1.0}).json()
+    page.goto(server.url + "/#/queue")
+    link = f"#queue-table tr[data-item='{item['id']}'] a.run-link"
+    href = page.wait_for_selector(link, timeout=240_000).get_attribute("href")
+    with server.client() as c:
+        live = c.get(f"/api/v1/queue/items/{item['id']}").json()
+    assert live["run_id"] is not None
+    assert live["run_id"] != item["id"]  # items 1–3 of this module never ran
+    assert href == f"#/run/{live['run_id']}"

@@ -27,7 +27,8 @@ function progressCell(it) {
     : (waiting ? "waiting for the first samples (the first run of a kind compiles the simulator)…" : "");
   const bar = h("progress", { max: "100", dataset: { item: it.id }, title: note || null });
   if (!message) bar.value = 100 * it.progress;  // no value: an indeterminate (moving) bar
-  return h("td", {}, bar, message ? h("span", { class: "progress-note" }, ` ${message}`) : null);
+  return h("td", {}, bar, message ? h("span", { class: "progress-note" }, ` ${message}`) : null,
+    it.run_id ? [" ", h("a", { class: "run-link", href: `#/run/${it.run_id}` }, `run ${it.run_id}`)] : null);
 }
 
 function move(it, position) {
@@ -43,7 +44,7 @@ function row(it, nQueued) {
   }
   return h("tr", { dataset: { item: it.id } },
     h("td", {}, h("a", { href: `#/queue?item=${it.id}` }, String(it.id))),
-    h("td", { class: "state" }, it.state, it.run_id ? [" → ", h("a", { class: "run-link", href: `#/run/${it.run_id}` }, `run ${it.run_id}`)] : null),
+    h("td", { class: "state" }, it.state),
     h("td", {}, it.position ?? "–"), h("td", {}, it.kind), progressCell(it), h("td", {}, specSummary(it.spec)),
     h("td", {}, buttons, actions(it)));
 }
