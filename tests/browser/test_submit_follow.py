@@ -76,6 +76,10 @@ def test_the_form_follows_the_item_to_its_results_and_run(page, server):
 
 def test_a_running_queue_item_links_to_its_run(page, server):
     with server.client() as c:  # real time: it runs for seconds, long enough to be seen
+        c.post("/api/v1/queue/pause")  # an item that never runs: item numbers ≠ run numbers
+        never = c.post("/api/v1/queue/items", json={"kind": "impact"}).json()
+        c.post(f"/api/v1/queue/items/{never['id']}/cancel")
+        c.post("/api/v1/queue/resume")
         item = c.post("/api/v1/queue/items", json={"kind": "motion", "realtime": True,
                                                     "target_angle_rad": 1.0}).json()
     page.goto(server.url + "/#/queue")
@@ -84,5 +88,5 @@ def test_a_running_queue_item_links_to_its_run(page, server):
     with server.client() as c:
         live = c.get(f"/api/v1/queue/items/{item['id']}").json()
     assert live["run_id"] is not None
-    assert live["run_id"] != item["id"]  # items 1–3 of this module never ran
+    assert live["run_id"] != item["id"]
     assert href == f"#/run/{live['run_id']}"
