@@ -17,11 +17,11 @@ from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
-from sqlalchemy import Float, Integer
+from sqlalchemy import Float, Integer, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from vsl_lab import filters
-from vsl_lab.db.models import RUN_JSON_COLUMNS, Run
+from vsl_lab import filters, registry
+from vsl_lab.db.models import RUN_JSON_COLUMNS, QueueItem, Run
 from vsl_lab.errors import Invalid
 from vsl_lab.services import runs
 
@@ -34,6 +34,7 @@ COLUMNS = (*runs.PAGE_COLUMNS, QUEUE_ITEM)
 DEFAULT = tuple(c for c in COLUMNS if c not in RUN_JSON_COLUMNS or c == "tags")
 """The columns of an export that names none: every plain column, the tags, the queue item."""
 MEDIA = {"csv": "text/csv", "parquet": "application/vnd.apache.parquet"}
+TIMES = registry.TIME_FIELDS
 
 
 def columns_of(text: str | None) -> list[str]:
@@ -55,40 +56,56 @@ def check(session: Session, filter_text: str, sort: str) -> int:
     return runs.list_page(session, filter_text, sort, 1, None)[1]
 
 
-def _chunks(factory: sessionmaker[Session], filter_text: str, sort: str
+def _queue_items(session: Session, run_ids: list[int]) -> dict[int, int]:
+    """run id → queue item id for a chunk's runs: one range scan, not an IN of 5000 ids."""
+    lo, hi = min(run_ids), max(run_ids)
+    wanted = set(run_ids)
+    rows = session.execute(select(QueueItem.run_id, QueueItem.id)
+                           .where(QueueItem.run_id.between(lo, hi)))
+    return {int(r): int(i) for r, i in rows if r in wanted}
+
+
+def _chunks(factory: sessionmaker[Session], filter_text: str, sort: str, items: bool
             ) -> Iterator[list[dict[str, Any]]]:
+    """The matching runs, a chunk at a time (with their queue item if ``items``)."""
     cursor: str | None = None
     while True:
         with factory() as session:
             rows, _, cursor = runs.list_page(session, filter_text, sort, CHUNK_ROWS, cursor,
                                              count=False, max_limit=CHUNK_ROWS)
-            items = runs.queue_items_of(session, [r["id"] for r in rows])
-        for r in rows:
-            r[QUEUE_ITEM] = items.get(r["id"])
+            found = _queue_items(session, [r["id"] for r in rows]) if items and rows else {}
+        if items:
+            for r in rows:
+                r[QUEUE_ITEM] = found.get(r["id"])
         if rows:
             yield rows
         if cursor is None:
             return
 
 
-def _csv_value(name: str, value: Any) -> Any:
-    if value is None:
-        return ""
-    if name == "tags":
-        return ";".join(json.loads(value))
-    if isinstance(value, datetime):
-        return value.isoformat()
-    return value
+def _tags_text(value: str | None) -> str:
+    return ";".join(json.loads(value)) if value else ""
+
+
+def _time_text(value: datetime | None) -> str:
+    return value.isoformat() if value is not None else ""
 
 
 def csv_stream(factory: sessionmaker[Session], filter_text: str, sort: str,
                columns: list[str]) -> Iterator[bytes]:
-    """The CSV text: a header of ``columns``, then one line per run (tags joined by ';')."""
+    """The CSV text: a header of ``columns``, then one line per run (tags joined by ';',
+    times in ISO 8601, NULL as an empty field)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(columns)
-    for rows in _chunks(factory, filter_text, sort):
-        writer.writerows([_csv_value(c, r[c]) for c in columns] for r in rows)
+    convert = [(k, _tags_text if c == "tags" else _time_text) for k, c in enumerate(columns)
+               if c == "tags" or c in TIMES]
+    for rows in _chunks(factory, filter_text, sort, QUEUE_ITEM in columns):
+        lines = [[r[c] for c in columns] for r in rows]
+        for k, text in convert:
+            for line in lines:
+                line[k] = text(line[k])
+        writer.writerows(lines)
         yield buf.getvalue().encode()
         buf.seek(0)
         buf.truncate()
@@ -101,7 +118,7 @@ def _arrow_type(name: str) -> pa.DataType:
         return pa.int64()
     if name == "tags":
         return pa.list_(pa.string())
-    if name in filters.TIME or name in ("started_at", "finished_at"):
+    if name in TIMES:
         return pa.timestamp("us", tz="UTC")
     kind = Run.__table__.c[name].type
     if isinstance(kind, Integer):
@@ -109,10 +126,6 @@ def _arrow_type(name: str) -> pa.DataType:
     if isinstance(kind, Float):
         return pa.float64()
     return pa.string()
-
-
-def _arrow_value(name: str, value: Any) -> Any:
-    return json.loads(value) if name == "tags" and value is not None else value
 
 
 class _Sink:
@@ -148,9 +161,10 @@ def parquet_stream(factory: sessionmaker[Session], filter_text: str, sort: str,
     schema = pa.schema([(c, _arrow_type(c)) for c in columns])
     sink = _Sink()
     with pq.ParquetWriter(sink, schema, compression="zstd") as writer:
-        for rows in _chunks(factory, filter_text, sort):
-            table = pa.table({c: [_arrow_value(c, r[c]) for r in rows] for c in columns},
-                             schema=schema)
+        for rows in _chunks(factory, filter_text, sort, QUEUE_ITEM in columns):
+            table = pa.table({c: [r[c] for r in rows] if c != "tags" else
+                              [json.loads(r[c]) if r[c] else [] for r in rows]
+                              for c in columns}, schema=schema)
             writer.write_table(table)
             yield sink.drain()
     yield sink.drain()

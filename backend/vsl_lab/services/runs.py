@@ -22,6 +22,7 @@ from sqlalchemy import (
     select,
     true,
     tuple_,
+    update,
 )
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -265,13 +266,19 @@ def tag_many(factory: sessionmaker[Session], ids: list[int] | None, filter_text:
         if n > BULK_MAX:
             raise Invalid(f"the change would reach {n} runs, more than {BULK_MAX}: narrow the "
                           "filter", [{"path": "filter", "message": "narrower filter"}])
-        for run in session.scalars(matching.order_by(Run.id)):
-            tags = sorted((set(run.tags) | set(add)) - set(remove))
+        ids_tags = select(Run.id, Run.tags)
+        if cond is not None:
+            ids_tags = ids_tags.where(cond)
+        changed: list[dict[str, Any]] = []
+        for run_id, old in session.execute(ids_tags.order_by(Run.id)):
+            tags = sorted((set(old) | set(add)) - set(remove))
             if len(tags) > 50:
-                raise Invalid(f"run {run.id} would have {len(tags)} tags, more than 50",
+                raise Invalid(f"run {run_id} would have {len(tags)} tags, more than 50",
                               [{"path": "add", "message": "fewer tags"}])
-            if tags != list(run.tags):
-                run.tags = tags
+            if tags != list(old):
+                changed.append({"id": run_id, "tags": tags})
+        if changed:  # an UPDATE by primary key, executed for many rows
+            session.execute(update(Run), changed)
         audit.record(session, actor, "tag_runs", filter_text if ids is None else
                      f"{len(ids)} ids", count=n, add=add, remove=remove, filter=filter_text,
                      ids=ids if ids is not None and len(ids) <= 100 else None)

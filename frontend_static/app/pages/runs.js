@@ -20,7 +20,7 @@ const sortField = () => state.view.sort.replace(/^-/, "");
 /** Go to a view: a new history entry (a hashchange shows it), or a reload if it is this one. */
 function go(changes) {
   const view = { ...state.view, filter: $("#runs-filter").value.trim(),
-    columns: shownColumns().map((c) => c.name), ...changes };
+    columns: shownColumns(state.view.columns).map((c) => c.name), ...changes };
   const hash = hashOf(view);
   if (hash === location.hash) loadRuns();
   else location.hash = hash;
@@ -101,7 +101,7 @@ export async function loadRuns() {
   $("#runs-page").textContent = `page ${view.page} of ${pages}`;
   $("#runs-prev").disabled = view.page <= 1;
   $("#runs-next").disabled = view.page >= pages;
-  const cols = shownColumns();
+  const cols = shownColumns(view.columns);
   fill($("#runs-table thead"), h("tr", {}, [...fixedColumns(), ...cols].map(header)));
   fill($("#runs-table tbody"), page.items.map((r) => row(r, cols)));
   pin();
@@ -145,7 +145,7 @@ async function fillItems(rows, col) {
 }
 
 function chooser() {
-  const shown = new Set(shownColumns().map((c) => c.name));
+  const shown = new Set(shownColumns(state.view.columns).map((c) => c.name));
   const boxes = allColumns().map((c) => h("label", { class: "col-choice" },
     h("input", { type: "checkbox", name: c.name, ".checked": shown.has(c.name), onchange: () => {
       const names = boxes.filter((b) => b.querySelector("input").checked).map((b) => b.querySelector("input").name);
@@ -169,7 +169,7 @@ function filterHelp() {
 
 /** The export's columns: the table's, as the export names them. */
 const exportColumns = () => ["id", "status", "kind",
-  ...shownColumns().map((c) => (c.name === "queue_item" ? "queue_item_id" : c.name))];
+  ...shownColumns(state.view.columns).map((c) => (c.name === "queue_item" ? "queue_item_id" : c.name))];
 
 export function initRuns() {
   $("#runs-form").addEventListener("submit", (ev) => { ev.preventDefault(); go({ page: 1 }); });
@@ -193,10 +193,10 @@ export function initRuns() {
   });
 }
 
-/** The view of the address: its columns (else the remembered ones), filter, sort and page. */
+/** The view of the address: its columns (else the remembered ones), filter, sort and page;
+    an address's columns are shown, not remembered (choosing columns remembers them). */
 export function showRuns(params = new URLSearchParams()) {
   state.view = viewOf(params);
-  if (state.view.columns) setShown(state.view.columns);
   $("#runs-filter").value = state.view.filter;
   chooser();
   filterHelp();

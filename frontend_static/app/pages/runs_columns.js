@@ -32,9 +32,11 @@ export function allColumns() {
   return out;
 }
 
-export function shownColumns() {
-  let names;
-  try { names = JSON.parse(localStorage.getItem(KEY)); } catch { names = null; }
+/** The columns of `names` (an address's), else the remembered ones, else the default. */
+export function shownColumns(names = null) {
+  if (!Array.isArray(names)) {
+    try { names = JSON.parse(localStorage.getItem(KEY)); } catch { names = null; }
+  }
   const all = allColumns();
   return (Array.isArray(names) ? names : DEFAULT).map((n) => all.find((c) => c.name === n)).filter(Boolean);
 }
