@@ -12,7 +12,8 @@ ADMIN_ONLY = re.compile(r"^/api/v1/(tokens|audit)")
 READ_ONLY_POSTS = {"/api/v1/plan",  # a viewer may preview a plan: it changes nothing
                    "/api/v1/viewer/ticket",  # and get a ticket to the 3D view: read only
                    "/api/v1/viewer/replay",  # and move its own 3D views' replay: no rig
-                   "/api/v1/sweeps/expand"}  # and expand a sweep: nothing is queued
+                   "/api/v1/sweeps/expand",  # and expand a sweep: nothing is queued
+                   "/api/v1/sweeps/preview"}  # and dry-run a design: nothing is queued
 
 
 def _routes(client):
