@@ -28,8 +28,8 @@ FILTER = "kind = 'impact' and covering = 'foam' and hic15 < 0.02"
 LIMIT = 20
 
 
-def timed(call: Callable[[], httpx.Response], repeats: int) -> list[float]:
-    for _ in range(3):  # warm the page cache and the plan cache
+def timed(call: Callable[[], httpx.Response], repeats: int, warm: int = 3) -> list[float]:
+    for _ in range(warm):  # warm the page cache and the plan cache
         call().raise_for_status()
     out = []
     for _ in range(repeats):
@@ -60,7 +60,8 @@ def bench_export(client: httpx.Client, repeats: int) -> None:
         for fmt in ("csv", "parquet"):
             params = {"format": fmt, "filter": flt, "sort": "-id"}
             n = int(client.get("/api/v1/runs/export", params=params).headers["x-total-count"])
-            ms = timed(lambda p=params: client.get("/api/v1/runs/export", params=p), repeats)
+            ms = timed(lambda p=params: client.get("/api/v1/runs/export", params=p), repeats,
+                       warm=1)
             rate = n / (statistics.median(ms) / 1e3)
             print(line(f"{fmt:<7} {n:6d} runs of {flt or '(no filter)'!r}"[:58], ms) +
                   f"  ≈ {rate:,.0f} rows/s")

@@ -99,18 +99,28 @@ def test_export_refuses_a_bad_filter_or_column_before_streaming(lab):
     assert r.json()["errors"][0]["path"] == "columns"
 
 
-def test_a_page_by_offset_is_the_same_page_as_by_cursors(lab):
+def _ordered(rows, sort):
+    """The page order of ``sort`` in plain Python: NULLs the smallest values, ties by id."""
+    name, desc = sort.lstrip("-"), sort.startswith("-")
+    valued = sorted((r for r in rows if r[name] is not None), key=lambda r: (r[name], r["id"]))
+    nulls = sorted((r for r in rows if r[name] is None), key=lambda r: r["id"])
+    order = nulls + valued
+    return order[::-1] if desc else order
+
+
+@pytest.mark.parametrize("sort", ["-hic15", "hic15", "created_at", "-id"])
+def test_a_page_by_offset_is_the_same_page_as_by_cursors(lab, sort):
     client, rows = lab
-    expected = _impact_by_hic_desc(rows)
-    for page in (1, 2, 7, len(expected) // 50 + 1):
-        r = client.get(f"{API}/runs", params={"filter": "kind = 'impact'", "sort": "-hic15",
+    expected = _ordered([r for r in rows if r["kind"] == "impact"], sort)
+    for page in (1, 2, 7, len(expected) // 50 + 1, len(expected) // 50 + 2):
+        r = client.get(f"{API}/runs", params={"filter": "kind = 'impact'", "sort": sort,
                                               "limit": 50, "offset": (page - 1) * 50}).json()
         assert [x["id"] for x in r["items"]] == [
             e["id"] for e in expected[(page - 1) * 50:page * 50]], page
         assert r["count"] == len(expected)
         if r["next_cursor"]:  # the cursor of an offset page leads on to the next page
             nxt = client.get(f"{API}/runs", params={
-                "filter": "kind = 'impact'", "sort": "-hic15", "limit": 50,
+                "filter": "kind = 'impact'", "sort": sort, "limit": 50,
                 "cursor": r["next_cursor"]}).json()
             assert [x["id"] for x in nxt["items"]] == [
                 e["id"] for e in expected[page * 50:(page + 1) * 50]]

@@ -20,7 +20,6 @@ from sqlalchemy import (
     func,
     literal,
     select,
-    true,
     tuple_,
     update,
 )
@@ -149,12 +148,11 @@ def _page(session: Session, source: Select[Any], filter_text: str, sort: str, li
              ) if count else -1
     by_id = [Run.id.desc() if desc else Run.id.asc()]
     if offset:
-        # the order of the parts below in one query: NULLs the smallest values
-        by = [] if name == "id" else [column.desc().nulls_last() if desc
-                                      else column.asc().nulls_first()]
-        parts: list[tuple[ColumnElement[bool], list[Any]]] = [(true(), [*by, *by_id])]
-        base = base.offset(offset)
-    elif name == "id":
+        cursor = _cursor_at(session, cond, name, desc, offset)
+        if cursor is None:
+            return [], int(total), None
+    parts: list[tuple[ColumnElement[bool], list[Any]]]
+    if name == "id":
         run_id = _decode_cursor(cursor, name)[1] if cursor else None
         where = Run.id.is_not(None) if run_id is None else (
             Run.id < run_id if desc else Run.id > run_id)
@@ -176,6 +174,20 @@ def _page(session: Session, source: Select[Any], filter_text: str, sort: str, li
         next_cursor = (_encode_cursor(getattr(last, name), last.id) if orm
                        else _encode_cursor(last[name], last["id"]))
     return rows, int(total), next_cursor
+
+
+def _cursor_at(session: Session, cond: ColumnElement[bool] | None, name: str, desc: bool,
+               offset: int) -> str | None:
+    """The cursor of the ``offset``-th matching run in the page order (None past the end):
+    a page by number read as the keyset page after it. Only (value, id) pairs are sorted to
+    find it — an index serves them — never whole rows."""
+    column = filters.FIELDS[name]
+    by = [] if name == "id" else [column.desc().nulls_last() if desc
+                                  else column.asc().nulls_first()]  # NULLs the smallest
+    keys = select(column, Run.id) if cond is None else select(column, Run.id).where(cond)
+    row = session.execute(keys.order_by(*by, Run.id.desc() if desc else Run.id.asc())
+                          .offset(offset - 1).limit(1)).first()
+    return None if row is None else _encode_cursor(row[0], row[1])
 
 
 def get_run(session: Session, run_id: int) -> Run:
