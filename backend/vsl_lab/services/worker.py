@@ -406,6 +406,8 @@ class Worker:
                                                                self.worker_id):
                     return []
                 items = queue.claim_next(session, self.worker_id, limit)
+                if items and not leases.renew_for_claim(session, self.worker_id, self.lease_s):
+                    raise _Withdrawn  # this worker's lease was ended: it claims nothing
                 mode = self.rig.status().mode
                 runs = [self._new_run(item, mode) for item in items]
                 session.add_all(r for r in runs if r is not None)
@@ -445,7 +447,7 @@ class Worker:
         return Run(status="running", spec=item.spec, rig_mode=rig_mode,
                    software_version=vsl_lab.__version__, started_at=utcnow(), channels=[],
                    sample_rate_hz=0.0, calibration_id=self.models().calibration_id,
-                   **summary_columns(spec))
+                   campaign_id=item.campaign_id, **summary_columns(spec))
 
     def _forget(self, claims: list[Claim]) -> None:
         with self._claims_lock:
