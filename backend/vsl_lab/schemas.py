@@ -173,6 +173,21 @@ class RunAnnotation(BaseModel):
     _note = field_validator("note")(_no_nul)
 
 
+class RunTagsBulk(BaseModel):
+    """Add and remove tags on many runs at once: the runs of ``ids``, or every run ``filter``
+    matches (the runs table's "select all N matching")."""
+
+    model_config = ConfigDict(extra="forbid")
+    ids: list[int] | None = Field(None, max_length=100_000, description="these runs, or…")
+    filter: str | None = Field(None, max_length=2000, description="…every run it matches")
+    add: list[str] = Field([], max_length=50, description="tags to add")
+    remove: list[str] = Field([], max_length=50, description="tags to remove")
+
+
+class RunTagsChanged(BaseModel):
+    count: int = Field(description="how many runs the change reached")
+
+
 class SeriesJson(BaseModel):
     run_id: int
     sample_rate_hz: float
@@ -259,6 +274,8 @@ class Health(BaseModel):
 class FieldError(BaseModel):
     path: str = Field(description="Dotted path of the invalid field, e.g. items.0.v_max_rad_s")
     message: str
+    position: int | None = Field(None, description="where in a filter's text the mistake is "
+                                                   "(0-based), for errors of a filter")
 
 
 class MetricPublic(BaseModel):
