@@ -37,6 +37,7 @@ from vsl._sim_kernel import as_columns
 from vsl._validate import InvalidParameter, check_in_range, check_positive
 from vsl.contact import CONTACTS, ContactLaw, HeadParams, contact_phases
 from vsl.control import ControllerGains, ControllerKind
+from vsl.experiment import MotionSetup
 from vsl.params import RigParams
 from vsl.safety import G_PAPER, hic
 from vsl.sim import CHANNELS, Imperfections, MotionExperiment
@@ -210,6 +211,85 @@ class ApproachTripped(RuntimeError):
         self.t_s, self.speed_rad_s, self.trip_rad_s = t_s, speed_rad_s, trip_rad_s
 
 
+@dataclass(frozen=True)
+class Approach:
+    """An impact test's approach move, run by the compiled motion loop up to ``pre_contact_s``
+    before the planned contact, where the impact loop takes over (:func:`impact_after`).
+
+    The states at the hand-over are copies: one approach serves every impact of the same move
+    (another force threshold, say), and its ``stepper`` may go on along the move meanwhile."""
+
+    motion: MotionExperiment
+    """The approach move (``ImpactExperiment.motion_experiment(params)``)."""
+    params: RigParams
+    """The plant it ran on (and the controller's model)."""
+    setup: MotionSetup
+    stepper: MotionStepper
+    """The move's stepper, at cycle ``i_pre`` when the approach is made."""
+    i_pre: int
+    """Control cycles run before the hand-over."""
+    before: NDArray[np.float64]
+    """Their samples (columns ``sim.CHANNELS``)."""
+    plant_state: NDArray[np.void]
+    """The plant at the hand-over (a copy)."""
+    controller_state: NDArray[np.void]
+    """The controller's memory at the hand-over (a copy)."""
+
+
+def _hand_over_cycle(exp: ImpactExperiment, setup: MotionSetup, rate_hz: float) -> int:
+    """The control cycle at which the impact loop takes over: ``pre_contact_s`` before the
+    head, which stands half-way through the planned move."""
+    t_head = 0.5 * setup.trajectory.duration_s
+    return math.floor((t_head - exp.pre_contact_s) * rate_hz)
+
+
+def run_approach(experiment: ImpactExperiment, params: RigParams | None = None,
+                 trip_speed_rad_s: float | None = None) -> Approach:
+    """Run ``experiment``'s approach on ``params`` up to the hand-over to the impact loop;
+    with ``trip_speed_rad_s`` supervised as in :func:`simulate_impact`."""
+    params = RigParams() if params is None else params
+    motion = experiment.motion_experiment(params)
+    supervisor = SpeedSupervisor(trip_speed_rad_s) if trip_speed_rad_s else None
+    stepper = MotionStepper(motion, params, supervisor)
+    setup = stepper.setup
+    i_pre = _hand_over_cycle(experiment, setup, motion.control_rate_hz)
+    before = stepper.step(i_pre)  # the compiled motion loop up to just before the contact
+    if stepper.trip is not None:
+        trip = stepper.trip
+        raise ApproachTripped(trip.t_s, trip.speed_rad_s, trip.trip_rad_s)
+    return Approach(motion, params, setup, stepper, i_pre, before,
+                    stepper.plant_state.copy(), stepper.controller_state.copy())
+
+
+def impact_after(approach: Approach, experiment: ImpactExperiment) -> ImpactResult:
+    """``experiment``'s impact from ``approach``, which must be its own approach (the same
+    move on the same rig, handed over at the same cycle): everything but the contact, the head
+    and the torque cut-off must equal what the approach was run for."""
+    exp, params, setup = experiment, approach.params, approach.setup
+    rate = approach.motion.control_rate_hz
+    i_pre = approach.i_pre
+    if exp.motion_experiment(params) != approach.motion or \
+            _hand_over_cycle(exp, setup, rate) != i_pre:
+        raise InvalidParameter("approach", "the approach was run for another move or "
+                               "pre_contact_s than this impact's")
+    dt = 1.0 / rate
+    t_head = 0.5 * setup.trajectory.duration_s
+    n_impact = min(math.ceil((exp.pre_contact_s + exp.record_s) * rate),
+                   setup.reference.shape[0] - i_pre)
+    theta_h = float(setup.trajectory.sample(np.array(t_head))[0])
+    hc = head_config(exp, params, theta_h)
+    n_sub = round(exp.plant_rate_hz / rate)
+    out = np.zeros(n_impact * round(DAQ_RATE_HZ / rate), dtype=ik.IMPACT_RECORD)
+    t0 = i_pre * dt
+    t_cut, cut_by = ik.run_impact(setup.plant_config, hc, setup.controller_config,
+                                  approach.controller_state.copy(), approach.plant_state.copy(),
+                                  setup.reference[i_pre:i_pre + n_impact],
+                                  setup.gauge_noise_m[i_pre:i_pre + n_impact], n_sub, t0, out)
+    k_link = (float(approach.before[-1, CHANNELS.index("k_link_n_per_m")]) if i_pre > 0
+              else float("nan"))
+    return _result(exp, as_columns(out), t0, t_cut, int(cut_by), k_link)
+
+
 def simulate_impact(experiment: ImpactExperiment | None = None,
                     params: RigParams | None = None,
                     trip_speed_rad_s: float | None = None) -> ImpactResult:
@@ -220,32 +300,7 @@ def simulate_impact(experiment: ImpactExperiment | None = None,
     stops the arm instead of striking the head).
     """
     exp = ImpactExperiment() if experiment is None else experiment
-    params = RigParams() if params is None else params
-    motion = exp.motion_experiment(params)
-    supervisor = SpeedSupervisor(trip_speed_rad_s) if trip_speed_rad_s else None
-    approach = MotionStepper(motion, params, supervisor)
-    setup = approach.setup
-    rate = motion.control_rate_hz
-    dt = 1.0 / rate
-    t_head = 0.5 * setup.trajectory.duration_s
-    i_pre = math.floor((t_head - exp.pre_contact_s) * rate)
-    n_impact = min(math.ceil((exp.pre_contact_s + exp.record_s) * rate),
-                   setup.reference.shape[0] - i_pre)
-    before = approach.step(i_pre)  # the compiled motion loop up to just before the contact
-    if approach.trip is not None:
-        trip = approach.trip
-        raise ApproachTripped(trip.t_s, trip.speed_rad_s, trip.trip_rad_s)
-    theta_h = float(setup.trajectory.sample(np.array(t_head))[0])
-    hc = head_config(exp, params, theta_h)
-    n_sub = round(exp.plant_rate_hz / rate)
-    out = np.zeros(n_impact * round(DAQ_RATE_HZ / rate), dtype=ik.IMPACT_RECORD)
-    t0 = i_pre * dt
-    t_cut, cut_by = ik.run_impact(setup.plant_config, hc, setup.controller_config,
-                          approach.controller_state, approach.plant_state,
-                          setup.reference[i_pre:i_pre + n_impact],
-                          setup.gauge_noise_m[i_pre:i_pre + n_impact], n_sub, t0, out)
-    k_link = float(before[-1, CHANNELS.index("k_link_n_per_m")]) if i_pre > 0 else float("nan")
-    return _result(exp, as_columns(out), t0, t_cut, int(cut_by), k_link)
+    return impact_after(run_approach(exp, params, trip_speed_rad_s), exp)
 
 
 def _result(exp: ImpactExperiment, out: NDArray[np.float64], t0: float, t_cut: float,

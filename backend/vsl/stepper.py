@@ -321,18 +321,24 @@ class PeakSpeeds:
 def peak_speeds(experiment: MotionExperiment, params: RigParams | None = None, *,
                 controller_params: RigParams | None = None) -> PeakSpeeds:
     """Simulate ``experiment`` on ``params`` (no supervision; the controller built on
-    ``controller_params``, default ``params``) and return its peak speeds.
+    ``controller_params``, default ``params``) and return its peak speeds
+    (:func:`peaks_of`)."""
+    params = RigParams() if params is None else params
+    data = MotionStepper(experiment, params, controller_params=controller_params).run_to_end()
+    return peaks_of(data, experiment.control_rate_hz, params)
+
+
+def peaks_of(data: FloatArray, rate_hz: float, params: RigParams) -> PeakSpeeds:
+    """Peak speeds of the samples ``data`` (columns ``sim.CHANNELS``, every cycle of a run at
+    ``rate_hz`` on ``params``).
 
     The tip's angular speed is recovered from the recorded q2 by central differences of
     δ_t = γL tan q2 at the control rate (exact to O(h²) for the smooth plant).
     """
-    params = RigParams() if params is None else params
-    data = MotionStepper(experiment, params, controller_params=controller_params).run_to_end()
     if not np.all(np.isfinite(data)):
         return PeakSpeeds(math.inf, math.inf, False)
     names = sk.MOTION_RECORD.names or ()
     qd1 = data[:, names.index("q1_dot_rad_s")]
-    tip_rate = np.gradient(data[:, names.index("tip_deflection_m")],
-                           1.0 / experiment.control_rate_hz)
+    tip_rate = np.gradient(data[:, names.index("tip_deflection_m")], 1.0 / rate_hz)
     tip = qd1 + tip_rate / params.total_length_m
     return PeakSpeeds(float(np.max(np.abs(qd1))), float(np.max(np.abs(tip))), True)

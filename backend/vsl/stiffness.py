@@ -2,7 +2,8 @@
 
 Eq. (18) is the paper's fit of the measured lateral link stiffness K_L [N/m] against the vacuum
 pressure difference p [Pa]; it is strictly increasing for p ≥ 0, from K_L(0) ≈ 165.5 N/m, so it is
-inverted numerically (safeguarded Newton iteration, vectorised).
+inverted numerically: a safeguarded Newton iteration from a table of eq. (18), compiled (a motion
+run inverts it once per control cycle of its stiffness schedule).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vsl import _kernels
+from vsl._jit import njit
 from vsl._validate import InvalidParameter, check_positive, finite_array
 from vsl.params import RigParams
 
@@ -31,8 +33,86 @@ def link_stiffness_from_pressure(pressure_pa: ArrayLike) -> NDArray[np.float64] 
     return float(k) if k.ndim == 0 else k
 
 
-def _dk_dp(p: NDArray[np.float64]) -> NDArray[np.float64]:
+_TABLE_POINTS = 257
+"""Nodes of the table of eq. (18) on [0, p_max] that brackets each target and starts Newton."""
+
+
+@njit
+def _dk_dp(p):
+    """dK_L/dp [N/(m·Pa)], the slope of eq. (18)."""
     return _B * _b * np.exp(_b * p) + _C * _c * np.exp(-_c * p)
+
+
+@njit
+def _table_start(x, k_grid, p_grid):
+    """Where the table's linear interpolation puts the pressure of target ``x``, as
+    ``np.interp(x, k_grid, p_grid)`` computes it (nodes returned as they are)."""
+    n = k_grid.shape[0]
+    j = np.searchsorted(k_grid, x, side="right") - 1  # k_grid[j] <= x < k_grid[j + 1]
+    if j < 0:
+        return p_grid[0]
+    if j >= n - 1 or k_grid[j] == x:
+        return p_grid[min(j, n - 1)]
+    slope = (p_grid[j + 1] - p_grid[j]) / (k_grid[j + 1] - k_grid[j])
+    p = slope * (x - k_grid[j]) + p_grid[j]
+    if np.isnan(p):
+        p = slope * (x - k_grid[j + 1]) + p_grid[j + 1]
+    return p
+
+
+@njit
+def _invert_eq18(k, p_max, out):
+    """``out[i]``: the pressure in [0, p_max] where eq. (18) gives ``k[i]`` (each target within
+    the model's range).
+
+    A table of eq. (18) brackets each root and its linear interpolation starts a Newton
+    iteration that bisects whenever a step leaves the bracket. Every target takes as many
+    iterations as the slowest needs to make a step below 1e-9 (1 + p_max) Pa (three on the
+    schedules of motion runs): the numpy iteration over the whole array that this replaces
+    did so, and a schedule stays what it was to the last bit (a closed loop with an encoder
+    and friction turns a last-bit change of the pressure into a visible change of its peak
+    speed). Runs of equal targets are solved once (a held stiffness costs nothing)."""
+    n = _TABLE_POINTS
+    step_p = p_max / (n - 1)
+    p_grid = np.empty(n)
+    k_grid = np.empty(n)
+    for j in range(n):  # as np.linspace(0, p_max, n)
+        p_grid[j] = j * step_p + 0.0 if j < n - 1 else p_max
+        k_grid[j] = _kernels.link_stiffness(p_grid[j])
+    first = np.empty(k.shape[0], dtype=np.int64)  # which distinct target each one is
+    targets = np.empty(k.shape[0])
+    m = 0
+    for i in range(k.shape[0]):
+        if m == 0 or k[i] != targets[m - 1]:
+            targets[m] = k[i]
+            m += 1
+        first[i] = m - 1
+    p = np.empty(m)
+    lo = np.empty(m)
+    hi = np.empty(m)
+    for u in range(m):
+        j = min(max(np.searchsorted(k_grid, targets[u]), 1), n - 1)
+        lo[u], hi[u] = p_grid[j - 1], p_grid[j]
+        p[u] = _table_start(targets[u], k_grid, p_grid)
+    tol = 1e-9 * (1.0 + p_max)
+    for _ in range(60):
+        converged = True
+        for u in range(m):
+            pu = p[u]
+            f = _kernels.link_stiffness(pu) - targets[u]
+            if f < 0:
+                lo[u] = pu
+            if f >= 0:
+                hi[u] = pu
+            step = pu - f / _dk_dp(pu)
+            p_new = step if step >= lo[u] and step <= hi[u] else 0.5 * (lo[u] + hi[u])
+            if not abs(p_new - pu) <= tol:
+                converged = False
+            p[u] = p_new
+        if converged:
+            break
+    for i in range(k.shape[0]):
+        out[i] = p[first[i]]
 
 
 def pressure_from_link_stiffness(
@@ -57,29 +137,15 @@ def pressure_from_link_stiffness(
     k = finite_array("k_link_n_per_m", k_link_n_per_m)
     k_lo = float(link_stiffness_from_pressure(0.0))
     k_hi = float(link_stiffness_from_pressure(p_max))
-    if np.any(k < k_lo) or np.any(k > k_hi):
+    if k.size and (float(np.min(k)) < k_lo or float(np.max(k)) > k_hi):
         raise InvalidParameter(
             "k_link_n_per_m",
             f"k_link_n_per_m must be within eq. (18)'s range [{k_lo:.1f}, {k_hi:.1f}] N/m for "
             f"0..{p_max:.0f} Pa, got {float(np.min(k)):.6g}..{float(np.max(k)):.6g}")
-    # start from a table of eq. (18), then safeguarded Newton: 2-4 iterations to 1e-9 Pa
-    p_grid = np.linspace(0.0, p_max, 257)
-    k_grid = _kernels.link_stiffness.py_func(p_grid)
-    idx = np.clip(np.searchsorted(k_grid, k), 1, p_grid.size - 1)
-    lo, hi = p_grid[idx - 1], p_grid[idx]
-    p = np.interp(k, k_grid, p_grid)
-    for _ in range(60):
-        f = _kernels.link_stiffness.py_func(p) - k
-        lo = np.where(f < 0, p, lo)
-        hi = np.where(f >= 0, p, hi)
-        step = p - f / _dk_dp(p)
-        inside = (step >= lo) & (step <= hi)
-        p_new = np.where(inside, step, 0.5 * (lo + hi))
-        if np.all(np.abs(p_new - p) <= 1e-9 * (1.0 + p_max)):
-            p = p_new
-            break
-        p = p_new
-    return float(p) if p.ndim == 0 else p
+    flat = np.ascontiguousarray(k, dtype=np.float64).reshape(-1)
+    p = np.empty_like(flat)
+    _invert_eq18(flat, float(p_max), p)
+    return float(p[0]) if k.ndim == 0 else p.reshape(k.shape)
 
 
 def torsional_stiffness(

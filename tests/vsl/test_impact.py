@@ -259,3 +259,58 @@ def test_experiment_validation_names_the_field(kwargs, needle):
 def test_contact_and_head_validate(make, needle):
     with pytest.raises(ValueError, match=needle):
         make()
+
+
+def _whole_move_peaks(approach):
+    """Peak speeds of the approach's whole move: its samples so far and the rest of it."""
+    from vsl.stepper import peaks_of
+
+    rest = approach.stepper.run_to_end()
+    return peaks_of(np.concatenate([approach.before, rest]),
+                    approach.motion.control_rate_hz, approach.params)
+
+
+@pytest.mark.parametrize("link_mode", ["VSL", "CSL"])
+def test_one_approach_serves_every_threshold_and_the_rest_of_the_move(link_mode):
+    """What the interlock shares: impacts started from one approach equal impacts simulated
+    on their own, whatever else was started from it first, and the move run on from the
+    approach has the peaks of the whole move run in one piece."""
+    from vsl.impact import impact_after, run_approach
+    from vsl.stepper import peak_speeds
+
+    exp = ImpactExperiment(link_mode=link_mode, impact_speed_m_s=0.2, seed=5)
+    approach = run_approach(exp)
+    for threshold in (5.0, 1000.0, 2.5):
+        other = replace(exp, force_threshold_n=threshold)
+        shared, alone = impact_after(approach, other), simulate_impact(other)
+        np.testing.assert_array_equal(shared.data, alone.data)
+        assert shared.metrics == alone.metrics
+    assert _whole_move_peaks(approach) == peak_speeds(exp.motion_experiment(RigParams()))
+    again = impact_after(approach, exp)  # after the move ran on: the hand-over was a copy
+    np.testing.assert_array_equal(again.data, simulate_impact(exp).data)
+
+
+@pytest.mark.parametrize("lag_s", [0.0, 0.05])
+def test_without_a_pressure_lag_a_move_split_in_two_is_not_the_whole_move(lag_s):
+    """Why the interlock shares an approach only when the pressure lags its command: without a
+    lag the loop takes the command as the pressure where a run resumes, so a move split where
+    its stiffness changes differs from the move in one piece; with a lag it is the same."""
+    from vsl.sim import MotionExperiment
+    from vsl.stepper import MotionStepper
+
+    exp = MotionExperiment(v_max_rad_s=0.6, imperfections=Imperfections(pressure_lag_s=lag_s))
+    whole = MotionStepper(exp).run_to_end()
+    split = MotionStepper(exp)
+    parts = np.concatenate([split.step(1000), split.run_to_end()])  # 0.5 s: accelerating
+    assert np.array_equal(parts, whole) == (lag_s > 0)
+
+
+def test_an_impact_refuses_another_moves_approach():
+    from vsl.impact import impact_after, run_approach
+
+    approach = run_approach(ImpactExperiment(impact_speed_m_s=0.2))
+    for other in (ImpactExperiment(impact_speed_m_s=0.25),
+                  ImpactExperiment(impact_speed_m_s=0.2, pre_contact_s=0.02),
+                  ImpactExperiment(impact_speed_m_s=0.2, seed=1)):
+        with pytest.raises(ValueError, match="approach was run for another move"):
+            impact_after(approach, other)

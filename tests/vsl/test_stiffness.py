@@ -47,6 +47,58 @@ def test_inverse_is_vectorised_and_matches_brentq():
         assert pi == pytest.approx(ref, abs=1e-5)
 
 
+def _targets(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Targets over eq. (18)'s whole range: uniform, at both ends, on the table's nodes, and in
+    runs of equal values (as a held stiffness gives)."""
+    k_lo, k_hi = link_stiffness_from_pressure(0.0), link_stiffness_from_pressure(8e4)
+    nodes = link_stiffness_from_pressure(np.linspace(0.0, 8e4, 257))
+    k = np.concatenate([rng.uniform(k_lo, k_hi, n), [k_lo, k_hi], rng.choice(nodes, 8),
+                        np.repeat(rng.uniform(k_lo, k_hi, 4), 3)])
+    return rng.permutation(k)
+
+
+def test_inverse_matches_brentq_per_target_to_1e_9_pa():
+    """Each target against its own bracketed root (scipy's brentq at machine precision)."""
+    from scipy.optimize import brentq
+
+    rng = np.random.default_rng(18)
+    k = _targets(rng, 300)
+    p = pressure_from_link_stiffness(k)
+    for ki, pi in zip(k, p, strict=True):
+        ref = brentq(lambda x, ki=ki: float(link_stiffness_from_pressure(x)) - ki, 0.0, 8e4,
+                     xtol=1e-12, rtol=4 * np.finfo(float).eps)
+        assert abs(pi - ref) <= 1e-9, (ki, pi, ref)
+
+
+def test_inverse_is_the_old_vectorised_iteration_to_the_last_bit():
+    """The compiled iteration against the numpy one it replaced (tests/vsl/eq18_reference.py):
+    equal bit for bit on random arrays of every size, with repeats and the range's ends, and on
+    the schedules of motion runs; a closed loop with an encoder and friction would turn a
+    last-bit change of the pressure into a visible change of its peak speed."""
+    from tests.vsl.eq18_reference import old_pressure_from_link_stiffness
+    from vsl.experiment import MotionExperiment, pressure_schedule
+    from vsl.planning import plan_rest_to_rest
+
+    rng = np.random.default_rng(20)
+    for n in (0, 1, 2, 5, 100, 3000):
+        k = _targets(rng, n)
+        np.testing.assert_array_equal(pressure_from_link_stiffness(k),
+                                      old_pressure_from_link_stiffness(k))
+    for k in (link_stiffness_from_pressure(0.0), 1000.0, 3900.0):
+        assert pressure_from_link_stiffness(k) == old_pressure_from_link_stiffness(k)
+    params = RigParams()
+    k_lo = link_stiffness_from_pressure(0.0)
+    k_hi = link_stiffness_from_pressure(params.pressure_max_pa)
+    for v in (0.05, 0.3, 1.04):
+        exp = MotionExperiment(v_max_rad_s=v)
+        traj = plan_rest_to_rest(exp.target_angle_rad, v, 1.0, 1.0)
+        vel = traj.sample(np.arange(math.ceil((traj.duration_s + 1) * 2000) + 1) / 2000)[1]
+        k_target = np.clip(scheduled_link_stiffness(vel, v, 140.0, 3900.0), k_lo, k_hi)
+        np.testing.assert_array_equal(
+            pressure_schedule(vel, exp, params),
+            old_pressure_from_link_stiffness(k_target, params.pressure_max_pa))
+
+
 @pytest.mark.parametrize("k", [140.0, 100.0, 5000.0])
 def test_inverse_rejects_targets_outside_the_model(k):
     with pytest.raises(ValueError, match=r"k_link_n_per_m must be within eq. \(18\)'s range"):

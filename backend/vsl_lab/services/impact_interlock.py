@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from vsl.impact import ImpactExperiment, ImpactResult, simulate_impact
+from vsl.impact import Approach, ImpactExperiment, ImpactResult, impact_after, simulate_impact
 from vsl.params import RigParams
 
 CUT_WITHIN_S = 0.01
@@ -27,14 +27,16 @@ impact speed [-]."""
 
 
 def impact_problem(core: ImpactExperiment, params: RigParams, max_force_n: float,
-                   model_name: str) -> tuple[str, str] | None:
-    """(field, message) if the predicted impact on ``params`` breaks a post-contact bound."""
-    result = simulate_impact(core, params)
+                   model_name: str, approach: Approach | None = None) -> tuple[str, str] | None:
+    """(field, message) if the predicted impact on ``params`` breaks a post-contact bound;
+    ``approach``: ``core``'s approach on ``params`` already run (``vsl.impact.run_approach``),
+    which every predicted impact then starts from."""
+    result = _simulate(core, params, approach)
     m = result.metrics
     reached = m.peak_force_n > core.force_threshold_n
     if m.torque_cut_s is None or not reached or m.torque_cut_s > CUT_WITHIN_S:
         # (a fallback that cuts *earlier* than the threshold would is only safer)
-        return _cut_problem(core, params, result, model_name)
+        return _cut_problem(core, params, result, model_name, approach)
     if m.peak_force_n > max_force_n:
         return "impact_speed_m_s", (
             f"the predicted peak contact force is {m.peak_force_n:.4g} N on {model_name}, above "
@@ -63,8 +65,13 @@ def later_closing_speed_m_s(result: ImpactResult) -> float:
     return float(np.max(closing)) if closing.size else 0.0
 
 
+def _simulate(core: ImpactExperiment, params: RigParams,
+              approach: Approach | None) -> ImpactResult:
+    return simulate_impact(core, params) if approach is None else impact_after(approach, core)
+
+
 def _cut_problem(core: ImpactExperiment, params: RigParams, result: ImpactResult,
-                 model_name: str) -> tuple[str, str]:
+                 model_name: str, approach: Approach | None) -> tuple[str, str]:
     m = result.metrics
     how = ("nothing cuts the torque" if m.torque_cut_by is None else
            f"the torque is cut by the force threshold only {1e3 * (m.torque_cut_s or 0):.2f} ms "
@@ -74,7 +81,7 @@ def _cut_problem(core: ImpactExperiment, params: RigParams, result: ImpactResult
     head = (f"the predicted contact force peaks at {m.peak_force_n:.4g} N on {model_name} and "
             f"{how}: the motor would press the head")
     if m.peak_force_n <= core.force_threshold_n:
-        works = _threshold_that_works(core, params, m.peak_force_n)
+        works = _threshold_that_works(core, params, m.peak_force_n, approach)
         hint = (f"set force_threshold_n to {works:g} N or less" if works is not None
                 else "lower force_threshold_n or raise impact_speed_m_s")
         return "force_threshold_n", f"{head}; {hint}"
@@ -84,8 +91,8 @@ def _cut_problem(core: ImpactExperiment, params: RigParams, result: ImpactResult
         f"the cut comes within {1e3 * CUT_WITHIN_S:g} ms of the first contact")
 
 
-def _threshold_that_works(core: ImpactExperiment, params: RigParams,
-                          peak_n: float) -> float | None:
+def _threshold_that_works(core: ImpactExperiment, params: RigParams, peak_n: float,
+                          approach: Approach | None) -> float | None:
     """A force threshold (two significant digits, at most half the predicted peak) whose
     predicted cut passes, or None."""
     if not peak_n > 0:
@@ -94,7 +101,7 @@ def _threshold_that_works(core: ImpactExperiment, params: RigParams,
         value = _round_down(fraction * peak_n)
         if value <= 0:
             continue
-        m = simulate_impact(replace(core, force_threshold_n=value), params).metrics
+        m = _simulate(replace(core, force_threshold_n=value), params, approach).metrics
         if m.torque_cut_by == "force_threshold" and m.torque_cut_s is not None \
                 and m.torque_cut_s <= CUT_WITHIN_S:
             return value

@@ -20,16 +20,18 @@ from concurrent.futures import Executor
 from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 
+import numpy as np
+
 from vsl import InvalidParameter
 from vsl.control import ControllerGains, ControllerKind
 from vsl.excitation import excitation_duration_s
-from vsl.impact import ImpactExperiment
+from vsl.impact import Approach, ImpactExperiment, run_approach
 from vsl.params import RigParams
 from vsl.planning import plan_rest_to_rest
 from vsl.safety import SafetyModel
 from vsl.sim import Imperfections, MotionExperiment
 from vsl.stability import closed_loop_spectral_radius
-from vsl.stepper import PeakSpeeds, peak_speeds
+from vsl.stepper import PeakSpeeds, peak_speeds, peaks_of
 from vsl.stiffness import link_stiffness_from_pressure
 from vsl.twin import RigModel
 from vsl_lab.errors import ErrorCode, Invalid
@@ -368,17 +370,21 @@ def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
     unstable = _unstable(motion)  # first: an unstable loop's impact says nothing of the cut
     if unstable is not None:
         return "gains", unstable
+    approach = None
     if isinstance(core, ImpactExperiment):
         if model.model is not None:
             core = replace(core, imperfections=motion.imperfections)
         try:  # the whole impact, contact and after, predicted on this model
-            problem = impact_problem(core, params, max_contact_force_n, model.name)
+            approach = _shared_approach(core, motion, params)
+            problem = impact_problem(core, params, max_contact_force_n, model.name, approach)
         except (FloatingPointError, ValueError, ZeroDivisionError) as exc:
             field = "contact" if spec.contact is not None else "impact_speed_m_s"  # type: ignore[union-attr]
             return field, f"the simulator cannot run this impact ({exc}); change {field}"
         if problem is not None:
             return problem
-    found = peak(motion)
+    found = peak(motion) if approach is None else peaks_of(
+        np.concatenate([approach.before, approach.stepper.run_to_end()]),
+        motion.control_rate_hz, params)
     if found.max_rad_s <= limit_rad_s:
         return None
     what = (f"the predicted closed-loop peak speed is {found.max_rad_s:.4f} rad/s (hub "
@@ -396,6 +402,19 @@ def _interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec],
     hint = (f"lower v_max_rad_s to {suggestion:.3f} or less" if suggestion is not None
             else "change the gains or the trajectory limits")
     return "v_max_rad_s", f"{what}; {hint}"
+
+
+def _shared_approach(core: ImpactExperiment, motion: MotionExperiment,
+                     params: RigParams) -> Approach | None:
+    """``core``'s approach run once, for its impact and for the peak speeds of its whole move
+    ``motion``, when both predictions would run the same loop from the same start: the move is
+    the impact's, the controller is built on the plant's own model (the nominal rig's), and
+    the pressure follows its command with a lag (without one the compiled loop takes the
+    command as the pressure where a run resumes, so a move split in two would differ)."""
+    if params != _NOMINAL_PARAMS or not motion.imperfections.pressure_lag_s > 0 or \
+            core.motion_experiment(params) != motion:
+        return None
+    return run_approach(core, params)
 
 
 def _unstable(exp: MotionExperiment) -> str | None:
