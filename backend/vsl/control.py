@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -192,7 +193,8 @@ def controller_config(
         raise InvalidParameter(
             "controller", f"controller must be one of {CONTROLLER_KINDS}, got {kind!r}")
     dt = 1.0 / check_positive("rate_hz", rate_hz)
-    phi, gam = eso_matrices(gains.eso_gains, dt, gains.eso_discretization)
+    phi, gam = (m.copy() for m in _eso_matrices_remembered(tuple(gains.eso_gains), dt,
+                                                          gains.eso_discretization))
     return ControllerConfig(
         kind=CONTROLLER_KINDS.index(kind), kp=gains.kp, kd=gains.kd, alpha1=gains.alpha1,
         alpha2=gains.alpha2, torque_limit_nm=nominal.motor_torque_limit_nm,
@@ -200,6 +202,16 @@ def controller_config(
         phi=np.ascontiguousarray(phi), gamma=np.ascontiguousarray(gam),
         coeffs=model_coefficients(nominal), dt_s=dt,
         manifold_with_disturbance=gains.slow_manifold == "with_disturbance")
+
+
+@lru_cache(maxsize=64)
+def _eso_matrices_remembered(
+    eso_gains: tuple[float, float, float], dt_s: float, method: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`eso_matrices`, remembered (a pure function of its arguments; every run builds
+    its controller, and the same few gains and rates come back run after run). Callers copy
+    what it returns."""
+    return eso_matrices(eso_gains, dt_s, method)
 
 
 @njit

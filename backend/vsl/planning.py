@@ -187,6 +187,8 @@ class Trajectory:
         times = self.switching_times_s
         states = self._phase_start_states()
         jerks = np.asarray(self.phase_jerks)
+        if tt.ndim == 1 and tt.size > 1 and bool(np.all(tt[1:] >= tt[:-1])):
+            return self._sample_sorted(tt, times, states, jerks)
         inside = (tt > 0) & (tt < times[-1])
         idx = np.clip(np.searchsorted(times, tt, side="right") - 1, 0, 6)
         tau = np.where(inside, tt - times[idx], 0.0)
@@ -200,6 +202,30 @@ class Trajectory:
         pos = np.where(after, end, np.where(tt <= 0, self.start_rad, pos))
         vel = np.where(inside, vel, 0.0)
         acc = np.where(inside, acc, 0.0)
+        return pos, vel, acc, jk
+
+    def _sample_sorted(self, tt: FloatArray, times: FloatArray, states: FloatArray,
+                       jerks: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`sample` at ascending times (a run's cycles): each phase's polynomials on its
+        slice of ``tt``, the same arithmetic per sample as the general path, bit for bit."""
+        pos, vel = np.empty_like(tt), np.zeros_like(tt)
+        acc, jk = np.zeros_like(tt), np.zeros_like(tt)
+        first = int(np.searchsorted(tt, 0.0, side="right"))  # tt > 0 from here
+        after = int(np.searchsorted(tt, times[-1], side="left"))  # tt >= T from here
+        pos[:first] = self.start_rad
+        for k in range(7):
+            a = max(first, int(np.searchsorted(tt, times[k], side="left")))
+            b = after if k == 6 else min(after, int(np.searchsorted(tt, times[k + 1],
+                                                                    side="left")))
+            if a >= b:
+                continue
+            tau = tt[a:b] - times[k]
+            p0, v0, a0 = states[k, 0], states[k, 1], states[k, 2]
+            pos[a:b] = p0 + v0 * tau + a0 * tau**2 / 2 + jerks[k] * tau**3 / 6
+            vel[a:b] = v0 + a0 * tau + jerks[k] * tau**2 / 2
+            acc[a:b] = a0 + jerks[k] * tau
+            jk[a:b] = jerks[k]
+        pos[after:] = self.start_rad + self.distance_rad
         return pos, vel, acc, jk
 
 

@@ -165,3 +165,18 @@ def test_deflection_feedback_as_printed_leaves_a_disturbance_error():
     expected = 0.5 / 1.5 * 0.01 / (m_bar * 25.0)
     assert _rest_error("paper") == pytest.approx(expected, rel=1e-3)
     assert _rest_error("with_disturbance") < 1e-6
+
+
+def test_controllers_do_not_share_their_observer_matrices():
+    """The discretised ESO is remembered across controllers built with the same gains and
+    rate; each controller holds its own copy, equal to a fresh computation."""
+    from vsl.control import controller_config
+    from vsl.params import RigParams
+
+    gains = ControllerGains()
+    first = controller_config("PDESO", gains, RigParams(), 2000.0)
+    first.phi[0, 0] = 99.0
+    second = controller_config("PDESO", gains, RigParams(), 2000.0)
+    phi, gam = eso_matrices(gains.eso_gains, 1.0 / 2000.0, gains.eso_discretization)
+    np.testing.assert_array_equal(second.phi, phi)
+    np.testing.assert_array_equal(second.gamma, gam)

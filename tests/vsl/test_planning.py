@@ -251,3 +251,27 @@ def test_subnormal_limits_are_refused_not_crashed(limits):
         plan_rest_to_rest(math.pi, *limits)
     with pytest.raises(ValueError, match="too small to plan"):
         plan_durations(np.array([1.0, math.pi]), limits[0], limits[1], limits[2])
+
+
+def test_sampling_at_ascending_times_is_the_general_sampling_bit_for_bit():
+    """A run's cycles (ascending times) are sampled phase by phase; the same times in another
+    order take the general path: both give the same bits (signs of zero included), over
+    seeded random moves and times before, inside, at the switching times of and after each."""
+    rng = np.random.default_rng(8)
+    checked = 0
+    for case in range(400):
+        d = float(rng.choice([rng.uniform(-10, 10), 0.0, rng.uniform(-1e-3, 1e-3)]))
+        v, a, j = (float(10 ** rng.uniform(-2, 1.3)) for _ in range(3))
+        traj = plan_rest_to_rest(d, v, a, j, start_rad=float(rng.uniform(-1, 1)))
+        end = traj.duration_s
+        n = int(rng.integers(2, 2000))
+        t = [np.arange(n) / 2000.0, np.sort(rng.uniform(-0.2 * end - 0.1, 1.2 * end + 0.1, n)),
+             np.sort(np.concatenate([traj.switching_times_s, rng.uniform(0, end, n),
+                                     [0.0, 0.0, end, end]]))][case % 3]
+        shuffled = rng.permutation(t.size)
+        back = np.argsort(shuffled)
+        for ascending, general in zip(traj.sample(t), traj.sample(t[shuffled]), strict=True):
+            np.testing.assert_array_equal(ascending, general[back])
+            np.testing.assert_array_equal(np.signbit(ascending), np.signbit(general[back]))
+        checked += 1
+    assert checked == 400

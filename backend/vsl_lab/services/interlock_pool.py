@@ -3,7 +3,8 @@
 The predictions are CPU-bound simulations (``validation.interlock_many``); a pool of
 processes runs them on every core. Its processes are spawned, never forked, because a server
 process holds threads (the worker, the event bus) that a fork would copy mid-flight; each
-imports the interlock once (and loads the compiled loops from numba's cache) when it starts.
+imports the interlock and loads its compiled loops from numba's cache once, when it starts
+(one small impact predicted), so that no batch's first tasks wait for that.
 """
 
 from __future__ import annotations
@@ -14,8 +15,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 
 def _warm() -> None:
-    """Import the interlock in a new pool process, so that its first task does not wait."""
-    from vsl_lab.services import validation  # noqa: F401
+    """Import the interlock in a new pool process and run every compiled loop of its
+    predictions once (an impact test's approach, impact and move: about 20 ms)."""
+    from vsl_lab.services import validation
+    from vsl_lab.specs import ImpactSpec
+
+    validation.warm_up(ImpactSpec(impact_speed_m_s=0.05, record_s=0.015))
 
 
 def interlock_executor(workers: int | None = None) -> ProcessPoolExecutor:

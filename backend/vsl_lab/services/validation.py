@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Sequence
-from concurrent.futures import Executor
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 
@@ -175,20 +175,26 @@ def batch_errors(specs: Sequence[MotionSpec | ImpactSpec], limits: RigLimits, hi
                  progress: Callable[[int], None] | None = None) -> list[list[dict[str, str]]]:
     """Every item's errors (``[]``: accepted), each ``{"path": "items.<i>.<field>", ...}``:
     the checks of :func:`check_spec` on each item, the interlock's predictions of those that
-    pass them on ``executor``; ``progress(n)``: n of ``specs`` have their verdict so far."""
+    pass them on ``executor`` (sent as soon as a chunk of them has passed, so that the pool
+    works while the rest are checked); ``progress(n)``: n of ``specs`` have their verdict so
+    far."""
     model = model or NOMINAL
-    errors: list[list[dict[str, str]]] = []
-    for i, spec in enumerate(specs):
-        try:
-            check_spec(spec, limits, hic_max, f"items.{i}.", bounds, simulate=False, model=model)
-            errors.append([])
-        except Invalid as exc:
-            errors.append(list(exc.errors))
-    passed = [i for i, e in enumerate(errors) if not e]
-    refused = len(specs) - len(passed)
-    problems = interlock_many(
-        [specs[i] for i in passed], limits, model, hic_max, executor=executor,
-        progress=None if progress is None else (lambda n: progress(refused + n)))
+    errors: list[list[dict[str, str]]] = [[] for _ in specs]
+    passed: list[int] = []
+
+    def tasks() -> Iterator[_Task]:
+        for i, spec in enumerate(specs):
+            try:
+                check_spec(spec, limits, hic_max, f"items.{i}.", bounds, simulate=False,
+                           model=model)
+            except Invalid as exc:
+                errors[i] = list(exc.errors)
+                continue
+            passed.append(i)
+            yield _task(spec, limits, hic_max, model)
+
+    problems = _predict_all(tasks(), executor, None if progress is None else (
+        lambda n: progress(len(specs) - len(passed) + n)))
     for i, problem in zip(passed, problems, strict=True):
         if problem is not None:
             errors[i] = [{"path": f"items.{i}.{problem[0]}", "message": problem[1]}]
@@ -202,9 +208,9 @@ Problem = tuple[str, str] | None
 _Task = tuple[str, type, float, str, int | None, float]
 """One interlock prediction: the spec's JSON and class, the limit, the model and its id,
 the force bound (what :func:`_predict` reads; small and picklable, for a process pool)."""
-TASKS_PER_CHUNK = 8
+TASKS_PER_CHUNK = 4
 """Predictions one executor task runs (fewer tasks, less pickling; enough of them in flight
-to keep every worker busy and to report progress)."""
+to keep every worker busy to the end of a batch and to report progress)."""
 
 
 def interlock_many(specs: Sequence[MotionSpec | ImpactSpec], limits: RigLimits,
@@ -213,23 +219,50 @@ def interlock_many(specs: Sequence[MotionSpec | ImpactSpec], limits: RigLimits,
     """:func:`interlock` of every spec at its :func:`speed_limit_for` limit, in order: each
     distinct spec is predicted once (on ``executor``, if given), and ``progress(n)`` is told
     how many of ``specs`` have their verdict so far."""
-    tasks = [_task(spec, limits, hic_max, model) for spec in specs]
-    distinct = list(dict.fromkeys(tasks))
+    return _predict_all((_task(spec, limits, hic_max, model) for spec in specs), executor,
+                        progress)
+
+
+def _predict_all(tasks: Iterable[_Task], executor: Executor | None,
+                 progress: Callable[[int], None] | None) -> list[Problem]:
+    """:func:`_predict` of every task, in order, each distinct one once: on ``executor`` a
+    chunk is sent as soon as it is full (in this thread when there is no executor, or no more
+    than one distinct task)."""
+    order: list[_Task] = []
     counts: dict[_Task, int] = {}
+    chunks: list[list[_Task]] = [[]]
+    futures: list[Future[list[Problem]]] = []
     for task in tasks:
+        order.append(task)
         counts[task] = counts.get(task, 0) + 1
+        if counts[task] > 1:
+            continue
+        if len(chunks[-1]) == TASKS_PER_CHUNK:
+            if executor is not None:
+                futures.append(executor.submit(_predict_chunk, chunks[-1]))
+            chunks.append([])
+        chunks[-1].append(task)
+    if not chunks[-1]:
+        chunks.pop()
+    elif executor is not None and (futures or len(chunks[-1]) > 1):
+        futures.append(executor.submit(_predict_chunk, chunks[-1]))
+    results: Iterable[list[Problem]] = (
+        (f.result() for f in futures) if futures else map(_predict_chunk, chunks))
     found: dict[_Task, Problem] = {}
     done = 0
-    chunks = [distinct[i:i + TASKS_PER_CHUNK] for i in range(0, len(distinct), TASKS_PER_CHUNK)]
-    results = (map(_predict_chunk, chunks) if executor is None or len(distinct) <= 1 else
-               (f.result() for f in [executor.submit(_predict_chunk, c) for c in chunks]))
     for chunk, problems in zip(chunks, results, strict=True):
         for task, problem in zip(chunk, problems, strict=True):
             found[task] = problem
             done += counts[task]
         if progress is not None:
             progress(done)
-    return [found[task] for task in tasks]
+    return [found[task] for task in order]
+
+
+def warm_up(spec: MotionSpec | ImpactSpec) -> None:
+    """Predict ``spec`` once, uncached, so that this process has loaded every compiled loop
+    the predictions run (numba loads them from its cache on their first call)."""
+    _interlock.__wrapped__(spec.model_dump_json(exclude={"realtime"}), type(spec), math.inf)
 
 
 def _task(spec: MotionSpec | ImpactSpec, limits: RigLimits, hic_max: float,
