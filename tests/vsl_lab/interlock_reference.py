@@ -8,7 +8,7 @@ What changed, and so what this module keeps in its old form:
   same iteration compiled;
 - an impact's approach move was simulated twice, once up to the contact by
   ``simulate_impact`` and once to its end for the peak speeds (:func:`old_interlock`, the old
-  ``validation._interlock`` verbatim but for the cache); the fast path runs it once.
+  ``interlock_prediction._interlock`` verbatim but for the cache); the fast path runs it once.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ from vsl.stepper import PeakSpeeds, peak_speeds
 from vsl.twin import RigModel
 from vsl_lab.rig.base import RigLimits
 from vsl_lab.services.impact_interlock import impact_problem
-from vsl_lab.services.validation import NOMINAL, ActiveModel, _slower, _unstable
+from vsl_lab.services.interlock_prediction import _slower, _unstable
+from vsl_lab.services.speed_limits import NOMINAL, ActiveModel
 from vsl_lab.specs import ImpactSpec, MotionSpec, to_core
 
 _NOMINAL_PARAMS = RigParams()
@@ -35,7 +36,7 @@ def old_interlock(key: str, kind: type[MotionSpec] | type[ImpactSpec], limit_rad
                   model_key: str = "", calibration_id: int | None = None,
                   max_contact_force_n: float = RigLimits().max_contact_force_n,
                   ) -> tuple[str, str] | None:
-    """``validation._interlock`` before the fast path (without its cache)."""
+    """``interlock_prediction._interlock`` before the fast path (without its cache)."""
     spec = kind.model_validate_json(key)
     core = to_core(spec)
     model = ActiveModel(calibration_id, RigModel.from_dict(json.loads(model_key))) \

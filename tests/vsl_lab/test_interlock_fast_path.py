@@ -16,7 +16,7 @@ from tests.vsl_lab.interlock_reference import old_verdict
 from vsl.params import RigParams
 from vsl.twin import RigModel
 from vsl_lab.rig.base import RigLimits
-from vsl_lab.services import validation
+from vsl_lab.services import interlock_prediction, validation
 from vsl_lab.services.validation import NOMINAL, ActiveModel
 from vsl_lab.specs import ExcitationSpec, ImpactSpec, MotionSpec
 
@@ -95,7 +95,7 @@ def _old(spec: MotionSpec | ImpactSpec, model: ActiveModel,
 def test_the_fast_path_gives_every_spec_its_old_verdict(monkeypatch: pytest.MonkeyPatch) -> None:
     rng = random.Random(2020)
     specs = CHOSEN + [_random_spec(rng) for _ in range(40)]
-    validation._interlock.cache_clear()
+    interlock_prediction._interlock.cache_clear()
     fast = [_fast(spec, NOMINAL) for spec in specs]
     old = [_old(spec, NOMINAL, monkeypatch) for spec in specs]
     for i, (f, o) in enumerate(zip(fast, old, strict=True)):
@@ -112,7 +112,7 @@ def test_on_a_calibrated_model_too(monkeypatch: pytest.MonkeyPatch) -> None:
     rng = random.Random(88)
     specs = [CHOSEN[1], CHOSEN[4], CHOSEN[8], CHOSEN[9], CHOSEN[12]] + \
         [_random_spec(rng) for _ in range(12)]
-    validation._interlock.cache_clear()
+    interlock_prediction._interlock.cache_clear()
     fast = [_fast(spec, CALIBRATED) for spec in specs]
     old = [_old(spec, CALIBRATED, monkeypatch) for spec in specs]
     for i, (f, o) in enumerate(zip(fast, old, strict=True)):

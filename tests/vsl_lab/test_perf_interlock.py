@@ -6,7 +6,7 @@ import random
 
 from vsl.control import ControllerGains
 from vsl.stability import closed_loop_spectral_radius
-from vsl_lab.services import validation
+from vsl_lab.services import interlock_prediction
 
 API = "/api/v1"
 
@@ -25,8 +25,8 @@ def test_the_remembered_spectral_radius_is_the_cores():
         args = (rng.choice(["PD", "PDESO", "PDESODF"]), rng.uniform(140, 3900),
                 rng.choice([1000.0, 2000.0]), _random_gains(rng))
         expected = closed_loop_spectral_radius(*args)
-        assert validation._spectral_radius(*args) == expected
-        assert validation._spectral_radius(*args) == expected  # and from the cache
+        assert interlock_prediction._spectral_radius(*args) == expected
+        assert interlock_prediction._spectral_radius(*args) == expected  # and from the cache
 
 
 def test_an_unstable_loop_is_refused_after_its_stable_twin_was_accepted(client):

@@ -214,14 +214,14 @@ def test_a_stiff_link_is_allowed_less_speed(client: TestClient) -> None:
 def test_a_bad_item_refuses_a_batch_before_any_simulation(client: TestClient) -> None:
     """Found by an attacker: the interlock simulated 55 long items before reaching the bad
     last one (5 s of CPU for a refusal). The cheap checks of every item come first now."""
-    from vsl_lab.services import validation
+    from vsl_lab.services import interlock_prediction
 
-    before = validation._interlock.cache_info().misses
+    before = interlock_prediction._interlock.cache_info().misses
     items = [{"kind": "motion", "seed": 1000 + i, "settle_s": 5.0} for i in range(30)]
     r = client.post(f"{API}/queue/batch", json={"items": [*items, {"kind": "motion",
                                                                    "v_max_rad_s": 5.0}]})
     assert r.status_code == 422 and r.json()["errors"][0]["path"] == "items.30.v_max_rad_s"
-    assert validation._interlock.cache_info().misses == before  # nothing was simulated
+    assert interlock_prediction._interlock.cache_info().misses == before  # nothing was simulated
 
 
 @pytest.mark.parametrize("contact", [

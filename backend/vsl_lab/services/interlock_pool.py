@@ -1,6 +1,6 @@
 """The process pool the interlock's predictions of a batch run on (one per lab process).
 
-The predictions are CPU-bound simulations (``validation.interlock_many``); a pool of
+The predictions are CPU-bound simulations (``interlock_batch.interlock_many``); a pool of
 processes runs them on every core. Its processes are spawned, never forked, because a server
 process holds threads (the worker, the event bus) that a fork would copy mid-flight; each
 imports the interlock and loads its compiled loops from numba's cache once, when it starts
@@ -17,10 +17,10 @@ from concurrent.futures import ProcessPoolExecutor
 def _warm() -> None:
     """Import the interlock in a new pool process and run every compiled loop of its
     predictions once (an impact test's approach, impact and move: about 20 ms)."""
-    from vsl_lab.services import validation
+    from vsl_lab.services.interlock_prediction import warm_up
     from vsl_lab.specs import ImpactSpec
 
-    validation.warm_up(ImpactSpec(impact_speed_m_s=0.05, record_s=0.015))
+    warm_up(ImpactSpec(impact_speed_m_s=0.05, record_s=0.015))
 
 
 def interlock_executor(workers: int | None = None) -> ProcessPoolExecutor:

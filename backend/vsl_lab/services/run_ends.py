@@ -4,6 +4,7 @@ and series description, in one transaction for a batch, with their events."""
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy import select
@@ -43,6 +44,24 @@ def record_ends(factory: sessionmaker[Session], bus: EventBus, worker_id: str | 
                     "stage": "ended"}, final=True)
                 events += [*([progress] if progress else []), ("item", event)]
     bus.publish_many(events)
+
+
+def record_ends_retried(factory: sessionmaker[Session], bus: EventBus, worker_id: str | None,
+                        ends: list[tuple[Claim, RunOutcome, Series | None]],
+                        wait: Callable[[float], bool]) -> None:
+    """:func:`record_ends`, retried: the final status must land or a restart marks the items
+    interrupted; after five failures each claim ends ``failed`` on its own (``wait(s)``: pause
+    before the next attempt, True once the worker stops)."""
+    for attempt in range(5):
+        try:
+            record_ends(factory, bus, worker_id, ends)
+            return
+        except Exception as exc:
+            log.exception("items %s: storing their end failed (attempt %d)",
+                          [c.item_id for c, _, _ in ends], attempt + 1)
+            ends = [(c, RunOutcome("failed", {}, f"storing the run failed: {exc}"), None)
+                    for c, _, _ in ends]
+            wait(0.5 * (attempt + 1))
 
 
 def _record_end(worker_id: str | None, item: QueueItem, run: Run | None, claim: Claim,

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
@@ -99,6 +99,24 @@ def sweep(store: SeriesStore, factory: sessionmaker[Session],
     if report.files:
         log.warning("series sweep: %s", report)
     return report
+
+
+SWEEP_FIRST_S, SWEEP_EVERY_S = 60.0, 6 * 3600.0
+"""When a worker first looks for orphaned series files after its start, and then how often
+(several workers sweeping at once is harmless) [s]."""
+
+
+def sweep_every(store: SeriesStore, factory: sessionmaker[Session],
+                wait: Callable[[float], bool]) -> None:
+    """:func:`sweep` now and then (a worker's sweep thread) until ``wait(s)``, which pauses,
+    returns True: the worker stops."""
+    wait_s = SWEEP_FIRST_S
+    while not wait(wait_s):
+        wait_s = SWEEP_EVERY_S
+        try:
+            sweep(store, factory)
+        except Exception:  # the store or the database is away: try again next time
+            log.exception("the sweep for orphaned series files failed")
 
 
 def _remove(store: SeriesStore, kind: str, run_id: int, now: float, min_age_s: float,

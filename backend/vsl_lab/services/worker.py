@@ -14,6 +14,8 @@ moment the claim commits), :meth:`Worker.execute` (one claim on the rig),
 a :class:`~vsl_lab.services.execution.context.JobContext`, not the worker.
 
 Beside it: :mod:`~vsl_lab.services.claims` (the claim and series records),
+:mod:`~vsl_lab.services.claim_registry` (the claims a worker holds),
+:mod:`~vsl_lab.services.worker_commands` (what it does with a command),
 :mod:`~vsl_lab.services.rig_runs` (the handler of experiments: the pipeline of
 ``services.execution`` on the rig), :mod:`~vsl_lab.services.run_ends` (recording how items
 ended).
@@ -34,7 +36,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 import vsl_lab
-from vsl_lab.db.models import Command, QueueItem, Run, utcnow
+from vsl_lab.db.models import QueueItem, Run, utcnow
 from vsl_lab.rig.base import Rig, RunOutcome
 from vsl_lab.services import (
     estop_barrier,
@@ -45,12 +47,12 @@ from vsl_lab.services import (
     series_sweep,
 )
 from vsl_lab.services.artifacts import SeriesStore
+from vsl_lab.services.claim_registry import ClaimRegistry
 from vsl_lab.services.claims import Claim, Series
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.execution.context import JobContext, RunContext
 from vsl_lab.services.execution.policy import SafetyPolicy
 from vsl_lab.services.execution.ports import Stepper
-from vsl_lab.services.leases import CommandAction
 from vsl_lab.services.recovery import recover_interrupted  # noqa: F401 - re-exported
 from vsl_lab.services.rig_runs import RigRunner
 from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
@@ -60,13 +62,11 @@ from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
     encode_chunk,
 )
 from vsl_lab.services.validation import NOMINAL, ActiveModel
+from vsl_lab.services.worker_commands import obey
 from vsl_lab.specs import ExperimentSpec, summary_columns
 
 log = logging.getLogger(__name__)
 SPEC = TypeAdapter(ExperimentSpec)
-SWEEP_FIRST_S, SWEEP_EVERY_S = 60.0, 6 * 3600.0
-"""When a worker first looks for orphaned series files after its start, and then how often
-(``services.series_sweep``; several workers sweeping at once is harmless) [s]."""
 
 class _Withdrawn(Exception):
     """A claim saw a pause, a hold or a lost rig lease once it held the queue's lock: its
@@ -126,8 +126,7 @@ class Worker:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._control: threading.Thread | None = None
-        self._claims: dict[int, Claim] = {}
-        self._claims_lock = threading.Lock()
+        self._claims = ClaimRegistry()
         self._held: str | None = None
         self._lost_rig = False
         self.let_go_of_rig = False
@@ -182,8 +181,9 @@ class Worker:
         self._thread = threading.Thread(target=self._loop, name="vsl-lab-worker", daemon=True)
         self._control = threading.Thread(target=self._control_loop, name="vsl-lab-control",
                                          daemon=True)
-        self._sweeper = threading.Thread(target=self._sweep_loop, name="vsl-lab-sweep",
-                                         daemon=True)
+        self._sweeper = threading.Thread(
+            target=series_sweep.sweep_every, args=(self.store, self.factory, self._stop.wait),
+            name="vsl-lab-sweep", daemon=True)
         self._thread.start()
         self._control.start()
         self._sweeper.start()
@@ -218,8 +218,7 @@ class Worker:
     @property
     def claims(self) -> list[Claim]:
         """The items claimed and not yet finished, oldest first."""
-        with self._claims_lock:
-            return list(self._claims.values())
+        return self._claims.all()
 
     @property
     def current_item_id(self) -> int | None:
@@ -230,12 +229,7 @@ class Worker:
     def abort(self, reason: str = "aborted", item_id: int | None = None) -> bool:
         """Ask the item ``item_id`` (None: every item this worker holds) to stop safely;
         False if it holds no such item."""
-        with self._claims_lock:
-            targets = [c for c in self._claims.values()
-                       if item_id is None or c.item_id == item_id]
-            for claim in targets:
-                claim.abort(reason)
-        return bool(targets)
+        return self._claims.abort(reason, item_id)
 
     def stop(self, timeout_s: float = 30.0) -> None:
         """Stop the worker; a running item is stopped safely and marked aborted."""
@@ -311,15 +305,6 @@ class Worker:
                 failing = True
             self._stop.wait(leases.COMMAND_POLL_S)
 
-    def _sweep_loop(self) -> None:
-        wait_s = SWEEP_FIRST_S
-        while not self._stop.wait(wait_s):
-            wait_s = SWEEP_EVERY_S
-            try:
-                series_sweep.sweep(self.store, self.factory)
-            except Exception:  # the store or the database is away: try again next time
-                log.exception("the sweep for orphaned series files failed")
-
     def _heartbeat(self) -> None:
         assert self.worker_id is not None
         leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
@@ -349,41 +334,10 @@ class Worker:
         with self.factory() as session:
             commands = leases.pending(session, self.worker_id)
         for cmd in commands:
-            result = self._obey(cmd)
+            result = obey(self, cmd)
             # the status first, so that whoever sees the answer also sees e.g. the e-stop
             leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
             leases.complete(self.factory, cmd.id, result)
-
-    def _obey(self, cmd: Command) -> dict[str, Any]:
-        who = cmd.actor
-        try:
-            action = CommandAction(cmd.action)
-        except ValueError:
-            return {"detail": f"unknown command {cmd.action!r}"}
-        if action is CommandAction.ESTOP:
-            self.hold("e-stop: the queue stays paused until an operator resumes it")
-            self.abort(f"e-stop by {who}")  # a flag: the rig is told at once, next line
-            result = self.rig.estop(self.estop_timeout_s)
-            log.warning("e-stop by %s (via the database): %s (%s)", who,
-                        "confirmed" if result.confirmed else "NOT CONFIRMED by the rig",
-                        result.detail)
-            return {"confirmed": result.confirmed, "detail": result.detail}
-        if action is CommandAction.ABORT:
-            if self.abort(cmd.reason or f"aborted by {who}", cmd.item_id):
-                return {"aborted": True}
-            return {"aborted": False, "detail": f"item {cmd.item_id} is not running here"}
-        if action is CommandAction.RESET:
-            try:
-                self.rig.reset()
-            except Exception as exc:
-                return {"reset": False, "detail": f"{type(exc).__name__}: {exc}"}
-            self.notify()
-            return {"reset": True}
-        if action is CommandAction.RESUME:
-            self.release()
-            self.notify()
-            return {"resumed": True}
-        return {"detail": f"unknown command {cmd.action!r}"}
 
     # -- claim, execute, finish -----------------------------------------------------------
     def claim(self, limit: int = 1) -> list[Claim]:
@@ -415,8 +369,7 @@ class Worker:
                 session.flush()
                 claims = [Claim(it.id, it.run_id, it.kind, dict(it.spec)) for it in items]
                 events = [queue.item_event(it) for it in items]
-                with self._claims_lock:  # before the commit: an abort from now on counts
-                    self._claims.update((c.item_id, c) for c in claims)
+                self._claims.add(claims)  # before the commit: an abort from now on counts
                 # Read again now that the claim holds the queue's lock and abort() knows
                 # it: a pause, an e-stop in flight (or one for this worker not yet obeyed)
                 # or a lost rig lease while it waited for the lock is seen here, and an
@@ -448,9 +401,7 @@ class Worker:
                    **summary_columns(spec))
 
     def _forget(self, claims: list[Claim]) -> None:
-        with self._claims_lock:
-            for c in claims:
-                self._claims.pop(c.item_id, None)
+        self._claims.forget(claims)
 
     def execute(self, claim: Claim) -> None:
         """Run a claimed item to its end and record how it ended."""
@@ -474,15 +425,7 @@ class Worker:
         status must land or a restart marks it interrupted; after five failures each claim
         ends ``failed`` on its own)."""
         try:
-            for attempt in range(5):
-                try:
-                    run_ends.record_ends(self.factory, self.bus, self.worker_id, ends)
-                    return
-                except Exception as exc:
-                    log.exception("items %s: storing their end failed (attempt %d)",
-                                  [c.item_id for c, _, _ in ends], attempt + 1)
-                    ends = [(c, RunOutcome("failed", {}, f"storing the run failed: {exc}"),
-                             None) for c, _, _ in ends]
-                    self._stop.wait(0.5 * (attempt + 1))
+            run_ends.record_ends_retried(self.factory, self.bus, self.worker_id, ends,
+                                         self._stop.wait)
         finally:
             self._forget([c for c, _, _ in ends])
