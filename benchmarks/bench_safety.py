@@ -68,17 +68,31 @@ def time_interlock(n: int, repeats: int, executor: Executor | None) -> tuple[flo
     process), and how many items the last batch refused."""
     warm = interlock_batch(4 * (os.cpu_count() or 1), offset=10**9)
     validation.batch_errors(warm, RigLimits(), 0.01, executor=executor)
-    rates, cpu, refused = [], [], 0
+    rates, cpu, cores, refused = [], [], [], 0
     for r in range(repeats):
         specs = interlock_batch(n, offset=(r + 1) * 100_000)
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0 = time.perf_counter(), _cpu_s(executor)
         errors = validation.batch_errors(specs, RigLimits(), 0.01, executor=executor)
-        rates.append(n / (time.perf_counter() - t0))
-        cpu.append(n / (time.process_time() - c0))
+        wall, used = time.perf_counter() - t0, _cpu_s(executor) - c0
+        rates.append(n / wall)
+        cpu.append(n / used)
+        cores.append(used / wall)
         refused = sum(1 for e in errors if e)
-    if executor is None:  # what one core does, whatever else the machine runs
-        print(f"  in one process: {statistics.median(cpu):.0f} specs per CPU-second")
+    # what a core does, whatever else the machine runs
+    where = "in one process" if executor is None else "on the pool"
+    print(f"  {where}: {statistics.median(cpu):.0f} specs per CPU-second of "
+          f"{'the process' if executor is None else 'its workers'}, which had "
+          f"{statistics.median(cores):.2f} of the machine's cores")
     return statistics.median(rates), refused
+
+
+def _cpu_s(executor: Executor | None) -> float:
+    """CPU time [s] of this process (no executor) or of the pool's worker processes."""
+    if executor is None:
+        return time.process_time()
+    import psutil  # the pool's processes are this one's children
+
+    return sum(sum(p.cpu_times()[:2]) for p in psutil.Process().children(recursive=True))
 
 
 def main() -> None:
