@@ -9,6 +9,7 @@ imports the interlock and loads its compiled loops from numba's cache once, when
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -16,11 +17,15 @@ from concurrent.futures import ProcessPoolExecutor
 
 def _warm() -> None:
     """Import the interlock in a new pool process and run every compiled loop of its
-    predictions once (an impact test's approach, impact and move: about 20 ms)."""
+    predictions once (an impact test's approach, impact and move: about 20 ms). A failure
+    is logged, never raised: it would break the pool, and the loops load on first use anyway."""
     from vsl_lab.services.interlock_prediction import warm_up
     from vsl_lab.specs import ImpactSpec
 
-    warm_up(ImpactSpec(impact_speed_m_s=0.05, record_s=0.015))
+    try:
+        warm_up(ImpactSpec(impact_speed_m_s=0.05, record_s=0.015))
+    except Exception:
+        logging.getLogger(__name__).exception("warming up an interlock process failed")
 
 
 def interlock_executor(workers: int | None = None) -> ProcessPoolExecutor:

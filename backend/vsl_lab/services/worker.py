@@ -15,6 +15,7 @@ a :class:`~vsl_lab.services.execution.context.JobContext`, not the worker.
 
 Beside it: :mod:`~vsl_lab.services.claims` (the claim and series records),
 :mod:`~vsl_lab.services.claim_registry` (the claims a worker holds),
+:mod:`~vsl_lab.services.worker_control` (its control thread: commands, heartbeat, leases) and
 :mod:`~vsl_lab.services.worker_commands` (what it does with a command),
 :mod:`~vsl_lab.services.rig_runs` (the handler of experiments: the pipeline of
 ``services.execution`` on the rig), :mod:`~vsl_lab.services.run_ends` (recording how items
@@ -26,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -45,6 +45,7 @@ from vsl_lab.services import (
     rig_runs,
     run_ends,
     series_sweep,
+    worker_control,
 )
 from vsl_lab.services.artifacts import SeriesStore
 from vsl_lab.services.claim_registry import ClaimRegistry
@@ -62,7 +63,6 @@ from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
     encode_chunk,
 )
 from vsl_lab.services.validation import NOMINAL, ActiveModel
-from vsl_lab.services.worker_commands import obey
 from vsl_lab.specs import ExperimentSpec, summary_columns
 
 log = logging.getLogger(__name__)
@@ -179,7 +179,8 @@ class Worker:
     def start(self) -> None:
         self.register()
         self._thread = threading.Thread(target=self._loop, name="vsl-lab-worker", daemon=True)
-        self._control = threading.Thread(target=self._control_loop, name="vsl-lab-control",
+        self._control = threading.Thread(target=worker_control.control_loop,
+                                         args=(self, self._stop), name="vsl-lab-control",
                                          daemon=True)
         self._sweeper = threading.Thread(
             target=series_sweep.sweep_every, args=(self.store, self.factory, self._stop.wait),
@@ -289,55 +290,19 @@ class Worker:
         except Exception:
             log.exception("closing the link to the rig failed")
 
-    def _control_loop(self) -> None:
-        next_beat = 0.0
-        failing = False
-        while not self._stop.is_set():
-            try:
-                self.obey_commands()
-                if time.monotonic() >= next_beat:
-                    next_beat = time.monotonic() + self.heartbeat_s
-                    self._heartbeat()
-                failing = False
-            except Exception:  # a locked or full database: keep going, the lease tells
-                if not failing:
-                    log.exception("the worker's control thread could not reach the database")
-                failing = True
-            self._stop.wait(leases.COMMAND_POLL_S)
-
-    def _heartbeat(self) -> None:
-        assert self.worker_id is not None
-        leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
-        if self.exclusive_rig and not leases.renew_rig(self.factory, self.rig_name,
-                                                       self.worker_id, self.lease_s):
-            if not self._lost_rig:
-                log.error("this worker lost the lease on the rig %s; it stops using it",
-                          self.rig_name)
-            self._lost_rig = True
-            self.abort("aborted: this worker lost the rig's lease")
-        ids = [c.item_id for c in self.claims]
-        if ids:
-            with self.factory() as session:
-                ours = set(session.scalars(select(QueueItem.id).where(
-                    QueueItem.id.in_(ids), QueueItem.state == "running",
-                    QueueItem.worker_id == self.worker_id)))
-            for item_id in ids:
-                if item_id not in ours and self.abort(
-                        "aborted: the item was recovered by another process", item_id):
-                    log.error("item %s was recovered by another process (this worker's lease "
-                              "had expired); stopping it", item_id)
+    def lose_rig(self) -> None:
+        """Another worker took the rig's lease: stop using the rig (the items end, then the
+        link closes, see ``_let_go_of_rig``)."""
+        if not self._lost_rig:
+            log.error("this worker lost the lease on the rig %s; it stops using it",
+                      self.rig_name)
+        self._lost_rig = True
+        self.abort("aborted: this worker lost the rig's lease")
 
     def obey_commands(self) -> None:
         """Carry out the commands other processes sent this worker (the control thread does,
         every ``leases.COMMAND_POLL_S``)."""
-        assert self.worker_id is not None
-        with self.factory() as session:
-            commands = leases.pending(session, self.worker_id)
-        for cmd in commands:
-            result = obey(self, cmd)
-            # the status first, so that whoever sees the answer also sees e.g. the e-stop
-            leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
-            leases.complete(self.factory, cmd.id, result)
+        worker_control.obey_commands(self)
 
     # -- claim, execute, finish -----------------------------------------------------------
     def claim(self, limit: int = 1) -> list[Claim]:
