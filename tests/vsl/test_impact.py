@@ -270,6 +270,7 @@ def _whole_move_peaks(approach):
                     approach.motion.control_rate_hz, approach.params)
 
 
+@pytest.mark.safety
 @pytest.mark.parametrize("link_mode", ["VSL", "CSL"])
 def test_one_approach_serves_every_threshold_and_the_rest_of_the_move(link_mode):
     """What the interlock shares: impacts started from one approach equal impacts simulated
@@ -290,6 +291,7 @@ def test_one_approach_serves_every_threshold_and_the_rest_of_the_move(link_mode)
     np.testing.assert_array_equal(again.data, simulate_impact(exp).data)
 
 
+@pytest.mark.safety
 @pytest.mark.parametrize("lag_s", [0.0, 0.05])
 def test_without_a_pressure_lag_a_move_split_in_two_is_not_the_whole_move(lag_s):
     """Why the interlock shares an approach only when the pressure lags its command: without a
@@ -305,6 +307,7 @@ def test_without_a_pressure_lag_a_move_split_in_two_is_not_the_whole_move(lag_s)
     assert np.array_equal(parts, whole) == (lag_s > 0)
 
 
+@pytest.mark.safety
 def test_an_impact_refuses_another_moves_approach():
     from vsl.impact import impact_after, run_approach
 

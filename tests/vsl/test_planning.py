@@ -253,6 +253,7 @@ def test_subnormal_limits_are_refused_not_crashed(limits):
         plan_durations(np.array([1.0, math.pi]), limits[0], limits[1], limits[2])
 
 
+@pytest.mark.safety
 def test_sampling_at_ascending_times_is_the_general_sampling_bit_for_bit():
     """A run's cycles (ascending times) are sampled phase by phase; the same times in another
     order take the general path: both give the same bits (signs of zero included), over

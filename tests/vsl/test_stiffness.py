@@ -57,6 +57,7 @@ def _targets(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.permutation(k)
 
 
+@pytest.mark.safety
 def test_inverse_matches_brentq_per_target_to_1e_9_pa():
     """Each target against its own bracketed root (scipy's brentq at machine precision)."""
     from scipy.optimize import brentq
@@ -70,6 +71,7 @@ def test_inverse_matches_brentq_per_target_to_1e_9_pa():
         assert abs(pi - ref) <= 1e-9, (ki, pi, ref)
 
 
+@pytest.mark.safety
 def test_inverse_is_the_old_vectorised_iteration_to_the_last_bit():
     """The compiled iteration against the numpy one it replaced (tests/vsl/eq18_reference.py):
     equal bit for bit on random arrays of every size, with repeats and the range's ends, and on
