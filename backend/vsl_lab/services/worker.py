@@ -14,6 +14,9 @@ moment the claim commits), :meth:`Worker.execute` (one claim on the rig),
 a :class:`~vsl_lab.services.execution.context.JobContext`, not the worker.
 
 Beside it: :mod:`~vsl_lab.services.claims` (the claim and series records),
+:mod:`~vsl_lab.services.claim_registry` (the claims a worker holds),
+:mod:`~vsl_lab.services.worker_control` (its control thread: commands, heartbeat, leases) and
+:mod:`~vsl_lab.services.worker_commands` (what it does with a command),
 :mod:`~vsl_lab.services.rig_runs` (the handler of experiments: the pipeline of
 ``services.execution`` on the rig), :mod:`~vsl_lab.services.run_ends` (recording how items
 ended).
@@ -24,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -34,7 +36,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 import vsl_lab
-from vsl_lab.db.models import Command, QueueItem, Run, utcnow
+from vsl_lab.db.models import QueueItem, Run, utcnow
 from vsl_lab.rig.base import Rig, RunOutcome
 from vsl_lab.services import (
     estop_barrier,
@@ -43,14 +45,15 @@ from vsl_lab.services import (
     rig_runs,
     run_ends,
     series_sweep,
+    worker_control,
 )
 from vsl_lab.services.artifacts import SeriesStore
+from vsl_lab.services.claim_registry import ClaimRegistry
 from vsl_lab.services.claims import Claim, Series
 from vsl_lab.services.events import EventBus
 from vsl_lab.services.execution.context import JobContext, RunContext
 from vsl_lab.services.execution.policy import SafetyPolicy
 from vsl_lab.services.execution.ports import Stepper
-from vsl_lab.services.leases import CommandAction
 from vsl_lab.services.recovery import recover_interrupted  # noqa: F401 - re-exported
 from vsl_lab.services.rig_runs import RigRunner
 from vsl_lab.services.run_sink import (  # noqa: F401 - re-exported
@@ -64,9 +67,6 @@ from vsl_lab.specs import ExperimentSpec, summary_columns
 
 log = logging.getLogger(__name__)
 SPEC = TypeAdapter(ExperimentSpec)
-SWEEP_FIRST_S, SWEEP_EVERY_S = 60.0, 6 * 3600.0
-"""When a worker first looks for orphaned series files after its start, and then how often
-(``services.series_sweep``; several workers sweeping at once is harmless) [s]."""
 
 class _Withdrawn(Exception):
     """A claim saw a pause, a hold or a lost rig lease once it held the queue's lock: its
@@ -126,8 +126,7 @@ class Worker:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._control: threading.Thread | None = None
-        self._claims: dict[int, Claim] = {}
-        self._claims_lock = threading.Lock()
+        self._claims = ClaimRegistry()
         self._held: str | None = None
         self._lost_rig = False
         self.let_go_of_rig = False
@@ -180,10 +179,12 @@ class Worker:
     def start(self) -> None:
         self.register()
         self._thread = threading.Thread(target=self._loop, name="vsl-lab-worker", daemon=True)
-        self._control = threading.Thread(target=self._control_loop, name="vsl-lab-control",
+        self._control = threading.Thread(target=worker_control.control_loop,
+                                         args=(self, self._stop), name="vsl-lab-control",
                                          daemon=True)
-        self._sweeper = threading.Thread(target=self._sweep_loop, name="vsl-lab-sweep",
-                                         daemon=True)
+        self._sweeper = threading.Thread(
+            target=series_sweep.sweep_every, args=(self.store, self.factory, self._stop.wait),
+            name="vsl-lab-sweep", daemon=True)
         self._thread.start()
         self._control.start()
         self._sweeper.start()
@@ -218,8 +219,7 @@ class Worker:
     @property
     def claims(self) -> list[Claim]:
         """The items claimed and not yet finished, oldest first."""
-        with self._claims_lock:
-            return list(self._claims.values())
+        return self._claims.all()
 
     @property
     def current_item_id(self) -> int | None:
@@ -230,12 +230,7 @@ class Worker:
     def abort(self, reason: str = "aborted", item_id: int | None = None) -> bool:
         """Ask the item ``item_id`` (None: every item this worker holds) to stop safely;
         False if it holds no such item."""
-        with self._claims_lock:
-            targets = [c for c in self._claims.values()
-                       if item_id is None or c.item_id == item_id]
-            for claim in targets:
-                claim.abort(reason)
-        return bool(targets)
+        return self._claims.abort(reason, item_id)
 
     def stop(self, timeout_s: float = 30.0) -> None:
         """Stop the worker; a running item is stopped safely and marked aborted."""
@@ -295,95 +290,19 @@ class Worker:
         except Exception:
             log.exception("closing the link to the rig failed")
 
-    def _control_loop(self) -> None:
-        next_beat = 0.0
-        failing = False
-        while not self._stop.is_set():
-            try:
-                self.obey_commands()
-                if time.monotonic() >= next_beat:
-                    next_beat = time.monotonic() + self.heartbeat_s
-                    self._heartbeat()
-                failing = False
-            except Exception:  # a locked or full database: keep going, the lease tells
-                if not failing:
-                    log.exception("the worker's control thread could not reach the database")
-                failing = True
-            self._stop.wait(leases.COMMAND_POLL_S)
-
-    def _sweep_loop(self) -> None:
-        wait_s = SWEEP_FIRST_S
-        while not self._stop.wait(wait_s):
-            wait_s = SWEEP_EVERY_S
-            try:
-                series_sweep.sweep(self.store, self.factory)
-            except Exception:  # the store or the database is away: try again next time
-                log.exception("the sweep for orphaned series files failed")
-
-    def _heartbeat(self) -> None:
-        assert self.worker_id is not None
-        leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
-        if self.exclusive_rig and not leases.renew_rig(self.factory, self.rig_name,
-                                                       self.worker_id, self.lease_s):
-            if not self._lost_rig:
-                log.error("this worker lost the lease on the rig %s; it stops using it",
-                          self.rig_name)
-            self._lost_rig = True
-            self.abort("aborted: this worker lost the rig's lease")
-        ids = [c.item_id for c in self.claims]
-        if ids:
-            with self.factory() as session:
-                ours = set(session.scalars(select(QueueItem.id).where(
-                    QueueItem.id.in_(ids), QueueItem.state == "running",
-                    QueueItem.worker_id == self.worker_id)))
-            for item_id in ids:
-                if item_id not in ours and self.abort(
-                        "aborted: the item was recovered by another process", item_id):
-                    log.error("item %s was recovered by another process (this worker's lease "
-                              "had expired); stopping it", item_id)
+    def lose_rig(self) -> None:
+        """Another worker took the rig's lease: stop using the rig (the items end, then the
+        link closes, see ``_let_go_of_rig``)."""
+        if not self._lost_rig:
+            log.error("this worker lost the lease on the rig %s; it stops using it",
+                      self.rig_name)
+        self._lost_rig = True
+        self.abort("aborted: this worker lost the rig's lease")
 
     def obey_commands(self) -> None:
         """Carry out the commands other processes sent this worker (the control thread does,
         every ``leases.COMMAND_POLL_S``)."""
-        assert self.worker_id is not None
-        with self.factory() as session:
-            commands = leases.pending(session, self.worker_id)
-        for cmd in commands:
-            result = self._obey(cmd)
-            # the status first, so that whoever sees the answer also sees e.g. the e-stop
-            leases.heartbeat(self.factory, self.worker_id, self.lease_s, self.status())
-            leases.complete(self.factory, cmd.id, result)
-
-    def _obey(self, cmd: Command) -> dict[str, Any]:
-        who = cmd.actor
-        try:
-            action = CommandAction(cmd.action)
-        except ValueError:
-            return {"detail": f"unknown command {cmd.action!r}"}
-        if action is CommandAction.ESTOP:
-            self.hold("e-stop: the queue stays paused until an operator resumes it")
-            self.abort(f"e-stop by {who}")  # a flag: the rig is told at once, next line
-            result = self.rig.estop(self.estop_timeout_s)
-            log.warning("e-stop by %s (via the database): %s (%s)", who,
-                        "confirmed" if result.confirmed else "NOT CONFIRMED by the rig",
-                        result.detail)
-            return {"confirmed": result.confirmed, "detail": result.detail}
-        if action is CommandAction.ABORT:
-            if self.abort(cmd.reason or f"aborted by {who}", cmd.item_id):
-                return {"aborted": True}
-            return {"aborted": False, "detail": f"item {cmd.item_id} is not running here"}
-        if action is CommandAction.RESET:
-            try:
-                self.rig.reset()
-            except Exception as exc:
-                return {"reset": False, "detail": f"{type(exc).__name__}: {exc}"}
-            self.notify()
-            return {"reset": True}
-        if action is CommandAction.RESUME:
-            self.release()
-            self.notify()
-            return {"resumed": True}
-        return {"detail": f"unknown command {cmd.action!r}"}
+        worker_control.obey_commands(self)
 
     # -- claim, execute, finish -----------------------------------------------------------
     def claim(self, limit: int = 1) -> list[Claim]:
@@ -417,8 +336,7 @@ class Worker:
                 session.flush()
                 claims = [Claim(it.id, it.run_id, it.kind, dict(it.spec)) for it in items]
                 events = [queue.item_event(it) for it in items]
-                with self._claims_lock:  # before the commit: an abort from now on counts
-                    self._claims.update((c.item_id, c) for c in claims)
+                self._claims.add(claims)  # before the commit: an abort from now on counts
                 # Read again now that the claim holds the queue's lock and abort() knows
                 # it: a pause, an e-stop in flight (or one for this worker not yet obeyed)
                 # or a lost rig lease while it waited for the lock is seen here, and an
@@ -450,9 +368,7 @@ class Worker:
                    campaign_id=item.campaign_id, **summary_columns(spec))
 
     def _forget(self, claims: list[Claim]) -> None:
-        with self._claims_lock:
-            for c in claims:
-                self._claims.pop(c.item_id, None)
+        self._claims.forget(claims)
 
     def execute(self, claim: Claim) -> None:
         """Run a claimed item to its end and record how it ended."""
@@ -476,15 +392,7 @@ class Worker:
         status must land or a restart marks it interrupted; after five failures each claim
         ends ``failed`` on its own)."""
         try:
-            for attempt in range(5):
-                try:
-                    run_ends.record_ends(self.factory, self.bus, self.worker_id, ends)
-                    return
-                except Exception as exc:
-                    log.exception("items %s: storing their end failed (attempt %d)",
-                                  [c.item_id for c, _, _ in ends], attempt + 1)
-                    ends = [(c, RunOutcome("failed", {}, f"storing the run failed: {exc}"),
-                             None) for c, _, _ in ends]
-                    self._stop.wait(0.5 * (attempt + 1))
+            run_ends.record_ends_retried(self.factory, self.bus, self.worker_id, ends,
+                                         self._stop.wait)
         finally:
             self._forget([c for c, _, _ in ends])
