@@ -4,7 +4,8 @@
 import { api, reason } from "../api.js";
 import { $, fill, fmt, h } from "../dom.js";
 import { label, registry } from "../registry.js";
-import { MAX_OVERLAID, metricPlot, overlays } from "./compare_plots.js";
+import { fetchSeries, MAX_OVERLAID, metricPlot, overlays } from "./compare_plots.js";
+import { phaseView } from "./compare_phases.js";
 
 function query(params) {
   if (params.get("ids")) return { ids: params.get("ids") };
@@ -60,19 +61,36 @@ export async function showCompare(params) {
   }
   window.vsl.compared = runs;
   const motions = runs.filter((r) => r.kind === "motion"), impacts = runs.filter((r) => r.kind === "impact");
+  const withSamples = runs.filter((r) => r.n_samples > 0).length;
+  const capped = withSamples > MAX_OVERLAID;
   $("#compare-note").textContent = `${runs.length} run${runs.length === 1 ? "" : "s"} (${motions.length} motion, ${impacts.length} impact) ` +
-    (q.ids ? `selected: ${runs.map((r) => r.id).join(", ")}` : `matching the filter ${q.filter || "(none: every run)"}`) +
-    (runs.length > MAX_OVERLAID ? `; the time series of the first ${MAX_OVERLAID} are overlaid` : "");
+    (q.ids ? `selected: ${runs.map((r) => r.id).join(", ")}` : `matching the filter ${q.filter || "(none: every run)"}`);
+  const cap = h("p", { id: "compare-cap", class: capped ? "warning" : "hint" }, capped
+    ? `The time series and the phases show the first ${MAX_OVERLAID} of these ${withSamples} runs with samples (at most ${MAX_OVERLAID} are overlaid): choose fewer runs to see the others' curves. The metric charts and the table below show all ${runs.length}.`
+    : `The time series of all ${withSamples} run${withSamples === 1 ? "" : "s"} with samples.`);
   fill($("#compare-table"), runsTable(runs));
   const series = h("div", { class: "compare-series" });
+  const phases = h("div", { class: "compare-phases" });
   const metrics = h("div", { class: "compare-metrics" });
-  const logBox = h("input", { type: "checkbox", id: "compare-log", ".checked": window.vsl.compareLog === true });
-  c.append(h("h3", {}, "Time series"), series, h("h3", {}, "Metrics against parameters"),
-    h("label", { class: "hint" }, logBox, " logarithmic metric axes (bars stay linear from 0)"), metrics);
+  const scaleSel = h("select", { id: "compare-scale" }, h("option", { value: "auto" }, "logarithmic where values span decades"),
+    h("option", { value: "linear" }, "linear"), h("option", { value: "log" }, "logarithmic"));
+  scaleSel.value = window.vsl.compareScale || "auto";
+  c.append(h("h3", {}, "Time series"), cap, series);
+  if (impacts.length) c.append(h("h3", {}, "Impacts by contact phase"), phases);
+  c.append(h("h3", {}, "Metrics against parameters"), h("label", { class: "hint" }, "metric axes: ", scaleSel, " (bars of a controller stay linear from 0)"), metrics);
+  let fetched = null;
+  const drawSeries = () => {
+    for (const name of Object.keys(window.vsl.plots)) {
+      if (name.startsWith("cmp-phase") || ["cmp-angle", "cmp-tip", "cmp-accel", "cmp-force"].includes(name)) { window.vsl.plots[name].destroy(); delete window.vsl.plots[name]; }
+    }
+    fill(series);
+    overlays(series, fetched, scaleSel.value);
+    phaseView(phases, fetched);
+  };
   const drawMetrics = () => {
     for (const name of ["cmp-psi", "cmp-hic", "cmp-peakforce"]) { if (window.vsl.plots[name]) window.vsl.plots[name].destroy(); delete window.vsl.plots[name]; }
     fill(metrics);
-    const log = logBox.checked;
+    const log = scaleSel.value;
     if (motions.length) metricPlot(metrics, "cmp-psi", motions, { y: "tip_deflection_rms_mm", x: "controller", title: "tip deflection RMS ψ per controller" });
     if (impacts.length) {
       const by = ["link_mode", "covering"];
@@ -80,10 +98,17 @@ export async function showCompare(params) {
       metricPlot(metrics, "cmp-peakforce", impacts, { y: "peak_force_n", x: "impact_speed_m_s", by, log, title: "peak contact force against impact speed, by link mode and covering" });
     }
   };
-  logBox.addEventListener("change", () => { window.vsl.compareLog = logBox.checked; drawMetrics(); });
+  scaleSel.addEventListener("change", () => {
+    window.vsl.compareScale = scaleSel.value;
+    drawMetrics();
+    if (fetched) drawSeries();
+  });
   drawMetrics();
   chooser(c, runs);
-  try { await overlays(series, runs); } catch (e) { series.append(h("p", { class: "error" }, `time series: ${reason(e)}`)); }
+  try {
+    fetched = await fetchSeries(runs);
+    drawSeries();
+  } catch (e) { series.append(h("p", { class: "error" }, `time series: ${reason(e)}`)); }
   window.vsl.ready = true;
 }
 
