@@ -1,14 +1,18 @@
-/* "Open in 3D": load a run in the 3D view at the plots' cursor time (POST /viewer/replay; a
-   browser that signs in to the view within two minutes opens it too), then keep plots and 3D on
-   one timeline: moving the plots' cursor posts the time, and polling GET /viewer/replay moves
-   the cursor when the 3D view's time changes (its slider, or play). Times are the run's clock
-   in seconds, as the series count them; impact plots draw milliseconds. */
+/* "Open in 3D": one click opens the 3D view beside the plots, signed in and showing this run at
+   the plots' cursor. The view's address carries a single-use ticket (POST /viewer/ticket →
+   view_url; spent as the view connects, a reload needs a new click). Then plots and 3D are one
+   timeline, pushed both ways: the plots' cursor and the run page's controls (play / pause,
+   ±1 sample, speed) post to /viewer/replay, and the view's state comes back on the stream
+   GET /viewer/replay/events at each of its frames, which moves the plots' cursor. The status
+   line says what the embedded view is really doing. Times are the run's clock in seconds, as
+   the series count them; impact plots draw milliseconds. */
 
-import { api, post, reason } from "./api.js";
+import { API, api, post, reason, session } from "./api.js";
 import { $, fill, h } from "./dom.js";
 
-const POLL_MS = 400;
-const link = { run: null, timer: null, sentT: null, seenT: null, lastPost: 0, tolerance: 0 };
+export const SPEEDS = [0.001, 0.01, 0.1, 0.5, 1, 2];
+const link = { run: null, tag: null, clientId: null, state: null, want: null, sending: false, hovering: false,
+  stream: null, generation: 0 };
 
 const scale = () => ((link.run || window.vsl.run || {}).kind === "impact" ? 1000 : 1); // plot x per s
 
@@ -33,84 +37,172 @@ function status(text, error = false) {
   if (el) { el.textContent = text; el.classList.toggle("error", error); }
 }
 
-async function send(tS) {
-  link.sentT = tS;
-  link.lastPost = Date.now();
-  try {
-    const r = await post("/viewer/replay", { run_id: link.run.id, t_s: tS, speed: 1, playing: false });
-    const n = r.clients.length;
-    status(n ? `linked to ${n} 3D view${n > 1 ? "s" : ""} at t = ${tS.toFixed(4)} s`
-      : `t = ${tS.toFixed(4)} s; no 3D view signed in yet: paste the ticket into the view below`);
-  } catch (e) { status(`3D view: ${reason(e)}`, true); }
+function stillHere(run) {
+  return link.run === run && !$("#page-run").hidden && window.vsl.run && window.vsl.run.id === run.id;
 }
 
-function stillHere() {
-  return link.run && !$("#page-run").hidden && window.vsl.run && window.vsl.run.id === link.run.id;
+/** Tell the view to show `command` (merged over its state); the answer is not awaited by the
+    timeline: the stream reports what the view did. */
+async function command(changes) {
+  const s = link.state || {};
+  const body = { run_id: link.run.id, t_s: s.t_s ?? 0, speed: s.speed ?? 1, playing: false, client_id: link.clientId,
+    ...changes };
+  try { await post("/viewer/replay", body); } catch (e) { status(`3D view: ${reason(e)}`, true); }
 }
 
-async function poll() {
-  if (!stillHere()) { stop(); return; }
+/** Move the view to the plots' cursor: one post in flight, the latest time sent next. */
+async function seek(tS) {
+  link.want = tS;
+  if (link.sending) return;
+  link.sending = true;
   try {
-    const mine = (await api("/viewer/replay")).clients.find((c) => c.run_id === link.run.id);
-    if (mine) {
-      const moved = mine.t_s !== link.seenT && Math.abs(mine.t_s - (link.sentT ?? Infinity)) > link.tolerance;
-      if (!moved) link.seenT = mine.t_s;
-      else if (Date.now() - link.lastPost > POLL_MS) { // not the echo of our own post
-        link.seenT = mine.t_s;
-        link.sentT = mine.t_s;
-        moveCursor(mine.t_s);
-        status(`linked: the 3D view is at t = ${mine.t_s.toFixed(4)} s${mine.playing ? " (playing)" : ""}`);
-      }
+    while (link.want !== null && link.run) {
+      const t = link.want;
+      link.want = null;
+      window.vsl.cursorSentAt = { t_s: t, at: performance.timeOrigin + performance.now() };
+      await command({ t_s: t, playing: false });
     }
-  } catch { /* the next poll */ }
-  link.timer = setTimeout(poll, POLL_MS);
+  } finally { link.sending = false; }
 }
 
-function stop() { clearTimeout(link.timer); link.run = null; }
+function describe(mine) {
+  const run = link.run;
+  if (mine.run_id !== run.id) return `the 3D view (browser ${mine.client_id}) shows run ${mine.run_id ?? "none"}, not this one`;
+  const force = mine.contact_force_n === null || mine.contact_force_n === undefined ? ""
+    : mine.contact_force_n > 0 ? ` · contact F = ${mine.contact_force_n.toPrecision(3)} N` : " · no contact";
+  return `linked: the 3D view (browser ${mine.client_id}) is at t = ${mine.t_s.toFixed(6)} s, ` +
+    `${mine.playing ? `playing at ×${mine.speed}` : "paused"}${force}`;
+}
 
-/** Each move of the plots' cursor posts its time (at most every 100 ms). */
+/** One state of the stream: the embedded view's (found by its ticket's tag). */
+function onStates(clients) {
+  const mine = clients.find((c) => c.ticket_tag === link.tag);
+  window.vsl.view3d = mine || null;
+  if (!mine) {
+    link.state = null;
+    enable(false);
+    if (link.clientId !== null) status("the 3D view signed out or disconnected: press Open in 3D to open it again", true);
+    else status("opening the 3D view: waiting for it to sign in…");
+    return;
+  }
+  link.clientId = mine.client_id;
+  link.state = mine;
+  enable(true);
+  const play = $("#tl-play");
+  if (play) play.textContent = mine.playing ? "Pause" : "Play";
+  const speed = $("#tl-speed");
+  if (speed && Number(speed.value) !== mine.speed && SPEEDS.includes(mine.speed)) speed.value = String(mine.speed);
+  status(describe(mine));
+  if (mine.run_id === link.run.id && (!link.hovering || mine.playing)) moveCursor(mine.t_s);
+  window.vsl.view3dAt = performance.timeOrigin + performance.now();
+}
+
+/** Read the timeline stream while this run's page is shown (fetch: the token goes in a header). */
+async function listen(run, generation) {
+  while (stillHere(run) && generation === link.generation) {
+    const controller = new AbortController();
+    link.stream = controller;
+    try {
+      const r = await fetch(`${API}/viewer/replay/events`, { headers: { Authorization: `Bearer ${session.token}` },
+        signal: controller.signal });
+      if (!r.ok) { status(`3D view: the timeline stream answered HTTP ${r.status}`, true); return; }
+      const reader = r.body.getReader();
+      const dec = new TextDecoder();
+      let buf = "";
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done || !stillHere(run) || generation !== link.generation) break;
+        buf += dec.decode(value, { stream: true });
+        let i;
+        while ((i = buf.indexOf("\n\n")) >= 0) {
+          const block = buf.slice(0, i);
+          buf = buf.slice(i + 2);
+          const data = block.split("\n").find((l) => l.startsWith("data: "));
+          if (block.includes("event: replay") && data) onStates(JSON.parse(data.slice(6)).clients);
+        }
+      }
+    } catch { /* reconnect below */ }
+    if (!stillHere(run) || generation !== link.generation) break;
+    await new Promise((done) => setTimeout(done, 500));
+  }
+  if (link.stream) link.stream.abort();
+}
+
+function stop() {
+  link.generation += 1;
+  if (link.stream) link.stream.abort();
+  Object.assign(link, { run: null, tag: null, clientId: null, state: null, want: null, stream: null });
+}
+
+/** Moving the plots' cursor moves the view (while the mouse is over a plot, it holds the cursor). */
 function attach() {
-  let pending = null;
   for (const u of Object.values(window.vsl.plots)) {
+    if (u.vslLinked) continue;
+    u.vslLinked = true;
+    u.over.addEventListener("mouseenter", () => { link.hovering = true; });
+    u.over.addEventListener("mouseleave", () => { link.hovering = false; });
     u.over.addEventListener("mousemove", () => {
-      if (!link.run || pending) return;
-      pending = setTimeout(() => {
-        pending = null;
-        const t = cursorTime();
-        if (t !== null) { window.vsl.cursorT = t; send(t); }
-      }, 100);
+      const t = cursorTime();
+      if (link.run && t !== null) { window.vsl.cursorT = t; seek(t); }
     });
   }
 }
 
-/** The 3D view beside the plots, with a ticket to paste into it. */
-async function embed() {
-  const box = $("#run-viewer");
-  box.hidden = false;
-  const v = await api("/viewer");
-  if (!v.enabled) { fill(box, h("p", {}, "The 3D viewer is disabled on this server.")); return; }
-  let ticket;
-  try { ticket = await post("/viewer/ticket"); } catch (e) { fill(box, h("p", { class: "error" }, `no ticket: ${reason(e)}`)); return; }
-  const frame = box.querySelector("iframe") || h("iframe", { id: "run-viewer-frame", title: "3D view of this run", src: v.url });
-  fill(box, h("p", { class: "hint" }, "Ticket for this browser's 3D view (single use, valid ", String(Math.round(ticket.expires_in_s)),
-    " s): ", h("code", { id: "run-viewer-ticket" }, ticket.ticket), " — paste it into the view's ", h("b", {}, "ticket"),
-    " field and press ", h("b", {}, "Open"), "; the view opens at this run and time. A view already signed in follows at once."), frame);
+function enable(on) {
+  for (const el of document.querySelectorAll("#timeline button, #timeline select")) el.disabled = !on;
 }
 
-/** The "Open in 3D" button of a run page. */
+/** The run page's timeline controls (they drive the 3D view; both show the same time). */
+function controls(run) {
+  const dt = 1 / (run.sample_rate_hz || 1000);
+  const step = (k) => command({ t_s: (link.state ? link.state.t_s : 0) + k * dt, playing: false });
+  const speed = h("select", { id: "tl-speed", title: "replay speed (replay time per wall-clock time)",
+    onchange: () => command({ speed: Number(speed.value), playing: link.state ? link.state.playing : false }) },
+  SPEEDS.map((v) => h("option", { value: String(v) }, `×${v}`)));
+  speed.value = "1";
+  return h("span", { id: "timeline", class: "timeline" },
+    h("button", { id: "tl-back", title: "one sample back", onclick: () => step(-1) }, "−1 sample"), " ",
+    h("button", { id: "tl-play", onclick: () => command({ playing: !(link.state && link.state.playing) }) }, "Play"), " ",
+    h("button", { id: "tl-fwd", title: "one sample on", onclick: () => step(1) }, "+1 sample"), " ", speed);
+}
+
+/** The 3D view beside the plots, opened signed in (the ticket is in its address). */
+async function embed(ticket) {
+  const box = $("#run-viewer");
+  box.hidden = false;
+  const frame = h("iframe", { id: "run-viewer-frame", title: "3D view of this run", src: ticket.view_url });
+  fill(box, h("div", { class: "timeline-bar" }, $("#timeline"), $("#link3d-state")),
+    h("p", { class: "hint" }, "The 3D view opened signed in with a single-use ticket (valid ",
+      String(Math.round(ticket.expires_in_s)), " s, spent as it connected): reloading the view needs ",
+      h("b", {}, "Open in 3D"), " again."), frame);
+}
+
+/** The "Open in 3D" button of a run page, its timeline controls and its status. */
 export function linkButton(run) {
   const open = async () => {
     stop();
     link.run = run;
-    link.tolerance = 1.5 / (run.sample_rate_hz || 1000);
+    const generation = link.generation;
+    status("opening the 3D view…");
+    const v = await api("/viewer");
+    if (!v.enabled) { status("The 3D viewer is disabled on this server.", true); return; }
+    let ticket;
+    try { ticket = await post("/viewer/ticket"); } catch (e) { status(`no ticket for the 3D view: ${reason(e)}`, true); return; }
+    link.tag = ticket.tag;
     const t = cursorTime() ?? 0;
     window.vsl.cursorT = t;
-    await send(t);
-    link.seenT = null;
+    /* every browser of this token, and the one about to sign in, opens the run at t */
+    try { await post("/viewer/replay", { run_id: run.id, t_s: t, speed: 1, playing: false }); } catch (e) {
+      status(`3D view: ${reason(e)}`, true);
+      return;
+    }
     attach();
-    poll();
-    await embed();
+    $("#timeline").hidden = false;
+    listen(run, generation);
+    await embed(ticket);
   };
-  return [h("button", { id: "open-3d", onclick: open, title: "load this run in the 3D view at the cursor's time" }, "Open in 3D"),
-    " ", h("span", { id: "link3d-state" })];
+  const tl = controls(run);
+  tl.hidden = true;
+  return [h("button", { id: "open-3d", onclick: open, title: "open the 3D view of this run at the cursor's time" }, "Open in 3D"),
+    " ", tl, " ", h("span", { id: "link3d-state" })];
 }

@@ -1,11 +1,16 @@
-"""Plots and the 3D view on one timeline, in a real browser: "Open in 3D" loads the run at the
-plots' cursor time in the embedded view; moving the cursor moves the view; when the view's time
-changes, the plots' cursor follows."""
+"""Plots and the 3D view on one timeline, in a real browser (issue 21 items 2 and 3).
+
+"Open in 3D" opens the embedded view signed in (nothing to paste) at the plots' cursor time;
+the status line says what the view really does (signed in, where, gone); moving the cursor
+moves the view; the view's time comes back pushed (no polling) and moves the cursor; slow
+motion at ×0.001 goes sample by sample through a rigid impact's 4 ms contact with the contact
+point and force in the 3D scene, and play / pause / step / speed work from both sides."""
 
 from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 
 from tests.browser.conftest import screenshot
@@ -17,77 +22,200 @@ CURSOR = "(async () => (await import('/static/link3d.js')).cursorTime())()"
 
 
 SPECS = {"motion": {"kind": "motion", "controller": "PD"},
-         "impact": {"kind": "impact", "covering": "foam", "impact_speed_m_s": 0.3}}
+         "impact": {"kind": "impact", "covering": "rigid", "impact_speed_m_s": 0.31}}
 
 
-@pytest.fixture(scope="module", params=sorted(SPECS))
-def run(request, live_server):
+def _make(live_server, spec: dict) -> dict:
     with live_server.client() as c:
-        item = c.post("/api/v1/queue/items", json=SPECS[request.param]).json()
+        item = c.post("/api/v1/queue/items", json=spec).json()
         deadline = time.monotonic() + 60
         while (it := c.get(f"/api/v1/queue/items/{item['id']}").json())["state"] != "completed":
             assert time.monotonic() < deadline
             time.sleep(0.1)
         run = c.get(f"/api/v1/runs/{it['run_id']}").json()
-        t = c.get(f"/api/v1/runs/{run['id']}/series", params={"channels": "q1_rad"}).json()["t_s"]
-        return {**run, "t_first": t[0], "t_last": t[-1]}
+        s = c.get(f"/api/v1/runs/{run['id']}/series", params={"channels": "q1_rad"}).json()
+        return {**run, "t_first": s["t_s"][0], "t_last": s["t_s"][-1]}
+
+
+@pytest.fixture(scope="module", params=sorted(SPECS))
+def run(request, live_server):
+    return _make(live_server, SPECS[request.param])
+
+
+@pytest.fixture(scope="module")
+def rigid(live_server):
+    return _make(live_server, SPECS["impact"])
 
 
 def hover(page, plot: str, fraction: float) -> None:
     over = page.locator(f".plot[data-plot={plot}] .u-over")
-    over.scroll_into_view_if_needed()
+    over.evaluate("(e) => e.scrollIntoView({block: 'end'})")  # below the sticky 3D view
     box = over.bounding_box()
     page.mouse.move(box["x"] + fraction * box["width"], box["y"] + box["height"] / 2)
+
+
+def views(live_server) -> list[dict]:
+    with live_server.client() as c:
+        return c.get("/api/v1/viewer/replay").json()["clients"]
 
 
 def wait_view(live_server, run_id: int, t_s: float, tol: float) -> dict:
     deadline = time.monotonic() + 30
     while True:
-        with live_server.client() as c:
-            clients = c.get("/api/v1/viewer/replay").json()["clients"]
-        mine = [cl for cl in clients if cl["run_id"] == run_id]
+        mine = [cl for cl in views(live_server) if cl["run_id"] == run_id]
         if mine and abs(mine[0]["t_s"] - t_s) <= tol:
             return mine[0]
         assert time.monotonic() < deadline, f"3D view at {mine}, wanted t = {t_s}"
-        time.sleep(0.2)
+        time.sleep(0.1)
 
 
-def test_open_in_3d_and_the_shared_timeline(page, live_server, run):
+def open_3d(page, live_server, run: dict, plot: str, fraction: float) -> tuple[float, dict]:
+    """The run page, the cursor at ``fraction`` of ``plot``, one click on "Open in 3D": the
+    cursor's time and the embedded view's state once it is signed in and shows the run."""
+    page.goto(live_server.url + f"/#/run/{run['id']}")
+    page.wait_for_function(READY)
+    hover(page, plot, fraction)
+    t0 = page.evaluate(CURSOR)
+    page.click("#open-3d")
+    frame = page.frame_locator("#run-viewer-frame")
+    viser_input(frame, "run id").wait_for(timeout=60_000)  # signed in: nothing was pasted
+    view = wait_view(live_server, run["id"], t0, 1.5 / run["sample_rate_hz"])
+    return t0, view
+
+
+def test_open_in_3d_signs_in_and_shares_the_timeline(page, live_server, run):
     """Motion plots draw seconds, impact plots milliseconds: the view gets seconds."""
     rid, rate = run["id"], run["sample_rate_hz"]
     span = run["t_last"] - run["t_first"]
     tol = 1.5 / rate
-    page.goto(live_server.url + f"/#/run/{rid}")
-    page.wait_for_function(READY)
+    polls: list[str] = []
+    page.on("request", lambda r: polls.append(r.url) if r.method == "GET"
+            and r.url.endswith("/api/v1/viewer/replay") else None)
     first = "angle" if run["kind"] == "motion" else "force"
-    hover(page, first, 0.3)
-    t0 = page.evaluate(CURSOR)
+    t0, view = open_3d(page, live_server, run, first, 0.3)
     assert run["t_first"] + 0.2 * span < t0 < run["t_first"] + 0.4 * span
-    page.click("#open-3d")
-    page.wait_for_selector("#run-viewer-ticket:has-text('vslt_')")
-    ticket = page.inner_text("#run-viewer-ticket")
-    frame = page.frame_locator("#run-viewer-frame")
-    frame.locator("canvas").first.wait_for(timeout=30_000)
-    viser_input(frame, "ticket").fill(ticket)
-    # the view signs in and opens the run at the cursor's time
-    view = wait_view(live_server, rid, t0, tol)
     assert view["duration_s"] == pytest.approx(run["n_samples"] / rate, abs=2 / rate)
-    # moving the plots' cursor moves the view
+    frame = page.frame_locator("#run-viewer-frame")
+    # the status follows the view: signed in, at the cursor's time (its clock, in the view too)
+    page.wait_for_selector(f"#link3d-state:has-text('browser {view['client_id']}) is at "
+                           f"t = {view['t_s']:.6f} s')")
+    frame.get_by_text(f"t = {view['t_s']:.6f} s · sample").first.wait_for(timeout=30_000)
+    # moving the plots' cursor moves the view; its own clock shows the plots' time
     hover(page, "tip" if run["kind"] == "motion" else "impact-tip", 0.7)
     t1 = page.evaluate(CURSOR)
     assert t1 > t0 + 0.3 * span
-    wait_view(live_server, rid, t1, tol)
-    page.wait_for_selector("#link3d-state:has-text('linked')")
-    # the view's time changes (as its slider would): the plots' cursor follows
+    shown = wait_view(live_server, rid, t1, tol)
+    frame.get_by_text(f"t = {shown['t_s']:.6f} s · sample").first.wait_for(timeout=30_000)
+    # the view's time changes (as its slider would): the plots' cursor follows, pushed
     page.mouse.move(5, 5)  # off the plots, so that the mouse does not hold the cursor
     t2 = round(run["t_first"] + 0.55 * span, 4)
     with live_server.client() as c:
         r = c.post("/api/v1/viewer/replay", json={"run_id": rid, "t_s": t2, "speed": 1,
                                                   "playing": False})
         assert r.status_code == 200, r.text
-    page.wait_for_function(f"Math.abs(window.vsl.cursorT - {t2}) < {tol}", polling=200,
-                           timeout=20_000)
+    page.wait_for_function(f"Math.abs(window.vsl.cursorT - {t2}) < {tol}", timeout=20_000)
     assert page.evaluate(CURSOR) == pytest.approx(t2, abs=tol)  # the plots' own cursor
-    assert "the 3D view is at t = " in page.inner_text("#link3d-state")
+    page.wait_for_selector(f"#link3d-state:has-text('t = {round(t2 * rate) / rate:.6f} s')")
+    assert polls == [], "the run page polled GET /viewer/replay"
     time.sleep(1.0)
     screenshot(page, f"33-run-linked-3d-{run['kind']}")
+    # the view goes away: the status says so
+    page.evaluate("document.querySelector('#run-viewer-frame').src = 'about:blank'")
+    page.wait_for_selector("#link3d-state:has-text('signed out or disconnected')",
+                           timeout=30_000)
+    assert view["client_id"] not in {v["client_id"] for v in views(live_server)}
+
+
+def _projected(cam: dict, fov_rad: float, aspect: float, point: list[float]) -> np.ndarray:
+    """A point's normalised image coordinates (−1…1 inside the picture) for a pinhole camera
+    at ``cam['position']`` looking at ``cam['look_at']`` with +z up and a vertical field of
+    view ``fov_rad``."""
+    pos, at = np.array(cam["position"]), np.array(cam["look_at"])
+    fwd = (at - pos) / np.linalg.norm(at - pos)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    d = np.array(point) - pos
+    depth = d @ fwd
+    half = np.tan(fov_rad / 2)
+    return np.array([(d @ right) / (depth * half * aspect), (d @ up) / (depth * half)])
+
+
+def test_slow_motion_through_the_contact_in_both(page, live_server, rigid):
+    """×0.001 through the rigid impact's 4 ms first contact: the view and the plots' cursor go
+    sample by sample (no jump), the 3D scene shows the contact point and its force, the panel
+    covers neither the head nor the contact, and play / pause / step / speed work from the run
+    page and from the view."""
+    rid, rate = rigid["id"], rigid["sample_rate_hz"]
+    _, view = open_3d(page, live_server, rigid, "force", 0.02)
+    cid = view["client_id"]
+    frame = page.frame_locator("#run-viewer-frame")
+    # the control panel stands beside the scene, not over it; the head and the contact point
+    # project inside the scene's canvas (aimed there by the view)
+    canvas = frame.locator("canvas").first.bounding_box()
+    button = frame.get_by_role("button", name="Play / pause").bounding_box()
+    assert button["x"] >= canvas["x"] + canvas["width"] - 1, (canvas, button)
+    # from 1 ms before the contact, ×0.001 from the run page's own controls
+    page.select_option("#tl-speed", "0.001")
+    page.wait_for_function("window.vsl.view3d && window.vsl.view3d.speed === 0.001")
+    with live_server.client() as c:
+        r = c.post("/api/v1/viewer/replay", json={"run_id": rid, "t_s": -0.001,
+                                                  "speed": 0.001, "playing": False,
+                                                  "client_id": cid})
+        assert r.status_code == 200, r.text
+    page.wait_for_function("window.vsl.view3d && window.vsl.view3d.t_s < 0")
+    page.mouse.move(5, 5)
+    page.evaluate("""window.vsl.trace = []; window.vsl.traceTimer = setInterval(() => {
+        const v = window.vsl.view3d; if (v) window.vsl.trace.push([v.sample_index, v.t_s,
+        window.vsl.cursorT, v.contact_force_n]); }, 20);""")
+    page.click("#tl-play")
+    page.wait_for_function("window.vsl.view3d && window.vsl.view3d.playing")
+    contact: dict | None = None
+    deadline = time.monotonic() + 60
+    while (state := next(v for v in views(live_server) if v["client_id"] == cid))["t_s"] < 0.005:
+        assert state["playing"] and time.monotonic() < deadline, state
+        if contact is None:
+            with live_server.client() as c:
+                scene = c.get("/api/v1/viewer/scene").json()
+            nodes = {n["name"]: n for n in next(x for x in scene["clients"]
+                                                if x["client_id"] == cid)["nodes"]}
+            if nodes["/head/contact"]["visible"]:
+                contact = {"nodes": nodes, "camera": next(
+                    x for x in scene["clients"] if x["client_id"] == cid)["camera"]}
+                frame.get_by_text("contact F =").first.wait_for(timeout=10_000)
+                screenshot(page, "34-run-3d-slow-motion-contact")
+        time.sleep(0.05)
+    page.click("#tl-play")  # pause, from the run page
+    page.wait_for_function("window.vsl.view3d && !window.vsl.view3d.playing")
+    trace = page.evaluate("clearInterval(window.vsl.traceTimer), window.vsl.trace")
+    assert contact is not None, "the contact never showed in the 3D scene"
+    assert contact["nodes"]["/head/force"]["force_n"] > 0
+    assert contact["nodes"]["/head/force_label"]["text"].startswith("F = ")
+    # smooth: every step the page saw was at most two samples (a 4 ms contact is 80 of them),
+    # through the contact, and the plots' cursor was where the view was
+    inside = [row for row in trace if 0.0 <= row[1] <= 0.004]
+    assert len({row[0] for row in inside}) >= 40, len(inside)
+    steps = np.diff([row[0] for row in trace])
+    assert steps.min() >= 0 and steps.max() <= 2, steps.max()
+    assert all(abs(row[2] - row[1]) < 0.5 / rate for row in trace), "cursor ≠ view"
+    assert any((row[3] or 0) > 0 for row in inside)
+    # the head and the contact project into the canvas (the docked panel is beside it)
+    fov = 2 * np.arctan(np.tan(np.radians(75) / 2))  # viser's default vertical fov
+    aspect = canvas["width"] / canvas["height"]
+    for name in ("/head/skull", "/head/contact"):
+        xy = _projected(contact["camera"], fov, aspect, contact["nodes"][name]["position"])
+        assert np.all(np.abs(xy) < 1), (name, xy)
+    # step from both sides: the run page's +1, then the view's own −1 moves the plots' cursor
+    before = next(v for v in views(live_server) if v["client_id"] == cid)["sample_index"]
+    page.click("#tl-fwd")
+    page.wait_for_function(f"window.vsl.view3d.sample_index === {before + 1}")
+    frame.get_by_role("button", name="−1 sample").click()
+    page.wait_for_function(f"window.vsl.view3d.sample_index === {before}")
+    page.wait_for_function(f"Math.abs(window.vsl.cursorT - {before / rate}) < {0.5 / rate}")
+    # play and speed from the view: the run page shows them
+    frame.get_by_role("button", name="1/100").click()
+    page.wait_for_function("window.vsl.view3d.speed === 0.01")
+    assert page.input_value("#tl-speed") == "0.01"
+    frame.get_by_role("button", name="Play / pause").click()
+    page.wait_for_selector("#tl-play:has-text('Pause')")
+    assert viser_input(frame, "speed ×").count() == 1

@@ -33,9 +33,10 @@ class ViserClient:
     """Connects, reports a camera (viser counts a client as connected from then on), records
     every message it receives, and can type into and click the GUI it was sent."""
 
-    def __init__(self, port: int) -> None:
-        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
-                          max_size=None)
+    def __init__(self, port: int, path: str = "") -> None:
+        """``path``: what follows the host in the websocket's address (``/?vsl_ticket=…``)."""
+        self.ws = connect(f"ws://127.0.0.1:{port}{path}",
+                          subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
         self.messages: list[dict] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()

@@ -36,6 +36,12 @@ def _digest(secret: str) -> str:
     return hashlib.sha256(secret.encode("utf-8", "surrogatepass")).hexdigest()
 
 
+def ticket_tag(secret: str) -> str:
+    """A ticket's public name: the first 16 hex digits of its hash (it cannot be redeemed),
+    so that the dashboard can tell which 3D-view browser its ticket signed in."""
+    return _digest(secret.strip())[:16]
+
+
 class TicketBook:
     """Issues and redeems tickets; thread-safe."""
 

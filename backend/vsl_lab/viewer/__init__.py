@@ -10,17 +10,20 @@ returns, and the bounds the API checks. The rest are its parts, one job each:
 - :mod:`~vsl_lab.viewer.scene`: the arm and head drawn from the PRBM geometry.
 - :mod:`~vsl_lab.viewer.head`: the dummy head's geometry and the contact arrow.
 - :mod:`~vsl_lab.viewer.replay`: a stored run's replay clock.
+- :mod:`~vsl_lab.viewer.timeline`: the change counter and the stream that pushes the views'
+  replay states to the dashboard.
 """
 
 from vsl_lab.viewer.client_view import ClientView
 from vsl_lab.viewer.replay import SPEED_MAX, SPEED_MIN, Replay
 from vsl_lab.viewer.scene import ArmScene, stiffness_color
-from vsl_lab.viewer.server import PENDING_S, Viewer, ViewerHost, start_viewer
+from vsl_lab.viewer.server import PENDING_S, URL_TICKET, Viewer, ViewerHost, start_viewer
 
 __all__ = [
     "PENDING_S",
     "SPEED_MAX",
     "SPEED_MIN",
+    "URL_TICKET",
     "ArmScene",
     "ClientView",
     "Replay",

@@ -17,7 +17,13 @@ import numpy as np
 
 from vsl.params import RigParams
 from vsl_lab.services.auth import Principal
-from vsl_lab.services.tickets import TICKET_LENGTH, TICKET_PREFIX, TicketBook, TicketRefused
+from vsl_lab.services.tickets import (
+    TICKET_LENGTH,
+    TICKET_PREFIX,
+    TicketBook,
+    TicketRefused,
+    ticket_tag,
+)
 from vsl_lab.viewer.head import ARROW_SCALE, head_angle_rad
 from vsl_lab.viewer.replay import SPEED_MAX, SPEED_MIN, Replay
 from vsl_lab.viewer.scene import ArmScene
@@ -27,9 +33,12 @@ Loader = Callable[[int], tuple[dict[str, Any], np.ndarray, dict[str, np.ndarray]
 TokenCheck = Callable[[int], bool]
 """token id → whether the token is still valid (not revoked)."""
 
-SIGN_IN = ("This view shows runs only to someone the lab's API has authorised. Open the "
-           "dashboard's **3D view** page, copy the ticket shown there and paste it here.")
-SPEED_PRESETS = {"1/100": 0.01, "1/10": 0.1, "1/2": 0.5, "1": 1.0, "2": 2.0}
+SIGN_IN = ("This view shows runs only to someone the lab's API has authorised. Press "
+           "**Open in 3D** on a run's page of the dashboard (it opens this view signed in), "
+           "or copy the ticket on the dashboard's **3D view** page and paste it here.")
+URL_REFUSED = ("The ticket in this view's address was refused: {reason}. A reload or a "
+               "reconnect needs a new one: press **Open in 3D** on the dashboard again.")
+SPEED_PRESETS = {"1/1000": 0.001, "1/100": 0.01, "1/10": 0.1, "1/2": 0.5, "1": 1.0, "2": 2.0}
 MAX_DRAWN_BEND_RAD = 0.35
 """The largest bend drawn (20°): a run's exaggeration is lowered to keep within it."""
 LIVE_IMPACT_Q2_RAD = 0.07
@@ -60,6 +69,8 @@ class ViewerHub(Protocol):
 
     def draw(self, scene: ArmScene, v: dict[str, float], label: str) -> None: ...
 
+    def changed(self) -> None: ...
+
 
 class ClientView:
     """One browser's connection: signed out (ticket field) or signed in (its own scene)."""
@@ -78,6 +89,8 @@ class ClientView:
         self.live_stats: dict[str, Any] = {}
         """What the live frames of the latest live run showed (for GET /viewer/scene)."""
         self.aim: tuple[list[float], list[float]] | None = None
+        self.ticket_tag: str | None = None
+        """The public name of the ticket that signed this browser in (``ticket_tag``)."""
         self._show_sign_in("")
 
     @property
@@ -101,7 +114,8 @@ class ClientView:
         if value.strip().startswith(TICKET_PREFIX) and len(value.strip()) == TICKET_LENGTH:
             self.redeem(value)
 
-    def redeem(self, secret: str) -> bool:
+    def redeem(self, secret: str, from_url: bool = False) -> bool:
+        """Sign in with a ticket (typed, or from the websocket's address: ``from_url``)."""
         with self.lock:
             if self.principal is not None:
                 return True
@@ -114,14 +128,17 @@ class ClientView:
                 if not self.viewer.token_valid(principal.token_id):
                     raise TicketRefused("the token this ticket was issued to was revoked")
             except TicketRefused as exc:
-                self.note.content = f"{SIGN_IN}\n\n**Refused: {exc}**"
+                why = URL_REFUSED.format(reason=exc) if from_url else f"Refused: {exc}"
+                self.note.content = f"{SIGN_IN}\n\n**{why}**"
                 self.ticket.value = ""
                 return False
             self.principal = principal
+            self.ticket_tag = ticket_tag(secret)
             for handle in self._gui:
                 handle.remove()
             self._build_controls()
         self.viewer.signed_in(self)
+        self.viewer.changed()
         return True
 
     def sign_out(self, reason: str) -> None:
@@ -137,6 +154,7 @@ class ClientView:
                 self.scene.remove()  # the shared scene (arm at rest) shows again
                 self.scene = None
             self._show_sign_in(reason)
+        self.viewer.changed()
 
     def _build_controls(self) -> None:
         assert self.principal is not None
@@ -151,7 +169,7 @@ class ClientView:
             self.steps = gui.add_button_group("step", ("−1 sample", "+1 sample"))
             self.play = gui.add_button("Play / pause")
             self.speed = gui.add_number("speed ×", initial_value=1.0, min=SPEED_MIN,
-                                        max=SPEED_MAX, step=0.01)
+                                        max=SPEED_MAX, step=SPEED_MIN)
             self.presets = gui.add_button_group("speed", tuple(SPEED_PRESETS))
             self.clock = gui.add_markdown("No run loaded.")
         self.follow = gui.add_checkbox("follow live", initial_value=True)
@@ -366,20 +384,30 @@ class ClientView:
             if self.replay is None or self.scene is None:
                 return
             r = self.replay
+            row = r.row()
+            force = row.get("contact_force_n")
+            contact = ("" if force is None else f" · contact F = {force:.3g} N" if force > 0
+                       else " · no contact")
             self.slider.value = r.t_s
             self.clock.content = (
                 f"t = {r.t_s:.6f} s · sample {r.sample_index} "
                 f"({r.index + 1} of {r.n}, {r.sample_rate_hz:g} Hz) · speed ×{r.speed:g} · "
-                + ("playing" if r.playing else "paused"))
-            self.viewer.draw(self.scene, r.row(), f"run {r.run_id} replay t = {r.t_s:.6f} s")
+                + ("playing" if r.playing else "paused") + contact)
+            self.viewer.draw(self.scene, row, f"run {r.run_id} replay t = {r.t_s:.6f} s")
+        self.viewer.changed()
 
     def state(self) -> dict[str, Any]:
         """The replay's state as ``GET /api/v1/viewer/replay`` reports it."""
         with self.lock:
             base = {"client_id": int(self.client.client_id), "run_id": None, "t_s": 0.0,
                     "speed": float(self.speed.value) if self.scene is not None else 1.0,
-                    "playing": False, "duration_s": None}
-            return base | (self.replay.state() if self.replay is not None else {})
+                    "playing": False, "duration_s": None, "ticket_tag": self.ticket_tag,
+                    "contact_force_n": None}
+            if self.replay is None:
+                return base
+            force = self.replay.data.get("contact_force_n")
+            return base | self.replay.state() | {
+                "contact_force_n": float(force[self.replay.index]) if force is not None else None}
 
     def describe(self) -> dict[str, Any]:
         with self.lock:

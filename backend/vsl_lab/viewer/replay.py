@@ -3,7 +3,8 @@
 Time is counted in samples: the shown time is always ``sample_index / sample_rate_hz``, on the
 same clock as the run's series (``GET /api/v1/runs/{id}/series``: an impact record starts
 before the first contact, at a negative time). Playing advances by wall-clock time × speed,
-carrying the fraction of a sample over, so slow motion (speed 0.01) shows every sample.
+carrying the fraction of a sample over, so slow motion (speed 0.001: a 4 ms contact lasts 4 s)
+shows every sample.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-SPEED_MIN = 0.01
+SPEED_MIN = 0.001
 SPEED_MAX = 2.0
 
 

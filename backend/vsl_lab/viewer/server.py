@@ -6,10 +6,12 @@ events stream), and offers no control that moves the rig.
 
 Every browser that connects gets the arm at rest and a ticket field, nothing else: no run data
 and no live state. A ticket (``POST /api/v1/viewer/ticket``, single use, short-lived) makes that
-browser's connection authorised for the token it was issued to. Each authorised browser gets its
-own scene (client-scoped nodes that shadow the shared ones) and its own controls
-(:mod:`vsl_lab.viewer.client_view`), so no browser changes what another sees. The token is
-re-checked while the connection lasts; a revoked token signs the browser out.
+browser's connection authorised for the token it was issued to: typed into the field, or carried
+in the websocket's address (``?vsl_ticket=…``; the dashboard opens the view so, signed in in
+one click), redeemed as the connection opens, so a reconnect with a spent ticket is refused.
+Each authorised browser gets its own scene (client-scoped nodes that shadow the shared ones)
+and its own controls (:mod:`vsl_lab.viewer.client_view`), so no browser changes what another
+sees. The token is re-checked while the connection lasts; a revoked token signs the browser out.
 
 The API moves a browser's replay (``POST /api/v1/viewer/replay``, :meth:`Viewer.set_replay`):
 one browser, or every browser signed in with the caller's token, and those that token signs in
@@ -26,6 +28,7 @@ import logging
 import threading
 import time
 from typing import Any, Protocol
+from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
@@ -43,8 +46,9 @@ from vsl_lab.settings import Settings
 from vsl_lab.viewer.client_view import ClientView, Loader, TokenCheck
 from vsl_lab.viewer.replay import Replay
 from vsl_lab.viewer.scene import ArmScene
+from vsl_lab.viewer.timeline import Changes
 
-__all__ = ["PENDING_S", "Viewer", "ViewerHost", "start_viewer"]
+__all__ = ["PENDING_S", "URL_TICKET", "Viewer", "ViewerHost", "start_viewer"]
 log = logging.getLogger(__name__)
 FRAME_HZ = 60.0
 RECHECK_S = 1.0
@@ -55,7 +59,19 @@ AUTO_SPEED = {"impact": 0.05, "motion": 1.0}
 """Speed of the automatic replay of an ended run (an impact's record is a fraction of a s)."""
 CACHE_S = 30.0
 """How long the last ended run loaded is reused without reading it again [s]."""
-SHARED_LABEL = "VSL Lab: paste a ticket from the dashboard to see runs"
+SHARED_LABEL = "VSL Lab: open this view from the dashboard to see runs"
+URL_TICKET = "vsl_ticket"
+"""The query parameter of the websocket's address that carries a ticket."""
+MAX_TICK_S = 0.1
+"""Most replay time a late frame catches up on, × speed [s of wall clock]."""
+
+
+def url_ticket(path: str | None) -> str | None:
+    """The ticket in a websocket request's path (``/?vsl_ticket=vslt_…``), or None."""
+    if not path:
+        return None
+    values = parse_qs(urlsplit(path).query).get(URL_TICKET)
+    return values[0] if values else None
 
 
 class Viewer:
@@ -85,6 +101,8 @@ class Viewer:
         self._ended: set[int] = set()
         self._cache: tuple[Replay, float] | None = None
         self._stop = threading.Event()
+        self.changes = Changes()
+        """Bumped whenever what a browser's view shows changes (the timeline stream waits)."""
         self.frames_sent = 0
         self.auto_replays = 0
         self.last_latency_s: float | None = None
@@ -97,10 +115,20 @@ class Viewer:
         view = ClientView(self, client)
         with self._lock:
             self._clients[int(client.client_id)] = view
+        path = getattr(self.server, "request_path", lambda _: None)(int(client.client_id))
+        secret = url_ticket(path)
+        if secret is not None:
+            view.redeem(secret, from_url=True)
+        self.changed()
 
     def _disconnect(self, client: Any) -> None:
         with self._lock:
             self._clients.pop(int(client.client_id), None)
+        self.changed()
+
+    def changed(self) -> None:
+        """What a browser's view shows has changed: wake the timeline streams."""
+        self.changes.bump()
 
     def clients(self) -> list[ClientView]:
         with self._lock:
@@ -273,6 +301,7 @@ class Viewer:
     def _loop(self) -> None:
         period = 1.0 / FRAME_HZ
         deadline = time.monotonic()
+        last_tick = deadline
         next_check = deadline + RECHECK_S
         next_events = deadline + EVENTS_POLL_S
         while True:  # frames on a fixed 60 Hz grid, whatever drawing takes
@@ -288,13 +317,15 @@ class Viewer:
                 else:
                     live["drawn"] = True
             views = self.authorised()
+            now = time.monotonic()  # replays advance by the time that passed, not by a frame
+            elapsed, last_tick = min(MAX_TICK_S, now - last_tick), now
             if live is not None:
                 self.frames_sent += 1
             for view in views:
                 try:
                     if live is not None:
                         view.draw_live(live)
-                    view.tick(period)
+                    view.tick(elapsed)
                 except Exception:  # a browser that just left: its handles are gone
                     log.debug("viewer client %s", view.client.client_id, exc_info=True)
             if live is not None:
@@ -340,6 +371,20 @@ def _server_class() -> type:
 
         refused_share_requests = 0
 
+        def request_path(self, client_id: int) -> str | None:
+            """The path (with its query) of client ``client_id``'s websocket request. viser
+            1.1 has no public API for it; its websocket server keeps each live connection
+            (``websockets`` ``ServerConnection``, whose ``request.path`` it is) from before
+            the connect callbacks run. None if that changes (``tests/vsl_lab/viewer`` fails)."""
+            try:
+                connection = self._websock_server._live_connections.get(client_id)
+                request = connection.request if connection is not None else None
+                return str(request.path) if request is not None else None
+            except AttributeError:
+                log.warning("viser no longer exposes a connection's request path: a ticket "
+                            "in the 3D view's address is ignored (paste it instead)")
+                return None
+
         def request_share_url(self, verbose: bool = True) -> str | None:
             self.refused_share_requests += 1
             log.warning("refused a request to publish the 3D viewer through a share URL")
@@ -371,6 +416,10 @@ def start_viewer(lab: ViewerHost) -> Viewer | None:
         server = _server_class()(host=lab.settings.viewer_host, port=lab.settings.viewer_port,
                                  label="VSL Lab", verbose=False)
         server.gui.configure_theme(show_share_button=False)
+        try:  # docked, the panel takes its width from the canvas: it never covers the scene
+            server.gui.main_panel.dock_right()
+        except AttributeError:  # viser < 1.1: the panel floats over the scene
+            log.warning("this viser cannot dock the control panel")
     except Exception:  # the API must come up even if the viewer cannot
         log.exception("the 3D viewer could not start")
         return None

@@ -54,6 +54,7 @@ export async function showRun(id) {
   $("#run-actions").hidden = false;
   $("#run-csv").onclick = () => downloadCsv(id);
   fill($("#run-3d"), linkButton(run));
+  fill($("#run-viewer")); // another run's 3D view (and its connection) goes
   $("#run-viewer").hidden = true;
   if (!s.t_s.length) fill(c, h("p", {}, `This run has no stored samples${s.error ? ` (${s.error})` : ""}.`));
   else if (run.kind === "motion") motionPlots(c, run, s);

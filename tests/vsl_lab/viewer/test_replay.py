@@ -224,7 +224,7 @@ def test_bad_replay_commands_get_clear_errors(srv, impact):
     assert r.status_code == 404 and "999999" in r.json()["message"]
     r = httpx.post(url, headers=auth(token), json={**good, "client_id": 987_654}, timeout=10)
     assert r.status_code == 404 and "client_id 987654" in r.json()["message"]
-    for bad in ({"speed": 0.001}, {"speed": 2.5}, {"t_s": "soon"}, {"run_id": 0},
+    for bad in ({"speed": 0.0001}, {"speed": 2.5}, {"t_s": "soon"}, {"run_id": 0},
                 {"playing": "maybe"}, {"colour": "red"}, {"t_s": None}):
         r = httpx.post(url, headers=auth(token), json={**good, **bad}, timeout=10)
         assert r.status_code == 422, (bad, r.text)

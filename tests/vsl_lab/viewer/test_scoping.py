@@ -9,6 +9,7 @@ listings, and ``GET /api/v1/runs/{id}`` for what a token may read.
 
 from __future__ import annotations
 
+import json
 import secrets
 import time
 from collections.abc import Callable, Iterator
@@ -256,7 +257,47 @@ def check_ticket(w: World) -> None:
         w.sign_off(who, cid)
 
 
+def _first_replay_event(w: World, who: str, after: Callable[[], None] | None = None,
+                        want: Callable[[dict], bool] = lambda _: True) -> dict:
+    """The first ``replay`` event of ``who``'s timeline stream that ``want`` accepts (``after``
+    runs once the stream has sent its first event)."""
+    with httpx.stream("GET", f"{w.srv.url}{VIEWER}/replay/events", params={"max_seconds": 20},
+                      headers=auth(w.tokens[who]), timeout=30) as r:
+        assert r.status_code == 200, r.read()
+        kind = None
+        for line in r.iter_lines():
+            if line.startswith("event: "):
+                kind = line[7:]
+            elif line.startswith("data: ") and kind == "replay":
+                body = json.loads(line[6:])
+                if after is not None:
+                    after()
+                    after = None
+                if want(body):
+                    return body
+    raise AssertionError(f"{who}'s stream ended without the event wanted")
+
+
+def check_replay_stream(w: World) -> None:
+    """The pushed timeline shows a token its own browsers (an admin: all), as GET does, and
+    what its owner's move does to them."""
+    for who in (*OUTSIDERS, "admin"):
+        body = _first_replay_event(w, who)
+        assert_scoped(w, who, body, "GET /viewer/replay/events")
+        assert {c["client_id"]: c["run_id"] for c in body["clients"]} == {
+            cid: w.shown[cid] for cid in w.own(who)}, who
+    cid = next(iter(w.own("A")))
+    t = 0.000123 + w._ticks * 1e-6
+    moved = _first_replay_event(
+        w, "A", after=lambda: w.post("A", "/replay", {**replay_body(w.shown[cid], cid),
+                                                     "t_s": t}),
+        want=lambda b: any(c["client_id"] == cid and abs(c["t_s"] - t) < 1e-4
+                           for c in b["clients"]))
+    assert_scoped(w, "A", moved, "GET /viewer/replay/events")
+
+
 CHECKS: dict[tuple[str, str], Callable[[World], None]] = {
+    ("GET", f"{VIEWER}/replay/events"): check_replay_stream,
     ("GET", VIEWER): check_info,
     ("GET", f"{VIEWER}/scene"): check_scene,
     ("GET", f"{VIEWER}/replay"): check_replay_state,

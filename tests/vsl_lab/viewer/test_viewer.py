@@ -381,3 +381,35 @@ def test_a_revoked_token_signs_its_browser_out_and_its_tickets_are_refused(srv, 
 def test_the_ticket_route_needs_the_viewer_to_be_enabled(client):
     r = client.post("/api/v1/viewer/ticket", headers=auth(ADMIN))
     assert r.status_code == 409 and "disabled" in r.json()["message"]
+
+
+@pytest.mark.safety
+def test_a_ticket_in_the_address_signs_that_connection_in_once(srv, runs):
+    """The dashboard opens the 3D view with its ticket in the websocket's address: that
+    connection is signed in as it opens, for the ticket's token; the same address again (a
+    reload, a reconnect), a forged ticket or an expired one are refused and show nothing."""
+    token, _ = _token(srv, "viewer")
+    r = httpx.post(f"{srv.url}/api/v1/viewer/ticket", headers=auth(token), timeout=10)
+    ticket = r.json()
+    query = ticket["view_url"].split("?websocket=", 1)[1]
+    ws_path = httpx.URL(httpx.QueryParams(f"w={query}")["w"]).raw_path.decode()
+    assert ws_path == f"/?vsl_ticket={ticket['ticket']}"
+    ws = ViserClient(_port(srv), ws_path)
+    ws.wait_gui("run id")  # signed in without typing anything
+    assert "Signed in as viewer-" in ws.texts()
+    with httpx.Client(base_url=srv.url, headers=auth(token), timeout=10) as c:
+        mine = eventually(lambda: c.get("/api/v1/viewer/replay").json()["clients"],
+                          what="the browser among the token's")
+        assert [m["ticket_tag"] for m in mine] == [ticket["tag"]]
+        r = c.post("/api/v1/viewer/replay", json={"run_id": runs["impact"], "t_s": 0.0,
+                                                   "client_id": mine[0]["client_id"]})
+        assert r.status_code == 200, r.text
+    for path, why in ((ws_path, "already used"),
+                      ("/?vsl_ticket=vslt_" + secrets.token_urlsafe(24), "unknown ticket")):
+        again = ViserClient(_port(srv), path)
+        eventually(lambda a=again, w=why: "address was refused" in (t := a.texts()) and w in t,
+                   what=why)
+        seen = again.after_replay()
+        again.close()
+        assert "run id" not in again.gui() and not _has_run_data(seen)
+    ws.close()

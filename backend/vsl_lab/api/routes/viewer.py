@@ -1,15 +1,23 @@
-"""The 3D view: its address, tickets that let a browser into it, and its scene."""
+"""The 3D view: its address, tickets that let a browser into it, its scene, and the replay
+timeline (set, read, and pushed as it changes)."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
+from urllib.parse import quote
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from vsl_lab.api.deps import LabDep, Viewer
+from vsl_lab.api.routes.events import EventStream
 from vsl_lab.errors import Conflict
-from vsl_lab.viewer import PENDING_S, SPEED_MAX, SPEED_MIN
+from vsl_lab.services import auth
+from vsl_lab.services.tickets import ticket_tag
+from vsl_lab.viewer import PENDING_S, SPEED_MAX, SPEED_MIN, URL_TICKET
+from vsl_lab.viewer.timeline import replay_stream
 
 router = APIRouter(prefix="/viewer", tags=["viewer"])
 
@@ -20,9 +28,15 @@ class ViewerInfo(BaseModel):
 
 
 class ViewerTicket(BaseModel):
-    ticket: str = Field(description="paste into the 3D view's 'ticket' field; single use")
+    ticket: str = Field(description="paste into the 3D view's 'ticket' field, or open "
+                                    "view_url; single use")
     expires_in_s: float
     url: str
+    view_url: str = Field(description="the 3D view's address with this ticket in its "
+                                      "websocket's address: opening it signs that browser in "
+                                      "(once, within expires_in_s)")
+    tag: str = Field(description="the ticket's public name; GET /viewer/replay reports it "
+                                 "as ticket_tag of the browser it signed in")
 
 
 class SceneNode(BaseModel):
@@ -80,7 +94,11 @@ def ticket(lab: LabDep, who: Viewer) -> ViewerTicket:
     if lab.viewer is None:
         raise Conflict("the 3D viewer is disabled on this server")
     t = lab.viewer.tickets.issue(who)
-    return ViewerTicket(ticket=t.secret, expires_in_s=t.expires_in_s, url=_url(lab))
+    url = _url(lab)
+    ws = url.replace("http://", "ws://", 1).replace("https://", "wss://", 1)
+    view_url = f"{url}/?websocket={quote(f'{ws}/?{URL_TICKET}={t.secret}', safe='')}"
+    return ViewerTicket(ticket=t.secret, expires_in_s=t.expires_in_s, url=url,
+                        view_url=view_url, tag=ticket_tag(t.secret))
 
 
 @router.get("/scene", response_model=SceneNodes)
@@ -102,8 +120,8 @@ class ReplayCommand(BaseModel):
                                    "count it (an impact's record starts before the contact, "
                                    "t < 0); the nearest sample is shown, clamped to the record")
     speed: float = Field(1.0, ge=SPEED_MIN, le=SPEED_MAX,
-                         description="replay time per wall-clock time [-]: 0.01 (slow motion) "
-                                     "to 2")
+                         description="replay time per wall-clock time [-]: 0.001 (slow "
+                                     "motion: a 4 ms contact lasts 4 s) to 2")
     playing: bool = False
     client_id: int | None = Field(None, ge=0, le=2**62,
                                   description="one browser (from GET); null: every browser "
@@ -120,6 +138,10 @@ class ReplayState(BaseModel):
     duration_s: float | None = Field(description="the record's length [s] (None: no run)")
     sample_index: int | None = None
     sample_rate_hz: float | None = None
+    ticket_tag: str | None = Field(None, description="the tag of the ticket that signed this "
+                                                     "browser in (POST /viewer/ticket)")
+    contact_force_n: float | None = Field(None, description="the contact force at the shown "
+                                                            "sample [N] (an impact)")
 
 
 class ReplayStates(BaseModel):
@@ -147,3 +169,22 @@ def replay(lab: LabDep, who: Viewer, body: ReplayCommand) -> ReplayStates:
     states = _viewer(lab).set_replay(body.run_id, body.t_s, body.speed, body.playing,
                                      body.client_id, who)
     return ReplayStates.model_validate({"clients": states})
+
+
+@router.get("/replay/events", response_class=StreamingResponse,
+            responses={200: {"content": {"text/event-stream": {}}}})
+async def replay_events(request: Request, lab: LabDep, who: Viewer,
+                        max_seconds: float | None = Query(None, gt=0, le=86400,
+                                                          description="close the stream "
+                                                                      "after this")
+                        ) -> StreamingResponse:
+    """Server-Sent Events: ``event: replay`` with what ``GET /viewer/replay`` answers, at once
+    and whenever it changes (each replay frame, seek, play/pause, sign-in, sign-out), so the
+    dashboard's plots follow the 3D view without polling. Counted like ``/events`` streams."""
+    viewer = _viewer(lab)
+    lifetime = min(max_seconds or math.inf, lab.settings.event_stream_max_s)
+    release = request.app.state.streams.acquire(who)  # 429 / 503 past a budget
+    body = replay_stream(viewer.changes, lambda: viewer.replay_states(who), lifetime,
+                         request.is_disconnected, lambda: auth.is_active(lab.factory,
+                                                                         who.token_id))
+    return EventStream(body, release)
