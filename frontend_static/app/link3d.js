@@ -41,12 +41,12 @@ function stillHere(run) {
   return link.run === run && !$("#page-run").hidden && window.vsl.run && window.vsl.run.id === run.id;
 }
 
-/** Tell the view to show `command` (merged over its state); the answer is not awaited by the
-    timeline: the stream reports what the view did. */
+/** Tell the view to show `changes` over its state (no t_s: where the view is, not where this
+    page last heard it was); the stream reports what the view did. */
 async function command(changes) {
   const s = link.state || {};
-  const body = { run_id: link.run.id, t_s: s.t_s ?? 0, speed: s.speed ?? 1, playing: false, client_id: link.clientId,
-    ...changes };
+  const body = { run_id: link.run.id, t_s: null, speed: s.speed ?? 1, playing: s.playing ?? false,
+    client_id: link.clientId, ...changes };
   try { await post("/viewer/replay", body); } catch (e) { status(`3D view: ${reason(e)}`, true); }
 }
 
@@ -94,7 +94,11 @@ function onStates(clients) {
   if (speed && Number(speed.value) !== mine.speed && SPEEDS.includes(mine.speed)) speed.value = String(mine.speed);
   status(describe(mine));
   if (mine.run_id === link.run.id && (!link.hovering || mine.playing)) moveCursor(mine.t_s);
-  window.vsl.view3dAt = performance.timeOrigin + performance.now();
+  /* every state received, with the plots' cursor after it (tests and the benchmark read it) */
+  const log = window.vsl.timeline || (window.vsl.timeline = []);
+  if (log.length >= 20000) log.splice(0, 10000);
+  log.push({ sample_index: mine.sample_index, t_s: mine.t_s, cursor_t_s: window.vsl.cursorT, playing: mine.playing,
+    contact_force_n: mine.contact_force_n, at: performance.timeOrigin + performance.now() });
 }
 
 /** Read the timeline stream while this run's page is shown (fetch: the token goes in a header). */
@@ -153,11 +157,10 @@ function enable(on) {
 }
 
 /** The run page's timeline controls (they drive the 3D view; both show the same time). */
-function controls(run) {
-  const dt = 1 / (run.sample_rate_hz || 1000);
-  const step = (k) => command({ t_s: (link.state ? link.state.t_s : 0) + k * dt, playing: false });
+function controls() {
+  const step = (k) => command({ step: k, playing: false });
   const speed = h("select", { id: "tl-speed", title: "replay speed (replay time per wall-clock time)",
-    onchange: () => command({ speed: Number(speed.value), playing: link.state ? link.state.playing : false }) },
+    onchange: () => command({ speed: Number(speed.value) }) },
   SPEEDS.map((v) => h("option", { value: String(v) }, `×${v}`)));
   speed.value = "1";
   return h("span", { id: "timeline", class: "timeline" },
@@ -201,7 +204,7 @@ export function linkButton(run) {
     listen(run, generation);
     await embed(ticket);
   };
-  const tl = controls(run);
+  const tl = controls();
   tl.hidden = true;
   return [h("button", { id: "open-3d", onclick: open, title: "open the 3D view of this run at the cursor's time" }, "Open in 3D"),
     " ", tl, " ", h("span", { id: "link3d-state" })];

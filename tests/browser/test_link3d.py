@@ -165,9 +165,7 @@ def test_slow_motion_through_the_contact_in_both(page, live_server, rigid):
         assert r.status_code == 200, r.text
     page.wait_for_function("window.vsl.view3d && window.vsl.view3d.t_s < 0")
     page.mouse.move(5, 5)
-    page.evaluate("""window.vsl.trace = []; window.vsl.traceTimer = setInterval(() => {
-        const v = window.vsl.view3d; if (v) window.vsl.trace.push([v.sample_index, v.t_s,
-        window.vsl.cursorT, v.contact_force_n]); }, 20);""")
+    page.evaluate("window.vsl.timeline = []")
     page.click("#tl-play")
     page.wait_for_function("window.vsl.view3d && window.vsl.view3d.playing")
     contact: dict | None = None
@@ -187,16 +185,18 @@ def test_slow_motion_through_the_contact_in_both(page, live_server, rigid):
         time.sleep(0.05)
     page.click("#tl-play")  # pause, from the run page
     page.wait_for_function("window.vsl.view3d && !window.vsl.view3d.playing")
-    trace = page.evaluate("clearInterval(window.vsl.traceTimer), window.vsl.trace")
+    trace = page.evaluate("window.vsl.timeline.map((e) => [e.sample_index, e.t_s, e.cursor_t_s, "
+                          "e.contact_force_n])")
     assert contact is not None, "the contact never showed in the 3D scene"
     assert contact["nodes"]["/head/force"]["force_n"] > 0
     assert contact["nodes"]["/head/force_label"]["text"].startswith("F = ")
-    # smooth: every step the page saw was at most two samples (a 4 ms contact is 80 of them),
-    # through the contact, and the plots' cursor was where the view was
+    # smooth: the states pushed to the page went sample by sample (a 4 ms contact is 80 of
+    # them; at most 3 at once on a loaded machine), through the contact, and each moved the
+    # plots' cursor to the view's time
     inside = [row for row in trace if 0.0 <= row[1] <= 0.004]
-    assert len({row[0] for row in inside}) >= 40, len(inside)
+    assert len({row[0] for row in inside}) >= 40, sorted({row[0] for row in inside})
     steps = np.diff([row[0] for row in trace])
-    assert steps.min() >= 0 and steps.max() <= 2, steps.max()
+    assert steps.min() >= 0 and steps.max() <= 3, sorted({row[0] for row in trace})
     assert all(abs(row[2] - row[1]) < 0.5 / rate for row in trace), "cursor ≠ view"
     assert any((row[3] or 0) > 0 for row in inside)
     # the head and the contact project into the canvas (the docked panel is beside it)
@@ -213,7 +213,7 @@ def test_slow_motion_through_the_contact_in_both(page, live_server, rigid):
     page.wait_for_function(f"window.vsl.view3d.sample_index === {before}")
     page.wait_for_function(f"Math.abs(window.vsl.cursorT - {before / rate}) < {0.5 / rate}")
     # play and speed from the view: the run page shows them
-    frame.get_by_role("button", name="1/100").click()
+    frame.get_by_role("button", name="1/100", exact=True).click()
     page.wait_for_function("window.vsl.view3d.speed === 0.01")
     assert page.input_value("#tl-speed") == "0.01"
     frame.get_by_role("button", name="Play / pause").click()

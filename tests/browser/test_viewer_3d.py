@@ -109,7 +109,7 @@ def test_replay_at_the_contact_with_the_force_arrow_and_sample_steps(browser, li
                             == before + 1 and s, what="one sample on")
         assert after["t_s"] == after["sample_index"] / run["sample_rate_hz"]
         page.get_by_text(f"t = {after['t_s']:.6f} s · sample").first.wait_for(timeout=30_000)
-        page.get_by_role("button", name="1/100").click()
+        page.get_by_role("button", name="1/100", exact=True).click()
         page.get_by_role("button", name="Play / pause").click()
         playing = _eventually(lambda: (s := _replay_state(live_server, cid))["playing"] and s,
                               what="playing")

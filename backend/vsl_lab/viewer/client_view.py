@@ -299,16 +299,22 @@ class ClientView:
             return None
         return head_angle_of({c: float(v[0]) for c, v in replay.data.items()}, self.scene)
 
-    def set_state(self, replay: Replay | None, t_s: float, speed: float, playing: bool) -> None:
-        """The API's replay command: ``replay`` (a newly loaded run) or the one shown."""
+    def set_state(self, replay: Replay | None, t_s: float | None, speed: float,
+                  playing: bool, step: int = 0) -> None:
+        """The API's replay command: ``replay`` (a newly loaded run) or the one shown;
+        ``t_s`` None keeps the shown time (play, pause or a new speed where the view is);
+        ``step``: then move by that many samples and pause."""
         with self.lock:
             if replay is not None and not self.open_replay(replay):
                 return
             if self.replay is None:
                 return
             self.replay.set_speed(speed)
-            self.replay.seek(t_s)
+            if t_s is not None:
+                self.replay.seek(t_s)
             self.replay.play(playing)
+            if step:
+                self.replay.step(step)
             self.speed.value = speed
             self.show()
 

@@ -167,11 +167,13 @@ class Viewer:
         return [v for v in self.authorised() if caller.role == "admin"
                 or (v.principal is not None and v.principal.token_id == caller.token_id)]
 
-    def set_replay(self, run_id: int, t_s: float, speed: float, playing: bool,
-                   client_id: int | None, caller: Principal) -> list[dict[str, Any]]:
+    def set_replay(self, run_id: int, t_s: float | None, speed: float, playing: bool,
+                   client_id: int | None, caller: Principal,
+                   step: int = 0) -> list[dict[str, Any]]:
         """Show ``run_id`` at ``t_s`` in one browser, or in every browser signed in with the
         caller's token (and in those it signs in within ``PENDING_S``); the states of the
-        browsers it reached."""
+        browsers it reached. ``t_s`` None: where a browser showing that run is (its start in
+        one that loads it)."""
         views = self.visible_to(caller)
         if client_id is not None:
             views = [v for v in views if int(v.client.client_id) == client_id]
@@ -191,7 +193,7 @@ class Viewer:
         for view in views:
             shown = view.replay
             same = shown is not None and shown.run_id == run_id
-            view.set_state(None if same else self._copy(first), t_s, speed, playing)
+            view.set_state(None if same else self._copy(first), t_s, speed, playing, step)
         return [v.state() for v in views]
 
     @staticmethod

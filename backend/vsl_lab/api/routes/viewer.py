@@ -115,14 +115,19 @@ class ReplayCommand(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     run_id: int = Field(ge=1, le=2**62, description="the stored run to show")
-    t_s: float = Field(allow_inf_nan=False, ge=-1e6, le=1e6,
-                       description="time on the run's clock [s], as its series and plots "
-                                   "count it (an impact's record starts before the contact, "
-                                   "t < 0); the nearest sample is shown, clamped to the record")
+    t_s: float | None = Field(allow_inf_nan=False, ge=-1e6, le=1e6,
+                              description="time on the run's clock [s], as its series and "
+                                          "plots count it (an impact's record starts before "
+                                          "the contact, t < 0); the nearest sample is shown, "
+                                          "clamped to the record. null: where the view is "
+                                          "(play, pause or a new speed without a seek)")
     speed: float = Field(1.0, ge=SPEED_MIN, le=SPEED_MAX,
                          description="replay time per wall-clock time [-]: 0.001 (slow "
                                      "motion: a 4 ms contact lasts 4 s) to 2")
     playing: bool = False
+    step: int = Field(0, ge=-10_000, le=10_000,
+                      description="then move by this many samples (−1: the previous one) and "
+                                  "pause; with t_s null, from where the view is")
     client_id: int | None = Field(None, ge=0, le=2**62,
                                   description="one browser (from GET); null: every browser "
                                               "signed in with your token, and those it signs "
@@ -167,7 +172,7 @@ def replay(lab: LabDep, who: Viewer, body: ReplayCommand) -> ReplayStates:
     """Show a run at ``t_s`` in one browser (``client_id``) or in every browser signed in with
     your token; it changes what a 3D view shows, nothing on the rig."""
     states = _viewer(lab).set_replay(body.run_id, body.t_s, body.speed, body.playing,
-                                     body.client_id, who)
+                                     body.client_id, who, body.step)
     return ReplayStates.model_validate({"clients": states})
 
 
