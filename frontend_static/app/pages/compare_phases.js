@@ -5,7 +5,7 @@
 
 import { fill, fmt, h } from "../dom.js";
 import { plot, uPlot } from "../plots.js";
-import { groupStyle, IMPACT_GROUPS, impactGroup, spansDecades } from "./compare_plots.js";
+import { groupStyle, IMPACT_GROUPS, impactGroup, spansDecades, WHOLE_IMPACTS } from "./compare_plots.js";
 
 const G = 9.8; // m/s², as the paper (vsl.safety.G_PAPER)
 const PHASES = ["first contact", "second contact"];
@@ -107,13 +107,14 @@ function table(rows) {
 }
 
 /** The per-phase view of the impacts among the fetched runs (none: nothing drawn). */
-export function phaseView(c, { shown, series }) {
+export function phaseView(c, { shown, series, decimated }) {
   const impacts = shown.filter((r) => r.kind === "impact");
   fill(c);
   if (!impacts.length) return false;
   const rows = phaseTable(impacts, series);
   c.append(h("p", { class: "hint" }, "Each contact phase (the force above zero) of each impact, from its first contact (t = 0). ",
-    "CSL dashed, VSL solid; one colour per link mode and covering."));
+    "CSL dashed, VSL solid; one colour per link mode and covering.",
+  decimated ? ` With more than ${WHOLE_IMPACTS} impacts each is drawn from ≈ 1000 of its samples: a phase's peak may be a little low.` : ""));
   historyPlots(c, rows, series);
   peakBars(c, rows);
   c.append(h("div", { class: "table-wrap" }, table(rows)));

@@ -51,16 +51,21 @@ async function pool(jobs, n) {
   return out;
 }
 
-/** The series of the runs to overlay: the first MAX_OVERLAID chosen runs with samples (an
-    impact whole, so that its phases' peaks are exact; a motion decimated to ≈ 3000 points). */
+/** Up to this many impacts are fetched whole (their phases' peaks exact); more are decimated
+    to ≈ 1000 samples each (the phase view says so), so that 200 chosen runs draw in < 2 s. */
+export const WHOLE_IMPACTS = 16;
+
+/** The series of the runs to overlay: the first MAX_OVERLAID chosen runs with samples (a
+    motion decimated to ≈ 3000 points, an impact as WHOLE_IMPACTS says). */
 export async function fetchSeries(runs) {
   const shown = runs.filter((r) => r.n_samples > 0).slice(0, MAX_OVERLAID);
+  const whole = shown.filter((r) => r.kind === "impact").length <= WHOLE_IMPACTS;
   const got = await pool(shown.map((r) => async () => {
     const want = TRACES.filter((t) => t.kinds.includes(r.kind) && r.channels.includes(t.channel)).map((t) => t.channel);
-    const decimate = Math.max(1, Math.ceil(r.n_samples / (r.kind === "impact" ? 20000 : 3000)));
+    const decimate = Math.max(1, Math.ceil(r.n_samples / (r.kind === "impact" ? (whole ? 20000 : 1000) : 3000)));
     return [r.id, await api(`/runs/${r.id}/series?channels=${want.join(",")}&decimate=${decimate}`)];
   }), SERIES_IN_FLIGHT);
-  return { shown, series: new Map(got) };
+  return { shown, series: new Map(got), decimated: !whole };
 }
 
 /** Overlay the fetched runs' channels, each trace on the shared time axis t [s]; impacts in
