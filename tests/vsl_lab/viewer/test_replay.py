@@ -225,7 +225,7 @@ def test_bad_replay_commands_get_clear_errors(srv, impact):
     r = httpx.post(url, headers=auth(token), json={**good, "client_id": 987_654}, timeout=10)
     assert r.status_code == 404 and "client_id 987654" in r.json()["message"]
     for bad in ({"speed": 0.0001}, {"speed": 2.5}, {"t_s": "soon"}, {"run_id": 0},
-                {"playing": "maybe"}, {"colour": "red"}, {"t_s": None}):
+                {"playing": "maybe"}, {"colour": "red"}, {"step": 1.5}, {"step": 20_000}):
         r = httpx.post(url, headers=auth(token), json={**good, **bad}, timeout=10)
         assert r.status_code == 422, (bad, r.text)
         assert r.json()["message"], bad
