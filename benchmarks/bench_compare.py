@@ -25,6 +25,14 @@ from tests.vsl_lab.conftest import ADMIN, ServerProcess
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync"]
+REQUESTS = """(t0) => {
+  const r = performance.getEntriesByType('resource').filter((e) => e.startTime >= t0);
+  const cmp = r.find((e) => e.name.includes('/runs/compare'));
+  const ser = r.filter((e) => e.name.includes('/series'));
+  const span = ser.length ? Math.max(...ser.map((e) => e.responseEnd))
+    - Math.min(...ser.map((e) => e.startTime)) : 0;
+  return [cmp ? cmp.duration : 0, span, ser.length]; }"""
+"""(GET /runs/compare [ms], first to last byte of the series requests [ms], how many)."""
 GROUPS = [(m, c) for c in ("rigid", "foam") for m in ("CSL", "VSL")]
 
 
@@ -69,9 +77,9 @@ def main() -> None:
                 page = ctx.new_page()
                 page.goto(srv.url + "/#/runs")
                 page.wait_for_function("window.vsl && window.vsl.page === 'runs'")
-                times, charts = [], 0
+                times, charts, parts = [], 0, []
                 for _ in range(args.repeats):
-                    page.evaluate("window.vsl.ready = false")
+                    page.evaluate("window.vsl.ready = false; performance.clearResourceTimings()")
                     start = page.evaluate(
                         "(ids) => { const t = performance.now(); "
                         "location.hash = `#/compare?ids=${ids}`; return t; }",
@@ -81,6 +89,7 @@ def main() -> None:
                     end = page.evaluate("new Promise((r) => requestAnimationFrame(() => "
                                         "r(performance.now())))")
                     times.append((end - start) / 1e3)
+                    parts.append(page.evaluate(REQUESTS, start))
                     charts = page.evaluate("Object.keys(window.vsl.plots).length")
                     assert len(page.evaluate("window.vsl.compared")) == len(ids)
                     page.evaluate("location.hash = '#/runs'")
@@ -90,7 +99,9 @@ def main() -> None:
             srv.stop()
     print(f"Compare of {len(ids)} chosen runs: drawn in {statistics.median(times):.2f} s "
           f"(median of {args.repeats}; {min(times):.2f}–{max(times):.2f} s; target < 2 s), "
-          f"{charts} charts")
+          f"{charts} charts; of which GET /runs/compare "
+          f"{statistics.median(p[0] for p in parts):.0f} ms and the {parts[-1][2]} series "
+          f"{statistics.median(p[1] for p in parts):.0f} ms (medians)")
 
 
 if __name__ == "__main__":

@@ -57,7 +57,7 @@ def peak_time_s(srv: ServerProcess, run_id: int) -> float:
 
 def dismiss_notices(frame) -> None:
     """Close viser's "software WebGL" notice (headless Chromium renders in software)."""
-    close = frame.locator(".mantine-Notification-root button")
+    close = frame.locator(".mantine-Notification-root button, [class*=Notification] button")
     for i in range(close.count()):
         try:
             close.nth(i).click(timeout=2000)
@@ -107,7 +107,7 @@ def main() -> None:
                 dismiss_notices(frame)
                 page.evaluate("window.scrollTo(0, 0)")
                 time.sleep(2.0)  # let the scene render its frame
-                page.screenshot(path=str(args.out / "run-page-3d.png"))
+                page.screenshot(path=str(args.out / "run-page-3d.png"), timeout=180_000)
 
                 with srv.client() as c:
                     ticket = c.post("/api/v1/viewer/ticket").json()
@@ -123,7 +123,7 @@ def main() -> None:
                 view.get_by_text("contact F =").first.wait_for(timeout=30_000)
                 dismiss_notices(view)
                 time.sleep(2.0)
-                view.screenshot(path=str(args.out / "3d-view.png"))
+                view.screenshot(path=str(args.out / "3d-view.png"), timeout=180_000)
                 browser.close()
         finally:
             srv.stop()

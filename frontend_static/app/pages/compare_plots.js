@@ -9,8 +9,8 @@ import { COLORS, MARKERS, plot, uPlot } from "../plots.js";
 
 /** Most runs whose time series are fetched and overlaid; the metric charts and the table show
     every chosen run (the server compares at most 500). */
-export const MAX_OVERLAID = 40;
-const SERIES_IN_FLIGHT = 3; // below the server's budget of expensive requests per token (4)
+export const MAX_OVERLAID = 30;
+const SERIES_IN_FLIGHT = 4; // the server's budget of expensive requests per token (a 429 is retried)
 const G = 9.8; // m/s², as the paper (vsl.safety.G_PAPER)
 /** An axis is logarithmic by itself when its positive values span this many decades (the largest
     over six times the smallest: on a linear axis the smallest would be flattened to the floor). */
