@@ -2,7 +2,8 @@
 
 The package's interface is what this module exports: :func:`start_viewer` (given the process's
 settings, session factory and event bus, a :class:`ViewerHost`), the :class:`Viewer` it
-returns, and the bounds the API checks. The rest are its parts, one job each:
+returns, the bounds the API checks, and :func:`replay_stream` (the pushed timeline). The rest
+are its parts, one job each:
 
 - :mod:`~vsl_lab.viewer.server`: the viser server, the shared scene, routing of replay commands
   to the browsers a caller may move.
@@ -18,6 +19,7 @@ from vsl_lab.viewer.client_view import ClientView
 from vsl_lab.viewer.replay import SPEED_MAX, SPEED_MIN, Replay
 from vsl_lab.viewer.scene import ArmScene, stiffness_color
 from vsl_lab.viewer.server import PENDING_S, URL_TICKET, Viewer, ViewerHost, start_viewer
+from vsl_lab.viewer.timeline import replay_stream
 
 __all__ = [
     "PENDING_S",
@@ -29,6 +31,7 @@ __all__ = [
     "Replay",
     "Viewer",
     "ViewerHost",
+    "replay_stream",
     "start_viewer",
     "stiffness_color",
 ]

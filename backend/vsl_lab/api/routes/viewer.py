@@ -16,8 +16,7 @@ from vsl_lab.api.routes.events import EventStream
 from vsl_lab.errors import Conflict
 from vsl_lab.services import auth
 from vsl_lab.services.tickets import ticket_tag
-from vsl_lab.viewer import PENDING_S, SPEED_MAX, SPEED_MIN, URL_TICKET
-from vsl_lab.viewer.timeline import replay_stream
+from vsl_lab.viewer import PENDING_S, SPEED_MAX, SPEED_MIN, URL_TICKET, replay_stream
 
 router = APIRouter(prefix="/viewer", tags=["viewer"])
 
