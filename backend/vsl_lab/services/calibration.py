@@ -282,15 +282,8 @@ def run_job(job: JobContext, claim: Claim) -> RunOutcome:
                           progress=progress, method=method)
         holdout = (score_holdout([loaded[i] for i in held], result.model()).to_dict()
                    if held else None)
-    except _Aborted as exc:
-        _end(factory, cal_id, "cancelled", str(exc))
-        return RunOutcome("aborted", {}, str(exc))
     except Exception as exc:  # any failure ends the calibration with its item, saying why
-        if not isinstance(exc, Invalid | InvalidParameter | FloatingPointError | ValueError):
-            log.exception("calibration %s failed", cal_id)
-        message = exc.message if isinstance(exc, Invalid) else f"{type(exc).__name__}: {exc}"
-        _end(factory, cal_id, "failed", message)
-        return RunOutcome("failed", {}, f"calibration {cal_id}: {message}")
+        return _ended_by(factory, cal_id, exc)
     summary = {
         "estimates": result.estimates, "stderr": result.stderr, "initial": result.initial,
         "not_identifiable": result.not_identifiable, "residual_rms": result.residual_rms,
@@ -329,17 +322,22 @@ def _run_contact_job(job: JobContext, claim: Claim, cal_id: int, run_ids: list[i
             raise _Aborted(claim.abort_reason or "aborted")
         summary, model = calibration_contact.fit(loaded, run_ids, held, names,
                                                  str(request["covering"]), params)
-    except _Aborted as exc:
-        _end(factory, cal_id, "cancelled", str(exc))
-        return RunOutcome("aborted", {}, str(exc))
     except Exception as exc:  # any failure ends the calibration with its item, saying why
-        if not isinstance(exc, Invalid | InvalidParameter | FloatingPointError | ValueError):
-            log.exception("calibration %s failed", cal_id)
-        message = exc.message if isinstance(exc, Invalid) else f"{type(exc).__name__}: {exc}"
-        _end(factory, cal_id, "failed", message)
-        return RunOutcome("failed", {}, f"calibration {cal_id}: {message}")
+        return _ended_by(factory, cal_id, exc)
     _end(factory, cal_id, "completed", None, summary, model)
     return RunOutcome("completed", {}, None)
+
+
+def _ended_by(factory: sessionmaker[Session], cal_id: int, exc: Exception) -> RunOutcome:
+    """End calibration ``cal_id`` with what stopped it: an abort (cancelled) or a failure."""
+    if isinstance(exc, _Aborted):
+        _end(factory, cal_id, "cancelled", str(exc))
+        return RunOutcome("aborted", {}, str(exc))
+    if not isinstance(exc, Invalid | InvalidParameter | FloatingPointError | ValueError):
+        log.exception("calibration %s failed", cal_id, exc_info=exc)
+    message = exc.message if isinstance(exc, Invalid) else f"{type(exc).__name__}: {exc}"
+    _end(factory, cal_id, "failed", message)
+    return RunOutcome("failed", {}, f"calibration {cal_id}: {message}")
 
 
 def _store_fits(job: JobContext, claim: Claim, cal: Calibration) -> None:
