@@ -108,8 +108,9 @@ def add_commands(remote: Any) -> None:
                    "and viscous friction, payload mass, link damping)")
     c.add_argument("--note", default=None)
     c.add_argument("--method", default=None, choices=("closed_loop", "output_error"),
-                   help="how a motion calibration fits: closed_loop (default, the controller "
-                   "re-simulated) or output_error (the open-loop plant on the recorded torque)")
+                   help="how a motion calibration fits: closed_loop (the controller re-simulated) "
+                   "or output_error (the open-loop plant on the recorded torque); default: "
+                   "output_error if any run was recorded under PDESO/PDESODF")
     c.add_argument("--contact", default=None, choices=("rigid", "foam"), metavar="COVERING",
                    help="fit this covering's contact law (stiffness, exponent, restitution) "
                    "from its impact runs instead of the plant")

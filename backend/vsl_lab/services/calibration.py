@@ -185,11 +185,25 @@ def _request(kind: str, method: str | None, covering: str | None,
     if covering is not None:
         message = "covering applies to contact calibrations (kind = contact)"
         raise Invalid(message, [{"path": "covering", "message": message}])
-    method = method or "closed_loop"
+    if method is None:  # chosen by the runs' controllers once they are selected (create)
+        return _check_fit(fit), {"kind": kind, "method": None}
     if method not in METHODS:
         message = f"method must be one of {list(METHODS)}, got {method!r}"
         raise Invalid(message, [{"path": "method", "message": message}])
     return _check_fit(fit), {"kind": kind, "method": method}
+
+
+OBSERVER_CONTROLLERS = ("PDESO", "PDESODF")
+"""Controllers whose extended state observer feeds the sensors' noise back into the loop: a
+re-simulated closed loop is biased on their runs (issue 23: viscous friction +27.5 % under
+PDESODF), the output-error fit is not."""
+
+
+def default_method(controllers: list[str | None]) -> str:
+    """A motion calibration's method when the request names none: ``output_error`` if any run
+    was recorded under an observer controller, ``closed_loop`` (the faster) otherwise."""
+    return ("output_error" if any(c in OBSERVER_CONTROLLERS for c in controllers)
+            else "closed_loop")
 
 
 def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
@@ -201,7 +215,8 @@ def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
 
     ``holdout_run_ids``: runs to score the model on and not fit (selected runs, or further
     eligible runs); ``None``: the last selected run when there are two or more; ``[]``: none.
-    ``kind``: ``motion`` (``method``: ``closed_loop`` or ``output_error``) or ``contact``
+    ``kind``: ``motion`` (``method``: ``closed_loop`` or ``output_error``; None: by the runs'
+    controllers, :func:`default_method`) or ``contact``
     (``covering``: the law to fit, from that covering's impact runs).
     """
     names, request = _request(kind, method, covering, fit)
@@ -211,6 +226,8 @@ def create(factory: sessionmaker[Session], bus: EventBus, actor: str, *,
         runs, held = calibration_verdict.holdout(
             session, select_runs(session, filter_text, run_ids), holdout_run_ids,
             select_runs, MAX_RUNS)
+        if kind == "motion" and request["method"] is None:
+            request["method"] = default_method([r.controller for r in runs])
         lock_table(session, QueueItem.__tablename__)
         cal = Calibration(created_by=actor, status="queued", filter=filter_text or None,
                           run_ids=[r.id for r in runs], holdout_run_ids=held, fit=names,

@@ -35,9 +35,10 @@ class CalibrationRequest(BaseModel):
         "motion: the plant from motion or excitation runs; contact: a covering's contact law "
         "(stiffness, exponent, restitution) from its impact runs"))
     method: Literal["closed_loop", "output_error"] | None = Field(None, description=(
-        "how a motion calibration fits (default closed_loop: each run's controller "
-        "re-simulated; output_error: the open-loop plant driven by the recorded torque, not "
-        "biased by an ESO's use of the sensors' noise)"))
+        "how a motion calibration fits: closed_loop (each run's controller re-simulated) or "
+        "output_error (the open-loop plant driven by the recorded torque, not biased by an "
+        "ESO's use of the sensors' noise); default: output_error when any run was recorded "
+        "under PDESO or PDESODF, closed_loop otherwise"))
     covering: Literal["rigid", "foam"] | None = Field(None, description=(
         "the covering whose contact law a contact calibration fits (required for kind "
         "contact)"))
