@@ -188,6 +188,19 @@ class RunTagsChanged(BaseModel):
     count: int = Field(description="how many runs the change reached")
 
 
+class RunsDelete(BaseModel):
+    """Delete many runs at once: the runs of ``ids``, or every run ``filter`` matches."""
+
+    model_config = ConfigDict(extra="forbid")
+    ids: list[int] | None = Field(None, max_length=10_000, description="these runs, or…")
+    filter: str | None = Field(None, max_length=2000, description="…every run it matches")
+
+
+class RunsDeleted(BaseModel):
+    deleted: int = Field(description="how many runs were deleted")
+    ids: list[int] = Field(description="their ids, ascending")
+
+
 class SeriesJson(BaseModel):
     run_id: int
     sample_rate_hz: float

@@ -9,6 +9,8 @@ from tests.vsl_lab.conftest import auth, make_token
 MUTATING = {"post", "patch", "put", "delete"}
 PUBLIC = {("get", "/api/v1/health")}
 ADMIN_ONLY = re.compile(r"^/api/v1/(tokens|audit)")
+ADMIN_ONLY_ROUTES = {("delete", "/api/v1/runs/{run_id}"),  # deleting runs
+                     ("post", "/api/v1/runs/delete")}
 READ_ONLY_POSTS = {"/api/v1/plan",  # a viewer may preview a plan: it changes nothing
                    "/api/v1/viewer/ticket",  # and get a ticket to the 3D view: read only
                    "/api/v1/viewer/replay",  # and move its own 3D views' replay: no rig
@@ -48,7 +50,7 @@ def test_every_route_checks_the_role(client):
         viewer = _call(client, method, path, tokens["viewer"]).status_code
         operator = _call(client, method, path, tokens["operator"]).status_code
         admin = _call(client, method, path, tokens["admin"]).status_code
-        if ADMIN_ONLY.match(path):
+        if ADMIN_ONLY.match(path) or (method, path) in ADMIN_ONLY_ROUTES:
             assert viewer == 403 and operator == 403, (method, path)
             assert admin not in (401, 403), (method, path)
         elif method in MUTATING and path not in READ_ONLY_POSTS:
@@ -59,6 +61,7 @@ def test_every_route_checks_the_role(client):
         for status in (viewer, operator, admin):
             assert status < 500, (method, path, status)
     assert seen >= 25
+    assert ADMIN_ONLY_ROUTES <= set(_routes(client))
 
 
 @pytest.mark.parametrize("header", ["Bearer", "Basic abc", "Bearer " + "x" * 5000, "bearer  "])

@@ -260,18 +260,24 @@ BULK_MAX = 100_000
 """Most runs one bulk change of tags reaches."""
 
 
+def selection(ids: list[int] | None, filter_text: str | None) -> ColumnElement[bool] | None:
+    """The condition on runs of a bulk change: the runs of ``ids``, or every run
+    ``filter_text`` matches (None: every run); exactly one of the two must be given."""
+    if (ids is None) == (filter_text is None):
+        raise Invalid("give either ids (e.g. [1, 2, 3]) or a filter (e.g. kind = 'impact')",
+                      [{"path": "ids", "message": "ids or filter, not both and not neither"}])
+    return Run.id.in_(ids) if ids is not None else filters.parse(filter_text or "")
+
+
 def tag_many(factory: sessionmaker[Session], ids: list[int] | None, filter_text: str | None,
              add: list[str], remove: list[str], actor: str) -> int:
     """Add ``add`` and remove ``remove`` from the tags of the runs of ``ids`` or of every run
     ``filter_text`` matches, in one transaction, audited once; the number of runs reached."""
-    if (ids is None) == (filter_text is None):
-        raise Invalid("give either ids (e.g. [1, 2, 3]) or a filter (e.g. kind = 'impact')",
-                      [{"path": "ids", "message": "ids or filter, not both and not neither"}])
+    cond = selection(ids, filter_text)
     bad = [t for t in [*add, *remove] if not TAG_RE.match(t)]
     if bad or not (add or remove):
         raise Invalid(f"add or remove 1–32 characters of letters, digits, '_', '.', '-'; "
                       f"bad: {bad[:3]}", [{"path": "add", "message": "e.g. ['paper-fig14']"}])
-    cond = Run.id.in_(ids) if ids is not None else filters.parse(filter_text or "")
     with factory.begin() as session:
         matching = select(Run) if cond is None else select(Run).where(cond)
         n = session.scalar(select(func.count()).select_from(matching.subquery())) or 0

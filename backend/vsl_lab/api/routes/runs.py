@@ -1,5 +1,5 @@
 """Runs: query with the filter language, export, one run, its time series, compare, tags and
-notes (one run's or many runs' at once)."""
+notes (one run's or many runs' at once), delete (admins)."""
 
 from __future__ import annotations
 
@@ -9,19 +9,21 @@ from fastapi import APIRouter, Query, Response
 from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
 
-from vsl_lab.api.deps import ExpensiveViewer, Id, LabDep, Operator, SessionDep, Viewer
+from vsl_lab.api.deps import Admin, ExpensiveViewer, Id, LabDep, Operator, SessionDep, Viewer
 from vsl_lab.errors import Invalid
 from vsl_lab.schemas import (
     RunAnnotation,
     RunList,
     RunPublic,
+    RunsDelete,
+    RunsDeleted,
     RunTagsBulk,
     RunTagsChanged,
     SeriesJson,
     run_list_json,
     series_json,
 )
-from vsl_lab.services import run_export, runs
+from vsl_lab.services import run_delete, run_export, runs
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 
@@ -71,6 +73,15 @@ def tag_runs(body: RunTagsBulk, lab: LabDep, who: Operator) -> RunTagsChanged:
                                               body.remove, who.name))
 
 
+@router.post("/delete", response_model=RunsDeleted)
+def delete_runs(body: RunsDelete, lab: LabDep, who: Admin) -> RunsDeleted:
+    """Delete the runs of ``ids``, or every run ``filter`` matches (at most
+    ``run_delete.DELETE_MAX``), and their series; 409 if one is recording or evidence of a
+    calibration or campaign (nothing is deleted then)."""
+    ids = run_delete.delete_runs(lab.factory, lab.series, body.ids, body.filter, who.name)
+    return RunsDeleted(deleted=len(ids), ids=ids)
+
+
 @router.get("/compare", response_model=list[RunPublic])
 def compare(session: SessionDep, _: ExpensiveViewer,
             ids: str | None = Query(None, max_length=10_000,
@@ -105,6 +116,13 @@ def get_run(run_id: Id, session: SessionDep, _: Viewer) -> RunPublic:
 def annotate(run_id: Id, body: RunAnnotation, lab: LabDep, who: Operator) -> RunPublic:
     return RunPublic.model_validate(runs.annotate(lab.factory, run_id, body.tags, body.note,
                                                   who.name))
+
+
+@router.delete("/{run_id}", status_code=204)
+def delete_run(run_id: Id, lab: LabDep, who: Admin) -> Response:
+    """Delete one run and its series (409 as ``POST /runs/delete``)."""
+    run_delete.delete_one(lab.factory, lab.series, run_id, who.name)
+    return Response(status_code=204)
 
 
 @router.get("/{run_id}/series", response_model=SeriesJson,
