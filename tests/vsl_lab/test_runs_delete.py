@@ -143,3 +143,16 @@ def test_more_than_the_cap_is_refused(client, runs, monkeypatch):
     r = client.post(f"{API}/runs/delete", json={"filter": "kind = 'impact'"})
     assert r.status_code == 422 and "narrow the filter" in r.json()["message"]
     assert _listed(client) == before
+
+
+def test_a_campaigns_runs_are_refused(client, runs):
+    with client.app.state.lab.factory.begin() as session:
+        session.get(Run, runs[3][1]).campaign_id = 7
+    before = _listed(client)
+    r = client.post(f"{API}/runs/delete", json={"filter": "kind = 'impact'"})
+    assert r.status_code == 409 and "campaign(s) 7" in r.json()["message"], r.text
+    assert _listed(client) == before
+    ok = client.post(f"{API}/runs/delete",
+                     json={"filter": "kind = 'impact' and campaign_id = null"})
+    assert ok.status_code == 200 and runs[3][1] not in ok.json()["ids"], ok.text
+    assert ok.json()["deleted"] == 3
