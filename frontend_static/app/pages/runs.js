@@ -1,14 +1,14 @@
 /* Runs: the filter language, click-to-sort columns chosen from the registry, numbered pages
    with the total count, all of it in the address (runs_url.js); id, status and kind pinned
    while the other columns scroll; selection of runs or of all matching (runs_bulk.js) for
-   compare, tags and export; tags and notes edited in place. */
+   compare, tags, export and delete; tags and notes edited in place. */
 
 import { api, ApiError } from "../api.js";
 import { $, $$, fill, h } from "../dom.js";
 import { on } from "../events.js";
 import { label, registry } from "../registry.js";
 import { allColumns, setShown, shownColumns, valueCell } from "./runs_columns.js";
-import { clearSelection, compareSelection, exportTable, selection, showSelection, tagSelection } from "./runs_bulk.js";
+import { clearSelection, compareSelection, deleteSelection, exportTable, selection, showSelection, tagSelection } from "./runs_bulk.js";
 import { hashOf, viewOf } from "./runs_url.js";
 
 const LIMIT = 20;
@@ -183,6 +183,7 @@ export function initRuns() {
   $("#runs-select-all").addEventListener("click", () => { selection.all = true; loadRuns(); });
   $("#runs-tag-add").addEventListener("click", () => tagSelection(true, loadRuns));
   $("#runs-tag-remove").addEventListener("click", () => tagSelection(false, loadRuns));
+  $("#runs-delete").addEventListener("click", () => deleteSelection(loadRuns));
   $("#runs-export-csv").addEventListener("click", () => exportTable("csv", state.view, exportColumns()));
   $("#runs-export-parquet").addEventListener("click", () => exportTable("parquet", state.view, exportColumns()));
   $("#runs-wrap").addEventListener("scroll", scrollCue, { passive: true });

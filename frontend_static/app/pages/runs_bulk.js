@@ -1,5 +1,5 @@
 /* The runs table's selection and what it acts on: runs ticked one by one, or "all N
-   matching" the filter (every page); compare, tags and export of either. */
+   matching" the filter (every page); compare, tags, export and delete (admins) of either. */
 
 import { API, post, reason, session } from "../api.js";
 import { $, fill, h } from "../dom.js";
@@ -22,6 +22,10 @@ export function showSelection() {
   all.hidden = selection.all || selection.count === 0;
   all.textContent = `Select all ${selection.count} matching`;
   for (const b of [$("#runs-tag-add"), $("#runs-tag-remove")]) b.disabled = n === 0;
+  const del = $("#runs-delete");
+  del.hidden = Boolean(session.me) && session.me.role !== "admin"; // the API refuses others (403)
+  del.disabled = n === 0;
+  del.textContent = n ? `Delete ${what}` : "Delete";
 }
 
 /** What an action reaches: {filter} for all matching, else {ids}. */
@@ -50,6 +54,19 @@ export async function tagSelection(add, done) {
     status.textContent = `${add ? "Tagged" : "Untagged"} ${r.count} run${r.count === 1 ? "" : "s"} '${tag}'.`;
     done();
   } catch (e) { status.textContent = `Tags not changed: ${reason(e)}`; }
+}
+
+/** Delete the selection (POST /runs/delete) once the user confirms the count, then `done()`. */
+export async function deleteSelection(done) {
+  const n = selection.all ? selection.count : selection.ids.size;
+  const status = $("#runs-bulk-status");
+  if (!n || !confirm(`Delete ${n} run${n === 1 ? "" : "s"} and their time series? This cannot be undone.`)) return;
+  try {
+    const r = await post("/runs/delete", target());
+    clearSelection();
+    status.textContent = `Deleted ${r.deleted} run${r.deleted === 1 ? "" : "s"}.`;
+    done();
+  } catch (e) { status.textContent = `Nothing deleted: ${reason(e)}`; }
 }
 
 /** Download every run the filter matches (GET /runs/export) as CSV or Parquet, in the
