@@ -156,3 +156,17 @@ def test_a_campaigns_runs_are_refused(client, runs):
                      json={"filter": "kind = 'impact' and campaign_id = null"})
     assert ok.status_code == 200 and runs[3][1] not in ok.json()["ids"], ok.text
     assert ok.json()["deleted"] == 3
+
+
+def test_a_series_file_that_cannot_be_removed_is_logged_not_an_error(client, runs, monkeypatch,
+                                                                      caplog):
+    store = client.app.state.lab.series
+
+    def failing_disk(kind, run_id):
+        raise OSError("disk gone")
+
+    monkeypatch.setattr(store, "delete_run", failing_disk)
+    r = client.post(f"{API}/runs/delete", json={"ids": [runs[0][1]]})
+    assert r.status_code == 200 and r.json()["ids"] == [runs[0][1]], r.text
+    assert runs[0][1] not in _listed(client)
+    assert f"run {runs[0][1]} deleted, but its series files were not removed" in caplog.text
