@@ -180,6 +180,9 @@ class DeviceConn:
     """One connection of the fake device, after its handshake."""
 
     def __init__(self, sock: socket.socket) -> None:
+        # the handshake's 10 s timeout ends with it: a lab silent for longer (a loaded machine
+        # between its link and its first start) must not look like a closed link to the reader
+        sock.settimeout(None)
         self.sock = sock
         self.frames: queue.Queue[dict[str, Any]] = queue.Queue()
         self.received: list[dict[str, Any]] = []
