@@ -3,7 +3,6 @@ series overlaid on one time axis; metrics against parameters with labelled axes.
 
 from __future__ import annotations
 
-import time
 from statistics import mean
 from urllib.parse import quote
 
@@ -12,6 +11,7 @@ import pytest
 
 from tests.browser.conftest import screenshot
 from tests.browser.seed import seed
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.browser
 READY = "window.vsl && window.vsl.ready === true"
@@ -228,12 +228,10 @@ def test_past_the_cap_compare_says_which_runs_it_overlays(page, live_server, run
         r = c.post("/api/v1/queue/batch", json={"items": extra}, timeout=120)
         assert r.status_code in (201, 202), r.text
     flt = "kind = 'impact'"
-    deadline = time.monotonic() + 300
     with live_server.client() as c:
         done = f"{flt} and status = 'completed'"
-        while c.get("/api/v1/runs", params={"filter": done, "limit": 1}).json()["count"] < cap + 1:
-            assert time.monotonic() < deadline, "the extra impacts did not complete"
-            time.sleep(0.2)
+        wait_for(lambda: c.get("/api/v1/runs", params={"filter": done, "limit": 1})
+                 .json()["count"] >= cap + 1, 300, "the extra impacts' completion", 0.2)
     page.goto(live_server.url + f"/#/compare?filter={quote(flt)}")
     page.wait_for_function(READY, timeout=120_000)
     n = len(page.evaluate("window.vsl.compared"))

@@ -15,6 +15,7 @@ import pytest
 
 from tests.browser.conftest import screenshot
 from tests.browser.test_dashboard import viser_input
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.browser
 READY = "window.vsl && window.vsl.ready === true"
@@ -28,10 +29,8 @@ SPECS = {"motion": {"kind": "motion", "controller": "PD"},
 def _make(live_server, spec: dict) -> dict:
     with live_server.client() as c:
         item = c.post("/api/v1/queue/items", json=spec).json()
-        deadline = time.monotonic() + 60
-        while (it := c.get(f"/api/v1/queue/items/{item['id']}").json())["state"] != "completed":
-            assert time.monotonic() < deadline
-            time.sleep(0.1)
+        it = wait_for(lambda: (got := c.get(f"/api/v1/queue/items/{item['id']}").json())
+                      ["state"] == "completed" and got, 60, f"item {item['id']}'s completion")
         run = c.get(f"/api/v1/runs/{it['run_id']}").json()
         s = c.get(f"/api/v1/runs/{run['id']}/series", params={"channels": "q1_rad"}).json()
         return {**run, "t_first": s["t_s"][0], "t_last": s["t_s"][-1]}
@@ -60,13 +59,11 @@ def views(live_server) -> list[dict]:
 
 
 def wait_view(live_server, run_id: int, t_s: float, tol: float) -> dict:
-    deadline = time.monotonic() + 30
-    while True:
+    def there() -> dict | None:
         mine = [cl for cl in views(live_server) if cl["run_id"] == run_id]
-        if mine and abs(mine[0]["t_s"] - t_s) <= tol:
-            return mine[0]
-        assert time.monotonic() < deadline, f"3D view at {mine}, wanted t = {t_s}"
-        time.sleep(0.1)
+        return mine[0] if mine and abs(mine[0]["t_s"] - t_s) <= tol else None
+
+    return wait_for(there, 30, f"the 3D view of run {run_id} at t = {t_s}", 0.1)
 
 
 def open_3d(page, live_server, run: dict, plot: str, fraction: float) -> tuple[float, dict]:

@@ -13,6 +13,7 @@ import pytest
 
 from tests.browser.conftest import screenshot
 from tests.vsl_lab.conftest import ADMIN, wait_item
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.browser
 READY = "window.vsl && window.vsl.ready === true"
@@ -179,13 +180,9 @@ def test_the_run_pages_charts_line_up_the_stiffness_one_too(page, live_server, r
 def test_an_idle_lab_reads_idle_and_a_paused_one_paused(page, live_server) -> None:
     """Issue 21 item 5: the queue's header said "running · 0 queued" for an idle lab; it now
     says what the API's ``GET /queue`` says, and nothing else."""
-    import time
-
     with live_server.client() as c:
-        deadline = time.monotonic() + 180
-        while (q := c.get("/api/v1/queue").json())["running_item_id"] is not None or q["queued"]:
-            assert time.monotonic() < deadline, q
-            time.sleep(0.1)
+        q = wait_for(lambda: (got := c.get("/api/v1/queue").json())["running_item_id"] is None
+                     and not got["queued"] and got, 180, "an idle queue", 0.1)
         assert q["paused"] is False
         page.goto(live_server.url + "/#/queue")
         page.wait_for_selector("#queue-state:has-text('queued')")

@@ -20,6 +20,7 @@ from tests.vsl_lab.rig_peers import (
     bridged_server,
     until,
 )
+from tests.waiting import wait_for
 from vsl.impact import ImpactExperiment, simulate_impact
 from vsl.sim import MotionExperiment, simulate_motion
 from vsl_lab.rig.bridge import BridgedRig, parse_bridge_url
@@ -106,10 +107,8 @@ def test_emulator_killed_mid_run_then_restarted(bridged, emulator):
     with bridged.client() as c:
         item = c.post(f"{API}/queue/items", json={"kind": "motion", "settle_s": 20.0}).json()
         running = wait_item(c, item["id"], states=("running",))
-        deadline = time.monotonic() + 120  # samples stored before the kill (a loaded machine
-        while c.get(f"{API}/runs/{running['run_id']}").json()["n_samples"] == 0:  # is slow)
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
+        wait_for(lambda: c.get(f"{API}/runs/{running['run_id']}").json()["n_samples"] > 0,
+                 120, "the first stored samples before the kill")  # a loaded machine is slow
         emulator.kill()
         ended = wait_item(c, item["id"])
         assert ended["state"] == "failed"

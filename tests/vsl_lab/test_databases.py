@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from sqlalchemy import text
 
 from tests.vsl_lab.conftest import ADMIN, ROOT, auth, wait_item
 from tests.vsl_lab.pg import SERVER_TIMEZONE, PostgresServer
+from tests.waiting import wait_for
 from vsl_lab.api.app import create_app
 from vsl_lab.settings import Settings
 
@@ -114,10 +114,8 @@ def test_a_large_batch_is_accepted_and_audited_on_both(client: TestClient) -> No
                                                           for s in range(150)]})
     assert r.status_code == 202, r.text  # over batch_check_inline_max: a pending batch
     batch_id = r.json()["id"]
-    deadline = time.monotonic() + 300
-    while (body := client.get(f"{API}/queue/batches/{batch_id}").json())["state"] == "checking":
-        assert time.monotonic() < deadline, body
-        time.sleep(0.05)
+    body = wait_for(lambda: (got := client.get(f"{API}/queue/batches/{batch_id}").json())
+                    ["state"] != "checking" and got, 300, f"the end of batch {batch_id}'s checks")
     assert body["state"] == "queued", body
     ids = body["item_ids"]
     submit = next(e for e in client.get(f"{API}/audit").json()["items"]

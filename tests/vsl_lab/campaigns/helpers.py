@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import httpx
 from fastapi.testclient import TestClient
+
+from tests.waiting import wait_for
 
 HIC_BOUND = 0.01
 """The known-answer campaign's bound on HIC15 (the lab's default HIC_max)."""
@@ -38,17 +39,21 @@ def wait_campaign(client: TestClient | httpx.Client, campaign_id: int,
                   done: Any = None, timeout_s: float = 300.0) -> dict[str, Any]:
     """The campaign once ``done(view)`` holds (default: it left ``running``)."""
     done = done or (lambda v: v["state"] != "running")
-    deadline = time.monotonic() + timeout_s
     view: dict[str, Any] = {}
-    while time.monotonic() < deadline:
+
+    def finished() -> dict[str, Any] | None:
         r = client.get(f"/api/v1/campaigns/{campaign_id}")
         if r.status_code == 200:
-            view = r.json()
-            if done(view):
-                return view
-        time.sleep(0.1)
-    raise AssertionError(f"campaign {campaign_id} not done in {timeout_s} s: "
-                         f"{ {k: view.get(k) for k in ('state', 'counts', 'proposed')} }")
+            view.update(r.json())
+            return view if done(view) else None
+        return None
+
+    try:
+        return wait_for(finished, timeout_s, f"campaign {campaign_id}'s end", 0.1)
+    except AssertionError:  # say where it stands
+        raise AssertionError(f"campaign {campaign_id} not done in {timeout_s} s: "
+                             f"{ {k: view.get(k) for k in ('state', 'counts', 'proposed')} }"
+                             ) from None
 
 
 def assert_exact(view: dict[str, Any], items: list[dict[str, Any]]) -> None:
