@@ -46,9 +46,10 @@ def live_server(tmp_path_factory) -> Iterator[ServerProcess]:
     srv.stop()
 
 
-def sign_in(browser, server: ServerProcess, token: str):
-    """A page of a new browser context, signed in with ``token`` (close its context after)."""
-    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+def sign_in(browser, server: ServerProcess, token: str, width: int = 1400):
+    """A page of a new browser context ``width`` px wide, signed in with ``token`` (close its
+    context after)."""
+    context = browser.new_context(viewport={"width": width, "height": 1000})
     pg = context.new_page()
     pg.goto(server.url + "/")
     pg.fill("#token", token)

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from tests.browser.conftest import screenshot
+from tests.browser.conftest import screenshot, sign_in
 from tests.vsl_lab.conftest import ADMIN, ServerProcess
 
 pytestmark = pytest.mark.browser
@@ -26,14 +26,10 @@ def server(tmp_path_factory) -> Iterator[ServerProcess]:
 
 @pytest.fixture
 def page(browser, server):
-    context = browser.new_context(viewport={"width": 1440, "height": 1000})
-    pg = context.new_page()
-    pg.goto(server.url + "/")
-    pg.fill("#token", ADMIN)
-    pg.click("#signin-form button[type=submit]")
+    pg = sign_in(browser, server, ADMIN, width=1440)
     pg.wait_for_selector("#who:has-text('admin')")
     yield pg
-    context.close()
+    pg.context.close()
 
 
 def test_the_form_follows_the_item_to_its_results_and_run(page, server):

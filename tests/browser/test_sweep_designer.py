@@ -11,7 +11,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from tests.browser.conftest import screenshot
+from tests.browser.conftest import screenshot, sign_in
 from tests.vsl_lab.conftest import ADMIN, ServerProcess
 from vsl.planning import plan_rest_to_rest
 
@@ -29,16 +29,12 @@ def server(tmp_path_factory) -> Iterator[ServerProcess]:
 
 @pytest.fixture
 def page(browser, server):
-    context = browser.new_context(viewport={"width": 1440, "height": 1000})
-    pg = context.new_page()
-    pg.goto(server.url + "/")
-    pg.fill("#token", ADMIN)
-    pg.click("#signin-form button[type=submit]")
+    pg = sign_in(browser, server, ADMIN, width=1440)
     pg.wait_for_selector("#who:has-text('admin')")
     pg.goto(server.url + "/#/new")
     pg.click(".tab[data-form=design]")
     yield pg
-    context.close()
+    pg.context.close()
 
 
 def set_factor(page, i: int, field: str, values: str) -> None:
