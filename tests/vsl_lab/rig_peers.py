@@ -214,11 +214,20 @@ class DeviceConn:
                 if b < len(data):
                     time.sleep(delay_s)
 
-    def wait_for(self, kind: str, timeout_s: float = 10.0) -> dict[str, Any] | None:
+    def wait_for(self, kind: str, timeout_s: float = 10.0, *,
+                 heartbeat: bool = False) -> dict[str, Any] | None:
+        """The next ``kind`` frame (None on timeout or a closed link). ``heartbeat``: keep the
+        link alive meanwhile, as a real rig does (the lab drops a rig silent for 1 s, and a
+        loaded machine can take longer than that from the link to the lab's first start)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            if heartbeat:
+                try:
+                    self.send({"type": "heartbeat", "t": time.time()})
+                except OSError:
+                    return None
             try:
-                message = self.frames.get(timeout=0.05)
+                message = self.frames.get(timeout=0.02 if heartbeat else 0.05)
             except queue.Empty:
                 continue
             if message["type"] in (kind, "_closed"):

@@ -72,7 +72,7 @@ def _started(conn: DeviceConn, expected_samples: int = 100_000) -> str | None:
     reconnect at the end of a test). The wait is long: a loaded machine may take seconds from
     the link to the first start (a run that started after a short wait here would never be
     answered, and fail for another reason than the one under test)."""
-    start = conn.wait_for("start", 60)
+    start = conn.wait_for("start", 60, heartbeat=True)
     if start is None:
         return None
     conn.send({"type": "started", "run_id": start["run_id"], "channels": ["q1_rad"],
@@ -151,8 +151,18 @@ def _server_with(tmp_path, fake: FakeDevice, **env: str) -> ServerProcess:
 
 
 def test_through_the_server_a_stuck_rig_fails_the_run_and_an_ignored_abort_too(tmp_path):
-    fake = FakeDevice(lambda conn: (_no_samples if len(fake.conns) == 1 else _ignores_stop)(
-        conn))
+    starts: list[str] = []
+
+    def first_stuck_then_deaf(conn: DeviceConn) -> None:
+        """The first run gets no samples, any later one ignores its stop: chosen by the runs
+        started, not by the links (a link re-made before the first start keeps the order)."""
+        run_id = _started(conn)
+        if run_id is None:
+            return
+        starts.append(run_id)
+        _stream(conn, 120 if len(starts) == 1 else 10, None if len(starts) == 1 else run_id)
+
+    fake = FakeDevice(first_stuck_then_deaf)
     srv = _server_with(tmp_path, fake, VSL_LAB_RIG_PROGRESS_TIMEOUT_S="1",
                        VSL_LAB_RIG_STOP_TIMEOUT_S="1")
     try:
@@ -199,7 +209,7 @@ def test_an_estop_is_confirmed_only_after_the_emulator_stopped_the_run(tmp_path)
 
 def _acks_with(make_id):
     def behaviour(conn: DeviceConn) -> None:
-        estop = conn.wait_for("estop", 5)
+        estop = conn.wait_for("estop", 5, heartbeat=True)
         if estop is None:
             return
         conn.send({"type": "estopped", "id": make_id(estop.get("id")), "torque_off": True})
@@ -242,7 +252,7 @@ def test_the_start_frame_carries_the_lab_speed_limit_and_none_sends_nothing():
     starts: list[dict[str, Any]] = []
 
     def record(conn: DeviceConn) -> None:
-        start = conn.wait_for("start", 5)
+        start = conn.wait_for("start", 5, heartbeat=True)
         if start is not None:
             starts.append(start)
             conn.send({"type": "rejected", "run_id": start["run_id"], "reason": "recorded"})
