@@ -5,6 +5,9 @@ processes runs them on every core. Its processes are spawned, never forked, beca
 process holds threads (the worker, the event bus) that a fork would copy mid-flight; each
 imports the interlock and loads its compiled loops from numba's cache once, when it starts
 (one small impact predicted), so that no batch's first tasks wait for that.
+
+A pool process outlives a parent killed hard (SIGKILL, the OOM killer): nothing tells it,
+and it would wait for tasks forever. Each one watches its parent and exits when it is gone.
 """
 
 from __future__ import annotations
@@ -12,7 +15,26 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
+
+PARENT_POLL_S = 0.5
+"""How often a pool process checks that the process that started it still runs [s]."""
+
+
+def _start(parent_pid: int) -> None:
+    """A new pool process: watch the parent, then warm the interlock."""
+    threading.Thread(target=_exit_with, args=(parent_pid,), name="parent-watch",
+                     daemon=True).start()
+    _warm()
+
+
+def _exit_with(parent_pid: int) -> None:
+    """Exit this process once its parent ``parent_pid`` has died (it is re-parented)."""
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(0)
 
 
 def _warm() -> None:
@@ -32,4 +54,4 @@ def interlock_executor(workers: int | None = None) -> ProcessPoolExecutor:
     """A pool of ``workers`` spawned processes (default: one per core) for the interlock."""
     n = workers or os.cpu_count() or 1
     return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_warm)
+                               initializer=_start, initargs=(os.getpid(),))
