@@ -19,7 +19,6 @@ from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field, ValidationError
-from scipy.stats import qmc
 
 from vsl_lab.errors import Invalid
 from vsl_lab.specs import ExperimentSpec, _Spec
@@ -97,6 +96,9 @@ def _drawn(design: SweepDesign, integer: list[bool], max_points: int) -> list[li
     bounds = [_bounds(f, i) for i, f in enumerate(design.factors)]
     lows, highs = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
     if design.method == "lhs":
+        from scipy.stats import qmc  # here: scipy.stats costs ~0.8 s to import, in every
+        # process that serves the app, and only a Latin hypercube design uses it
+
         unit = qmc.LatinHypercube(d=len(bounds), seed=design.seed).random(n)
     else:
         unit = np.random.default_rng(design.seed).random((n, len(bounds)))

@@ -138,7 +138,13 @@ class RawClient:
 
 
 class Emulator:
-    """``vsl-lab rig-emulator`` as a real process, with the test secret in its environment."""
+    """``vsl-lab rig-emulator`` as a real process, with the test secret in its environment.
+
+    Its watchdog waits 2 s for the lab's heartbeats, not the 200 ms a rig on a quiet machine
+    can afford: a loaded test machine stalls a server process for longer now and then, and a
+    test about something else would see its run stopped by the watchdog (a red-team test of
+    calibrations did, at 208 ms). A lost connection trips it at once whatever the timeout;
+    a test about the silence itself passes its own ``--watchdog-ms`` (the last one counts)."""
 
     def __init__(self, log: Path, port: int | None = None, *extra: str,
                  env: dict[str, str] | None = None) -> None:
@@ -151,7 +157,7 @@ class Emulator:
     def start(self) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "vsl_lab.cli", "rig-emulator", "--port", str(self.port),
-             "--speed", "20", "--watchdog-ms", "200", *self.extra],
+             "--speed", "20", "--watchdog-ms", "2000", *self.extra],
             stdout=self.log.open("ab"), stderr=subprocess.STDOUT, cwd=ROOT, env=self.env)
         for _ in range(400):
             if self.proc.poll() is not None:

@@ -130,9 +130,8 @@ def test_server_killed_mid_run_trips_the_watchdog(bridged, emulator):
         wait_item(c, item["id"], states=("running",))
         time.sleep(0.5)
     bridged.kill()
-    time.sleep(1.0)
-    log = emulator.log.read_text()
-    assert "watchdog" in log and "stopping the arm" in log
+    wait_for(lambda: all(w in emulator.log.read_text() for w in ("watchdog", "stopping the arm")),
+             30, "the emulator's watchdog stopping the arm")
     bridged.start()
     with bridged.client() as c:
         assert c.get(f"{API}/queue/items/{item['id']}").json()["state"] == "interrupted"
