@@ -51,12 +51,14 @@ test: $(TEST_STAMP) $(ESLINT)
 test-slow: $(TEST_STAMP)
 	$(PYTEST) -m slow
 
-# The fast suite with two CPU-bound processes beside it (a loaded machine); pytest's status.
+# The fast suite with two CPU-bound processes beside it (a loaded machine), in the two phases
+# of `make test` (the fleet tests alone after the rest); fails if either phase fails.
 test-busy: $(TEST_STAMP)
 	@$(BIN)/python -c 'while True: pass' & a=$$!; \
 	 $(BIN)/python -c 'while True: pass' & b=$$!; \
 	 trap 'kill $$a $$b 2>/dev/null' EXIT INT TERM; \
-	 $(PYTEST) -m "not slow"
+	 $(PYTEST) --durations=15 -m "not slow and not fleet" && \
+	 $(BIN)/python -m pytest -q -n 0 --durations=10 -m "fleet and not slow"
 
 lint: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks

@@ -251,3 +251,17 @@ def test_the_graph_checks_can_fail(tmp_path):
     assert upward_imports(module_level) == {("vsl_lab.viewer.server", "vsl_lab.lab")}
     assert upward_imports(everything) == {("vsl_lab.viewer.server", "vsl_lab.lab"),
                                           ("vsl_lab.settings", "vsl_lab.services.artifacts")}
+
+
+def test_a_process_that_serves_the_app_does_not_import_the_heavy_scipy_parts():
+    """``scipy.stats`` and ``scipy.signal`` cost ~0.8 s of CPU to import, in every server,
+    worker and CLI process the suite and a lab start; only a Latin hypercube design and the
+    CFC filter use them, and they import them where they are used (issue 22)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, vsl_lab.api.app, vsl_lab.cli.commands; "
+            "print(sorted(m for m in sys.modules if m.startswith(('scipy.stats', 'scipy.signal'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={"PYTHONPATH": str(APP.parent), "PATH": "/usr/bin:/bin"})
+    assert out.stdout.strip() == "[]", out.stdout
