@@ -187,14 +187,15 @@ def test_slow_motion_through_the_contact_in_both(page, live_server, rigid):
     assert contact is not None, "the contact never showed in the 3D scene"
     assert contact["nodes"]["/head/force"]["force_n"] > 0
     assert contact["nodes"]["/head/force_label"]["text"].startswith("F = ")
-    # smooth: the states pushed to the page went sample by sample (a 4 ms contact is 80 of
-    # them, at least half of them shown; a loaded machine's hiccup of a few hundred ms skips
-    # a few, never 10), through the contact, and each moved the plots' cursor to the view's
-    # time
+    # smooth: the states pushed to the page went forward sample by sample (most steps one
+    # sample; a 4 ms contact is 80 of them, at least half of them shown), through the
+    # contact, and each moved the plots' cursor to the view's time. A loaded machine's
+    # hiccup skips samples (a 1 s stall at ×0.001 skips 20, seen under make test-busy): the
+    # bound on a step is that no hiccup skips the contact, not a time
     inside = [row for row in trace if 0.0 <= row[1] <= 0.004]
     assert len({row[0] for row in inside}) >= 40, sorted({row[0] for row in inside})
     steps = np.diff([row[0] for row in trace])
-    assert steps.min() >= 0 and steps.max() < 10, sorted({row[0] for row in trace})
+    assert steps.min() >= 0 and np.median(steps) == 1 and steps.max() < 80, steps.tolist()
     assert all(abs(row[2] - row[1]) < 0.5 / rate for row in trace), "cursor ≠ view"
     assert any((row[3] or 0) > 0 for row in inside)
     # the head and the contact project into the canvas (the docked panel is beside it)

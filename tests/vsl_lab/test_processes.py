@@ -225,8 +225,9 @@ def test_estop_without_a_live_worker_is_not_confirmed(tmp_path: Path, database_u
 
 
 def _events(url: str, headers: dict[str, str], until: set[int], out: list[dict],
-            seconds: float = 60.0) -> None:
-    """Read an event stream until the items ``until`` completed (or ``seconds``)."""
+            seconds: float = 60.0, opened: threading.Event | None = None) -> None:
+    """Read an event stream until the items ``until`` completed (or ``seconds``); ``opened``
+    is set once the server has fixed where the stream starts (its first line, ``retry:``)."""
     todo = set(until)
     with httpx.Client(base_url=url, headers=auth(ADMIN), timeout=30) as c, c.stream(
             "GET", f"{API}/events", headers=headers,
@@ -234,7 +235,9 @@ def _events(url: str, headers: dict[str, str], until: set[int], out: list[dict],
         assert r.status_code == 200
         event: dict = {}
         for line in r.iter_lines():
-            if line.startswith("id: "):
+            if line.startswith("retry: ") and opened is not None:
+                opened.set()
+            elif line.startswith("id: "):
                 event = {"id": int(line[4:])}
             elif line.startswith("event: "):
                 event["type"] = line[7:]
@@ -256,10 +259,13 @@ def test_an_event_stream_sees_the_runs_of_every_worker_and_resumes_elsewhere(
         items = [b.post(f"{API}/queue/items", json={"kind": "motion", "seed": s}).json()
                  for s in range(2)]
         seen: list[dict] = []
-        reader = threading.Thread(target=_events,
-                                  args=(a_url, {}, {it["id"] for it in items}, seen))
+        opened = threading.Event()
+        reader = threading.Thread(target=_events, args=(a_url, {}, {it["id"] for it in items},
+                                                        seen, 60.0, opened))
         reader.start()
-        time.sleep(0.5)  # the stream is open
+        # the stream starts from now: resume only once it is open (a fixed 0.5 s was too
+        # short under make test-busy, and the first item's "running" was before the stream)
+        assert opened.wait(60), "the event stream did not open"
         b.post(f"{API}/queue/resume")
         reader.join(90)
         assert not reader.is_alive()
