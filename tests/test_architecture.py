@@ -260,8 +260,8 @@ def test_a_process_that_serves_the_app_does_not_import_the_heavy_scipy_parts():
     import subprocess
     import sys
 
-    code = ("import sys, vsl_lab.api.app, vsl_lab.cli.commands; "
-            "print(sorted(m for m in sys.modules if m.startswith(('scipy.stats', 'scipy.signal'))))")
+    code = ("import sys, vsl_lab.api.app, vsl_lab.cli.commands; print(sorted(m for m in "
+            "sys.modules if m.startswith(('scipy.stats', 'scipy.signal'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={"PYTHONPATH": str(APP.parent), "PATH": "/usr/bin:/bin"})
     assert out.stdout.strip() == "[]", out.stdout
