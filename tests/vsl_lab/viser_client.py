@@ -119,6 +119,16 @@ class ViserClient:
                         out.append(d[key])
         return "\n".join(out)
 
+    def wait_text(self, part: str, timeout_s: float = 10.0) -> str:
+        """Every text received, once one holds ``part`` (the controls of a sign-in arrive one
+        message at a time: the first of them is no sign the status line is there yet)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if part in (text := self.texts()):
+                return text
+            time.sleep(0.05)
+        raise AssertionError(f"no text holds {part!r}; have {self.texts()!r}")
+
     def sign_in(self, ticket: str) -> None:
         self.set("ticket", ticket)
         self.click("Open")

@@ -153,7 +153,7 @@ def test_post_shows_a_run_at_a_sample_and_the_3d_views_own_controls_move_what_ge
                    what="two samples back")
         ws.set("speed", "1/10")
         eventually(lambda: _state(srv, token, cid)["speed"] == 0.1, what="the speed preset")
-        assert "t = " in ws.texts() and " s · sample " in ws.texts()  # seconds, not dates
+        assert "t = " in ws.wait_text(" s · sample ")  # seconds, not dates
         # playing at 1/100: never faster than speed × wall time (a load may only slow it)
         start = _state(srv, token, cid)
         t0 = time.monotonic()

@@ -262,7 +262,7 @@ def test_a_ticket_admits_one_client_to_runs_and_the_live_state_once(srv, runs):
     ws = ViserClient(_port(srv))
     ws.sign_in(ticket)
     ws.wait_gui("run id")
-    assert "Signed in as viewer-" in ws.texts()
+    ws.wait_text("Signed in as viewer-")
     ws.set("run id", runs["impact"])
     ws.click("Load run")
     eventually(lambda: any("HIC15" in str(m["props"].get("title")) for m in ws.received()
@@ -396,7 +396,7 @@ def test_a_ticket_in_the_address_signs_that_connection_in_once(srv, runs):
     assert ws_path == f"/?vsl_ticket={ticket['ticket']}"
     ws = ViserClient(_port(srv), ws_path)
     ws.wait_gui("run id")  # signed in without typing anything
-    assert "Signed in as viewer-" in ws.texts()
+    ws.wait_text("Signed in as viewer-")
     with httpx.Client(base_url=srv.url, headers=auth(token), timeout=10) as c:
         mine = eventually(lambda: c.get("/api/v1/viewer/replay").json()["clients"],
                           what="the browser among the token's")
