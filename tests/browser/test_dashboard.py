@@ -5,9 +5,9 @@ import time
 
 import numpy as np
 import pytest
-from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from tests.browser.conftest import screenshot
+from tests.browser.viser_page import paste_ticket, viser_input
 
 pytestmark = pytest.mark.browser
 
@@ -108,16 +108,7 @@ def test_impact_run_shows_hic_window_and_the_3d_view_holds_arm_and_head(page, li
     frame.locator("canvas").first.wait_for(timeout=30_000)
     # the view shows the arm at rest and a ticket field; the ticket opens the replay
     assert viser_input(frame, "run id").count() == 0  # no replay before the ticket
-    for attempt in range(3):  # a whole ticket pasted opens the view; a paste made before the
-        # viewer's client had wired its inputs is lost (once in CI): paste it again
-        viser_input(frame, "ticket").fill("")
-        viser_input(frame, "ticket").fill(ticket)
-        try:
-            viser_input(frame, "run id").wait_for(timeout=10_000)
-            break
-        except PlaywrightTimeout:
-            if attempt == 2:
-                raise
+    paste_ticket(frame, ticket)
     viser_input(frame, "run id").fill(str(run["id"]))
 
     def loaded() -> dict | None:
@@ -137,9 +128,3 @@ def test_impact_run_shows_hic_window_and_the_3d_view_holds_arm_and_head(page, li
     frame.get_by_text("HIC15").first.wait_for(timeout=10_000)  # the run's uPlot panel
     time.sleep(1.0)
     screenshot(page, "06-3d-view")
-
-
-def viser_input(frame, label: str):
-    """The input next to a label in viser's control panel."""
-    return frame.locator(f"xpath=//label[normalize-space()='{label}']/ancestor::div[.//input]"
-                         "[1]//input").first

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from tests.browser.conftest import screenshot
-from tests.browser.test_dashboard import viser_input
+from tests.browser.viser_page import viser_input
 from tests.waiting import wait_for
 
 pytestmark = pytest.mark.browser

@@ -10,14 +10,9 @@ import numpy as np
 import pytest
 
 from tests.browser.conftest import screenshot
+from tests.browser.viser_page import paste_ticket
 from vsl_lab.viewer.head import arrow_length_m
 from vsl_lab.viewer.scene import HEAD_RADIUS_M
-
-
-def viser_input(frame, label: str):
-    """The input next to a label in viser's control panel."""
-    return frame.locator(f"xpath=//label[normalize-space()='{label}']/ancestor::div[.//input]"
-                         "[1]//input").first
 
 
 def _eventually(check, timeout_s: float = 30.0, what: str = ""):
@@ -46,8 +41,7 @@ def _open_view(browser, srv) -> tuple[object, int]:
     page = context.new_page()
     page.goto(url)
     page.locator("canvas").first.wait_for(timeout=30_000)
-    viser_input(page, "ticket").fill(ticket)  # a whole ticket pasted opens the view
-    viser_input(page, "run id").wait_for(timeout=15_000)
+    paste_ticket(page, ticket)
 
     def new_client():
         with srv.client() as c:

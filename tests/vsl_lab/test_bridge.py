@@ -44,6 +44,19 @@ def bridged(tmp_path, emulator):
     srv.stop()
 
 
+@pytest.fixture
+def paced(tmp_path):
+    """An emulator paced in real time (``--speed 1``; the others run × 20) and a server bridged
+    to it: a test that kills one side mid-run needs the run to last. At × 20 a 24 s motion
+    ended in about 1.2 s, and on a loaded machine it had completed before the kill came."""
+    emu = Emulator(tmp_path / "emulator.log", None, "--speed", "1")
+    emu.start()
+    srv = bridged_server(tmp_path, emu.port)
+    yield srv, emu
+    srv.stop()
+    emu.stop()
+
+
 def wait_connected(c, timeout_s=20.0):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -103,7 +116,8 @@ def test_the_rig_enforces_its_own_limits(tmp_path):
         assert "refused" in ended["error"] and "exceeds this rig's limit" in ended["error"]
 
 
-def test_emulator_killed_mid_run_then_restarted(bridged, emulator):
+def test_emulator_killed_mid_run_then_restarted(paced):
+    bridged, emulator = paced
     with bridged.client() as c:
         item = c.post(f"{API}/queue/items", json={"kind": "motion", "settle_s": 20.0}).json()
         running = wait_item(c, item["id"], states=("running",))
@@ -124,7 +138,8 @@ def test_emulator_killed_mid_run_then_restarted(bridged, emulator):
         assert wait_item(c, nxt["id"])["state"] == "completed"
 
 
-def test_server_killed_mid_run_trips_the_watchdog(bridged, emulator):
+def test_server_killed_mid_run_trips_the_watchdog(paced):
+    bridged, emulator = paced
     with bridged.client() as c:
         item = c.post(f"{API}/queue/items", json={"kind": "motion", "settle_s": 20.0}).json()
         wait_item(c, item["id"], states=("running",))
