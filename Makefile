@@ -40,13 +40,15 @@ serve: $(SERVE_STAMP)
 # module-scoped server, emulator or cluster runs on one worker (tests/conftest.py groups it).
 PYTEST_WORKERS ?= auto
 PYTEST := $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup
+# The fleet tests (tests/conftest.py's FLEETS), by path: the second phase collects only them.
+FLEET_TESTS := tests/redteam_12 tests/vsl_lab/test_processes.py tests/reliability/test_kill_loop.py
 
 test: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
 	npm --prefix frontend_static run lint
 	$(PYTEST) --durations=15 -m "not slow and not fleet"
-	$(BIN)/python -m pytest -q -n 0 --durations=10 -m "fleet and not slow"
+	$(BIN)/python -m pytest -q -n 0 --durations=10 -m "fleet and not slow" $(FLEET_TESTS)
 
 test-slow: $(TEST_STAMP)
 	$(PYTEST) -m slow
@@ -58,7 +60,7 @@ test-busy: $(TEST_STAMP)
 	 $(BIN)/python -c 'while True: pass' & b=$$!; \
 	 trap 'kill $$a $$b 2>/dev/null' EXIT INT TERM; \
 	 $(PYTEST) --durations=15 -m "not slow and not fleet" && \
-	 $(BIN)/python -m pytest -q -n 0 --durations=10 -m "fleet and not slow"
+	 $(BIN)/python -m pytest -q -n 0 --durations=10 -m "fleet and not slow" $(FLEET_TESTS)
 
 lint: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks

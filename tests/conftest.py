@@ -7,6 +7,10 @@
   ``--dist loadgroup`` the module's tests run on one worker and the fixture starts once,
   while every other test is spread one by one.
 - The tests that run fleets of processes on short leases share one group (``FLEETS``).
+- Python bytecode is written and read again even where ``PYTHONDONTWRITEBYTECODE`` is set
+  (it is, on this project's machines): otherwise every process the suite starts (servers,
+  workers, emulators, CLI calls: hundreds) compiles the lab's modules from source again, and
+  every process that collects the suite rewrites the asserts of its 500 modules again.
 - After each test, the process-wide calibration cache is detached from that test's database:
   under xdist the order of tests differs from run to run, and a test that reads the model
   without starting an app must not read a database an earlier test dropped.
@@ -22,6 +26,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+sys.dont_write_bytecode = False  # the test modules imported after this one, and
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)  # the processes the tests start
 
 
 def pytest_configure(config: pytest.Config) -> None:

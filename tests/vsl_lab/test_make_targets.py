@@ -40,3 +40,19 @@ def test_make_test_installs_the_test_extras_and_eslint(tmp_path: Path) -> None:
     npm = [line for line in plan if "npm ci" in line]
     assert npm and all("--omit=dev" not in line for line in npm), plan
     assert any("pytest" in line for line in plan)
+
+
+def test_make_tests_fleet_phase_runs_exactly_the_fleet_modules(tmp_path: Path) -> None:
+    """The second phase names the fleet modules by path (so that it collects only them): the
+    same modules as ``tests/conftest.py``'s ``FLEETS``, which marks them ``fleet``; the first
+    phase leaves them out by that marker."""
+    from tests.conftest import FLEETS
+
+    plan = _plan(tmp_path, "test")
+    phases = [line for line in plan if " -m pytest " in line]
+    assert len(phases) == 2, plan
+    assert '-m "not slow and not fleet"' in phases[0] and not phases[0].endswith(".py")
+    assert '-m "fleet and not slow"' in phases[1]
+    named = {word.rstrip("/") for word in phases[1].split() if word.startswith("tests/")}
+    assert named == {path.rstrip("/") for path in FLEETS}
+    assert all((ROOT / path).exists() for path in named)
