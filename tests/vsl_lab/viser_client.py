@@ -12,6 +12,8 @@ import viser
 import zstandard
 from websockets.sync.client import connect
 
+from tests.waiting import wait_for
+
 CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0],
           "position": [0.15, -0.55, 0.55], "fov": 1.0, "near": 0.01, "far": 100.0,
           "image_height": 600, "image_width": 800, "look_at": [0.1, 0.1, 0.0],
@@ -122,12 +124,8 @@ class ViserClient:
     def wait_text(self, part: str, timeout_s: float = 10.0) -> str:
         """Every text received, once one holds ``part`` (the controls of a sign-in arrive one
         message at a time: the first of them is no sign the status line is there yet)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if part in (text := self.texts()):
-                return text
-            time.sleep(0.05)
-        raise AssertionError(f"no text holds {part!r}; have {self.texts()!r}")
+        return wait_for(lambda: part in (text := self.texts()) and text, timeout_s,
+                        f"a text holding {part!r}")
 
     def sign_in(self, ticket: str) -> None:
         self.set("ticket", ticket)
