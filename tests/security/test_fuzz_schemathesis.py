@@ -16,6 +16,7 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error
+from schemathesis.config import SchemathesisConfig
 from schemathesis.specs.openapi.checks import (
     content_type_conformance,
     response_schema_conformance,
@@ -41,6 +42,13 @@ atexit.register(LAB.stop)
 APP = create_app(LAB.settings, lab=LAB)
 SCHEMA = schemathesis.openapi.from_asgi("/api/v1/openapi.json", APP).exclude(
     path="/api/v1/events")  # an endless stream by design; tested in test_api_runs
+ANONYMOUS_SCHEMA = schemathesis.openapi.from_asgi(
+    "/api/v1/openapi.json", APP, config=SchemathesisConfig.from_dict(
+        {"phases": {"coverage": {"enabled": False}}})).exclude(path="/api/v1/events")
+"""The anonymous test asks one thing of every route: that it refuses a caller without a token.
+A few random cases per route show it (with the viewer routes opened to anonymous callers, 29 of
+them fail); the coverage phase's boundary values of every field (about 9,900 more cases, 30 s
+of CPU per run and seconds of every collection) would only ask it again."""
 CASES = {"authenticated": 0, "anonymous": 0}
 EXAMPLES = int(os.environ.get("VSL_FUZZ_EXAMPLES", "8"))
 
@@ -53,7 +61,7 @@ def test_authenticated(case):
     case.call_and_validate(headers={"Authorization": f"Bearer {ADMIN}"}, checks=CHECKS)
 
 
-@SCHEMA.parametrize()
+@ANONYMOUS_SCHEMA.parametrize()
 @settings(max_examples=3, deadline=None, derandomize=True,
           suppress_health_check=list(HealthCheck))
 def test_anonymous(case):
