@@ -40,15 +40,23 @@ queue.set_paused(LAB.factory, LAB.bus, True, "fuzz")  # validate everything, run
 LAB.worker.start()
 atexit.register(LAB.stop)
 APP = create_app(LAB.settings, lab=LAB)
-SCHEMA = schemathesis.openapi.from_asgi("/api/v1/openapi.json", APP).exclude(
-    path="/api/v1/events")  # an endless stream by design; tested in test_api_runs
-ANONYMOUS_SCHEMA = schemathesis.openapi.from_asgi(
-    "/api/v1/openapi.json", APP, config=SchemathesisConfig.from_dict(
-        {"phases": {"coverage": {"enabled": False}}})).exclude(path="/api/v1/events")
-"""The anonymous test asks one thing of every route: that it refuses a caller without a token.
-A few random cases per route show it (with the viewer routes opened to anonymous callers, 29 of
-them fail); the coverage phase's boundary values of every field (about 9,900 more cases, 30 s
-of CPU per run and seconds of every collection) would only ask it again."""
+
+
+def _schema(config: dict | None = None) -> schemathesis.BaseSchema:
+    """The lab's OpenAPI schema with ``config`` (schemathesis's settings, as a dict)."""
+    return schemathesis.openapi.from_asgi(
+        "/api/v1/openapi.json", APP, config=SchemathesisConfig.from_dict(config or {})).exclude(
+        path="/api/v1/events")  # an endless stream by design; tested in test_api_runs
+
+
+SCHEMA = _schema()
+ANONYMOUS_SCHEMA = _schema({"phases": {"coverage": {"enabled": False}}})
+"""Without the coverage phase. The anonymous test asks of every route that it refuses a caller
+without a token (and, like every case here, never answers 5xx nor off its schema): a few random
+cases per route show it (with the viewer routes opened to anonymous callers, 29 of them fail).
+The coverage phase's boundary values of every field (about 9,900 more cases, 30 s of CPU per
+run) reach the same validation with a token in ``test_authenticated``; without one they only
+asked again for a refusal."""
 CASES = {"authenticated": 0, "anonymous": 0}
 EXAMPLES = int(os.environ.get("VSL_FUZZ_EXAMPLES", "8"))
 
