@@ -117,11 +117,15 @@ def test_estop_does_not_wait_for_the_shared_threadpool(settings: Settings) -> No
 
     from vsl_lab.lab import Lab
 
+    # the longest e-stop wait the settings allow: on a busy machine writing the e-stop to the
+    # database can take longer than the default 0.5 s (an honest 503, but not this test's
+    # question); an e-stop queued behind the full pool still never answers (wait_for below)
+    settings = settings.model_copy(update={"estop_timeout_s": 10.0})
     lab = Lab(settings)
     lab.start()
     app = create_app(settings, lab=lab)
 
-    async def scenario() -> tuple[int, bool]:
+    async def scenario() -> tuple[httpx.Response, bool]:
         limiter = anyio.to_thread.current_default_thread_limiter()
         borrowers = [object() for _ in range(int(limiter.total_tokens))]
         for b in borrowers:
@@ -136,14 +140,14 @@ def test_estop_does_not_wait_for_the_shared_threadpool(settings: Settings) -> No
                     read_blocked = False
                 except TimeoutError:
                     read_blocked = True
-            return stop.status_code, read_blocked
+            return stop, read_blocked
         finally:
             for b in borrowers:
                 limiter.release_on_behalf_of(b)
 
     try:
-        status, read_blocked = asyncio.run(scenario())
+        stop, read_blocked = asyncio.run(scenario())
     finally:
         lab.stop()
     assert read_blocked  # the pool really was full
-    assert status == 200
+    assert stop.status_code == 200, stop.text
