@@ -7,6 +7,8 @@
   ``--dist loadgroup`` the module's tests run on one worker and the fixture starts once,
   while every other test is spread one by one.
 - The tests that run fleets of processes on short leases share one group (``FLEETS``).
+- A module that is costly to collect is not collected when ``-m`` cannot select any of its
+  tests (``COSTLY_TO_COLLECT``: the schemathesis module, left out of ``pytest -m safety``).
 - Python bytecode is written and read again even where ``PYTHONDONTWRITEBYTECODE`` is set
   (it is, on this project's machines): otherwise every process the suite starts (servers,
   workers, emulators, CLI calls: hundreds) compiles the lab's modules from source again, and
@@ -52,6 +54,29 @@ group and run one after the other, beside the rest of the suite."""
 
 TOGETHER = ("tests/security/test_fuzz_schemathesis.py",)
 """Modules whose last test reads what the others counted (a report): one worker for each."""
+
+
+COSTLY_TO_COLLECT = {"tests/security/test_fuzz_schemathesis.py": frozenset({"fuzz"})}
+"""Modules whose collection is costly, with the only marks their tests carry
+(``test_suite_hooks.py`` reads each module to check it): the schemathesis module starts a lab
+and builds its ~10,000 cases when it is collected (about 9 s of CPU in each xdist worker).
+:func:`pytest_ignore_collect` leaves such a module out when ``-m`` cannot select any of its
+tests (``pytest -m safety``)."""
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    path = collection_path.resolve()
+    marks = COSTLY_TO_COLLECT.get(path.relative_to(ROOT).as_posix()) \
+        if path.is_relative_to(ROOT) else None
+    expression = config.getoption("markexpr", "")
+    if marks is None or not expression:
+        return None
+    from _pytest.mark.expression import Expression  # pytest's own -m grammar
+
+    def has(name: str, /, **kwargs: object) -> bool:
+        return name in marks and not kwargs
+
+    return None if Expression.compile(expression).evaluate(has) else True
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
