@@ -30,9 +30,11 @@ from tests.vsl_lab.conftest import ROOT, ServerProcess, wait_item
 from vsl_lab.db.models import Command, QueueItem, WorkerLease
 
 pytestmark = [pytest.mark.both_databases(slow_postgresql=True), pytest.mark.safety]
-ENV = {"VSL_LAB_WORKER_LEASE_S": "60", "VSL_LAB_ESTOP_TIMEOUT_S": "10"}
+ENV = {"VSL_LAB_WORKER_LEASE_S": "60", "VSL_LAB_ESTOP_TIMEOUT_S": "4"}
 """The hung worker stays live (so the e-stop waits for it) for the whole test, and the e-stop
-waits 10 s (the longest the settings allow): long enough for a worker process to start."""
+waits 4 s for it: the late worker, its imports done before the press, registers within that
+window (0.08 s after its gate opens on a quiet machine; the test fails, and says so, if it
+took longer than the e-stop's wait)."""
 
 
 class GatedWorker(ServerProcess):
@@ -116,10 +118,11 @@ def test_a_worker_started_during_an_estop_claims_nothing_until_resumed(
             assert f"pid {hung.pid}) did not answer" in r.json()["message"], r.text
             late_lease = _lease(f, late)
             assert late_lease is not None and late_lease.started_at < answer["at"]
-            # its loop tries to claim every 0.25 s: give it a few heartbeats past the answer
+            # its loop tries to claim every 0.25 s: give it two heartbeats (one a second) past
+            # the answer
             until(lambda: (lease := _lease(f, late)) is not None
-                  and lease.heartbeat_at > answer["at"] + timedelta(seconds=3), 30.0,
-                  "three of the late worker's heartbeats after the answer")
+                  and lease.heartbeat_at > answer["at"] + timedelta(seconds=2), 30.0,
+                  "two of the late worker's heartbeats after the answer")
             assert _started_since(f, pressed_at) == [], "an item started after the e-stop"
             assert c.get(f"{API}/queue/items/{waiting['id']}").json()["state"] == "queued"
             assert c.get(f"{API}/queue").json()["paused"] is True
