@@ -13,6 +13,9 @@
   (it is, on this project's machines): otherwise every process the suite starts (servers,
   workers, emulators, CLI calls: hundreds) compiles the lab's modules from source again, and
   every process that collects the suite rewrites the asserts of its 500 modules again.
+- Hypothesis has no deadline: its default (200 ms per example) is a wall-clock assert, and
+  an example that first loads a compiled kernel from numba's cache (0.2-0.4 s) or runs on a
+  busy machine failed it.
 - After each test, the process-wide calibration cache is detached from that test's database:
   under xdist the order of tests differs from run to run, and a test that reads the model
   without starting an app must not read a database an earlier test dropped.
@@ -26,8 +29,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
+
+settings.register_profile("vsl-lab", deadline=None)
+settings.load_profile("vsl-lab")  # no wall-clock deadline per example (see the list above)
 
 sys.dont_write_bytecode = False  # the test modules imported after this one, and
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)  # the processes the tests start

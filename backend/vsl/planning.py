@@ -206,27 +206,39 @@ class Trajectory:
 
     def _sample_sorted(self, tt: FloatArray, times: FloatArray, states: FloatArray,
                        jerks: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """:meth:`sample` at ascending times (a run's cycles): each phase's polynomials on its
-        slice of ``tt``, the same arithmetic per sample as the general path, bit for bit."""
-        pos, vel = np.empty_like(tt), np.zeros_like(tt)
-        acc, jk = np.zeros_like(tt), np.zeros_like(tt)
-        first = int(np.searchsorted(tt, 0.0, side="right"))  # tt > 0 from here
-        after = int(np.searchsorted(tt, times[-1], side="left"))  # tt >= T from here
-        pos[:first] = self.start_rad
-        for k in range(7):
-            a = max(first, int(np.searchsorted(tt, times[k], side="left")))
-            b = after if k == 6 else min(after, int(np.searchsorted(tt, times[k + 1],
-                                                                    side="left")))
-            if a >= b:
-                continue
-            tau = tt[a:b] - times[k]
-            p0, v0, a0 = states[k, 0], states[k, 1], states[k, 2]
-            pos[a:b] = p0 + v0 * tau + a0 * tau**2 / 2 + jerks[k] * tau**3 / 6
-            vel[a:b] = v0 + a0 * tau + jerks[k] * tau**2 / 2
-            acc[a:b] = a0 + jerks[k] * tau
-            jk[a:b] = jerks[k]
-        pos[after:] = self.start_rad + self.distance_rad
+        """:meth:`sample` at ascending times (a run's cycles), compiled: the same arithmetic per
+        sample as the general path, bit for bit (``_sample_ascending``)."""
+        pos, vel = np.empty_like(tt), np.empty_like(tt)
+        acc, jk = np.empty_like(tt), np.empty_like(tt)
+        _sample_ascending(tt, times, states, jerks, float(self.start_rad),
+                          float(self.start_rad + self.distance_rad), pos, vel, acc, jk)
         return pos, vel, acc, jk
+
+
+@njit
+def _sample_ascending(tt, times, states, jerks, start, end, pos, vel, acc, jk):
+    """Position, velocity, acceleration and jerk at the ascending times ``tt`` into the four
+    output arrays: before 0 the start, from T on the end, at rest; inside, the polynomials of
+    the phase k whose last switching time ``times[k]`` ≤ t (as ``np.searchsorted(times, t,
+    side="right") - 1``), in the order numpy evaluates them in the general path (``tau**3``
+    is numpy's ``pow``, ``tau**2`` its square; a phase without jerk skips the ``pow``)."""
+    t_end = times[7]
+    k = 0
+    for i in range(tt.shape[0]):
+        t = tt[i]
+        if t <= 0.0 or t >= t_end:  # (at t = 0 = T the end, as in the general path)
+            pos[i] = end if t >= t_end else start
+            vel[i], acc[i], jk[i] = 0.0, 0.0, 0.0
+            continue
+        while k < 6 and t >= times[k + 1]:
+            k += 1
+        tau = t - times[k]
+        p0, v0, a0, j = states[k, 0], states[k, 1], states[k, 2], jerks[k]
+        cube = math.pow(tau, 3.0) if j != 0.0 else 0.0  # (0 × a finite τ³ ≥ 0 is 0 × 0)
+        pos[i] = p0 + v0 * tau + a0 * (tau * tau) / 2 + j * cube / 6
+        vel[i] = v0 + a0 * tau + j * (tau * tau) / 2
+        acc[i] = a0 + j * tau
+        jk[i] = j
 
 
 def plan_rest_to_rest(
