@@ -80,10 +80,16 @@ def contact_force(hc, q1, q2, qd1, qd2, xh, vh):
 
 @njit
 def _derivs(coeffs, hc, q1, q2, w1, w2, xh, vh, tau, fc, fv, veps, k_link):
-    f, j1, j2, _ = contact_force(hc, q1, q2, w1, w2, xh, vh)
     friction = fv * w1 + fc * np.tanh(w1 / veps)
-    a1, a2 = k.accelerations_forced(coeffs, q2, w1, w2, tau - friction - f * j1, -f * j2,
-                                    k_link)
+    s1 = q1 - hc.theta_rad
+    if hc.c_m * np.sin(s1) + hc.d_m * np.sin(s1 + q2) - xh <= 0.0:
+        # apart (the penetration of contact_force ≤ 0): no force, and its Jacobian's two
+        # cosines are not needed (f · ∂δ/∂q would only add a zero)
+        f, tau1, tau2 = 0.0, tau - friction, 0.0
+    else:
+        f, j1, j2, _ = contact_force(hc, q1, q2, w1, w2, xh, vh)
+        tau1, tau2 = tau - friction - f * j1, -f * j2
+    a1, a2 = k.accelerations_forced(coeffs, q2, w1, w2, tau1, tau2, k_link)
     ah = (f - hc.neck_stiffness_n_per_m * xh - hc.neck_damping_n_s_per_m * vh) / hc.mass_kg
     return w1, w2, a1, a2, vh, ah
 
