@@ -317,3 +317,40 @@ def test_an_impact_refuses_another_moves_approach():
                   ImpactExperiment(impact_speed_m_s=0.2, seed=1)):
         with pytest.raises(ValueError, match="approach was run for another move"):
             impact_after(approach, other)
+
+
+@pytest.mark.parametrize("covering", ["rigid", "foam"])
+def test_a_stage_apart_from_the_head_skips_only_what_would_add_zero(covering):
+    """The RK4 stage of an impact skips the contact Jacobian where the tip is apart from the
+    head; over seeded random states on both sides of contact (penetration within ±2 mm) its
+    derivatives equal, exactly, the full computation: contact_force's force and Jacobian
+    through eq. (16) with generalised forces [τ − friction − F ∂δ/∂q1, −F ∂δ/∂q2]."""
+    from vsl import _impact_kernel as ik
+    from vsl import _kernels as kern
+    from vsl.impact import head_config
+    from vsl.model import model_coefficients
+
+    params = RigParams()
+    exp = ImpactExperiment(covering=covering)
+    hc = head_config(exp, params, theta_h=1.2)
+    coeffs = model_coefficients(params)
+    fc, fv, veps, k_link = 0.02, 0.01, 0.005, 1500.0
+    rng = np.random.default_rng(19)
+    apart = touching = 0
+    for _ in range(4000):
+        q2, w1, w2 = rng.normal(0, 0.05), rng.normal(0, 1.0), rng.normal(0, 5.0)
+        xh, vh, tau = rng.normal(0, 1e-3), rng.normal(0, 0.3), rng.normal(0, 0.5)
+        # q1 where the penetration is about a chosen value in [-2, 2] mm
+        target = rng.uniform(-2e-3, 2e-3)
+        q1 = hc.theta_rad + np.arcsin(np.clip((target + xh - hc.d_m * np.sin(q2))
+                                              / (hc.c_m + hc.d_m), -1, 1))
+        f, j1, j2, pen = ik.contact_force(hc, q1, q2, w1, w2, xh, vh)
+        friction = fv * w1 + fc * np.tanh(w1 / veps)
+        a1, a2 = kern.accelerations_forced(coeffs, q2, w1, w2, tau - friction - f * j1,
+                                           -f * j2, k_link)
+        ah = (f - hc.neck_stiffness_n_per_m * xh - hc.neck_damping_n_s_per_m * vh) / hc.mass_kg
+        got = ik._derivs(coeffs, hc, q1, q2, w1, w2, xh, vh, tau, fc, fv, veps, k_link)
+        assert got == (w1, w2, a1, a2, vh, ah), (q1, q2, w1, w2, xh, vh, tau)
+        apart += pen <= 0
+        touching += f > 0
+    assert apart > 1000 and touching > 1000
