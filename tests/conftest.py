@@ -23,9 +23,12 @@
 
 from __future__ import annotations
 
+import functools
+import itertools
 import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -40,9 +43,17 @@ sys.dont_write_bytecode = False  # the test modules imported after this one, and
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)  # the processes the tests start
 
 
+def _dist_given(config: pytest.Config) -> bool:
+    args = [*config.invocation_params.args, *os.environ.get("PYTEST_ADDOPTS", "").split()]
+    return any(a == "--dist" or a.startswith("--dist=") for a in args)
+
+
 def pytest_configure(config: pytest.Config) -> None:
     if hasattr(config, "workerinput"):  # an xdist worker: the controller has warmed it
         return
+    if getattr(config.option, "dist", "no") == "load" and not _dist_given(config):
+        # `pytest -n N` alone means xdist's --dist load, which ignores the groups below
+        config.option.dist = "loadgroup"
     if not config.getoption("numprocesses", None) or config.getoption("collectonly"):
         return
     env = {**os.environ}
@@ -64,11 +75,20 @@ TOGETHER = ("tests/security/test_fuzz_schemathesis.py",)
 
 
 COSTLY_TO_COLLECT = {"tests/security/test_fuzz_schemathesis.py": frozenset({"fuzz"})}
-"""Modules whose collection is costly, with the only marks their tests carry
-(``test_suite_hooks.py`` reads each module to check it): the schemathesis module starts a lab
-and builds its ~10,000 cases when it is collected (about 9 s of CPU in each xdist worker).
-:func:`pytest_ignore_collect` leaves such a module out when ``-m`` cannot select any of its
-tests (``pytest -m safety``)."""
+"""Modules whose collection is costly, with the only marks of this suite (``pyproject.toml``'s
+markers) that their tests carry (``test_suite_hooks.py`` reads each module to check it): the
+schemathesis module starts a lab and builds its ~10,000 cases when it is collected (about 9 s
+of CPU in each xdist worker). :func:`pytest_ignore_collect` leaves such a module out when
+``-m`` cannot select any of its tests (``pytest -m safety``)."""
+
+
+@functools.cache
+def suite_marks() -> frozenset[str]:
+    """The marks this suite declares (``pyproject.toml``; plugins add their own, e.g.
+    hypothesis's and xdist's ``xdist_group``)."""
+    with (ROOT / "pyproject.toml").open("rb") as f:
+        markers = tomllib.load(f)["tool"]["pytest"]["ini_options"]["markers"]
+    return frozenset(line.split(":", 1)[0].strip() for line in markers)
 
 
 def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
@@ -80,10 +100,21 @@ def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool 
         return None
     from _pytest.mark.expression import Expression  # pytest's own -m grammar
 
-    def has(name: str, /, **kwargs: object) -> bool:
-        return name in marks and not kwargs
+    compiled = Expression.compile(expression)
+    named: set[str] = set()
+    compiled.evaluate(lambda name, /, **kwargs: named.add(name) or False)
+    # marks that are not this suite's (hypothesis's, xdist_group, a plugin's) may be on the
+    # module's tests or not: leave the module out only if no combination of them selects it
+    unknown = sorted(named - suite_marks())
+    for present in itertools.product((False, True), repeat=len(unknown)):
+        extra = {name for name, on in zip(unknown, present, strict=True) if on}
+        if compiled.evaluate(functools.partial(_has, marks | extra)):
+            return None
+    return True
 
-    return None if Expression.compile(expression).evaluate(has) else True
+
+def _has(marks: frozenset[str] | set[str], name: str, /, **kwargs: object) -> bool:
+    return name in marks and not kwargs
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -33,8 +33,8 @@ pytestmark = [pytest.mark.both_databases(slow_postgresql=True), pytest.mark.safe
 ENV = {"VSL_LAB_WORKER_LEASE_S": "60", "VSL_LAB_ESTOP_TIMEOUT_S": "4"}
 """The hung worker stays live (so the e-stop waits for it) for the whole test, and the e-stop
 waits 4 s for it: the late worker, its imports done before the press, registers within that
-window (0.08 s after its gate opens on a quiet machine; the test fails, and says so, if it
-took longer than the e-stop's wait)."""
+window (0.08-0.19 s after its gate opens on a quiet machine; the test fails, and says so, if
+it registered later than a second before the e-stop's answer)."""
 
 
 class GatedWorker(ServerProcess):
@@ -117,7 +117,13 @@ def test_a_worker_started_during_an_estop_claims_nothing_until_resumed(
             assert r.status_code == 503, r.text  # the hung worker did not answer
             assert f"pid {hung.pid}) did not answer" in r.json()["message"], r.text
             late_lease = _lease(f, late)
-            assert late_lease is not None and late_lease.started_at < answer["at"]
+            assert late_lease is not None
+            # it had the window to claim in: its loop tries every 0.25 s, so a second is four
+            # tries (otherwise a pause written only after the answers could pass unseen)
+            window = answer["at"] - late_lease.started_at
+            assert window > timedelta(seconds=1), (
+                f"the late worker registered only {window} before the answer: too late to "
+                "show anything; the machine is too slow for this test's 4 s e-stop wait")
             # its loop tries to claim every 0.25 s: give it two heartbeats (one a second) past
             # the answer
             until(lambda: (lease := _lease(f, late)) is not None

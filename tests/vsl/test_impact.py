@@ -323,8 +323,10 @@ def test_an_impact_refuses_another_moves_approach():
 def test_a_stage_apart_from_the_head_skips_only_what_would_add_zero(covering):
     """The RK4 stage of an impact skips the contact Jacobian where the tip is apart from the
     head; over seeded random states on both sides of contact (penetration within ±2 mm) its
-    derivatives equal, exactly, the full computation: contact_force's force and Jacobian
-    through eq. (16) with generalised forces [τ − friction − F ∂δ/∂q1, −F ∂δ/∂q2]."""
+    derivatives equal the full computation: contact_force's force and Jacobian through
+    eq. (16) with generalised forces [τ − friction − F ∂δ/∂q1, −F ∂δ/∂q2]. (Equal as floats:
+    apart, the old −F ∂δ/∂q2 was a zero of either sign, the new one is +0; a sign that RK4's
+    sums never carry into a nonzero value.)"""
     from vsl import _impact_kernel as ik
     from vsl import _kernels as kern
     from vsl.impact import head_config
