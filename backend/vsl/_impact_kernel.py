@@ -64,11 +64,17 @@ IMPACT_RECORD = np.dtype([(name, np.float64) for name in (
 
 
 @njit
-def contact_force(hc, q1, q2, qd1, qd2, xh, vh):
-    """Contact force F [N], ∂δ/∂q1, ∂δ/∂q2 and the penetration δ [m]."""
+def penetration(hc, q1, q2, xh):
+    """The penetration δ [m] and the angles s1 = q1 − θ_h, s2 = s1 + q2 of its two terms."""
     s1 = q1 - hc.theta_rad
     s2 = s1 + q2
-    pen = hc.c_m * np.sin(s1) + hc.d_m * np.sin(s2) - xh
+    return hc.c_m * np.sin(s1) + hc.d_m * np.sin(s2) - xh, s1, s2
+
+
+@njit
+def contact_force(hc, q1, q2, qd1, qd2, xh, vh):
+    """Contact force F [N], ∂δ/∂q1, ∂δ/∂q2 and the penetration δ [m]."""
+    pen, s1, s2 = penetration(hc, q1, q2, xh)
     j1 = hc.c_m * np.cos(s1) + hc.d_m * np.cos(s2)
     j2 = hc.d_m * np.cos(s2)
     if pen <= 0.0:
@@ -81,10 +87,9 @@ def contact_force(hc, q1, q2, qd1, qd2, xh, vh):
 @njit
 def _derivs(coeffs, hc, q1, q2, w1, w2, xh, vh, tau, fc, fv, veps, k_link):
     friction = fv * w1 + fc * np.tanh(w1 / veps)
-    s1 = q1 - hc.theta_rad
-    if hc.c_m * np.sin(s1) + hc.d_m * np.sin(s1 + q2) - xh <= 0.0:
-        # apart (the penetration of contact_force ≤ 0): no force, and its Jacobian's two
-        # cosines are not needed (f · ∂δ/∂q would only add a zero)
+    if penetration(hc, q1, q2, xh)[0] <= 0.0:
+        # apart: no force, and contact_force's Jacobian (two cosines) is not needed
+        # (f · ∂δ/∂q would only add a zero)
         f, tau1, tau2 = 0.0, tau - friction, 0.0
     else:
         f, j1, j2, _ = contact_force(hc, q1, q2, w1, w2, xh, vh)
