@@ -235,3 +235,34 @@ def test_the_item_list_carries_the_queue_state_of_the_same_snapshot(client, data
     q = client.get(f"{API}/queue").json()
     assert (q["paused"], q["queued"], q["running_item_id"]) == (True, 3, ids[0])
     assert body["paused"] is True
+
+
+def test_the_item_list_numbers_its_queued_items_from_1_when_a_claim_lands_mid_answer(
+        client, database_url, monkeypatch):
+    """Found by the browser test of the live queue (issue 21 item 5): the list read the
+    queue's head and its items in two statements, and a worker claiming the head between them
+    made the page number the queued items 2…n+1. Here the claim lands just before the items
+    are read: the answer still numbers them 1…n."""
+    from sqlalchemy.orm import Session
+
+    from vsl_lab.db.engine import make_engine
+    from vsl_lab.services import queue
+
+    client.post(f"{API}/queue/pause")
+    ids = [client.post(f"{API}/queue/items", json={"kind": "impact", "seed": s}).json()["id"]
+           for s in range(4)]
+    engine = make_engine(database_url)
+    read_items = queue.active
+
+    def claimed_first(session):
+        with Session(engine) as other, other.begin():  # a worker elsewhere takes the head
+            assert [it.id for it in queue.claim_next(other, "w-test")] == [ids[0]]
+        return read_items(session)
+
+    monkeypatch.setattr(queue, "active", claimed_first)
+    try:
+        body = client.get(f"{API}/queue/items").json()
+    finally:
+        engine.dispose()
+    assert [(it["id"], it["position"]) for it in body["items"]] == [
+        (ids[0], None), (ids[1], 1), (ids[2], 2), (ids[3], 3)]

@@ -75,6 +75,14 @@ def offset(session: Session) -> int:
     return int(head) - 1 if head is not None else 0
 
 
+def offset_of(items: list[QueueItem]) -> int:
+    """:func:`offset` of the moment ``items`` (an :func:`active` read) were read: their
+    places are then 1..N among themselves (a second statement could see the head claimed
+    since, and number them from 2)."""
+    return min((it.position for it in items if it.state == "queued" and it.position is not None),
+               default=1) - 1
+
+
 def place(item: QueueItem, offset: int) -> int | None:
     """The item's place in the queue (1 = next), None when it is not queued."""
     if item.state != "queued" or item.position is None:

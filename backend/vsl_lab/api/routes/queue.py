@@ -87,8 +87,8 @@ def get_batch(batch_id: str, session: SessionDep, _: Viewer) -> PendingBatchPubl
 
 @router.get("/items", response_model=QueueItemList)
 def list_items(session: SessionDep, _: Viewer) -> QueueItemList:
-    k = queue.offset(session)
     active = queue.active(session)
+    k = queue.offset_of(active)  # from the same rows: one moment of the queue
     items = [_public(it, k) for it in active]
     return QueueItemList(items=items, count=len(items), paused=queue.is_paused(session),
                          queued=sum(1 for it in active if it.state == "queued"),
