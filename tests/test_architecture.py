@@ -256,12 +256,15 @@ def test_the_graph_checks_can_fail(tmp_path):
 def test_a_process_that_serves_the_app_does_not_import_the_heavy_scipy_parts():
     """``scipy.stats`` and ``scipy.signal`` cost ~0.8 s of CPU to import, in every server,
     worker and CLI process the suite and a lab start; only a Latin hypercube design and the
-    CFC filter use them, and they import them where they are used (issue 22)."""
+    CFC filter use them, and they import them where they are used (issue 22). So do
+    ``scipy.optimize`` (0.2 s: the identification's least squares, two one-off root finds)
+    and ``scipy.linalg`` (0.2 s: one observer discretisation that is not the default)."""
     import subprocess
     import sys
 
     code = ("import sys, vsl_lab.api.app, vsl_lab.cli.commands; print(sorted(m for m in "
-            "sys.modules if m.startswith(('scipy.stats', 'scipy.signal'))))")
+            "sys.modules if m.startswith(('scipy.stats', 'scipy.signal', 'scipy.optimize', "
+            "'scipy.linalg'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={"PYTHONPATH": str(APP.parent), "PATH": "/usr/bin:/bin"})
     assert out.stdout.strip() == "[]", out.stdout

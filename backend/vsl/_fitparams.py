@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from vsl._validate import InvalidParameter
 from vsl.identification import SENSOR_FIELDS
@@ -80,6 +79,8 @@ def relative_stage(residuals: Callable[[NDArray[np.float64]], NDArray[np.float64
     """One ``least_squares`` stage over ``theta[free]`` in steps relative to ``scale``, within
     [lo, hi]; ``residuals`` and ``jacobian`` take the whole parameter vector. Returns the new
     vector and scipy's result."""
+    from scipy.optimize import least_squares  # here: 0.2 s to import, for every process
+
     base = theta.copy()
 
     def at(x: NDArray[np.float64]) -> NDArray[np.float64]:

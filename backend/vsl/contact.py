@@ -16,7 +16,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import brentq
 
 from vsl._validate import check_in_range, check_positive, finite_array
 
@@ -36,6 +35,8 @@ def hunt_crossley_alpha(restitution: float) -> float:
     9 % low in α and delivers e ≈ 0.7. Solved here by bracketed root finding (relative 1e-13)
     in s = −ln(1 − α e).
     """
+    from scipy.optimize import brentq  # here: scipy.optimize costs every process 0.2 s to import
+
     e = check_in_range("restitution", restitution, 0.0, 1.0, low_open=True)
     if e == 1.0:
         return 0.0

@@ -30,7 +30,6 @@ from functools import lru_cache
 from typing import Literal, NamedTuple
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from vsl import _kernels as k
@@ -169,6 +168,8 @@ def eso_matrices(
     if method == "zoh_input":
         aug = np.zeros((5, 5))
         aug[:3, :3], aug[:3, 3:] = a_cl, np.hstack([b, lg])
+        import scipy.linalg  # here: it costs every process 0.2 s to import, and only this uses it
+
         e = scipy.linalg.expm(aug * dt_s)
         return e[:3, :3], e[:3, 3:]
     if method != "pole_mapped":

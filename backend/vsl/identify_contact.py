@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from vsl import _impact_kernel as ik
 from vsl._contact_kernel import open_loop_impact
@@ -326,6 +325,8 @@ def identify_contact(
     max_evaluations : int
         Bound on Jacobian evaluations of each least-squares stage.
     """
+    from scipy.optimize import least_squares  # here: 0.2 s to import, for every process
+
     names = _check(runs, covering, fit)
     params = RigParams() if params is None else params
     sensors = ImpactSensorNoise() if sensors is None else sensors

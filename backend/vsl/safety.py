@@ -19,7 +19,6 @@ from functools import cache
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import optimize
 
 from vsl._hic_kernel import hic_search
 from vsl._validate import InvalidParameter, check_finite, check_positive, finite_array
@@ -110,6 +109,15 @@ def cfc_filter(signal_in: ArrayLike, sample_rate_hz: float, cfc: float = 1000.0)
 
 
 @cache
+def _half_sine_window_x() -> float:
+    """x with tan x = 5x/3 in (0.5, 1.5): the best HIC window of a half-sine pulse (scipy's
+    brentq, imported here: scipy.optimize costs every process 0.2 s to import)."""
+    from scipy import optimize
+
+    return float(optimize.brentq(lambda x: math.tan(x) - 5 * x / 3, 0.5, 1.5))
+
+
+@cache
 def mass_spring_mass_constant(g_m_s2: float = G_PAPER) -> float:
     """The exact constant of eq. (59) for gravity ``g_m_s2`` (0.0043327 for 9.8 m/s²).
 
@@ -120,7 +128,7 @@ def mass_spring_mass_constant(g_m_s2: float = G_PAPER) -> float:
     (K_C/M_H)^¾ (M_R/(M_H + M_R))^{7/4} v^{5/2}.
     """
     g = check_positive("g_m_s2", g_m_s2)
-    x = optimize.brentq(lambda x: math.tan(x) - 5 * x / 3, 0.5, 1.5)
+    x = _half_sine_window_x()
     return 2 * x**-1.5 * math.sin(x) ** 2.5 / g**2.5
 
 
@@ -203,7 +211,7 @@ def hic_of_half_sine(peak_g: float, duration_s: float, max_window_s: float = 0.0
     a = check_finite("peak_g", peak_g)
     t = check_positive("duration_s", duration_s)
     w = check_positive("max_window_s", max_window_s)
-    x = optimize.brentq(lambda x: math.tan(x) - 5 * x / 3, 0.5, 1.5)
+    x = _half_sine_window_x()
     half = min(t * x / math.pi, w / 2)
     y = math.pi * half / t  # integral of the centred window: 2AT/π sin(y)
     area = 2 * a * t / math.pi * math.sin(y)
