@@ -268,3 +268,20 @@ def test_a_process_that_serves_the_app_does_not_import_the_heavy_scipy_parts():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={"PYTHONPATH": str(APP.parent), "PATH": "/usr/bin:/bin"})
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_the_command_lines_client_commands_import_neither_the_database_nor_the_simulator():
+    """``vsl-lab submit``, ``runs``, ``queue``, ``calibrate``, ``campaign`` talk to a server over
+    HTTP: their process imports no SQLAlchemy (0.4 s of CPU: the registry once named the queue
+    states through the models), no numba and no app (issue 22: hundreds of CLI calls in the
+    suite, and every call a user makes)."""
+    import subprocess
+    import sys
+
+    heavy = ("sqlalchemy", "numba", "fastapi", "scipy", "vsl", "vsl_lab.lab", "vsl_lab.db.models")
+    code = ("import sys, vsl_lab.cli, vsl_lab.cli.remote, vsl_lab.cli.calibrate, "
+            "vsl_lab.cli.campaign, vsl_lab.client; "
+            f"print(sorted(m for m in {heavy!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={"PYTHONPATH": str(APP.parent), "PATH": "/usr/bin:/bin"})
+    assert out.stdout.strip() == "[]", out.stdout

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from vsl_lab.db.models import QUEUE_STATES
+from vsl_lab.db.states import QUEUE_STATES
 
 Kind = Literal["motion", "excitation", "impact"]
 KINDS: tuple[Kind, ...] = ("motion", "excitation", "impact")

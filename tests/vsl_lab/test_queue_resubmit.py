@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from tests.vsl_lab.conftest import wait_item
-from vsl_lab.db.models import QUEUE_STATES
+from vsl_lab.db.states import QUEUE_STATES
 from vsl_lab.services import rig_runs
 
 API = "/api/v1"

@@ -11,7 +11,8 @@ from fastapi.testclient import TestClient
 from tests.vsl_lab.conftest import make_token
 from vsl_lab import cli, filters, registry
 from vsl_lab.db.migrate import upgrade
-from vsl_lab.db.models import QUEUE_STATES, Run
+from vsl_lab.db.models import Run
+from vsl_lab.db.states import QUEUE_STATES
 from vsl_lab.schemas import RunPublic
 
 

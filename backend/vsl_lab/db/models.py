@@ -55,10 +55,6 @@ class Base(DeclarativeBase):
     pass
 
 
-QUEUE_STATES = ("queued", "running", "completed", "failed", "cancelled", "aborted", "interrupted")
-FINISHED_STATES = ("completed", "failed", "cancelled", "aborted", "interrupted")
-
-
 class QueueItem(Base):
     """One submitted experiment, from the queue to its exit status."""
 

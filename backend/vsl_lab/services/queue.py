@@ -21,7 +21,8 @@ from sqlalchemy import Select, func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.engine import lock_table
-from vsl_lab.db.models import FINISHED_STATES, KeyValue, QueueItem, utcnow
+from vsl_lab.db.models import KeyValue, QueueItem, utcnow
+from vsl_lab.db.states import FINISHED_STATES
 from vsl_lab.errors import Conflict, Invalid, NotFound
 from vsl_lab.rig.base import RigLimits
 from vsl_lab.services import audit

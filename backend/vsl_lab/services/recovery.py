@@ -8,7 +8,8 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from vsl_lab.db.engine import lock_table
-from vsl_lab.db.models import FINISHED_STATES, QueueItem, Run, utcnow
+from vsl_lab.db.models import QueueItem, Run, utcnow
+from vsl_lab.db.states import FINISHED_STATES
 from vsl_lab.services import leases, queue
 from vsl_lab.services.events import EventBus
 
