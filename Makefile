@@ -37,30 +37,26 @@ serve: $(SERVE_STAMP)
 	$(BIN)/vsl-lab serve
 
 # pytest-xdist: one worker per core (PYTEST_WORKERS=N to change); a module whose tests share a
-# module-scoped server, emulator or cluster runs on one worker (tests/conftest.py groups it).
+# module-scoped server, emulator or cluster runs on one worker, and the fleet tests one after
+# the other on one worker, beside the rest (tests/conftest.py groups them).
 PYTEST_WORKERS ?= auto
 PYTEST := $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup
-# The fleet tests (tests/conftest.py's FLEETS), by path: the second phase collects only them.
-FLEET_TESTS := tests/redteam_12 tests/vsl_lab/test_processes.py tests/reliability/test_kill_loop.py
 
 test: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks
 	$(BIN)/mypy
 	npm --prefix frontend_static run lint
-	$(PYTEST) --durations=15 -m "not slow and not fleet"
-	$(BIN)/python -m pytest -q -n 0 --durations=10 -m "fleet and not slow" $(FLEET_TESTS)
+	$(PYTEST) --durations=20 -m "not slow"
 
 test-slow: $(TEST_STAMP)
 	$(PYTEST) -m slow
 
-# The fast suite with two CPU-bound processes beside it (a loaded machine), in the two phases
-# of `make test` (the fleet tests alone after the rest); fails if either phase fails.
+# The fast suite of `make test` with two CPU-bound processes beside it (a loaded machine).
 test-busy: $(TEST_STAMP)
 	@$(BIN)/python -c 'while True: pass' & a=$$!; \
 	 $(BIN)/python -c 'while True: pass' & b=$$!; \
 	 trap 'kill $$a $$b 2>/dev/null' EXIT INT TERM; \
-	 $(PYTEST) --durations=15 -m "not slow and not fleet" && \
-	 $(BIN)/python -m pytest -q -n 0 --durations=10 -m "fleet and not slow" $(FLEET_TESTS)
+	 $(PYTEST) --durations=20 -m "not slow"
 
 lint: $(TEST_STAMP) $(ESLINT)
 	$(BIN)/ruff check backend tests experiments benchmarks

@@ -6,7 +6,8 @@
   started once for its module) is put in that module's ``xdist_group``: with
   ``--dist loadgroup`` the module's tests run on one worker and the fixture starts once,
   while every other test is spread one by one.
-- The tests that run fleets of processes on short leases share one group (``FLEETS``).
+- The tests that run fleets of processes on short leases share one group (``FLEETS``): they
+  run one after the other on one worker, beside the rest of the suite on the other.
 - A module that is costly to collect is not collected when ``-m`` cannot select any of its
   tests (``COSTLY_TO_COLLECT``: the schemathesis module, left out of ``pytest -m safety``).
 - Python bytecode is written and read again even where ``PYTHONDONTWRITEBYTECODE`` is set
@@ -67,7 +68,8 @@ FLEETS = ("tests/redteam_12/", "tests/vsl_lab/test_processes.py",
           "tests/reliability/test_kill_loop.py")
 """Tests that run several server and worker processes on short leases (seconds): two of them
 side by side on two cores starve each other's processes into lost leases, so they share one
-group and run one after the other, beside the rest of the suite."""
+group and run one after the other, beside the rest of the suite (``make test`` runs them in its
+one pytest; until 6d14acf they ran alone after it, ``-n 0``, which cost about 1.5 minutes)."""
 
 
 TOGETHER = ("tests/security/test_fuzz_schemathesis.py",)

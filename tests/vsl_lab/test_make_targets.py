@@ -42,17 +42,40 @@ def test_make_test_installs_the_test_extras_and_eslint(tmp_path: Path) -> None:
     assert any("pytest" in line for line in plan)
 
 
-def test_make_tests_fleet_phase_runs_exactly_the_fleet_modules(tmp_path: Path) -> None:
-    """The second phase names the fleet modules by path (so that it collects only them): the
-    same modules as ``tests/conftest.py``'s ``FLEETS``, which marks them ``fleet``; the first
-    phase leaves them out by that marker."""
-    from tests.conftest import FLEETS
+def test_make_test_runs_the_whole_fast_suite_in_one_pytest_with_the_groups(tmp_path: Path) -> None:
+    """One pytest over all of ``tests/`` but the ``slow`` tests (nothing else is left out to get
+    fast, issue 22), with ``--dist loadgroup``: the groups of ``tests/conftest.py`` (a module's
+    shared server on one worker; the fleet tests one after the other) hold only under it. The
+    same for ``make test-busy``."""
+    for target in ("test", "test-busy"):
+        runs = [line for line in _plan(tmp_path, target) if " -m pytest " in line]
+        assert len(runs) == 1, runs
+        words = runs[0].split()
+        assert '-m "not slow"' in runs[0] and "--dist loadgroup" in runs[0], runs[0]
+        assert not [w for w in words if w.startswith("tests") or w.startswith("--ignore")], words
 
-    plan = _plan(tmp_path, "test")
-    phases = [line for line in plan if " -m pytest " in line]
-    assert len(phases) == 2, plan
-    assert '-m "not slow and not fleet"' in phases[0] and not phases[0].endswith(".py")
-    assert '-m "fleet and not slow"' in phases[1]
-    named = {word.rstrip("/") for word in phases[1].split() if word.startswith("tests/")}
-    assert named == {path.rstrip("/") for path in FLEETS}
-    assert all((ROOT / path).exists() for path in named)
+
+def test_the_fleet_tests_are_one_group_on_one_worker(request: pytest.FixtureRequest) -> None:
+    """The tests that run fleets of processes on leases of seconds (``FLEETS``) each get the
+    ``fleet`` mark and the one xdist group ``fleets``: two of them side by side would starve each
+    other's processes on two cores."""
+    from tests.conftest import FLEETS, pytest_collection_modifyitems
+
+    # xdist registers its mark; declared here too, for a run with -p no:xdist
+    request.config.addinivalue_line("markers", "xdist_group: pytest-xdist's group of a test")
+
+    class Item:
+        def __init__(self, nodeid: str) -> None:
+            self.nodeid, self.marks = nodeid, []
+
+        def add_marker(self, mark: pytest.MarkDecorator) -> None:
+            self.marks.append(mark.mark)
+
+    items = [Item(f"{path.rstrip('/')}{'/test_x.py' if path.endswith('/') else ''}::test_a")
+             for path in FLEETS]
+    pytest_collection_modifyitems(items)  # type: ignore[arg-type]
+    for item in items:
+        names = {m.name for m in item.marks}
+        groups = {m.args[0] for m in item.marks if m.name == "xdist_group"}
+        assert names == {"fleet", "xdist_group"} and groups == {"fleets"}, item.nodeid
+    assert all((ROOT / path).exists() for path in FLEETS)

@@ -82,6 +82,8 @@ def obey_commands(worker: Controlled) -> None:
     """Carry out the commands other processes sent ``worker``, each answered after a
     heartbeat, so that whoever sees the answer also sees its effect (an e-stop, say)."""
     assert worker.worker_id is not None
+    if not leases.any_pending(worker.factory, worker.worker_id):
+        return
     with worker.factory() as session:
         commands = leases.pending(session, worker.worker_id)
     for cmd in commands:
