@@ -173,11 +173,18 @@ def test_a_live_real_time_impact_draws_the_head_the_contact_and_the_force(lab, c
         peak = float(run.peak_force_n)
     assert view.live_stats["frames_with_contact"] >= 1
     assert view.live_stats["peak_force_n"] == pytest.approx(peak, rel=1e-6)
-    # what the browser itself was sent: the head shown, the contact shown, live labels
-    got = ws.received()
-    shown = {m["name"] for m in got if m.get("type") == "SetSceneNodeVisibilityMessage"
-             and m.get("visible")}
-    assert {"/head/skull", "/head/neck", "/head/contact", "/head/force"} <= shown
+    # what the browser itself was sent: the head shown, the contact shown, live labels (viser
+    # sends from its own thread: on a loaded machine the last messages arrive after the run)
+    wanted = {"/head/skull", "/head/neck", "/head/contact", "/head/force"}
+    deadline = time.monotonic() + 30
+    while True:
+        got = ws.received()
+        shown = {m["name"] for m in got if m.get("type") == "SetSceneNodeVisibilityMessage"
+                 and m.get("visible")}
+        if wanted <= shown or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    assert wanted <= shown, sorted(wanted - shown)
     # watched live: then loaded for replay, paused at the first contact
     deadline = time.monotonic() + 20
     while view.replay_run_id is None:
