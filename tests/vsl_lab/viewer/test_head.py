@@ -12,6 +12,7 @@ import pytest
 
 from tests.vsl_lab.conftest import free_port
 from tests.vsl_lab.viser_client import ViserClient
+from tests.waiting import wait_for
 from vsl.impact import IMPACT_CHANNELS, ImpactExperiment, simulate_impact
 from vsl.params import RigParams
 from vsl.stepper import MotionStepper
@@ -175,16 +176,12 @@ def test_a_live_real_time_impact_draws_the_head_the_contact_and_the_force(lab, c
     assert view.live_stats["peak_force_n"] == pytest.approx(peak, rel=1e-6)
     # what the browser itself was sent: the head shown, the contact shown, live labels (viser
     # sends from its own thread: on a loaded machine the last messages arrive after the run)
+    def shown() -> set[str]:
+        return {m["name"] for m in ws.received()
+                if m.get("type") == "SetSceneNodeVisibilityMessage" and m.get("visible")}
+
     wanted = {"/head/skull", "/head/neck", "/head/contact", "/head/force"}
-    deadline = time.monotonic() + 30
-    while True:
-        got = ws.received()
-        shown = {m["name"] for m in got if m.get("type") == "SetSceneNodeVisibilityMessage"
-                 and m.get("visible")}
-        if wanted <= shown or time.monotonic() > deadline:
-            break
-        time.sleep(0.05)
-    assert wanted <= shown, sorted(wanted - shown)
+    wait_for(lambda: wanted <= shown(), 30, f"the browser to be sent {sorted(wanted)} shown")
     # watched live: then loaded for replay, paused at the first contact
     deadline = time.monotonic() + 20
     while view.replay_run_id is None:
